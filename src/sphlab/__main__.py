@@ -1,0 +1,5 @@
+import sys
+
+from sphlab.cli import main
+
+sys.exit(main())

@@ -1,0 +1,33 @@
+"""Reflective box walls (seed Eq. 7-8), applied immediately after each position update.
+
+For each component d, a particle that crossed the wall at b is mirrored back and its
+normal velocity reversed and damped:
+
+    x_d <- 2 b - x_d,    v_d <- -beta v_d        (only the normal component changes)
+
+A particle that moved more than one box width in a step is still outside afterwards;
+:mod:`sphlab.simulation` reports that as an instability.
+"""
+
+from __future__ import annotations
+
+from numba import njit, prange
+
+
+@njit(cache=True)
+def _reflect_1d(x, u, lo, hi, beta):
+    if x < lo:
+        return 2.0 * lo - x, -beta * u
+    if x > hi:
+        return 2.0 * hi - x, -beta * u
+    return x, u
+
+
+@njit(parallel=True, cache=True)
+def reflect_walls(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta):
+    """Seed Eq. 7-8 on every moving particle, in place. x, y, u, v: (N,)."""
+    for k in prange(x.shape[0]):
+        if fixed[k]:
+            continue
+        x[k], u[k] = _reflect_1d(x[k], u[k], xmin, xmax, beta)
+        y[k], v[k] = _reflect_1d(y[k], v[k], ymin, ymax, beta)

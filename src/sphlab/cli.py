@@ -1,0 +1,140 @@
+"""Command line: ``sphlab run | info | scenarios | keys``.
+
+Exit codes of ``sphlab run``: 0 the run finished with status ok; 3 the run became
+unstable (the file is written, with status = unstable); 2 bad config or usage (nothing
+written); 1 any other error (nothing written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNSTABLE = 0, 1, 2, 3
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="sphlab", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a simulation and write its netCDF run record")
+    r.add_argument("config", nargs="?", help="YAML config (default: built-in defaults)")
+    r.add_argument("-o", "--output", required=True, help="output netCDF file (run.nc)")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key (dotted for nested sections); repeatable")
+    r.add_argument("--threads", type=int, default=None,
+                   help="numba threads (default: NUMBA_NUM_THREADS or all cores)")
+    r.add_argument("--quiet", action="store_true", help="no progress output")
+    i = sub.add_parser("info", help="summarize a run record")
+    i.add_argument("file")
+    sub.add_parser("scenarios", help="list the scenarios")
+    k = sub.add_parser("keys", help="list every config key with its default and meaning")
+    k.add_argument("--scenario", default="dam_break")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return {"run": _run, "info": _info, "scenarios": _scenarios, "keys": _keys}[
+            args.command](args)
+    except KeyboardInterrupt:
+        print("sphlab: interrupted; no output written", file=sys.stderr)
+        return 130
+
+
+def _run(args) -> int:
+    from sphlab.config import ConfigError, load_config
+
+    try:
+        cfg = load_config(args.config, args.overrides)
+    except ConfigError as exc:
+        print(f"sphlab: config error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"sphlab: cannot read config {args.config!r}: {exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
+    out = args.output
+    if os.path.isdir(out):
+        print(f"sphlab: --output {out!r} is a directory; expected a file path", file=sys.stderr)
+        return EXIT_USAGE
+    if args.threads is not None:
+        import numba
+
+        if not 1 <= args.threads <= numba.config.NUMBA_NUM_THREADS:
+            print(f"sphlab: --threads: got {args.threads}; expected 1.."
+                  f"{numba.config.NUMBA_NUM_THREADS}", file=sys.stderr)
+            return EXIT_USAGE
+        numba.set_num_threads(args.threads)
+
+    from sphlab.runner import simulate
+    from sphlab.simulation import text_progress
+
+    progress, bar = None, None
+    if not args.quiet:
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            bar = tqdm(total=None, unit="step", desc="sphlab", dynamic_ncols=True)
+
+            def progress(step, n_steps):
+                bar.total = n_steps
+                bar.n = step
+                bar.refresh()
+        else:
+            progress = text_progress()
+    try:
+        result = simulate(cfg, out, progress=progress,
+                          command="sphlab " + " ".join(sys.argv[1:]))
+    except OSError as exc:
+        print(f"sphlab: cannot write {out!r}: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    finally:
+        if bar is not None:
+            bar.close()
+    if result.status != "ok":
+        print(f"sphlab: run UNSTABLE at step {result.step}: {result.reason}; "
+              f"written to {out} (status = unstable)", file=sys.stderr)
+        return EXIT_UNSTABLE
+    if not args.quiet:
+        print(f"sphlab: wrote {out} ({result.n_frames} frames, {result.wall_seconds:.1f} s)",
+              file=sys.stderr)
+    return EXIT_OK
+
+
+def _info(args) -> int:
+    from sphlab.io import summarize
+
+    if not os.path.isfile(args.file):
+        print(f"sphlab: info: no such file {args.file!r}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        print(summarize(args.file))
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"sphlab: info: {args.file!r} is not a sphlab run record ({exc})", file=sys.stderr)
+        return EXIT_ERROR
+    return EXIT_OK
+
+
+def _scenarios(args) -> int:
+    from sphlab.scenarios import get_scenario, scenario_names
+
+    for name in scenario_names():
+        doc = (get_scenario(name).__doc__ or "").strip().splitlines()[0]
+        print(f"{name:16s} {doc}")
+    return EXIT_OK
+
+
+def _keys(args) -> int:
+    from sphlab.config import SimConfig, describe_keys
+    from sphlab.scenarios import get_scenario
+
+    rows = describe_keys(SimConfig) + describe_keys(get_scenario(args.scenario).Params,
+                                                   args.scenario)
+    for key, default, text in rows:
+        print(f"{key:28s} {default!s:18s} {text}")
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

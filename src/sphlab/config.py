@@ -1,0 +1,383 @@
+"""Run configuration: frozen, keyword-only dataclasses validated once, at the edge.
+
+A run is described by a YAML mapping (``config/scenarios/*.yaml``) with the sections
+below; every key has a default, so ``{}`` is a valid config (the default dam break).
+``SimConfig.from_dict`` validates types, ranges and unknown keys and raises
+:class:`ConfigError` naming the key path, the value and what was expected.
+
+The numerical core never sees these objects: :mod:`sphlab.simulation` unpacks them to
+scalars and arrays at the jit boundary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong type or out of range.
+
+    The message always has the form ``<key.path>: got <value>; expected <what>``.
+    """
+
+    def __init__(self, path: str, value: Any, expected: str):
+        self.path = path
+        self.value = value
+        self.expected = expected
+        super().__init__(f"{path}: got {value!r}; expected {expected}")
+
+
+def _spec(default: Any = dataclasses.MISSING, *, help: str, **rules: Any) -> Any:
+    """A dataclass field with a help text and validation rules (gt, ge, lt, le, choices)."""
+    meta = {"help": help, **rules}
+    if isinstance(default, list | dict | tuple) or dataclasses.is_dataclass(default):
+        value = default
+        return field(default_factory=lambda: value, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@dataclass(frozen=True, kw_only=True)
+class DomainConfig:
+    """The rectangular box [xmin, xmax] x [ymin, ymax] (m) with reflective walls."""
+
+    xmin: float = _spec(0.0, help="left wall (m)")
+    xmax: float = _spec(1.0, help="right wall (m)")
+    ymin: float = _spec(0.0, help="floor (m)")
+    ymax: float = _spec(1.0, help="ceiling (m)")
+
+    def _check(self, path: str) -> None:
+        if not self.xmax > self.xmin:
+            raise ConfigError(f"{path}.xmax", self.xmax, f"a number > xmin = {self.xmin}")
+        if not self.ymax > self.ymin:
+            raise ConfigError(f"{path}.ymax", self.ymax, f"a number > ymin = {self.ymin}")
+
+    @property
+    def width(self) -> float:
+        return self.xmax - self.xmin
+
+    @property
+    def height(self) -> float:
+        return self.ymax - self.ymin
+
+
+@dataclass(frozen=True, kw_only=True)
+class FluidConfig:
+    """One fluid; its index in ``fluids`` is the particle's ``fluid`` id."""
+
+    name: str = _spec("water", help="label of the fluid")
+    rho0: float = _spec(1000.0, help="rest density rho0 (kg m-2 in 2D)", gt=0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PhysicsConfig:
+    """Constants of the force law (seed Eq. 3-4)."""
+
+    kappa: float = _spec(100.0, help="bulk modulus kappa of p = kappa (rho - rho0) (m2 s-2)", gt=0)
+    mu: float = _spec(0.1, help="viscosity mu of the pairwise viscous term (seed units)", ge=0)
+    gravity: tuple[float, float] = _spec(
+        (0.0, -9.81), help="external acceleration g_ext = (gx, gy) (m s-2)"
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class WallConfig:
+    """Reflective walls (seed Eq. 7-8)."""
+
+    beta: float = _spec(0.75, help="damping of the normal velocity at a wall bounce", ge=0, le=1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ParticleConfig:
+    """Resolution, smoothing length and mass rule."""
+
+    n_particles: int | None = _spec(
+        2500, help="target number of fluid particles (sets the spacing); or give spacing", gt=0
+    )
+    spacing: float | None = _spec(
+        None, help="initial lattice spacing (m); overrides n_particles when given", gt=0
+    )
+    h: float | None = _spec(None, help="absolute smoothing length h (m); overrides h_factor", gt=0)
+    h_factor: float = _spec(
+        1.8, help="h as a multiple of the initial particle spacing (used when h is null)", gt=0
+    )
+    mass: str = _spec(
+        "normalize",
+        help="mass rule: 'normalize' (mean initial density of each fluid = rho0) or "
+        "'seed' (m = rho0 A / N)",
+        choices=("normalize", "seed"),
+    )
+
+    def _check(self, path: str) -> None:
+        if self.n_particles is None and self.spacing is None:
+            raise ConfigError(f"{path}.n_particles", None, "a particle count when spacing is null")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TimeConfig:
+    """Time stepping (seed Eq. 5-6) and output schedule."""
+
+    t_end: float = _spec(1.0, help="simulated time (s)", gt=0)
+    dt: float | None = _spec(
+        None, help="time step (s); null = the CFL-type default of sphlab.default_dt", gt=0
+    )
+    cfl: float = _spec(
+        0.25, help="safety factor C of the default dt (used when dt is null)", gt=0, le=1
+    )
+    save_every: int = _spec(50, help="steps between saved frames (1 = every step)", ge=1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class StabilityConfig:
+    """When a run is declared unstable (the run record gets status = unstable)."""
+
+    max_density_ratio: float = _spec(
+        3.0, help="unstable when some rho/rho0 exceeds this (particles collapsing)", gt=1
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimConfig:
+    """A whole run. ``params`` holds the section of the chosen scenario."""
+
+    scenario: str = _spec("dam_break", help="scenario name (see `sphlab scenarios`)")
+    domain: DomainConfig = _spec(DomainConfig(), help="the box")
+    fluids: tuple[FluidConfig, ...] = _spec((FluidConfig(),), help="list of fluids")
+    physics: PhysicsConfig = _spec(PhysicsConfig(), help="force law")
+    walls: WallConfig = _spec(WallConfig(), help="walls")
+    particles: ParticleConfig = _spec(ParticleConfig(), help="resolution and mass")
+    time: TimeConfig = _spec(TimeConfig(), help="time stepping")
+    stability: StabilityConfig = _spec(StabilityConfig(), help="instability detection")
+    params: Any = field(default=None, metadata={"help": "scenario section", "internal": True})
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any] | None) -> SimConfig:
+        """Validate a plain mapping (e.g. parsed YAML) into a SimConfig."""
+        from sphlab.scenarios import get_scenario, scenario_names
+
+        data = dict(data or {})
+        name = data.get("scenario", "dam_break")
+        if not isinstance(name, str) or name not in scenario_names():
+            raise ConfigError("scenario", name, f"one of {sorted(scenario_names())}")
+        scenario = get_scenario(name)
+        section = data.pop(name, None)
+        others = set(data) - {f.name for f in dataclasses.fields(cls) if f.name != "params"}
+        if others:
+            key = sorted(others)[0]
+            expected = (
+                f"a section named after the scenario ({name!r})"
+                if key in scenario_names()
+                else f"one of {sorted(_public_keys(cls) | {name})}"
+            )
+            raise ConfigError(key, data[key], expected)
+        cfg = _build(cls, data, "")
+        params = _build(scenario.Params, section or {}, name)
+        if not cfg.fluids:
+            raise ConfigError("fluids", [], "at least one fluid")
+        cfg = dataclasses.replace(cfg, params=params)
+        check = getattr(params, "_check_against", None)
+        if check is not None:
+            check(cfg, name)
+        return cfg
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved config as plain data (round-trips through from_dict)."""
+        out = _to_plain(self)
+        out.pop("params")
+        out[self.scenario] = _to_plain(self.params)
+        return out
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def load_config(path: str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> SimConfig:
+    """Read a YAML file (or start from the defaults), apply ``key=value`` overrides, validate.
+
+    Overrides use dotted keys for nested sections (``physics.kappa=300``); values are
+    parsed as YAML scalars (``time.dt=1e-4``, ``physics.gravity=[0, -9.81]``).
+    """
+    data: dict[str, Any] = {}
+    if path is not None:
+        with open(path, encoding="utf-8") as fh:
+            try:
+                loaded = yaml.safe_load(fh)
+            except yaml.YAMLError as exc:
+                raise ConfigError(str(path), "<unparsable YAML>", f"valid YAML ({exc})") from None
+        if loaded is None:
+            loaded = {}
+        if not isinstance(loaded, dict):
+            raise ConfigError(str(path), loaded, "a YAML mapping at the top level")
+        data = loaded
+    for item in overrides:
+        apply_override(data, item)
+    return SimConfig.from_dict(data)
+
+
+def apply_override(data: dict[str, Any], item: str) -> None:
+    """Apply one ``dotted.key=value`` override in place."""
+    if "=" not in item:
+        raise ConfigError("--set", item, "key=value (dotted keys for nested sections)")
+    key, raw = item.split("=", 1)
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ConfigError("--set", item, "a non-empty dotted key before '='")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        value = raw
+    node = data
+    parts = key.split(".")
+    for depth, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise ConfigError(".".join(parts[: depth + 1]), child, "a section (mapping)")
+        node = child
+    node[parts[-1]] = value
+
+
+# --------------------------------------------------------------------------- machinery
+
+
+def _public_keys(cls: type) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+
+
+def _join(path: str, key: str | int) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+def _build(cls: type, data: Any, path: str) -> Any:
+    """Validate ``data`` against dataclass ``cls`` field by field."""
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(path or "<config>", data, f"a mapping with keys {sorted(_public_keys(cls))}")
+    hints = typing.get_type_hints(cls)
+    known = _public_keys(cls)
+    for key in data:
+        if key not in known:
+            raise ConfigError(_join(path, str(key)), data[key], f"one of {sorted(known)}")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("internal") or f.name not in data:
+            continue
+        kpath = _join(path, f.name)
+        kwargs[f.name] = _coerce(hints[f.name], data[f.name], kpath, f.metadata)
+    obj = cls(**kwargs)
+    check = getattr(obj, "_check", None)
+    if check is not None:
+        check(path)
+    return obj
+
+
+def _coerce(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _coerce(inner, value, path, meta)
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, path)
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(path, value, f"a list ({_describe(tp)})")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v, _join(path, i), {}) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(path, value, f"a list of {len(args)} numbers")
+        return tuple(_coerce(a, v, _join(path, i), {}) for i, (a, v) in enumerate(zip(args, value)))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(path, value, f"a number{_range_text(meta)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(path, value, f"a finite number{_range_text(meta)}")
+    elif tp is int:
+        if isinstance(value, bool) or not (
+            isinstance(value, int) or (isinstance(value, float) and value.is_integer())
+        ):
+            raise ConfigError(path, value, f"a whole number{_range_text(meta)}")
+        value = int(value)
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(path, value, "a string" + _choice_text(meta))
+    elif tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(path, value, "true or false")
+    _check_rules(value, path, meta)
+    return value
+
+
+def _check_rules(value: Any, path: str, meta: Mapping[str, Any]) -> None:
+    ops = {
+        "gt": lambda v, b: v > b,
+        "ge": lambda v, b: v >= b,
+        "lt": lambda v, b: v < b,
+        "le": lambda v, b: v <= b,
+    }
+    for rule, test in ops.items():
+        if rule in meta and not test(value, meta[rule]):
+            raise ConfigError(path, value, f"a number{_range_text(meta)}")
+    if "choices" in meta and value not in meta["choices"]:
+        raise ConfigError(path, value, f"one of {list(meta['choices'])}")
+
+
+def _range_text(meta: Mapping[str, Any]) -> str:
+    words = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
+    parts = [f"{words[k]} {meta[k]}" for k in words if k in meta]
+    return (" " + " and ".join(parts)) if parts else ""
+
+
+def _choice_text(meta: Mapping[str, Any]) -> str:
+    return f" (one of {list(meta['choices'])})" if "choices" in meta else ""
+
+
+def _describe(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _to_plain(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj):
+        return {
+            f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+        }
+    if isinstance(obj, tuple | list):
+        return [_to_plain(v) for v in obj]
+    return obj
+
+
+def describe_keys(cls: type = SimConfig, prefix: str = "") -> list[tuple[str, Any, str]]:
+    """(dotted key, default, help) for every key of a config section, recursively."""
+    rows = []
+    defaults = cls()
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("internal"):
+            continue
+        key = _join(prefix, f.name)
+        value = getattr(defaults, f.name)
+        if dataclasses.is_dataclass(value):
+            rows.extend(describe_keys(type(value), key))
+        else:
+            rows.append((key, _to_plain(value), f.metadata.get("help", "")))
+    return rows

@@ -1,0 +1,43 @@
+"""Semi-implicit (symplectic) Euler time stepping (seed Eq. 5-6) and the default dt."""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+
+@njit(parallel=True, cache=True)
+def semi_implicit_euler(x, y, u, v, fx, fy, rho, fixed, dt):
+    """Seed Eq. 5-6, in place, on moving particles:
+
+        v^{n+1} = v^n + dt f_k / rho_k,    x^{n+1} = x^n + dt v^{n+1}
+    """
+    for k in prange(x.shape[0]):
+        if fixed[k]:
+            continue
+        u[k] = u[k] + dt * fx[k] / rho[k]
+        v[k] = v[k] + dt * fy[k] / rho[k]
+        x[k] = x[k] + dt * u[k]
+        y[k] = y[k] + dt * v[k]
+
+
+def default_dt(h: float, kappa: float, mu: float, rho0_min: float, g: float,
+               height: float, cfl: float = 0.25) -> float:
+    """CFL-type default time step (s).
+
+        dt = cfl * min( h / (c + v_ref),  rho0_min h^2 / (10 mu),  sqrt(h / |g|) )
+
+    with the sound speed c = sqrt(kappa) of p = kappa (rho - rho0) and the free-fall
+    speed v_ref = sqrt(2 |g| height) over the box height. The viscous bound comes from
+    the rate of the pairwise viscous term, about 10 mu / (rho h^2) for a lattice with
+    spacing h/2 (its neighbour sum of m_j (1 - q) 40 / (pi h^4 rho_j)).
+    """
+    c = math.sqrt(kappa)
+    v_ref = math.sqrt(2.0 * abs(g) * height)
+    bounds = [h / (c + v_ref)]
+    if mu > 0:
+        bounds.append(rho0_min * h * h / (10.0 * mu))
+    if g != 0:
+        bounds.append(math.sqrt(h / abs(g)))
+    return cfl * min(bounds)

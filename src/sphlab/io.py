@@ -1,0 +1,160 @@
+"""The run record: frames streamed to a CF-1.11 netCDF4 trajectory file, written atomically.
+
+Layout (CF "trajectory" feature type, particle dimension before time):
+  dims      particle (N), time (unlimited; one entry per saved frame)
+  coords    particle(particle) id, cf_role = trajectory_id
+            time(time) seconds since 2000-01-01 00:00:00 (t = step dt)
+            step(time) step number
+  data      x, y (m), u, v (m s-1), rho (kg m-3) on (particle, time)
+            mass, rho0, fluid, fixed on (particle)
+  globals   every parameter, the resolved config as YAML (``config``), sphlab version,
+            status (``ok`` / ``unstable``), unstable_step, unstable_reason, CF attributes.
+
+Frames are written as they are made (memory stays bounded); the file is built under a
+temporary name next to the target and renamed only when complete, so an interrupted run
+never leaves a truncated file behind.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import netCDF4
+import numpy as np
+import xarray as xr
+
+from sphlab.particles import VARIABLES
+
+TIME_UNITS = "seconds since 2000-01-01 00:00:00"
+FRAME_VARIABLES = ("x", "y", "u", "v", "rho")
+STATIC_VARIABLES = ("mass", "rho0", "fluid", "fixed")
+
+
+class RunWriter:
+    """Stream frames of one run into ``path`` (atomically, on :meth:`close`).
+
+    Use as a context manager: an exception inside the block deletes the partial file.
+    """
+
+    def __init__(self, path: str | os.PathLike, particles, attrs: dict[str, Any]):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
+                                   dir=self.path.parent)
+        os.close(fd)
+        self.tmp = Path(tmp)
+        n = len(particles)
+        self.ds = ds = netCDF4.Dataset(self.tmp, "w", format="NETCDF4")
+        ds.setncatts(_clean_attrs(attrs))
+        ds.createDimension("particle", n)
+        ds.createDimension("time", None)
+        pid = ds.createVariable("particle", "i4", ("particle",))
+        pid.setncatts({"long_name": "particle id", "cf_role": "trajectory_id"})
+        pid[:] = np.arange(n, dtype=np.int32)
+        t = ds.createVariable("time", "f8", ("time",))
+        t.setncatts({
+            "units": TIME_UNITS, "standard_name": "time", "long_name": "simulated time",
+            "calendar": "standard", "axis": "T", "units_metadata": "leap_seconds: none",
+        })
+        st = ds.createVariable("step", "i8", ("time",))
+        st.setncatts({"long_name": "time step number", "units": "1"})
+        chunk = (max(1, n), 1)
+        self._frame_vars = {}
+        for name in FRAME_VARIABLES:
+            dtype, units, long_name, std = VARIABLES[name]
+            var = ds.createVariable(name, dtype, ("particle", "time"), chunksizes=chunk,
+                                    fill_value=False)
+            meta = {"units": units, "long_name": long_name, "coordinates": "time particle"}
+            if std:
+                meta["standard_name"] = std
+            var.setncatts(meta)
+            self._frame_vars[name] = var
+        for name in STATIC_VARIABLES:
+            dtype, units, long_name, _ = VARIABLES[name]
+            var = ds.createVariable(name, dtype, ("particle",), fill_value=False)
+            var.setncatts({"units": units, "long_name": long_name})
+            var[:] = getattr(particles, name).astype(dtype)
+        self._t, self._step = t, st
+        self.n_frames = 0
+
+    def write_frame(self, step: int, t: float, particles) -> None:
+        i = self.n_frames
+        self._t[i] = t
+        self._step[i] = step
+        for name, var in self._frame_vars.items():
+            var[:, i] = getattr(particles, name)
+        self.n_frames += 1
+
+    def set_attrs(self, attrs: dict[str, Any]) -> None:
+        self.ds.setncatts(_clean_attrs(attrs))
+
+    def close(self) -> Path:
+        """Finish the file and move it into place."""
+        self.ds.close()
+        os.replace(self.tmp, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        try:
+            self.ds.close()
+        except Exception:  # noqa: BLE001 - the file is being discarded anyway
+            pass
+        self.tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self.abort()
+
+
+def _clean_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
+    """netCDF attributes must be str, numbers or 1-D numeric arrays (no None, no bool)."""
+    out = {}
+    for key, value in attrs.items():
+        if value is None:
+            value = "none"
+        elif isinstance(value, bool | np.bool_):
+            value = int(value)
+        elif isinstance(value, list | tuple):
+            value = np.asarray(value, dtype=np.float64)
+        out[key] = value
+    return out
+
+
+def open_run(path: str | os.PathLike, *, decode_times: bool = False) -> xr.Dataset:
+    """Open a run record with xarray; time stays in seconds since the epoch by default."""
+    return xr.open_dataset(path, decode_times=decode_times)
+
+
+def summarize(path: str | os.PathLike) -> str:
+    """A human-readable summary of a run record (used by ``sphlab info``)."""
+    with open_run(path) as ds:
+        a = ds.attrs
+        t = ds["time"].values
+        lines = [
+            f"{path}",
+            f"  scenario      {a.get('scenario')}  ({a.get('title', '')})",
+            f"  status        {a.get('status')}"
+            + (f" at step {a.get('unstable_step')}: {a.get('unstable_reason')}"
+               if a.get("status") != "ok" else ""),
+            f"  particles     {ds.sizes['particle']}  fluids {a.get('fluid_names')}",
+            f"  frames        {ds.sizes['time']}  t = {t[0]:.4g} .. {t[-1]:.4g} s"
+            if t.size else "  frames        0",
+            f"  steps         {a.get('n_steps')} x dt = {a.get('dt'):.4g} s,"
+            f" save_every {a.get('save_every')}",
+            f"  h             {a.get('h'):.4g} m (spacing {a.get('spacing'):.4g} m)",
+            f"  kappa, mu     {a.get('kappa')}, {a.get('mu')}   beta {a.get('beta')}",
+            f"  gravity       {[float(v) for v in np.atleast_1d(a.get("g"))]} m s-2",
+            f"  domain        {[float(v) for v in np.atleast_1d(a.get("domain"))]} m",
+            f"  mass rule     {a.get('mass_rule')}",
+            f"  sphlab        {a.get('sphlab_version')}",
+        ]
+        if ds.sizes["time"]:
+            rho = ds["rho"].isel(time=-1).values / ds["rho0"].values
+            lines.append(f"  last frame    rho/rho0 in [{rho.min():.4g}, {rho.max():.4g}]")
+    return "\n".join(lines)

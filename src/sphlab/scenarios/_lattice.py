@@ -1,0 +1,44 @@
+"""Shared helpers of the scenarios: square lattices and the initial-state record."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sphlab.particles import Particles
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """What a scenario hands to the simulation.
+
+    particles: positions, velocities, rho0, fluid, fixed (masses are set by the mass rule);
+    spacing: initial lattice spacing (m), the unit of ``particles.h_factor``;
+    fluid_area: initial area (m2) of each fluid, for the seed mass m = rho0 A / N.
+    """
+
+    particles: Particles
+    spacing: float
+    fluid_area: tuple[float, ...]
+
+
+def rectangle_lattice(x0: float, y0: float, width: float, height: float,
+                      n_particles: int | None, spacing: float | None):
+    """Cell-centred square lattice filling a rectangle.
+
+    With ``spacing`` None, the spacing is chosen so that about ``n_particles`` fill the
+    rectangle: s = sqrt(width height / n). The columns are fitted exactly, n_x =
+    max(1, round(width / s)) and s = width / n_x; rows n_y = max(1, round(height / s)).
+    Returns (x, y, s) with points at (x0 + (i + 1/2) s, y0 + (j + 1/2) s).
+    """
+    if spacing is None:
+        spacing = math.sqrt(width * height / n_particles)
+    nx = max(1, round(width / spacing))
+    s = width / nx
+    ny = max(1, round(height / s))
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy")
+    x = x0 + (i.reshape(-1) + 0.5) * s
+    y = y0 + (j.reshape(-1) + 0.5) * s
+    return x, y, s

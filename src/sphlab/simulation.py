@@ -1,0 +1,204 @@
+"""The time loop: set-up, output schedule, stability checks and progress.
+
+One step (seed Eq. 1-8), for n = 0, 1, ...:
+  bins + neighbour lists of x^n -> rho^n (Eq. 2) -> [frame n saved: x^n, v^n, rho^n]
+  -> f^n (Eq. 3-4) -> v^{n+1}, x^{n+1} (Eq. 5-6) -> walls (Eq. 7-8) -> checks.
+So a saved frame holds a configuration and its own density, and frame n+1 follows from
+frame n by exactly one application of the equations when save_every = 1.
+
+A run becomes ``unstable`` (and stops, with the file still written) at the first step
+where a position or velocity is not finite (``nonfinite``), a particle is outside the box
+after the reflection (``outside``), a particle would move more than h in one step, which
+breaks the neighbour search (``cfl``: |v| dt > h), or some rho/rho0 exceeds
+``stability.max_density_ratio`` (``density``: particles collapsing onto each other).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numba import njit, prange
+
+from sphlab.boundaries.walls import reflect_walls
+from sphlab.config import SimConfig
+from sphlab.grid import make_grid
+from sphlab.integrate import default_dt, semi_implicit_euler
+from sphlab.neighbors import NeighborSearch
+from sphlab.particles import Particles
+from sphlab.physics import compute_density, compute_forces
+from sphlab.scenarios import get_scenario
+
+
+class FrameSink(Protocol):
+    def write_frame(self, step: int, t: float, particles: Particles) -> None: ...
+
+
+@dataclass(frozen=True)
+class RunSetup:
+    """Everything resolved before the first step (all SI units)."""
+
+    particles: Particles
+    spacing: float
+    h: float
+    dt: float
+    n_steps: int
+    fluid_area: tuple[float, ...]
+    mass_scale: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    status: str  # "ok" or "unstable"
+    step: int  # last step computed (the failing one when unstable)
+    reason: str  # "" when ok
+    n_frames: int
+    wall_seconds: float
+    max_neighbors: int
+
+
+def resolve_h(cfg: SimConfig, spacing: float) -> float:
+    """h from the config: absolute, or h_factor times the initial spacing."""
+    return cfg.particles.h if cfg.particles.h is not None else cfg.particles.h_factor * spacing
+
+
+def setup(cfg: SimConfig) -> RunSetup:
+    """Initial state, h, masses (the mass rule), dt and the number of steps."""
+    state = get_scenario(cfg.scenario).make_initial_state(cfg)
+    p = state.particles
+    h = resolve_h(cfg, state.spacing)
+    n_fluids = len(cfg.fluids)
+    counts = np.bincount(p.fluid, minlength=n_fluids)
+    seed_mass = np.array(
+        [f.rho0 * a / c if c > 0 else 0.0 for f, a, c in zip(cfg.fluids, state.fluid_area, counts)]
+    )
+    p.mass[:] = seed_mass[p.fluid]
+    scale = np.ones(n_fluids)
+    if cfg.particles.mass == "normalize":
+        scale = _normalizing_scale(p, cfg, h, counts)
+        p.mass[:] = (seed_mass * scale)[p.fluid]
+    d = cfg.domain
+    if cfg.time.dt is not None:
+        dt = cfg.time.dt
+    else:
+        dt = default_dt(h, cfg.physics.kappa, cfg.physics.mu, min(f.rho0 for f in cfg.fluids),
+                        math.hypot(*cfg.physics.gravity), d.height, cfg.time.cfl)
+    n_steps = max(1, math.ceil(cfg.time.t_end / dt - 1e-9))
+    return RunSetup(p, state.spacing, h, dt, n_steps, state.fluid_area, tuple(scale))
+
+
+def _normalizing_scale(p: Particles, cfg: SimConfig, h: float, counts) -> np.ndarray:
+    """Per-fluid mass factors c_f so the mean initial density of each fluid is its rho0.
+
+    rho is linear in the masses, rho_k = sum_g c_g A_{k g}, so the factors solve the
+    F x F system mean_{k in f}(sum_g c_g A_{k g}) = rho0_f.
+    """
+    d = cfg.domain
+    search = NeighborSearch(make_grid(d.xmin, d.xmax, d.ymin, d.ymax, h), h, len(p))
+    offsets, ids = search.update(p.x, p.y)
+    n_fluids = len(cfg.fluids)
+    present = [f for f in range(n_fluids) if counts[f] > 0]
+    a = np.zeros((len(present), len(present)))
+    rho = np.empty(len(p))
+    for col, g in enumerate(present):
+        m = np.where(p.fluid == g, p.mass, 0.0)
+        compute_density(p.x, p.y, m, h, offsets, ids, rho)
+        for row, f in enumerate(present):
+            a[row, col] = rho[p.fluid == f].mean()
+    target = np.array([cfg.fluids[f].rho0 for f in present])
+    sol = np.linalg.solve(a, target)
+    scale = np.ones(n_fluids)
+    scale[present] = sol
+    return scale
+
+
+@njit(parallel=True, cache=True)
+def _count_violations(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
+    """(non-finite, outside the box, faster than h/dt) particle counts."""
+    n_nan = 0
+    n_out = 0
+    n_fast = 0
+    for k in prange(x.shape[0]):
+        if not (math.isfinite(x[k]) and math.isfinite(y[k]) and math.isfinite(u[k])
+                and math.isfinite(v[k])):
+            n_nan += 1
+        elif x[k] < xmin or x[k] > xmax or y[k] < ymin or y[k] > ymax:
+            n_out += 1
+        elif u[k] * u[k] + v[k] * v[k] > vmax2:
+            n_fast += 1
+    return n_nan, n_out, n_fast
+
+
+def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | None = None,
+        progress: Callable[[int, int], None] | None = None) -> RunResult:
+    """Run the simulation of ``cfg``; saved frames go to ``sink``.
+
+    progress(step, n_steps) is called now and then (about every 1% of the run).
+    """
+    t0 = _time.perf_counter()
+    s = setup_ if setup_ is not None else setup(cfg)
+    p = s.particles
+    d = cfg.domain
+    ph = cfg.physics
+    gx, gy = (float(g) for g in ph.gravity)
+    beta = cfg.walls.beta
+    h, dt = s.h, s.dt
+    search = NeighborSearch(make_grid(d.xmin, d.xmax, d.ymin, d.ymax, h), h, len(p))
+    vmax2 = (h / dt) ** 2
+    max_ratio = cfg.stability.max_density_ratio
+    save_every = cfg.time.save_every
+    tick = max(1, s.n_steps // 100)
+    status, reason, n_frames, max_nb = "ok", "", 0, 0
+    pending = ""
+    step = 0
+    for step in range(s.n_steps + 1):
+        offsets, ids = search.update(p.x, p.y)
+        compute_density(p.x, p.y, p.mass, h, offsets, ids, p.rho)
+        max_nb = max(max_nb, int(np.max(np.diff(offsets)))) if len(p) else 0
+        if not pending and len(p):
+            ratio = float(np.max(p.rho / p.rho0))
+            if not ratio <= max_ratio:
+                pending = f"density: max rho/rho0 = {ratio:.4g} > {max_ratio:g}"
+        last = step == s.n_steps or bool(pending)
+        if sink is not None and (step % save_every == 0 or last):
+            sink.write_frame(step, step * dt, p)
+            n_frames += 1
+        if progress is not None and (step % tick == 0 or last):
+            progress(step, s.n_steps)
+        if pending:
+            status, reason = "unstable", pending
+            break
+        if step == s.n_steps:
+            break
+        compute_forces(p.x, p.y, p.u, p.v, p.mass, p.rho, p.rho0, p.fixed, h, ph.kappa, ph.mu,
+                       gx, gy, offsets, ids, p.fx, p.fy)
+        semi_implicit_euler(p.x, p.y, p.u, p.v, p.fx, p.fy, p.rho, p.fixed, dt)
+        reflect_walls(p.x, p.y, p.u, p.v, p.fixed, d.xmin, d.xmax, d.ymin, d.ymax, beta)
+        n_nan, n_out, n_fast = _count_violations(p.x, p.y, p.u, p.v, d.xmin, d.xmax, d.ymin,
+                                                 d.ymax, vmax2)
+        if n_nan:
+            pending = f"nonfinite: {n_nan} particle(s) with NaN/inf position or velocity"
+        elif n_out:
+            pending = f"outside: {n_out} particle(s) outside the box after reflection"
+        elif n_fast:
+            pending = f"cfl: {n_fast} particle(s) with |v| dt > h"
+    return RunResult(status, step, reason, n_frames, _time.perf_counter() - t0, max_nb)
+
+
+def text_progress(stream=sys.stderr) -> Callable[[int, int], None]:
+    """A progress callback printing a line every 10% (for logs, non-TTY)."""
+    state = {"next": 0, "t0": _time.perf_counter()}
+
+    def report(step: int, n_steps: int) -> None:
+        pct = 100 * step // max(n_steps, 1)
+        if pct >= state["next"] or step == n_steps:
+            el = _time.perf_counter() - state["t0"]
+            print(f"sphlab: step {step}/{n_steps} ({pct}%), {el:.1f} s", file=stream, flush=True)
+            state["next"] = pct - pct % 10 + 10
+
+    return report
