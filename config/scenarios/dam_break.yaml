@@ -14,7 +14,7 @@ particles:
   n_particles: 2500       # target count; or give `spacing` (m)
   spacing: null
   h: null                 # absolute smoothing length (m); null = h_factor x spacing
-  h_factor: 1.8
+  h_factor: 1.3           # Bindel's lattice h/1.3; >= 1.4 gains energy (README)
   mass: normalize         # or `seed` (m = rho0 A / N)
 time:
   t_end: 1.0              # s
@@ -22,7 +22,8 @@ time:
   cfl: 0.25
   save_every: 50          # steps between saved frames
 stability:
-  max_density_ratio: 3.0
+  max_density_ratio: 3.0  # unstable when some rho/rho0 exceeds this
+  max_energy_growth: 1.5  # unstable when kinetic + potential energy exceeds 1.5 x initial
 dam_break:
   width: 0.5              # m
   height: 0.8             # m

@@ -109,7 +109,7 @@ class ParticleConfig:
     )
     h: float | None = _spec(None, help="absolute smoothing length h (m); overrides h_factor", gt=0)
     h_factor: float = _spec(
-        1.8, help="h as a multiple of the initial particle spacing (used when h is null)", gt=0
+        1.3, help="h as a multiple of the initial particle spacing (used when h is null)", gt=0
     )
     mass: str = _spec(
         "normalize",
@@ -143,6 +143,12 @@ class StabilityConfig:
 
     max_density_ratio: float = _spec(
         3.0, help="unstable when some rho/rho0 exceeds this (particles collapsing)", gt=1
+    )
+    max_energy_growth: float | None = _spec(
+        1.5,
+        help="unstable when the mechanical energy (kinetic + potential in g) exceeds this "
+        "factor times its initial value; null disables (use for forced or open flows)",
+        gt=1,
     )
 
 
@@ -308,6 +314,8 @@ def _coerce(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
             raise ConfigError(path, value, f"a list of {len(args)} numbers")
         return tuple(_coerce(a, v, _join(path, i), {}) for i, (a, v) in enumerate(zip(args, value)))
     if tp is float:
+        if isinstance(value, str):
+            value = _yaml11_float(value)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(path, value, f"a number{_range_text(meta)}")
         value = float(value)
@@ -327,6 +335,15 @@ def _coerce(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
             raise ConfigError(path, value, "true or false")
     _check_rules(value, path, meta)
     return value
+
+
+def _yaml11_float(text: str) -> Any:
+    """YAML 1.1 reads ``1e-4`` (no dot) as a string; accept it as the number it means."""
+    try:
+        return float(text) if text.strip().lower().lstrip("+-") not in ("nan", "inf",
+                                                                        "infinity") else text
+    except ValueError:
+        return text
 
 
 def _check_rules(value: Any, path: str, meta: Mapping[str, Any]) -> None:

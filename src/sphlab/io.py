@@ -57,7 +57,7 @@ class RunWriter:
         t = ds.createVariable("time", "f8", ("time",))
         t.setncatts({
             "units": TIME_UNITS, "standard_name": "time", "long_name": "simulated time",
-            "calendar": "standard", "axis": "T", "units_metadata": "leap_seconds: none",
+            "calendar": "proleptic_gregorian", "axis": "T", "units_metadata": "leap_seconds: none",
         })
         st = ds.createVariable("step", "i8", ("time",))
         st.setncatts({"long_name": "time step number", "units": "1"})
@@ -67,7 +67,7 @@ class RunWriter:
             dtype, units, long_name, std = VARIABLES[name]
             var = ds.createVariable(name, dtype, ("particle", "time"), chunksizes=chunk,
                                     fill_value=False)
-            meta = {"units": units, "long_name": long_name, "coordinates": "time particle"}
+            meta = {"units": units, "long_name": long_name, "coordinates": "time step particle"}
             if std:
                 meta["standard_name"] = std
             var.setncatts(meta)
@@ -149,8 +149,8 @@ def summarize(path: str | os.PathLike) -> str:
             f" save_every {a.get('save_every')}",
             f"  h             {a.get('h'):.4g} m (spacing {a.get('spacing'):.4g} m)",
             f"  kappa, mu     {a.get('kappa')}, {a.get('mu')}   beta {a.get('beta')}",
-            f"  gravity       {[float(v) for v in np.atleast_1d(a.get("g"))]} m s-2",
-            f"  domain        {[float(v) for v in np.atleast_1d(a.get("domain"))]} m",
+            f"  gravity       {[float(v) for v in np.atleast_1d(a.get('g'))]} m s-2",
+            f"  domain        {[float(v) for v in np.atleast_1d(a.get('domain'))]} m",
             f"  mass rule     {a.get('mass_rule')}",
             f"  sphlab        {a.get('sphlab_version')}",
         ]

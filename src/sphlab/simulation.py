@@ -9,8 +9,12 @@ frame n by exactly one application of the equations when save_every = 1.
 A run becomes ``unstable`` (and stops, with the file still written) at the first step
 where a position or velocity is not finite (``nonfinite``), a particle is outside the box
 after the reflection (``outside``), a particle would move more than h in one step, which
-breaks the neighbour search (``cfl``: |v| dt > h), or some rho/rho0 exceeds
-``stability.max_density_ratio`` (``density``: particles collapsing onto each other).
+breaks the neighbour search (``cfl``: |v| dt > h), some rho/rho0 exceeds
+``stability.max_density_ratio`` (``density``: particles collapsing onto each other), or
+the mechanical energy E = sum m |v|^2 / 2 - sum m g.(x - x_ref) exceeds
+``stability.max_energy_growth`` times its initial value (``energy``: in a closed box with
+beta <= 1 and mu >= 0, E can only decay, so growth is a numerical instability). x_ref is
+the corner of the box lowest in the potential, so the potential energy is >= 0.
 """
 
 from __future__ import annotations
@@ -134,6 +138,16 @@ def _count_violations(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
     return n_nan, n_out, n_fast
 
 
+@njit(parallel=True, cache=True)
+def mechanical_energy(x, y, u, v, mass, gx, gy, xref, yref):
+    """E = sum_k m_k |v_k|^2 / 2 - m_k g . (x_k - x_ref)  (J m-1, per unit depth)."""
+    e = 0.0
+    for k in prange(x.shape[0]):
+        e += mass[k] * (0.5 * (u[k] * u[k] + v[k] * v[k]) - gx * (x[k] - xref)
+                        - gy * (y[k] - yref))
+    return e
+
+
 def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | None = None,
         progress: Callable[[int, int], None] | None = None) -> RunResult:
     """Run the simulation of ``cfg``; saved frames go to ``sink``.
@@ -152,6 +166,13 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     vmax2 = (h / dt) ** 2
     max_ratio = cfg.stability.max_density_ratio
     save_every = cfg.time.save_every
+    xref = d.xmin if gx <= 0 else d.xmax
+    yref = d.ymin if gy <= 0 else d.ymax
+    max_growth = cfg.stability.max_energy_growth
+    e_limit = math.inf
+    if max_growth is not None and len(p):
+        e0 = mechanical_energy(p.x, p.y, p.u, p.v, p.mass, gx, gy, xref, yref)
+        e_limit = max_growth * e0 if e0 > 0 else math.inf
     tick = max(1, s.n_steps // 100)
     status, reason, n_frames, max_nb = "ok", "", 0, 0
     pending = ""
@@ -187,6 +208,11 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             pending = f"outside: {n_out} particle(s) outside the box after reflection"
         elif n_fast:
             pending = f"cfl: {n_fast} particle(s) with |v| dt > h"
+        elif e_limit < math.inf:
+            e = mechanical_energy(p.x, p.y, p.u, p.v, p.mass, gx, gy, xref, yref)
+            if e > e_limit:
+                pending = (f"energy: mechanical energy {e:.4g} J m-1 > {max_growth:g} x "
+                           f"initial ({e_limit / max_growth:.4g})")
     return RunResult(status, step, reason, n_frames, _time.perf_counter() - t0, max_nb)
 
 

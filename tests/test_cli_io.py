@@ -1,0 +1,150 @@
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sphlab
+from sphlab.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = str(ROOT / "config" / "scenarios" / "dam_break.yaml")
+TINY = ["--set", "particles.n_particles=200", "--set", "time.t_end=0.02", "--quiet"]
+
+
+def test_run_and_info(tmp_path, capsys):
+    out = tmp_path / "run.nc"
+    assert main(["run", CONFIG, "-o", str(out), *TINY]) == 0
+    assert out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name != "run.nc"]  # no temp files left
+    assert main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "status        ok" in text and "dam_break" in text
+    with sphlab.open_run(out) as ds:
+        assert ds.sizes["particle"] == ds.attrs["N"]
+        assert list(ds["x"].dims) == ["particle", "time"]
+        assert ds["particle"].attrs["cf_role"] == "trajectory_id"
+        assert ds["time"].attrs["units"].startswith("seconds since")
+        for name in ("x", "y", "u", "v", "rho", "mass", "rho0", "fluid", "fixed"):
+            assert ds[name].attrs["units"] and ds[name].attrs["long_name"]
+        for key in ("kappa", "mu", "beta", "h", "dt", "g", "domain", "N", "scenario",
+                    "mass_rule", "config", "sphlab_version", "Conventions", "featureType",
+                    "title", "history", "status"):
+            assert key in ds.attrs, key
+        cfg = sphlab.SimConfig.from_dict(__import__("yaml").safe_load(ds.attrs["config"]))
+        assert cfg.particles.n_particles == 200
+        assert np.all(np.isfinite(ds["rho"].values))
+
+
+def test_set_overrides_reach_the_file(tmp_path):
+    out = tmp_path / "k.nc"
+    assert main(["run", CONFIG, "-o", str(out), *TINY, "--set", "physics.kappa=250",
+                 "--set", "walls.beta=0.3", "--set", "time.dt=1e-4"]) == 0
+    with sphlab.open_run(out) as ds:
+        assert (ds.attrs["kappa"], ds.attrs["beta"], ds.attrs["dt"]) == (250.0, 0.3, 1e-4)
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("physics.kapa=3", "physics.kapa"),  # unknown key
+        ("particles.h=-0.1", "particles.h"),
+        ("physics.kappa=0", "physics.kappa"),
+        ("physics.kappa=-5", "physics.kappa"),
+        ("walls.beta=1.5", "walls.beta"),
+        ("walls.beta=-0.1", "walls.beta"),
+        ("time.dt=0", "time.dt"),
+        ("time.dt=-1e-4", "time.dt"),
+        ("scenario=volcano", "scenario"),
+        ("physics.mu=abc", "physics.mu"),
+        ("time.save_every=0", "time.save_every"),
+        ("dam_break.width=2", "dam_break.width"),
+        ("particles.mass=heavy", "particles.mass"),
+        ("physics.gravity=[1]", "physics.gravity"),
+    ],
+)
+def test_bad_config_names_the_field_and_writes_nothing(tmp_path, capsys, override, key):
+    out = tmp_path / "bad.nc"
+    assert main(["run", CONFIG, "-o", str(out), "--set", override, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"config error: {key}:" in err and "expected" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_config_file_unknown_section(tmp_path, capsys):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("scenario: dam_break\nphysic:\n  kappa: 3\n")
+    assert main(["run", str(cfg), "-o", str(tmp_path / "x.nc")]) == 2
+    assert "physic: got" in capsys.readouterr().err
+    assert not (tmp_path / "x.nc").exists()
+
+
+def test_unstable_run_exit_code_and_status(tmp_path, capsys):
+    out = tmp_path / "u.nc"
+    code = main(["run", CONFIG, "-o", str(out), "--set", "particles.n_particles=200",
+                 "--set", "physics.kappa=1e6", "--set", "time.dt=1e-3", "--quiet"])
+    assert code == 3
+    assert "UNSTABLE" in capsys.readouterr().err
+    with sphlab.open_run(out) as ds:
+        assert ds.attrs["status"] == "unstable"
+        assert ds.attrs["unstable_step"] >= 0 and ds.attrs["unstable_reason"]
+
+
+def test_interrupted_run_leaves_no_file(tmp_path, monkeypatch):
+    import sphlab.simulation as sim
+
+    real = sim.compute_forces
+    calls = {"n": 0}
+
+    def boom(*args):
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(sim, "compute_forces", boom)
+    out = tmp_path / "int.nc"
+    assert main(["run", CONFIG, "-o", str(out), *TINY]) == 130
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_info_on_missing_file(capsys, tmp_path):
+    assert main(["info", str(tmp_path / "nope.nc")]) == 2
+
+
+def test_keys_and_scenarios_listing(capsys):
+    assert main(["keys"]) == 0
+    out = capsys.readouterr().out
+    for key in ("physics.kappa", "walls.beta", "particles.h_factor", "time.save_every",
+                "dam_break.width"):
+        assert key in out
+    assert main(["scenarios"]) == 0
+    assert "dam_break" in capsys.readouterr().out
+
+
+def test_console_script_module_entry(tmp_path):
+    out = tmp_path / "m.nc"
+    proc = subprocess.run([sys.executable, "-m", "sphlab", "run", CONFIG, "-o", str(out), *TINY],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert out.exists()
+
+
+def test_cf_compliance_checker_has_no_failures(tmp_path):
+    exe = shutil.which("compliance-checker") or str(Path(sys.executable).parent / "compliance-checker")
+    if not os.path.exists(exe):
+        pytest.fail("compliance-checker is not installed (it is in the [test] extra)")
+    out = tmp_path / "cf.nc"
+    assert main(["run", CONFIG, "-o", str(out), *TINY]) == 0
+    report = tmp_path / "cf.json"
+    subprocess.run([exe, "-t", "cf:1.11", "-c", "strict", "-f", "json", "-o", str(report),
+                    str(out)], capture_output=True, text=True)
+    result = json.loads(report.read_text())["cf:1.11"]
+    problems = [m for pri in ("high_priorities", "medium_priorities", "low_priorities")
+                for item in result[pri] for m in item["msgs"]]
+    assert result["scored_points"] == result["possible_points"], problems
+    assert problems == []

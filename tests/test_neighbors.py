@@ -1,0 +1,74 @@
+import numpy as np
+import pytest
+
+from sphlab.grid import make_grid
+from sphlab.neighbors import NeighborSearch, brute_force_neighbors, find_neighbors
+
+
+def _as_lists(offsets, ids):
+    return [ids[offsets[k]: offsets[k + 1]] for k in range(offsets.size - 1)]
+
+
+def _random_points(rng, n, box, h):
+    """Random points plus points exactly on walls, corners, bin edges and duplicates."""
+    xmin, xmax, ymin, ymax = box
+    x = rng.uniform(xmin, xmax, n)
+    y = rng.uniform(ymin, ymax, n)
+    g = make_grid(xmin, xmax, ymin, ymax, h)
+    edges_x = xmin + g.dx * np.arange(g.nx + 1)
+    edges_y = ymax - g.dy * np.arange(g.ny + 1)
+    m = n // 4
+    x[:m] = rng.choice(edges_x, m)  # on vertical bin edges and the side walls
+    y[m: 2 * m] = rng.choice(edges_y, m)  # on horizontal bin edges, floor and ceiling
+    x[2 * m: 2 * m + 4] = [xmin, xmin, xmax, xmax]  # the four corners
+    y[2 * m: 2 * m + 4] = [ymin, ymax, ymin, ymax]
+    x[-3:] = x[-6:-3]  # coincident particles
+    y[-3:] = y[-6:-3]
+    # pairs at a distance of exactly h (excluded by the strict <) and just below it
+    x[2 * m + 4], y[2 * m + 4] = x[2 * m + 5] + h, y[2 * m + 5]
+    x[2 * m + 6], y[2 * m + 6] = x[2 * m + 7] + h * (1 - 1e-12), y[2 * m + 7]
+    return np.clip(x, xmin, xmax), np.clip(y, ymin, ymax)
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize(
+    "box, h, n",
+    [((0, 1, 0, 1), 0.1, 400), ((0, 1, 0, 1), 0.25, 300), ((-1, 2, 0.5, 1.2), 0.07, 800),
+     ((0, 1, 0, 1), 2.0, 50), ((0, 1, 0, 1), 0.3333333333333333, 200)],
+)
+def test_neighbor_lists_equal_brute_force(seed, box, h, n):
+    rng = np.random.default_rng(seed)
+    x, y = _random_points(rng, n, box, h)
+    offsets, ids = find_neighbors(x, y, make_grid(*box, h), h)
+    expected = brute_force_neighbors(x, y, h)
+    got = _as_lists(offsets, ids)
+    assert len(got) == len(expected)
+    for k, (a, b) in enumerate(zip(got, expected)):
+        assert np.array_equal(np.sort(a), b), f"particle {k}"
+
+
+def test_neighbors_strict_inequality_and_symmetry():
+    h = 0.1
+    x = np.array([0.2, 0.3, 0.2 + 0.1 * (1 - 1e-9)])
+    y = np.array([0.5, 0.5, 0.5])
+    offsets, ids = find_neighbors(x, y, make_grid(0, 1, 0, 1, h), h)
+    lists = _as_lists(offsets, ids)
+    # |x0 - x1| = 0.1 exactly (in floating point 0.3 - 0.2 < 0.1, so test the computed value)
+    d01 = np.hypot(x[0] - x[1], 0.0)
+    assert (1 in lists[0]) == (d01 < h)
+    assert 2 in lists[0] and 0 in lists[2]
+    assert 0 not in lists[0]
+
+
+def test_neighbor_search_reuses_buffers_and_grows():
+    rng = np.random.default_rng(3)
+    h = 0.2
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, 500)
+    for spread in (1.0, 0.05):  # second call: everything clumped, many more neighbours
+        x = rng.uniform(0, spread, 500)
+        y = rng.uniform(0, spread, 500)
+        offsets, ids = search.update(x, y)
+        expected = brute_force_neighbors(x, y, h)
+        assert offsets[-1] == sum(len(e) for e in expected)
+        for a, b in zip(_as_lists(offsets, ids), expected):
+            assert np.array_equal(np.sort(a), b)

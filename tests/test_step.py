@@ -1,0 +1,103 @@
+import numpy as np
+import pytest
+import reference
+
+from sphlab.boundaries.walls import reflect_walls
+from sphlab.integrate import default_dt, semi_implicit_euler
+
+
+def _reflect(x, y, u, v, beta, box=(0.0, 1.0, 0.0, 1.0), fixed=None):
+    x, y, u, v = (np.array(a, dtype=float) for a in (x, y, u, v))
+    fixed = np.zeros(x.size, bool) if fixed is None else np.asarray(fixed)
+    reflect_walls(x, y, u, v, fixed, *box, beta)
+    return x, y, u, v
+
+
+@pytest.mark.parametrize(
+    "pos, vel, beta, exp_pos, exp_vel",
+    [
+        ((-0.01, 0.5), (-1.0, 0.3), 0.75, (0.01, 0.5), (0.75, 0.3)),  # left wall
+        ((1.02, 0.5), (2.0, -0.4), 0.75, (0.98, 0.5), (-1.5, -0.4)),  # right wall
+        ((0.3, -0.05), (0.2, -3.0), 0.5, (0.3, 0.05), (0.2, 1.5)),  # floor
+        ((0.3, 1.001), (0.2, 1.0), 0.0, (0.3, 0.999), (0.2, -0.0)),  # ceiling, beta = 0
+        ((-0.1, -0.2), (-1.0, -2.0), 1.0, (0.1, 0.2), (1.0, 2.0)),  # corner, beta = 1
+        ((0.4, 0.6), (-1.0, -2.0), 0.75, (0.4, 0.6), (-1.0, -2.0)),  # inside: untouched
+        ((0.0, 1.0), (-1.0, 2.0), 0.75, (0.0, 1.0), (-1.0, 2.0)),  # on the wall: not crossed
+    ],
+)
+def test_wall_reflection_eq7_8(pos, vel, beta, exp_pos, exp_vel):
+    x, y, u, v = _reflect([pos[0]], [pos[1]], [vel[0]], [vel[1]], beta)
+    assert (x[0], y[0]) == pytest.approx(exp_pos, abs=1e-15)
+    assert (u[0], v[0]) == pytest.approx(exp_vel, abs=1e-15)
+
+
+def test_wall_reflection_offset_box_and_fixed_particles():
+    box = (-2.0, 3.0, 1.0, 4.0)
+    x, y, u, v = _reflect([-2.5, -2.5], [4.5, 4.5], [-1, -1], [1, 1], 0.5, box, [False, True])
+    assert (x[0], y[0], u[0], v[0]) == pytest.approx((-1.5, 3.5, 0.5, -0.5))
+    assert (x[1], y[1], u[1], v[1]) == (-2.5, 4.5, -1.0, 1.0)  # fixed: never moved
+
+
+def test_free_fall_semi_implicit_euler_exact():
+    """One particle, force = rho g: v_n = n dt g and y_n = y0 + dt^2 g n (n + 1) / 2."""
+    x, y, u, v = (np.array([a]) for a in (0.5, 0.9, 0.0, 0.0))
+    rho = np.array([1000.0])
+    g = -9.81
+    dt, n = 1e-3, 50
+    for _ in range(n):
+        semi_implicit_euler(x, y, u, v, np.array([0.0]), rho * g, rho, np.array([False]), dt)
+    assert v[0] == pytest.approx(n * dt * g, rel=1e-13)
+    assert y[0] == pytest.approx(0.9 + dt**2 * g * n * (n + 1) / 2, rel=1e-13)
+    assert u[0] == 0 and x[0] == 0.5
+
+
+def test_default_dt_bounds():
+    dt = default_dt(0.02, 100.0, 0.1, 1000.0, 9.81, 1.0, cfl=0.25)
+    c, vref = 10.0, np.sqrt(2 * 9.81)
+    assert dt == pytest.approx(0.25 * 0.02 / (c + vref))
+    # a large viscosity takes over
+    assert default_dt(0.02, 100.0, 1e4, 1000.0, 9.81, 1.0) == pytest.approx(
+        0.25 * 1000 * 0.02**2 / (10 * 1e4))
+    assert default_dt(0.02, 1e6, 0.0, 1000.0, 0.0, 1.0) == pytest.approx(0.25 * 0.02 / 1e3)
+
+
+def test_one_full_step_against_independent_implementation():
+    """bins -> Eq. 2 -> Eq. 3-4 -> Eq. 5-6 -> Eq. 7-8 of sphlab vs tests/reference.py."""
+    import sphlab
+    from sphlab.simulation import run, setup
+
+    cfg = sphlab.load_config(None, [
+        "particles.n_particles=150", "time.dt=5e-3", "time.t_end=5e-3", "time.save_every=1",
+        "physics.kappa=300", "physics.mu=0.5", "walls.beta=0.6",
+    ])
+    s = setup(cfg)
+    p = s.particles
+    rng = np.random.default_rng(5)
+    p.u[:] = rng.uniform(-8.0, 8.0, len(p))  # strong velocities: some particles hit the walls
+    p.v[:] = rng.uniform(-8.0, 8.0, len(p))
+    start = p.copy()
+
+    class Frames:
+        def __init__(self):
+            self.frames = []
+
+        def write_frame(self, step, t, particles):
+            self.frames.append(particles.copy())
+
+    sink = Frames()
+    result = run(cfg, sink, setup_=s)
+    assert result.status == "ok" and len(sink.frames) == 2
+    x1, y1, u1, v1, rho_n = reference.step(
+        start.x, start.y, start.u, start.v, start.mass, start.rho0, s.h, 300.0, 0.5,
+        (0.0, -9.81), 0.6, s.dt, (0.0, 1.0, 0.0, 1.0))
+    f0, f1 = sink.frames
+    assert np.allclose(f0.rho, rho_n, rtol=1e-13, atol=0)
+    fx, fy = reference.forces(start.x, start.y, start.u, start.v, start.mass, rho_n,
+                              start.rho0, s.h, 300.0, 0.5, (0.0, -9.81))
+    x_free = start.x + s.dt * (start.u + s.dt * fx / rho_n)
+    y_free = start.y + s.dt * (start.v + s.dt * fy / rho_n)
+    crossed = (x_free < 0) | (y_free < 0) | (x_free > 1) | (y_free > 1)
+    assert crossed.any(), "the test should exercise the walls"
+    for got, exp in ((f1.x, x1), (f1.y, y1), (f1.u, u1), (f1.v, v1)):
+        assert np.allclose(got, exp, rtol=1e-12, atol=1e-15)
+    assert np.allclose(f1.rho, reference.density(x1, y1, start.mass, s.h), rtol=1e-13)
