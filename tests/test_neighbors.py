@@ -67,8 +67,12 @@ def test_neighbor_search_reuses_buffers_and_grows():
     for spread in (1.0, 0.05):  # second call: everything clumped, many more neighbours
         x = rng.uniform(0, spread, 500)
         y = rng.uniform(0, spread, 500)
-        offsets, ids = search.update(x, y)
-        expected = brute_force_neighbors(x, y, h)
+        order = search.sort(x, y).copy()
+        xs, ys = x[order], y[order]
+        offsets, ids = search.build(xs, ys)
+        expected = brute_force_neighbors(xs, ys, h)
         assert offsets[-1] == sum(len(e) for e in expected)
         for a, b in zip(_as_lists(offsets, ids), expected):
             assert np.array_equal(np.sort(a), b)
+        # bin order: the bins of the sorted positions never decrease
+        assert np.all(np.diff(search.sorted_bins) >= 0)

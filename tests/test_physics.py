@@ -131,7 +131,9 @@ def test_total_momentum_conserved_to_round_off_without_gravity_and_walls():
     p0 = np.array([np.sum(m * u), np.sum(m * v)])
     scale = np.sum(m * np.hypot(u, v))
     for _ in range(200):
-        offsets, ids = search.update(x, y)
+        order = search.sort(x, y)
+        x, y, u, v, m, rho0 = (a[order] for a in (x, y, u, v, m, rho0))
+        offsets, ids = search.build(x, y)
         compute_density(x, y, m, h, offsets, ids, rho)
         compute_forces(x, y, u, v, m, rho, rho0, fixed, h, 100.0, 0.5, 0.0, 0.0, offsets, ids,
                        fx, fy)

@@ -2,13 +2,18 @@
 
 Particle j is a neighbour of k iff j != k and ||x_k - x_j|| < h (strict). Candidates
 are searched only in the bin of k and its adjacent bins (the adjacency table of
-:func:`sphlab.grid.adjacency_table`). The neighbours of k are
-``ids[offsets[k]:offsets[k + 1]]``, in ascending bin order and, inside a bin, ascending
-id: the order depends only on the positions, never on the number of threads.
+:func:`sphlab.grid.adjacency_table`, computed once).
 
-Because bins are numbered down each column (seed Eq. 1), the adjacent bins of one column
-are consecutive numbers, so their particles form one contiguous run of the counting-sorted
-array: the search scans at most three contiguous runs per particle.
+Because bins are numbered down each column (seed Eq. 1), the adjacent bins in one column
+are consecutive numbers, so after the counting sort their particles form one contiguous
+run: each bin's neighbourhood is at most three runs (``column_runs``, also computed once).
+
+The simulation keeps its particle arrays in bin order (:meth:`NeighborSearch.sort`
+returns the permutation; the caller applies it); :meth:`NeighborSearch.build` then scans
+contiguous memory, in one pass (into padded per-particle slots, then compacted). The
+neighbours of k are ``ids[offsets[k]:offsets[k + 1]]`` in the order
+of the (bin-sorted) arrays: that order depends only on the positions and the previous
+order, never on the number of threads.
 """
 
 from __future__ import annotations
@@ -19,62 +24,57 @@ from numba import njit, prange
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort
 
 
-@njit(cache=True)
-def _gather(src, order, out):
-    for p in range(order.shape[0]):
-        out[p] = src[order[p]]
+def column_runs(adj: np.ndarray, n_adj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge each bin's ascending adjacent bins into runs of consecutive numbers.
+
+    Returns (runs, n_runs): bins runs[b, r, 0] .. runs[b, r, 1] (inclusive), r < n_runs[b].
+    """
+    n_bins = adj.shape[0]
+    runs = np.full((n_bins, 9, 2), -1, dtype=np.int64)
+    n_runs = np.zeros(n_bins, dtype=np.int64)
+    for b in range(n_bins):
+        r = -1
+        for a in range(n_adj[b]):
+            c = adj[b, a]
+            if r >= 0 and c == runs[b, r, 1] + 1:
+                runs[b, r, 1] = c
+            else:
+                r += 1
+                runs[b, r] = (c, c)
+        n_runs[b] = r + 1
+    return runs, n_runs
 
 
 @njit(parallel=True, cache=True)
-def _count_neighbors(xs, ys, h2, bins, adj, n_adj, bin_start, bin_particles, counts):
-    """counts[k] = number of neighbours of k (pass 1 of 2)."""
-    for p in prange(xs.shape[0]):
-        k = bin_particles[p]
+def _collect_neighbors(x, y, h2, bins, runs, n_runs, bin_start, cap, slots, counts):
+    """One pass over the candidates: the neighbours of k go to slots[k*cap : k*cap + cap]
+    (arrays in bin order); counts[k] is their number, even when it exceeds cap (then the
+    caller grows cap and calls again)."""
+    for k in prange(x.shape[0]):
         b = bins[k]
-        xk = xs[p]
-        yk = ys[p]
+        xk = x[k]
+        yk = y[k]
+        base = k * cap
+        last = cap - 1
         c = 0
-        a = 0
-        na = n_adj[b]
-        while a < na:
-            lo = adj[b, a]
-            hi = lo
-            while a + 1 < na and adj[b, a + 1] == hi + 1:
-                a += 1
-                hi += 1
-            a += 1
-            for q in range(bin_start[lo], bin_start[hi + 1]):
-                dx = xk - xs[q]
-                dy = yk - ys[q]
-                if dx * dx + dy * dy < h2 and q != p:
-                    c += 1
+        for r in range(n_runs[b]):
+            for j in range(bin_start[runs[b, r, 0]], bin_start[runs[b, r, 1] + 1]):
+                dx = xk - x[j]
+                dy = yk - y[j]
+                # branch-free: always write, advance only on a hit (a miss is overwritten)
+                slots[base + min(c, last)] = j
+                c += (dx * dx + dy * dy < h2) & (j != k)
         counts[k] = c
 
 
 @njit(parallel=True, cache=True)
-def _fill_neighbors(xs, ys, h2, bins, adj, n_adj, bin_start, bin_particles, offsets, ids):
-    """ids[offsets[k]:offsets[k+1]] = neighbours of k (pass 2 of 2)."""
-    for p in prange(xs.shape[0]):
-        k = bin_particles[p]
-        b = bins[k]
-        xk = xs[p]
-        yk = ys[p]
-        w = offsets[k]
-        a = 0
-        na = n_adj[b]
-        while a < na:
-            lo = adj[b, a]
-            hi = lo
-            while a + 1 < na and adj[b, a + 1] == hi + 1:
-                a += 1
-                hi += 1
-            a += 1
-            for q in range(bin_start[lo], bin_start[hi + 1]):
-                dx = xk - xs[q]
-                dy = yk - ys[q]
-                if dx * dx + dy * dy < h2 and q != p:
-                    ids[w] = bin_particles[q]
-                    w += 1
+def _compact(slots, cap, offsets, ids):
+    """Copy the padded slots into the compressed lists ids[offsets[k]:offsets[k+1]]."""
+    for k in prange(offsets.shape[0] - 1):
+        base = k * cap
+        o = offsets[k]
+        for c in range(offsets[k + 1] - o):
+            ids[o + c] = slots[base + c]
 
 
 @njit(cache=True)
@@ -84,50 +84,89 @@ def _exclusive_cumsum(counts, offsets):
         offsets[k + 1] = offsets[k] + counts[k]
 
 
+@njit(cache=True)
+def _sorted_bins(bin_start, n_bins, out):
+    for b in range(n_bins):
+        for p in range(bin_start[b], bin_start[b + 1]):
+            out[p] = b
+
+
 class NeighborSearch:
     """Bins and neighbour lists for a fixed box and h; buffers reused step after step.
 
-    ``update(x, y)`` rebuilds the bins (counting sort) and the neighbour lists and
-    returns ``(offsets, ids)``; the adjacency table is built once, here.
+    Per step: ``order = sort(x, y)`` (bins by Eq. 1 + counting sort), the caller
+    reorders its arrays with ``order``, then ``offsets, ids = build(x, y)`` on the
+    reordered arrays. The adjacency table and its column runs are built once, here.
     """
 
     def __init__(self, grid: Grid, h: float, n: int):
+        tol = 1 + 1e-12  # dx = L / floor(L / h) >= h up to rounding; a single bin needs none
+        if (grid.nx > 1 and h > grid.dx * tol) or (grid.ny > 1 and h > grid.dy * tol):
+            raise ValueError(f"bins of {grid.dx} x {grid.dy} are smaller than h = {h}")
         self.grid = grid
         self.h = float(h)
         self.adj, self.n_adj = adjacency_table(grid)
+        self.runs, self.n_runs = column_runs(self.adj, self.n_adj)
         self.bins = np.empty(n, dtype=np.int64)
         self.bin_start = np.empty(grid.n_bins + 1, dtype=np.int64)
-        self.bin_particles = np.empty(n, dtype=np.int64)
-        self.xs = np.empty(n)
-        self.ys = np.empty(n)
+        self.order = np.empty(n, dtype=np.int64)
+        self.sorted_bins = np.empty(n, dtype=np.int64)
         self.counts = np.empty(n, dtype=np.int64)
         self.offsets = np.empty(n + 1, dtype=np.int64)
-        self.ids = np.empty(16 * max(n, 1), dtype=np.int64)
+        self.ids = np.empty(8 * max(n, 1), dtype=np.int32)
+        self.max_count = 0
+        self.cap = 16  # slots per particle in the one-pass search; grows when needed
+        self.slots = np.empty(n * self.cap, dtype=np.int32)
 
-    def update(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def sort(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bin the positions and return the permutation that puts them in bin order."""
         g = self.grid
         bin_index(x, y, g.xmin, g.ymax, g.dx, g.dy, g.nx, g.ny, self.bins)
-        counting_sort(self.bins, g.n_bins, self.bin_start, self.bin_particles)
-        _gather(x, self.bin_particles, self.xs)
-        _gather(y, self.bin_particles, self.ys)
+        counting_sort(self.bins, g.n_bins, self.bin_start, self.order)
+        _sorted_bins(self.bin_start, g.n_bins, self.sorted_bins)
+        return self.order
+
+    def build(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Neighbour lists of positions already in the order returned by :meth:`sort`."""
         h2 = self.h * self.h
-        args = (self.xs, self.ys, h2, self.bins, self.adj, self.n_adj, self.bin_start,
-                self.bin_particles)
-        _count_neighbors(*args, self.counts)
+        n = x.shape[0]
+        while True:
+            _collect_neighbors(x, y, h2, self.sorted_bins, self.runs, self.n_runs,
+                               self.bin_start, self.cap, self.slots, self.counts)
+            most = int(self.counts.max()) if n else 0
+            self.max_count = most
+            if most <= self.cap:
+                break
+            self.cap = most + most // 4 + 1
+            self.slots = np.empty(n * self.cap, dtype=np.int32)
         _exclusive_cumsum(self.counts, self.offsets)
         total = int(self.offsets[-1])
         if total > self.ids.shape[0]:
-            self.ids = np.empty(int(total * 1.5) + 1, dtype=np.int64)
-        _fill_neighbors(*args, self.offsets, self.ids)
+            self.ids = np.empty(int(total * 1.25) + 1, dtype=np.int32)
+        _compact(self.slots, self.cap, self.offsets, self.ids)
         return self.offsets, self.ids[:total]
 
 
 def find_neighbors(x, y, grid: Grid, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Neighbour lists (offsets, ids) of positions x, y (m) with the binned search."""
+    """Neighbour lists (offsets, ids) of positions x, y (m) in their given order.
+
+    Same binned search as the simulation, mapped back to the caller's particle ids:
+    the neighbours of k are ids[offsets[k]:offsets[k + 1]].
+    """
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
-    offsets, ids = NeighborSearch(grid, h, x.shape[0]).update(x, y)
-    return offsets.copy(), ids.copy()
+    n = x.shape[0]
+    search = NeighborSearch(grid, h, n)
+    order = search.sort(x, y).copy()
+    s_off, s_ids = search.build(x[order], y[order])
+    counts = np.empty(n, dtype=np.int64)
+    counts[order] = np.diff(s_off)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    ids = np.empty(int(offsets[-1]), dtype=np.int64)
+    for p in range(n):
+        k = order[p]
+        ids[offsets[k]: offsets[k + 1]] = order[s_ids[s_off[p]: s_off[p + 1]]]
+    return offsets, ids
 
 
 def brute_force_neighbors(x, y, h: float) -> list[np.ndarray]:

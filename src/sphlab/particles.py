@@ -2,6 +2,8 @@
 
 Particles are held as a struct of contiguous arrays (what the numba kernels want);
 :meth:`Particles.as_structured` exposes the same data as one numpy structured array.
+During a run the arrays are kept in bin order for memory locality (:meth:`reorder`);
+``id`` remembers each particle's place in the run record (:meth:`in_id_order`).
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
 
 #: name -> (dtype, units, long_name, standard_name or None); per-particle state
 VARIABLES: dict[str, tuple[str, str, str, str | None]] = {
@@ -23,7 +26,17 @@ VARIABLES: dict[str, tuple[str, str, str, str | None]] = {
     "rho0": ("f8", "kg m-3", "rest density of the particle's fluid", None),
     "fluid": ("i4", "1", "fluid id (index into the run's fluids)", None),
     "fixed": ("i1", "1", "1 for a fixed (never moving) particle, else 0", None),
+    "id": ("i8", "1", "particle id (its index in the run record)", None),
 }
+
+#: fields carried from step to step (rho, fx, fy are recomputed every step)
+STATE_FIELDS = ("x", "y", "u", "v", "mass", "rho0", "fluid", "fixed", "id")
+
+
+@njit(parallel=True, cache=True)
+def _take(src, order, out):
+    for p in prange(order.shape[0]):
+        out[p] = src[order[p]]
 
 
 @dataclass
@@ -41,6 +54,7 @@ class Particles:
     rho0: np.ndarray
     fluid: np.ndarray
     fixed: np.ndarray
+    id: np.ndarray
 
     @classmethod
     def create(cls, x, y, *, u=None, v=None, mass=None, rho0=1000.0, fluid=0,
@@ -62,6 +76,7 @@ class Particles:
             rho=np.zeros(n), fx=np.zeros(n), fy=np.zeros(n),
             mass=full(mass, np.float64), rho0=full(rho0, np.float64),
             fluid=full(fluid, np.int32), fixed=full(fixed, np.bool_),
+            id=np.arange(n, dtype=np.int64),
         )
 
     def __len__(self) -> int:
@@ -78,6 +93,23 @@ class Particles:
     @classmethod
     def from_structured(cls, arr: np.ndarray) -> Particles:
         return cls(**{name: np.ascontiguousarray(arr[name]) for name in VARIABLES})
+
+    def reorder(self, order: np.ndarray, scratch: dict[str, np.ndarray]) -> None:
+        """Permute the state arrays in place: new[p] = old[order[p]] (scratch is reused)."""
+        for name in STATE_FIELDS:
+            old = getattr(self, name)
+            buf = scratch.get(name)
+            if buf is None or buf.shape != old.shape:
+                buf = np.empty_like(old)
+            _take(old, order, buf)
+            setattr(self, name, buf)
+            scratch[name] = old
+
+    def in_id_order(self) -> Particles:
+        """A copy with particle k at index id[k] (the run record's order)."""
+        inv = np.empty_like(self.id)
+        inv[self.id] = np.arange(self.id.size)
+        return Particles(**{name: getattr(self, name)[inv] for name in VARIABLES})
 
     def copy(self) -> Particles:
         return Particles(**{name: getattr(self, name).copy() for name in VARIABLES})

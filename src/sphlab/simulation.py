@@ -104,16 +104,18 @@ def _normalizing_scale(p: Particles, cfg: SimConfig, h: float, counts) -> np.nda
     """
     d = cfg.domain
     search = NeighborSearch(make_grid(d.xmin, d.xmax, d.ymin, d.ymax, h), h, len(p))
-    offsets, ids = search.update(p.x, p.y)
+    order = search.sort(p.x, p.y)
+    offsets, ids = search.build(p.x[order], p.y[order])
+    x, y, fluid, mass = p.x[order], p.y[order], p.fluid[order], p.mass[order]
     n_fluids = len(cfg.fluids)
     present = [f for f in range(n_fluids) if counts[f] > 0]
     a = np.zeros((len(present), len(present)))
     rho = np.empty(len(p))
     for col, g in enumerate(present):
-        m = np.where(p.fluid == g, p.mass, 0.0)
-        compute_density(p.x, p.y, m, h, offsets, ids, rho)
+        m = np.where(fluid == g, mass, 0.0)
+        compute_density(x, y, m, h, offsets, ids, rho)
         for row, f in enumerate(present):
-            a[row, col] = rho[p.fluid == f].mean()
+            a[row, col] = rho[fluid == f].mean()
     target = np.array([cfg.fluids[f].rho0 for f in present])
     sol = np.linalg.solve(a, target)
     scale = np.ones(n_fluids)
@@ -136,6 +138,16 @@ def _count_violations(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
         elif u[k] * u[k] + v[k] * v[k] > vmax2:
             n_fast += 1
     return n_nan, n_out, n_fast
+
+
+@njit(cache=True)
+def _max_ratio(a, b):
+    out = -math.inf
+    for k in range(a.shape[0]):
+        r = a[k] / b[k]
+        if not r <= out:  # NaN propagates
+            out = r
+    return out
 
 
 @njit(parallel=True, cache=True)
@@ -177,17 +189,19 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     status, reason, n_frames, max_nb = "ok", "", 0, 0
     pending = ""
     step = 0
+    scratch: dict[str, np.ndarray] = {}
     for step in range(s.n_steps + 1):
-        offsets, ids = search.update(p.x, p.y)
+        p.reorder(search.sort(p.x, p.y), scratch)
+        offsets, ids = search.build(p.x, p.y)
         compute_density(p.x, p.y, p.mass, h, offsets, ids, p.rho)
-        max_nb = max(max_nb, int(np.max(np.diff(offsets)))) if len(p) else 0
+        max_nb = max(max_nb, search.max_count)
         if not pending and len(p):
-            ratio = float(np.max(p.rho / p.rho0))
+            ratio = _max_ratio(p.rho, p.rho0)
             if not ratio <= max_ratio:
                 pending = f"density: max rho/rho0 = {ratio:.4g} > {max_ratio:g}"
         last = step == s.n_steps or bool(pending)
         if sink is not None and (step % save_every == 0 or last):
-            sink.write_frame(step, step * dt, p)
+            sink.write_frame(step, step * dt, p.in_id_order())
             n_frames += 1
         if progress is not None and (step % tick == 0 or last):
             progress(step, s.n_steps)
@@ -213,6 +227,9 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             if e > e_limit:
                 pending = (f"energy: mechanical energy {e:.4g} J m-1 > {max_growth:g} x "
                            f"initial ({e_limit / max_growth:.4g})")
+    restored = p.in_id_order()
+    for name in restored.__dataclass_fields__:
+        setattr(p, name, getattr(restored, name))
     return RunResult(status, step, reason, n_frames, _time.perf_counter() - t0, max_nb)
 
 
