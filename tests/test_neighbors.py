@@ -76,3 +76,4 @@ def test_neighbor_search_reuses_buffers_and_grows():
             assert np.array_equal(np.sort(a), b)
         # bin order: the bins of the sorted positions never decrease
         assert np.all(np.diff(search.sorted_bins) >= 0)
+

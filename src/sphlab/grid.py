@@ -24,7 +24,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 class Grid(NamedTuple):
@@ -63,10 +63,10 @@ def _bin_of(x, y, xmin, ymax, dx, dy, nx, ny):
     return (i - 1) * ny + (j - 1)
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
 def bin_index(x, y, xmin, ymax, dx, dy, nx, ny, out):
     """Write the 0-based bin (Eq. 1 minus one) of each position (x[k], y[k]) into out[k]."""
-    for k in range(x.shape[0]):
+    for k in prange(x.shape[0]):
         out[k] = _bin_of(x[k], y[k], xmin, ymax, dx, dy, nx, ny)
 
 
@@ -85,21 +85,26 @@ def adjacency_table(grid: Grid) -> tuple[np.ndarray, np.ndarray]:
     Returns ``(adj, n_adj)``: ``adj[b, :n_adj[b]]`` are the 0-based bins touching bin b
     (including b), in ascending order; unused slots hold -1.
     """
-    nx, ny = grid.nx, grid.ny
-    adj = np.full((nx * ny, 9), -1, dtype=np.int64)
-    n_adj = np.zeros(nx * ny, dtype=np.int64)
+    adj = np.full((grid.n_bins, 9), -1, dtype=np.int64)
+    n_adj = np.zeros(grid.n_bins, dtype=np.int64)
+    _fill_adjacency(grid.nx, grid.ny, adj, n_adj)
+    return adj, n_adj
+
+
+@njit(cache=True)
+def _fill_adjacency(nx, ny, adj, n_adj):
     for i in range(nx):
         for j in range(ny):
             b = i * ny + j
             c = 0
-            for di in (-1, 0, 1):  # ascending bin numbers: columns outer, rows inner
-                for dj in (-1, 0, 1):
-                    ii, jj = i + di, j + dj
+            for di in range(-1, 2):  # ascending bin numbers: columns outer, rows inner
+                for dj in range(-1, 2):
+                    ii = i + di
+                    jj = j + dj
                     if 0 <= ii < nx and 0 <= jj < ny:
                         adj[b, c] = ii * ny + jj
                         c += 1
             n_adj[b] = c
-    return adj, n_adj
 
 
 @njit(cache=True)

@@ -32,7 +32,13 @@ def column_runs(adj: np.ndarray, n_adj: np.ndarray) -> tuple[np.ndarray, np.ndar
     n_bins = adj.shape[0]
     runs = np.full((n_bins, 9, 2), -1, dtype=np.int64)
     n_runs = np.zeros(n_bins, dtype=np.int64)
-    for b in range(n_bins):
+    _merge_runs(adj, n_adj, runs, n_runs)
+    return runs, n_runs
+
+
+@njit(cache=True)
+def _merge_runs(adj, n_adj, runs, n_runs):
+    for b in range(adj.shape[0]):
         r = -1
         for a in range(n_adj[b]):
             c = adj[b, a]
@@ -40,16 +46,16 @@ def column_runs(adj: np.ndarray, n_adj: np.ndarray) -> tuple[np.ndarray, np.ndar
                 runs[b, r, 1] = c
             else:
                 r += 1
-                runs[b, r] = (c, c)
+                runs[b, r, 0] = c
+                runs[b, r, 1] = c
         n_runs[b] = r + 1
-    return runs, n_runs
 
 
 @njit(parallel=True, cache=True)
 def _collect_neighbors(x, y, h2, bins, runs, n_runs, bin_start, cap, slots, counts):
-    """One pass over the candidates: the neighbours of k go to slots[k*cap : k*cap + cap]
-    (arrays in bin order); counts[k] is their number, even when it exceeds cap (then the
-    caller grows cap and calls again)."""
+    """One pass over the candidates (arrays in bin order): the neighbours of k go to
+    slots[k*cap : k*cap + cap]; counts[k] is their number, even when it exceeds cap (then
+    the caller grows cap and calls again)."""
     for k in prange(x.shape[0]):
         b = bins[k]
         xk = x[k]
@@ -84,11 +90,11 @@ def _exclusive_cumsum(counts, offsets):
         offsets[k + 1] = offsets[k] + counts[k]
 
 
-@njit(cache=True)
-def _sorted_bins(bin_start, n_bins, out):
-    for b in range(n_bins):
-        for p in range(bin_start[b], bin_start[b + 1]):
-            out[p] = b
+@njit(parallel=True, cache=True)
+def take(src, order, out):
+    """out[i] = src[order[i]] in parallel (a permutation gather)."""
+    for p in prange(order.shape[0]):
+        out[p] = src[order[p]]
 
 
 class NeighborSearch:
@@ -123,7 +129,7 @@ class NeighborSearch:
         g = self.grid
         bin_index(x, y, g.xmin, g.ymax, g.dx, g.dy, g.nx, g.ny, self.bins)
         counting_sort(self.bins, g.n_bins, self.bin_start, self.order)
-        _sorted_bins(self.bin_start, g.n_bins, self.sorted_bins)
+        take(self.bins, self.order, self.sorted_bins)
         return self.order
 
     def build(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

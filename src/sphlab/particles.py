@@ -2,7 +2,8 @@
 
 Particles are held as a struct of contiguous arrays (what the numba kernels want);
 :meth:`Particles.as_structured` exposes the same data as one numpy structured array.
-During a run the arrays are kept in bin order for memory locality (:meth:`reorder`);
+During a run the arrays are kept in bin order for memory locality (the simulation
+reorders the STATE_FIELDS every step);
 ``id`` remembers each particle's place in the run record (:meth:`in_id_order`).
 """
 
@@ -11,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
 
 #: name -> (dtype, units, long_name, standard_name or None); per-particle state
 VARIABLES: dict[str, tuple[str, str, str, str | None]] = {
@@ -33,10 +33,6 @@ VARIABLES: dict[str, tuple[str, str, str, str | None]] = {
 STATE_FIELDS = ("x", "y", "u", "v", "mass", "rho0", "fluid", "fixed", "id")
 
 
-@njit(parallel=True, cache=True)
-def _take(src, order, out):
-    for p in prange(order.shape[0]):
-        out[p] = src[order[p]]
 
 
 @dataclass
@@ -93,17 +89,6 @@ class Particles:
     @classmethod
     def from_structured(cls, arr: np.ndarray) -> Particles:
         return cls(**{name: np.ascontiguousarray(arr[name]) for name in VARIABLES})
-
-    def reorder(self, order: np.ndarray, scratch: dict[str, np.ndarray]) -> None:
-        """Permute the state arrays in place: new[p] = old[order[p]] (scratch is reused)."""
-        for name in STATE_FIELDS:
-            old = getattr(self, name)
-            buf = scratch.get(name)
-            if buf is None or buf.shape != old.shape:
-                buf = np.empty_like(old)
-            _take(old, order, buf)
-            setattr(self, name, buf)
-            scratch[name] = old
 
     def in_id_order(self) -> Particles:
         """A copy with particle k at index id[k] (the run record's order)."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 
@@ -47,10 +48,20 @@ def compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gx, gy, off
 
     Coincident particles (r = 0) contribute no pressure term (the viscous term stays).
     Fixed particles get f = 0 (they never move). Writes fx, fy (N,), force density
-    (N m-3 in 3D terms; rho times acceleration).
+    (N m-3; rho times acceleration). Per-particle factors m_j / rho_j and rho_j - rho0_j
+    are computed once, so a pair costs one square root and one division.
     """
+    n = x.shape[0]
+    vol = np.empty(n)  # m_j / rho_j
+    dev = np.empty(n)  # rho_j - rho0_j
+    for k in prange(n):
+        vol[k] = mass[k] / rho[k]
+        dev[k] = rho[k] - rho0[k]
     c0 = 1.0 / (math.pi * h ** 4)
-    for k in prange(x.shape[0]):
+    inv_h = 1.0 / h
+    c_p = 15.0 * kappa
+    c_v = 40.0 * mu
+    for k in prange(n):
         if fixed[k]:
             fx[k] = 0.0
             fy[k] = 0.0
@@ -59,8 +70,7 @@ def compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gx, gy, off
         yk = y[k]
         uk = u[k]
         vk = v[k]
-        rk = rho[k]
-        r0k = rho0[k]
+        dk = dev[k]
         sx = 0.0
         sy = 0.0
         for p in range(offsets[k], offsets[k + 1]):
@@ -68,14 +78,14 @@ def compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gx, gy, off
             dx = xk - x[j]
             dy = yk - y[j]
             r = math.sqrt(dx * dx + dy * dy)
-            q = r / h
-            w = mass[j] * c0 / rho[j] * (1.0 - q)
+            omq = 1.0 - r * inv_h
+            w = vol[j] * omq
             if r > 0.0:
-                wp = 15.0 * kappa * (rk + rho[j] - r0k - rho0[j]) * (1.0 - q) / q
-                sx += w * (wp * dx - 40.0 * mu * (uk - u[j]))
-                sy += w * (wp * dy - 40.0 * mu * (vk - v[j]))
+                wp = c_p * (dk + dev[j]) * omq * h / r  # (1 - q) / q = (1 - q) h / r
+                sx += w * (wp * dx - c_v * (uk - u[j]))
+                sy += w * (wp * dy - c_v * (vk - v[j]))
             else:
-                sx += w * (-40.0 * mu * (uk - u[j]))
-                sy += w * (-40.0 * mu * (vk - v[j]))
-        fx[k] = rk * gx + sx
-        fy[k] = rk * gy + sy
+                sx += w * (-c_v * (uk - u[j]))
+                sy += w * (-c_v * (vk - v[j]))
+        fx[k] = rho[k] * gx + c0 * sx
+        fy[k] = rho[k] * gy + c0 * sy

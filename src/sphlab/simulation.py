@@ -33,8 +33,8 @@ from sphlab.boundaries.walls import reflect_walls
 from sphlab.config import SimConfig
 from sphlab.grid import make_grid
 from sphlab.integrate import default_dt, semi_implicit_euler
-from sphlab.neighbors import NeighborSearch
-from sphlab.particles import Particles
+from sphlab.neighbors import NeighborSearch, take
+from sphlab.particles import STATE_FIELDS, Particles
 from sphlab.physics import compute_density, compute_forces
 from sphlab.scenarios import get_scenario
 
@@ -140,24 +140,56 @@ def _count_violations(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
     return n_nan, n_out, n_fast
 
 
-@njit(cache=True)
+def _reorder(p: Particles, order: np.ndarray, scratch: dict[str, np.ndarray]) -> None:
+    """Put the state arrays in bin order, new[i] = old[order[i]] (buffers are swapped)."""
+    for name in STATE_FIELDS:
+        old = getattr(p, name)
+        buf = scratch.get(name)
+        if buf is None or buf.shape != old.shape:
+            buf = np.empty_like(old)
+        take(old, order, buf)
+        setattr(p, name, buf)
+        scratch[name] = old
+
+
+_CHUNKS = 64  # fixed chunking: parallel reductions whose result ignores the thread count
+
+
+@njit(parallel=True, cache=True)
 def _max_ratio(a, b):
-    out = -math.inf
-    for k in range(a.shape[0]):
-        r = a[k] / b[k]
-        if not r <= out:  # NaN propagates
-            out = r
+    """max_k a_k / b_k (NaN if any ratio is NaN)."""
+    n = a.shape[0]
+    part = np.full(_CHUNKS, -np.inf)
+    for c in prange(_CHUNKS):
+        out = -np.inf
+        for k in range(c * n // _CHUNKS, (c + 1) * n // _CHUNKS):
+            r = a[k] / b[k]
+            if not r <= out:  # NaN propagates
+                out = r
+        part[c] = out
+    out = -np.inf
+    for c in range(_CHUNKS):
+        if not part[c] <= out:
+            out = part[c]
     return out
 
 
 @njit(parallel=True, cache=True)
 def mechanical_energy(x, y, u, v, mass, gx, gy, xref, yref):
-    """E = sum_k m_k |v_k|^2 / 2 - m_k g . (x_k - x_ref)  (J m-1, per unit depth)."""
-    e = 0.0
-    for k in prange(x.shape[0]):
-        e += mass[k] * (0.5 * (u[k] * u[k] + v[k] * v[k]) - gx * (x[k] - xref)
-                        - gy * (y[k] - yref))
-    return e
+    """E = sum_k m_k |v_k|^2 / 2 - m_k g . (x_k - x_ref)  (J m-1, per unit depth).
+
+    Summed in fixed chunks, so the value (and the stability verdict) is the same for any
+    number of threads (for a given particle order).
+    """
+    n = x.shape[0]
+    part = np.zeros(_CHUNKS)
+    for c in prange(_CHUNKS):
+        e = 0.0
+        for k in range(c * n // _CHUNKS, (c + 1) * n // _CHUNKS):
+            e += mass[k] * (0.5 * (u[k] * u[k] + v[k] * v[k]) - gx * (x[k] - xref)
+                            - gy * (y[k] - yref))
+        part[c] = e
+    return part.sum()
 
 
 def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | None = None,
@@ -191,7 +223,7 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     step = 0
     scratch: dict[str, np.ndarray] = {}
     for step in range(s.n_steps + 1):
-        p.reorder(search.sort(p.x, p.y), scratch)
+        _reorder(p, search.sort(p.x, p.y), scratch)
         offsets, ids = search.build(p.x, p.y)
         compute_density(p.x, p.y, p.mass, h, offsets, ids, p.rho)
         max_nb = max(max_nb, search.max_count)

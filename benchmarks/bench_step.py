@@ -1,0 +1,174 @@
+"""Particle-steps per second of the dam break: sphlab (numba) vs a vectorised baseline.
+
+    python benchmarks/bench_step.py [--sizes 2500 10000 40000 160000] [--out benchmarks/results]
+
+For each N (the dam break at the default h, N particles), in the same process and run:
+sphlab's step loop with all cores and with one thread, and the numpy/scipy (cKDTree)
+baseline of benchmarks/baseline.py, each started from the same state after a warm-up
+that sets the column in motion. The baseline's first step is checked against sphlab's.
+Writes step_speed.csv, step_speed.md and step_speed.png; also measures the peak memory of
+a full `sphlab run` (frames streamed to disk) at the largest N.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+import sphlab
+from sphlab.simulation import run, setup
+
+sys.path.insert(0, str(Path(__file__).parent))
+import baseline  # noqa: E402
+
+
+def _cfg(n, extra=()):
+    return sphlab.load_config(None, [f"particles.n_particles={n}", *extra])
+
+
+def sphlab_rate(cfg, s, n_steps, threads):
+    numba.set_num_threads(threads)
+    t_end = n_steps * s.dt
+    cfg_run = sphlab.SimConfig.from_dict({**cfg.to_dict(), "time": {
+        **cfg.to_dict()["time"], "t_end": t_end, "dt": s.dt}})
+    st = setup(cfg_run)
+    for name in ("x", "y", "u", "v"):  # start from the warmed-up state
+        getattr(st.particles, name)[:] = getattr(s.particles, name)
+    t0 = time.perf_counter()
+    res = run(cfg_run, None, setup_=st)
+    el = time.perf_counter() - t0
+    assert res.status == "ok", res.reason
+    return len(st.particles) * st.n_steps / el
+
+
+def baseline_rate(cfg, s, n_steps):
+    p = s.particles
+    x, y, u, v = p.x.copy(), p.y.copy(), p.u.copy(), p.v.copy()
+    args = (p.mass, p.rho0, s.h, cfg.physics.kappa, cfg.physics.mu, cfg.physics.gravity,
+            cfg.walls.beta, s.dt, (0.0, 1.0, 0.0, 1.0))
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        x, y, u, v, _rho = baseline.step(x, y, u, v, *args)
+    return len(p) * n_steps / (time.perf_counter() - t0)
+
+
+def check_agreement(cfg, s):
+    """The baseline and sphlab give the same next state (relative 1e-10)."""
+    p = s.particles
+    bx = baseline.step(p.x.copy(), p.y.copy(), p.u.copy(), p.v.copy(), p.mass, p.rho0, s.h,
+                       cfg.physics.kappa, cfg.physics.mu, cfg.physics.gravity, cfg.walls.beta,
+                       s.dt, (0.0, 1.0, 0.0, 1.0))
+    cfg1 = sphlab.SimConfig.from_dict({**cfg.to_dict(), "time": {
+        **cfg.to_dict()["time"], "t_end": s.dt, "dt": s.dt, "save_every": 1}})
+    st = setup(cfg1)
+    for name in ("x", "y", "u", "v"):
+        getattr(st.particles, name)[:] = getattr(p, name)
+    run(cfg1, None, setup_=st)
+    q = st.particles
+    err = max(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+              for a, b in ((q.x, bx[0]), (q.y, bx[1]), (q.u, bx[2]), (q.v, bx[3])))
+    return err
+
+
+def warmed_state(n, warm_steps):
+    cfg = _cfg(n)
+    s = setup(cfg)
+    cfg_w = sphlab.SimConfig.from_dict({**cfg.to_dict(), "time": {
+        **cfg.to_dict()["time"], "t_end": warm_steps * s.dt, "dt": s.dt}})
+    sw = setup(cfg_w)
+    run(cfg_w, None, setup_=sw)
+    return cfg_w, sw
+
+
+def peak_memory_mb(n, n_steps, out_dir):
+    """Peak RSS (MB) of a `sphlab run` subprocess streaming frames to a file."""
+    path = Path(out_dir) / "mem_run.nc"
+    cmd = [sys.executable, "-m", "sphlab", "run", "-o", str(path), "--quiet",
+           "--set", f"particles.n_particles={n}", "--set", f"time.t_end={n_steps}e-5",
+           "--set", "time.dt=1e-5", "--set", "time.save_every=5"]
+    proc = subprocess.Popen(cmd)
+    _, status, usage = os.wait4(proc.pid, 0)
+    size = path.stat().st_size / 1e6 if path.exists() else float("nan")
+    path.unlink(missing_ok=True)
+    return usage.ru_maxrss / 1024, size, os.waitstatus_to_exitcode(status)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[2500, 10000, 40000, 160000])
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    ap.add_argument("--work", type=float, default=4e6,
+                    help="particle-steps per sphlab measurement (more = steadier)")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    threads = numba.config.NUMBA_NUM_THREADS
+    rows = []
+    for n in args.sizes:
+        cfg, s = warmed_state(n, warm_steps=200)
+        n_actual = len(s.particles)
+        err = check_agreement(cfg, s)
+        steps = max(20, int(args.work / n_actual))
+        fast = max(sphlab_rate(cfg, s, steps, threads) for _ in range(3))
+        one = max(sphlab_rate(cfg, s, steps, 1) for _ in range(2))
+        numba.set_num_threads(threads)
+        base = baseline_rate(cfg, s, max(3, int(args.work / 20 / n_actual)))
+        rows.append((n_actual, s.h, fast, one, base, fast / base, err))
+        print(f"N={n_actual:7d} sphlab {threads} thr {fast / 1e6:7.2f} M/s, 1 thr "
+              f"{one / 1e6:6.2f} M/s, baseline {base / 1e6:6.3f} M/s, x{fast / base:5.1f}, "
+              f"max rel diff {err:.1e}", flush=True)
+    rows = np.array(rows)
+    ref = rows[rows[:, 0] >= 9000][0, 2] if np.any(rows[:, 0] >= 9000) else rows[0, 2]
+    mem_n = int(max(args.sizes))
+    mem_mb, file_mb, code = peak_memory_mb(mem_n, 200, out)
+    header = "N,h_m,sphlab_psps,sphlab_1thread_psps,baseline_psps,speedup,first_step_rel_diff"
+    np.savetxt(out / "step_speed.csv", rows, delimiter=",", header=header, comments="",
+               fmt=["%d", "%.6g", "%.4g", "%.4g", "%.4g", "%.3g", "%.2e"])
+    lines = [
+        f"# sphlab step speed (dam break, default h = 1.3 x spacing), {threads} numba threads",
+        "",
+        f"Machine: {os.cpu_count()} cores; sphlab {sphlab.__version__}; numba {numba.__version__}."
+        " Particle-steps per second (psps), best of repeated runs, same process.",
+        "",
+        "| N | h (m) | sphlab, all threads (M psps) | sphlab, 1 thread (M psps) | "
+        "numpy/cKDTree baseline (M psps) | speed-up | time per particle-step vs N=10k |"
+        " first-step rel. diff |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for n, h, fast, one, base, sp, err in rows:
+        lines.append(f"| {int(n)} | {h:.4g} | {fast / 1e6:.2f} | {one / 1e6:.2f} | "
+                     f"{base / 1e6:.3f} | {sp:.1f} | {ref / fast:.2f} | {err:.1e} |")
+    lines += ["", f"Peak memory of `sphlab run` at N = {mem_n} (200 steps, a frame every 5 steps"
+              f" streamed to a {file_mb:.0f} MB file): {mem_mb:.0f} MB (exit code {code})."]
+    (out / "step_speed.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    ax.loglog(rows[:, 0], rows[:, 2], "o-", color="#0072B2", label=f"sphlab ({threads} threads)")
+    ax.loglog(rows[:, 0], rows[:, 3], "s--", color="#56B4E9", label="sphlab (1 thread)")
+    ax.loglog(rows[:, 0], rows[:, 4], "^-", color="#D55E00", label="numpy + cKDTree baseline")
+    ax.set_xlabel("number of particles N")
+    ax.set_ylabel("particle-steps per second (s$^{-1}$)")
+    ax.set_title("Dam-break step speed")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "step_speed.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
