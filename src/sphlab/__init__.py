@@ -12,6 +12,7 @@ __version__ = "0.1.0"
 
 from sphlab.config import ConfigError, SimConfig, load_config  # noqa: E402
 from sphlab.io import open_run, summarize  # noqa: E402
+from sphlab.plotting import plot_snapshots  # noqa: E402
 from sphlab.particles import Particles  # noqa: E402
 from sphlab.runner import simulate  # noqa: E402
 from sphlab.scenarios import scenario_names  # noqa: E402
@@ -25,6 +26,7 @@ __all__ = [
     "__version__",
     "load_config",
     "open_run",
+    "plot_snapshots",
     "run",
     "scenario_names",
     "setup",

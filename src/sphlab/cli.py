@@ -1,4 +1,4 @@
-"""Command line: ``sphlab run | info | scenarios | keys``.
+"""Command line: ``sphlab run | info | snapshot | scenarios | keys``.
 
 Exit codes of ``sphlab run``: 0 the run finished with status ok; 3 the run became
 unstable (the file is written, with status = unstable); 2 bad config or usage (nothing
@@ -27,6 +27,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress output")
     i = sub.add_parser("info", help="summarize a run record")
     i.add_argument("file")
+    sn = sub.add_parser("snapshot", help="plot particles at chosen times (PNG or PDF)")
+    sn.add_argument("file")
+    sn.add_argument("-o", "--output", required=True, help="figure file (.png or .pdf)")
+    sn.add_argument("--times", type=float, nargs="+", default=[0.0, 0.25, 0.5, 1.0],
+                    help="times (s); the nearest saved frames are shown")
+    sn.add_argument("--color-by", choices=("fluid", "speed"), default="speed")
     sub.add_parser("scenarios", help="list the scenarios")
     k = sub.add_parser("keys", help="list every config key with its default and meaning")
     k.add_argument("--scenario", default="dam_break")
@@ -36,7 +42,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"run": _run, "info": _info, "scenarios": _scenarios, "keys": _keys}[
+        return {"run": _run, "info": _info, "scenarios": _scenarios, "keys": _keys,
+                "snapshot": _snapshot}[
             args.command](args)
     except KeyboardInterrupt:
         print("sphlab: interrupted; no output written", file=sys.stderr)
@@ -113,6 +120,22 @@ def _info(args) -> int:
     except (OSError, KeyError, ValueError) as exc:
         print(f"sphlab: info: {args.file!r} is not a sphlab run record ({exc})", file=sys.stderr)
         return EXIT_ERROR
+    return EXIT_OK
+
+
+def _snapshot(args) -> int:
+    from sphlab.io import open_run
+    from sphlab.plotting import plot_snapshots
+
+    if not os.path.isfile(args.file):
+        print(f"sphlab: snapshot: no such file {args.file!r}", file=sys.stderr)
+        return EXIT_USAGE
+    if not args.output.lower().endswith((".png", ".pdf")):
+        print(f"sphlab: snapshot: --output {args.output!r}; expected a .png or .pdf path",
+              file=sys.stderr)
+        return EXIT_USAGE
+    with open_run(args.file) as ds:
+        plot_snapshots(ds, args.times, args.output, color_by=args.color_by)
     return EXIT_OK
 
 
