@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Create .venv (Python >= 3.11) and install sphlab with its test extra, once.
+# Create .venv (Python >= 3.11) and install sphlab with its test and workflow extras, once.
 # Re-runs the install only when pyproject.toml changes. Used by run_study.sh,
 # run_tests.sh and .ci/run.
 set -euo pipefail
@@ -25,6 +25,6 @@ want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "bootstrap: installing sphlab and its dependencies into .venv" >&2
   .venv/bin/python -m pip install --quiet --upgrade pip >&2
-  .venv/bin/python -m pip install --quiet -e '.[test]' >&2
+  .venv/bin/python -m pip install --quiet -e '.[test,workflow]' >&2
   echo "$want" > "$stamp"
 fi

@@ -11,7 +11,8 @@ Public API::
 __version__ = "0.1.0"
 
 from sphlab.config import ConfigError, SimConfig, load_config  # noqa: E402
-from sphlab.io import open_run, summarize  # noqa: E402
+from sphlab import analysis, movie, plotting, report  # noqa: E402
+from sphlab.io import open_run, summarize, write_csv, write_dataset  # noqa: E402
 from sphlab.plotting import plot_snapshots  # noqa: E402
 from sphlab.particles import Particles  # noqa: E402
 from sphlab.runner import simulate  # noqa: E402
@@ -24,6 +25,10 @@ __all__ = [
     "RunResult",
     "SimConfig",
     "__version__",
+    "analysis",
+    "movie",
+    "plotting",
+    "report",
     "load_config",
     "open_run",
     "plot_snapshots",
@@ -32,4 +37,6 @@ __all__ = [
     "setup",
     "simulate",
     "summarize",
+    "write_csv",
+    "write_dataset",
 ]

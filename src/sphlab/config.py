@@ -246,16 +246,32 @@ def apply_override(data: dict[str, Any], item: str) -> None:
         value = yaml.safe_load(raw) if raw.strip() else None
     except yaml.YAMLError:
         value = raw
-    node = data
+    node: Any = data
     parts = key.split(".")
-    for depth, part in enumerate(parts[:-1]):
+    for depth, part in enumerate(parts):
+        where = ".".join(parts[: depth + 1])
+        last = depth == len(parts) - 1
+        if isinstance(node, list):  # list entries by index: fluids.1.rho0
+            if not part.isdigit() or int(part) >= len(node):
+                raise ConfigError(where, part, f"an index below {len(node)} of the list")
+            if last:
+                node[int(part)] = value
+                return
+            node = node[int(part)]
+            continue
+        if not isinstance(node, dict):
+            raise ConfigError(".".join(parts[:depth]), node, "a section (mapping)")
+        if last:
+            node[part] = value
+            return
         child = node.get(part)
         if child is None:
-            child = node[part] = {}
-        if not isinstance(child, dict):
-            raise ConfigError(".".join(parts[: depth + 1]), child, "a section (mapping)")
+            if part == "fluids":
+                child = [{"name": "water", "rho0": 1000.0}]
+            else:
+                child = {}
+            node[part] = child
         node = child
-    node[parts[-1]] = value
 
 
 # --------------------------------------------------------------------------- machinery

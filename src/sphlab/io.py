@@ -33,6 +33,13 @@ FRAME_VARIABLES = ("x", "y", "u", "v", "rho")
 STATIC_VARIABLES = ("mass", "rho0", "fluid", "fixed")
 
 
+def file_mode() -> int:
+    """The mode an ordinary new file gets (0o666 minus the umask); mkstemp's is 0o600."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 class RunWriter:
     """Stream frames of one run into ``path`` (atomically, on :meth:`close`).
 
@@ -45,6 +52,7 @@ class RunWriter:
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
                                    dir=self.path.parent)
         os.close(fd)
+        os.chmod(tmp, file_mode())
         self.tmp = Path(tmp)
         n = len(particles)
         self.ds = ds = netCDF4.Dataset(self.tmp, "w", format="NETCDF4")
@@ -124,6 +132,38 @@ def _clean_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
             value = np.asarray(value, dtype=np.float64)
         out[key] = value
     return out
+
+
+def _atomic_target(path):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    os.chmod(tmp, file_mode())
+    return path, Path(tmp)
+
+
+def write_dataset(ds: xr.Dataset, path: str | os.PathLike) -> Path:
+    """Write an analysis Dataset to netCDF atomically (no fill value on coordinates)."""
+    path, tmp = _atomic_target(path)
+    encoding = {name: {"_FillValue": None} for name in ds.coords}
+    try:
+        ds.to_netcdf(tmp, encoding=encoding, format="NETCDF4")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def write_csv(table, path: str | os.PathLike) -> Path:
+    """Write a pandas DataFrame to CSV atomically."""
+    path, tmp = _atomic_target(path)
+    try:
+        table.to_csv(tmp, index=False)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
 
 
 def open_run(path: str | os.PathLike, *, decode_times: bool = False) -> xr.Dataset:

@@ -69,3 +69,238 @@ def plot_snapshots(ds: xr.Dataset, times, path: str | os.PathLike | None = None,
         fig.savefig(path, dpi=150)
         plt.close(fig)
     return fig
+
+
+# ----------------------------------------------------------------------------- study figures
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save(fig, paths) -> None:
+    """Save a figure to each path (PNG, PDF by suffix) and close it."""
+    for p in paths:
+        fig.savefig(p, dpi=150)
+    _plt().close(fig)
+
+
+def _colors(n):
+    return [OKABE_ITO[i % len(OKABE_ITO)] for i in range(n)]
+
+
+def energy_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str, unit: str = ""):
+    """Kinetic and total energy against time, one curve per value of ``dim``.
+
+    ``fixed`` selects the other swept dimensions (nearest value).
+    """
+    plt = _plt()
+    sel = sweep.sel(fixed, method="nearest") if fixed else sweep
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), constrained_layout=True)
+    values = sel[dim].values
+    for color, val in zip(_colors(len(values)), values):
+        one = sel.sel({dim: val})
+        status = str(one["status"].values)
+        text = f"{label} = {val:g}{unit}" + (" (unstable)" if status != "ok" else "")
+        style = "-" if status == "ok" else ":"
+        axes[0].plot(one["time"], one["kinetic"], style, color=color, label=text)
+        axes[1].plot(one["time"], one["total"], style, color=color, label=text)
+    axes[0].set_ylabel("kinetic energy (J m$^{-1}$)")
+    axes[1].set_ylabel("kinetic + potential energy (J m$^{-1}$)")
+    for ax in axes:
+        ax.set_xlabel("t (s)")
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7)
+    if fixed:
+        fig.suptitle(", ".join(f"{k} = {float(sel[k]):g}" for k in fixed), fontsize=9)
+    return fig
+
+
+def compressibility_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str):
+    plt = _plt()
+    sel = sweep.sel(fixed, method="nearest") if fixed else sweep
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), constrained_layout=True)
+    values = sel[dim].values
+    for color, val in zip(_colors(len(values)), values):
+        one = sel.sel({dim: val})
+        status = str(one["status"].values)
+        style = "-" if status == "ok" else ":"
+        text = f"{label} = {val:g}" + (" (unstable)" if status != "ok" else "")
+        axes[0].semilogy(one["time"], one["max_compression"], style, color=color, label=text)
+        axes[1].semilogy(one["time"], one["mean_compression"], style, color=color, label=text)
+    axes[0].set_ylabel("max |rho/rho0 - 1| (1)")
+    axes[1].set_ylabel("mean |rho/rho0 - 1| (1)")
+    for ax in axes:
+        ax.set_xlabel("t (s)")
+        ax.grid(alpha=0.3, which="both")
+    axes[1].legend(fontsize=7)
+    return fig
+
+
+def wall_losses(table):
+    """Fraction of the initial mechanical energy lost by the end of the run, against beta."""
+    plt = _plt()
+    t = table.sort_values("beta")
+    fig, ax = plt.subplots(figsize=(4.8, 3.6), constrained_layout=True)
+    ax.plot(t["beta"], 1 - t["energy_ratio_end"], "o-", color=OKABE_ITO[0])
+    ax.set_xlabel("wall damping beta (1)")
+    ax.set_ylabel("energy lost by t_end, 1 - E(t_end)/E(0) (1)")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def stability_map(table, h: float, dt: float, rho0: float = 1000.0):
+    """Status of every (kappa, mu) run, with the limits predicted from c dt / h = 1 and
+    from the viscous rate 10 mu dt / (rho0 h^2) = 1."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.0, 4.4), constrained_layout=True)
+    ok = table["status"] == "ok"
+    ax.scatter(table.loc[ok, "kappa"], table.loc[ok, "mu"], s=70, marker="o",
+               color=OKABE_ITO[2], label="ok")
+    kinds = sorted(set(table.loc[~ok, "fail_kind"]))
+    markers = ["X", "s", "^", "D", "v"]
+    for i, kind in enumerate(kinds):
+        sel = (~ok) & (table["fail_kind"] == kind)
+        ax.scatter(table.loc[sel, "kappa"], table.loc[sel, "mu"], s=80,
+                   marker=markers[i % len(markers)], color=OKABE_ITO[3 + i % 3],
+                   label=f"unstable ({kind})")
+    for _, row in table.loc[~ok].iterrows():
+        ax.annotate(f"{row['fail_step'] * row['dt']:.2g} s", (row["kappa"], row["mu"]),
+                    textcoords="offset points", xytext=(6, 4), fontsize=7)
+    k_lim = (h / dt) ** 2
+    mu_lim = rho0 * h * h / (10 * dt)
+    ax.axvline(k_lim, color="k", ls="--", lw=1, label=f"c dt / h = 1 (kappa = {k_lim:.3g})")
+    ax.axhline(mu_lim, color="k", ls=":", lw=1,
+               label=f"10 mu dt / (rho0 h$^2$) = 1 (mu = {mu_lim:.3g})")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("kappa (m$^2$ s$^{-2}$)")
+    ax.set_ylabel("mu (seed units)")
+    ax.set_title(f"dam break, dt = {dt:.3g} s, h = {h:.3g} m", fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    ax.grid(alpha=0.3, which="both")
+    return fig
+
+
+def mixing_curves(analyses: list, labels: list[str]):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.0, 3.8), constrained_layout=True)
+    for color, an, lab in zip(_colors(len(analyses)), analyses, labels):
+        ax.plot(an["time"], an["mixing"], color=color, label=lab)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("entropy mixing index (1)")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    return fig
+
+
+def com_curves(analyses: list, labels: list[str]):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.0, 3.8), constrained_layout=True)
+    for color, an, lab in zip(_colors(len(analyses)), analyses, labels):
+        for f, style in zip(an["fluid"].values, ("-", "--")):
+            ax.plot(an["time"], an["com_y"].sel(fluid=f), style, color=color,
+                    label=f"{lab}, fluid {f}")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("centre-of-mass height (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, ncol=2)
+    return fig
+
+
+def snapshot_grid(runs: list, labels: list[str], times):
+    """Rows of particle snapshots coloured by fluid (one row per run)."""
+    import matplotlib
+
+    plt = _plt()
+    nrow, ncol = len(runs), len(times)
+    ds0 = runs[0]
+    xmin, xmax, ymin, ymax = (float(v) for v in np.atleast_1d(ds0.attrs["domain"]))
+    aspect = (ymax - ymin) / (xmax - xmin)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(2.2 * ncol, 2.2 * aspect * nrow + 0.6),
+                             squeeze=False, constrained_layout=True)
+    for r, (ds, lab) in enumerate(zip(runs, labels)):
+        t = ds["time"].values
+        fluid = ds["fluid"].values
+        size = max(0.3, 3000.0 / ds.sizes["particle"])
+        for c, tt in enumerate(times):
+            ax = axes[r][c]
+            i = int(np.argmin(np.abs(t - tt)))
+            x = ds["x"].isel(time=i).values
+            y = ds["y"].isel(time=i).values
+            for f in np.unique(fluid):
+                sel = fluid == f
+                ax.scatter(x[sel], y[sel], s=size, linewidths=0, color=OKABE_ITO[f])
+            ax.add_patch(matplotlib.patches.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin,
+                                                      fill=False, lw=1.0, color="k"))
+            ax.set_xlim(xmin, xmax)
+            ax.set_ylim(ymin, ymax)
+            ax.set_aspect("equal")
+            ax.tick_params(labelsize=6)
+            if r == 0:
+                ax.set_title(f"t = {t[i]:.2f} s", fontsize=8)
+            if c == 0:
+                ax.set_ylabel(f"{lab}\ny (m)", fontsize=7)
+            if r == nrow - 1:
+                ax.set_xlabel("x (m)", fontsize=7)
+    return fig
+
+
+def validation_curves(analyses: list, labels: list[str], exp, shift: float, which: str):
+    """Simulated Z(T) (which='front') or H(tau) (which='height') against the experiment,
+    raw (left) and with the gate shift (right)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.8), sharey=True, constrained_layout=True)
+    for ax, s, title in ((axes[0], 0.0, "raw"), (axes[1], shift, f"simulation delayed by {shift:g}")):
+        for color, an, lab in zip(_colors(len(analyses)), analyses, labels):
+            if which == "front":
+                n = 1.0
+                ax.plot(an["T"] + s, an["Z"], color=color, label=lab)
+            else:
+                n = float(np.sqrt(an.attrs["dam_break_height"] / an.attrs["dam_break_width"]))
+                ax.plot(an["tau"] + s / n, an["H"], color=color, label=lab)
+        if which == "front":
+            ax.plot(exp["T"], exp["Z"], "ko", ms=4, mfc="none", label="Martin & Moyce Table 2")
+            ax.plot(exp["T"], 1 + 2 * exp["T"], "k:", lw=1, label="shallow water Z = 1 + 2T")
+            ax.set_xlabel("T = t sqrt(2g/a) (1)")
+            ax.set_ylabel("Z = x_f / a (1)")
+            ax.set_xlim(0, float(exp["T"].max()) + 0.3)
+            ax.set_ylim(0.8, float(exp["Z"].max()) * 1.6)
+        else:
+            ax.plot(exp["tau"], exp["H"], "ko", ms=4, mfc="none", label="Martin & Moyce Table 6")
+            ax.set_xlabel("tau = t sqrt(g/a) (1)")
+            ax.set_ylabel("H = h / 2a (1)")
+            ax.set_xlim(0, float(exp["tau"].max()) + 0.3)
+            ax.set_ylim(0, 1.05)
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7)
+    return fig
+
+
+def validation_errors(points, labels_by_point: dict):
+    """Z_sim - Z_exp and H_sim - H_exp at the experimental points, per run (gate-shifted
+    dashed, raw solid)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), constrained_layout=True)
+    for ax, table, xlabel, ylabel in ((axes[0], "surge", "T (1)", "Z_sim - Z_exp (1)"),
+                                      (axes[1], "height", "tau (1)", "H_sim - H_exp (1)")):
+        sub = points[points["table"] == table]
+        for color, (point, lab) in zip(_colors(len(labels_by_point)), labels_by_point.items()):
+            for shift, style in (("raw", "o-"), ("shifted", "s--")):
+                p = sub[(sub["point"] == point) & (sub["shift"] == shift)]
+                ax.plot(p["time_scaled"], p["difference"], style, ms=3, color=color,
+                        label=f"{lab} ({shift})")
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=6)
+    return fig

@@ -1,0 +1,61 @@
+# The quick study (CI): the same rules on tiny runs. Sets every key of config.yaml.
+results: results
+threads_per_run: 1
+experiment:
+  surge: data/martin_moyce_1952_surge_table2.csv
+  height: data/martin_moyce_1952_height_table6.csv
+  gate_shift_T: 0.175
+sweeps:
+  kappa_mu:
+    config: config/scenarios/dam_break.yaml
+    set:
+      particles.n_particles: 300
+      time.dt: 4.0e-4
+      time.t_end: 0.3
+      time.save_every: 50
+    grid:
+      kappa: {key: physics.kappa, values: [100.0, 100000.0]}
+      mu: {key: physics.mu, values: [0.1, 1000.0]}
+    movie: []
+  beta:
+    config: config/scenarios/dam_break.yaml
+    set:
+      particles.n_particles: 300
+      time.t_end: 0.5
+      time.save_every: 50
+    grid:
+      beta: {key: walls.beta, values: [0.25, 0.75]}
+    movie: [beta~0.75]
+  mixing:
+    config: config/scenarios/dam_break.yaml
+    set:
+      particles.n_particles: 300
+      dam_break.width: 1.0
+      dam_break.height: 0.5
+      fluids: [{name: light, rho0: 1000.0}, {name: heavy, rho0: 1000.0}]
+      time.t_end: 0.3
+      time.save_every: 50
+    grid:
+      layout: {key: dam_break.layout, values: [top_bottom, side_by_side]}
+      rho_heavy: {key: fluids.1.rho0, values: [2000.0]}
+    movie: all
+  resolution:
+    config: config/scenarios/dam_break.yaml
+    set:
+      domain: {xmin: 0.0, xmax: 1.0, ymin: 0.0, ymax: 0.4}
+      dam_break.width: 0.1
+      dam_break.height: 0.2
+      time.t_end: 0.3
+      time.save_every: 50
+    grid:
+      n: {key: particles.n_particles, values: [200, 500]}
+    movie: []
+    validation: true
+figures:
+  snapshot_run: beta/beta~0.75
+  snapshot_times: [0.0, 0.1, 0.2, 0.4]
+  kappa_slice_mu: 0.1
+  mu_slice_kappa: 100.0
+movies:
+  fps: 10
+  max_frames: 20

@@ -1,0 +1,359 @@
+"""Analysis of run records: front, column height, energies, compressibility, mixing,
+stability, sweep tables. Inputs are xarray Datasets of :func:`sphlab.open_run` (time in s).
+
+Definitions (also in the report):
+
+* **Front position** x_f(t): the floor-level particles are binned in x into cells of width
+  ``cell`` (default 2 x the initial spacing); x_f is the right edge of the last cell of the
+  first run of cells, starting at the back wall, that each hold at least ``min_count``
+  particles. Detached spray ahead of the front does not count, and neither does a gap.
+* **Residual column height** h(t): the same construction along y, for particles within
+  2 cells of the back wall; h is the top of the first contiguous run of cells from the floor.
+* **Energies** (per unit depth, J m-1): kinetic sum m |v|^2 / 2; potential -sum m g.(x -
+  x_ref) with x_ref the box corner lowest in the potential; total = kinetic + potential.
+* **Compressibility**: max and mean over particles of |rho/rho0 - 1|.
+* **Mixing index** (entropy of fluid fractions on a coarse grid): particles are binned on
+  a square grid of side ``cell`` (default 4 x spacing); in each occupied cell c with
+  fluid fractions p_f, S_c = -sum_f p_f ln p_f / ln F (F = number of fluids); the index is
+  the particle-weighted mean of S_c: 0 when every cell holds one fluid, 1 when every
+  cell holds the fluids in equal parts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+G_STANDARD = 9.81
+
+
+def _domain(ds):
+    return tuple(float(v) for v in np.atleast_1d(ds.attrs["domain"]))
+
+
+def _moving(ds):
+    return ds["fixed"].values == 0
+
+
+def _first_run_edge(coord, lo, cell, min_count, n_cells):
+    """Right edge of the first run of cells (from lo) each holding >= min_count points."""
+    idx = np.floor((coord - lo) / cell).astype(np.int64)
+    idx = idx[(idx >= 0) & (idx < n_cells)]
+    counts = np.bincount(idx, minlength=n_cells)
+    full = counts >= min_count
+    if not full[0]:
+        return np.nan
+    gaps = np.flatnonzero(~full)
+    last = (gaps[0] if gaps.size else n_cells) - 1
+    return lo + (last + 1) * cell
+
+
+def front_position(ds: xr.Dataset, cell: float | None = None, min_count: int = 2,
+                   floor_band: float | None = None) -> xr.DataArray:
+    """Front position x_f(t) (m): see the module docstring. NaN when nothing is on the floor."""
+    xmin, xmax, ymin, _ = _domain(ds)
+    cell = cell or 2.0 * float(ds.attrs["spacing"])
+    band = floor_band if floor_band is not None else 4.0 * cell
+    n_cells = max(1, math.ceil((xmax - xmin) / cell))
+    moving = _moving(ds)
+    x = ds["x"].values
+    y = ds["y"].values
+    out = np.full(ds.sizes["time"], np.nan)
+    for i in range(ds.sizes["time"]):
+        sel = moving & (y[:, i] < ymin + band) & np.isfinite(x[:, i])
+        out[i] = min(_first_run_edge(x[sel, i], xmin, cell, min_count, n_cells), xmax)
+    return xr.DataArray(out, coords={"time": ds["time"]}, dims="time", name="front",
+                        attrs={"units": "m", "long_name": "dam-break front position x_f"})
+
+
+def column_height(ds: xr.Dataset, cell: float | None = None, min_count: int = 2
+                  ) -> xr.DataArray:
+    """Residual column height h(t) (m) at the back wall: see the module docstring."""
+    xmin, _, ymin, ymax = _domain(ds)
+    cell = cell or 2.0 * float(ds.attrs["spacing"])
+    n_cells = max(1, math.ceil((ymax - ymin) / cell))
+    moving = _moving(ds)
+    x = ds["x"].values
+    y = ds["y"].values
+    out = np.full(ds.sizes["time"], np.nan)
+    for i in range(ds.sizes["time"]):
+        sel = moving & (x[:, i] < xmin + 2 * cell) & np.isfinite(y[:, i])
+        out[i] = min(_first_run_edge(y[sel, i], ymin, cell, min_count, n_cells), ymax)
+    return xr.DataArray(out, coords={"time": ds["time"]}, dims="time", name="height",
+                        attrs={"units": "m", "long_name": "residual column height at x = xmin"})
+
+
+def energies(ds: xr.Dataset) -> xr.Dataset:
+    """Kinetic, potential and total energy (J m-1) against time."""
+    xmin, xmax, ymin, ymax = _domain(ds)
+    gx, gy = (float(v) for v in np.atleast_1d(ds.attrs["g"]))
+    xref = xmin if gx <= 0 else xmax
+    yref = ymin if gy <= 0 else ymax
+    m = ds["mass"].where(ds["fixed"] == 0, 0.0)
+    kinetic = (0.5 * m * (ds["u"] ** 2 + ds["v"] ** 2)).sum("particle")
+    potential = (-m * (gx * (ds["x"] - xref) + gy * (ds["y"] - yref))).sum("particle")
+    out = xr.Dataset({"kinetic": kinetic, "potential": potential,
+                      "total": kinetic + potential})
+    for name, text in (("kinetic", "kinetic energy"), ("potential", "potential energy"),
+                       ("total", "mechanical energy (kinetic + potential)")):
+        out[name].attrs = {"units": "J m-1", "long_name": text + " per unit depth"}
+    return out
+
+
+def compressibility(ds: xr.Dataset) -> xr.Dataset:
+    """max and mean over particles of |rho/rho0 - 1| against time."""
+    dev = abs(ds["rho"] / ds["rho0"] - 1.0)
+    out = xr.Dataset({"max_compression": dev.max("particle"),
+                      "mean_compression": dev.mean("particle")})
+    out["max_compression"].attrs = {"units": "1", "long_name": "max |rho/rho0 - 1|"}
+    out["mean_compression"].attrs = {"units": "1", "long_name": "mean |rho/rho0 - 1|"}
+    return out
+
+
+def mixing_index(ds: xr.Dataset, cell: float | None = None) -> xr.DataArray:
+    """Entropy mixing index in [0, 1] against time (see the module docstring)."""
+    xmin, xmax, ymin, ymax = _domain(ds)
+    cell = cell or 4.0 * float(ds.attrs["spacing"])
+    fluid = ds["fluid"].values.astype(np.int64)
+    n_f = int(fluid.max()) + 1 if fluid.size else 1
+    nx = max(1, math.ceil((xmax - xmin) / cell))
+    ny = max(1, math.ceil((ymax - ymin) / cell))
+    moving = _moving(ds)
+    x = ds["x"].values
+    y = ds["y"].values
+    out = np.full(ds.sizes["time"], np.nan)
+    if n_f < 2:
+        out[:] = 0.0
+    else:
+        for i in range(ds.sizes["time"]):
+            ok = moving & np.isfinite(x[:, i]) & np.isfinite(y[:, i])
+            ci = np.clip(((x[ok, i] - xmin) / cell).astype(np.int64), 0, nx - 1)
+            cj = np.clip(((y[ok, i] - ymin) / cell).astype(np.int64), 0, ny - 1)
+            out[i] = entropy_index(ci * ny + cj, fluid[ok], nx * ny, n_f)
+    return xr.DataArray(out, coords={"time": ds["time"]}, dims="time", name="mixing",
+                        attrs={"units": "1", "long_name": "entropy mixing index"})
+
+
+def entropy_index(cells: np.ndarray, fluid: np.ndarray, n_cells: int, n_fluids: int) -> float:
+    """Particle-weighted mean over occupied cells of -sum_f p_f ln p_f / ln F."""
+    counts = np.zeros((n_cells, n_fluids))
+    np.add.at(counts, (cells, fluid), 1.0)
+    total = counts.sum(axis=1)
+    occ = total > 0
+    p = counts[occ] / total[occ, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = -np.where(p > 0, p * np.log(p), 0.0).sum(axis=1) / math.log(n_fluids)
+    return float(np.sum(s * total[occ]) / np.sum(total[occ]))
+
+
+def centre_of_mass_height(ds: xr.Dataset) -> xr.DataArray:
+    """Height of the centre of mass of each fluid (m) on (fluid, time)."""
+    fluid = ds["fluid"]
+    ids = np.unique(fluid.values)
+    rows = []
+    for f in ids:
+        sel = (fluid == f) & (ds["fixed"] == 0)
+        m = ds["mass"].where(sel, 0.0)
+        rows.append((m * ds["y"]).sum("particle") / m.sum())
+    out = xr.concat(rows, dim=xr.DataArray(ids, dims="fluid", name="fluid"))
+    out.name = "com_y"
+    out.attrs = {"units": "m", "long_name": "centre-of-mass height of each fluid"}
+    return out
+
+
+def stability(ds: xr.Dataset) -> dict:
+    """status, failing step and time (NaN when ok) and the reason's kind."""
+    status = str(ds.attrs.get("status", "unknown"))
+    step = int(ds.attrs.get("unstable_step", -1))
+    reason = str(ds.attrs.get("unstable_reason", ""))
+    dt = float(ds.attrs["dt"])
+    return {"status": status, "fail_step": step if status != "ok" else -1,
+            "fail_time": step * dt if status != "ok" else float("nan"),
+            "fail_kind": reason.split(":")[0] if reason else "",
+            "reason": reason}
+
+
+def predicted_kappa_limit(h: float, dt: float, courant: float = 1.0) -> float:
+    """kappa above which the sound speed sqrt(kappa) violates c dt / h <= courant."""
+    return (courant * h / dt) ** 2
+
+
+def analyse_run(ds: xr.Dataset) -> xr.Dataset:
+    """All time series of one run: front, height (and their scaled forms), energies,
+    compressibility, mixing, centre-of-mass heights; parameters kept as attributes."""
+    a = float(ds.attrs.get("dam_break_width", np.nan))
+    g = float(np.hypot(*np.atleast_1d(ds.attrs["g"]))) or G_STANDARD
+    out = xr.merge([front_position(ds), column_height(ds), energies(ds), compressibility(ds),
+                    mixing_index(ds), centre_of_mass_height(ds)], compat="override")
+    t = out["time"]
+    if np.isfinite(a):
+        height0 = float(ds.attrs.get("dam_break_height", 2 * a))
+        out["Z"] = out["front"] / a
+        out["Z"].attrs = {"units": "1", "long_name": "front position Z = x_f / a"}
+        out["T"] = t * math.sqrt(2 * g / a)
+        out["T"].attrs = {"units": "1", "long_name": "T = t sqrt(2 g / a)"}
+        out["H"] = out["height"] / height0
+        out["H"].attrs = {"units": "1", "long_name": "H = h / h0 (h0: initial height)"}
+        out["tau"] = t * math.sqrt(g / a)
+        out["tau"].attrs = {"units": "1", "long_name": "tau = t sqrt(g / a)"}
+    keep = ("scenario", "kappa", "mu", "beta", "h", "dt", "spacing", "N", "status",
+            "unstable_step", "unstable_reason", "fluid_names", "fluid_rho0", "domain", "g",
+            "dam_break_width", "dam_break_height", "dam_break_layout", "save_every")
+    out.attrs = {k: ds.attrs[k] for k in keep if k in ds.attrs}
+    out.attrs["title"] = "sphlab run analysis"
+    out["time"].attrs = {"units": "s", "long_name": "simulated time"}
+    out["time"].encoding = {}
+    return out
+
+
+def front_speed(an: xr.Dataset) -> float:
+    """Front speed (m s-1): least-squares slope of x_f(t) while the front runs from 1.25 a
+    to 90% of the box (NaN if fewer than 3 frames qualify)."""
+    a = float(an.attrs.get("dam_break_width", np.nan))
+    xmin, xmax = (float(v) for v in np.atleast_1d(an.attrs["domain"])[:2])
+    xf = an["front"].values
+    t = an["time"].values
+    reach = np.flatnonzero(xf >= xmin + 0.9 * (xmax - xmin))
+    stop = reach[0] if reach.size else xf.size
+    sel = np.zeros(xf.size, bool)
+    sel[:stop] = True
+    sel &= np.isfinite(xf) & (xf >= xmin + 1.25 * a)
+    if sel.sum() < 3:
+        return float("nan")
+    return float(np.polyfit(t[sel], xf[sel], 1)[0])
+
+
+def run_summary(an: xr.Dataset) -> dict:
+    """One row of the sweep table."""
+    e = an["total"].values
+    finite = np.isfinite(e)
+    e_end = e[finite][-1] if finite.any() else np.nan
+    return {
+        "kappa": an.attrs.get("kappa"), "mu": an.attrs.get("mu"), "beta": an.attrs.get("beta"),
+        "N": an.attrs.get("N"), "h": an.attrs.get("h"), "dt": an.attrs.get("dt"),
+        "status": an.attrs.get("status"),
+        "fail_step": an.attrs.get("unstable_step") if an.attrs.get("status") != "ok" else -1,
+        "fail_kind": str(an.attrs.get("unstable_reason", "")).split(":")[0],
+        "t_end": float(an["time"].values[-1]),
+        "front_speed": front_speed(an),
+        "max_compression": float(np.nanmax(an["max_compression"].values)),
+        "energy_ratio_end": float(e_end / e[0]) if e[0] != 0 else np.nan,
+        "mixing_end": float(an["mixing"].values[-1]),
+    }
+
+
+def compare_with_experiment(T_sim, Z_sim, T_exp, Z_exp, shift: float = 0.0) -> dict:
+    """RMS and max of Z_sim - Z_exp at the experimental points (sim at T - shift).
+
+    ``shift`` delays the simulation (the gate delay of the experiment, +0.175 in T). Points
+    outside the simulated range are skipped; ``n`` says how many were used.
+    """
+    T_sim = np.asarray(T_sim, float) + shift
+    Z_sim = np.asarray(Z_sim, float)
+    ok = np.isfinite(Z_sim)
+    T_sim, Z_sim = T_sim[ok], Z_sim[ok]
+    T_exp = np.asarray(T_exp, float)
+    Z_exp = np.asarray(Z_exp, float)
+    inside = (T_exp >= T_sim.min()) & (T_exp <= T_sim.max()) if T_sim.size else T_exp < -1
+    if not inside.any():
+        return {"rms": np.nan, "max_abs": np.nan, "n": 0, "diff": np.full(T_exp.size, np.nan)}
+    diff = np.full(T_exp.size, np.nan)
+    diff[inside] = np.interp(T_exp[inside], T_sim, Z_sim) - Z_exp[inside]
+    d = diff[inside]
+    return {"rms": float(np.sqrt(np.mean(d**2))), "max_abs": float(np.max(np.abs(d))),
+            "n": int(inside.sum()), "diff": diff}
+
+
+def read_experiment(path) -> pd.DataFrame:
+    """A Martin & Moyce table (CSV with # comment lines)."""
+    return pd.read_csv(path, comment="#")
+
+
+def parse_point(point: str) -> dict:
+    """{name: value} of a Paramspace path like ``kappa~100.0/mu~0.1`` (numbers as float)."""
+    out = {}
+    for part in point.split("/"):
+        name, value = part.split("~", 1)
+        try:
+            out[name] = float(value)
+        except ValueError:
+            out[name] = value
+    return out
+
+
+def sweep_dataset(analyses: list[xr.Dataset], keys: list[tuple], dims: list[str]
+                  ) -> xr.Dataset:
+    """Stack per-run analyses into one Dataset with the swept parameters as dimensions
+    (e.g. kinetic energy on (kappa, mu, time)). Runs that stopped early are padded with
+    NaN on the union of the saved times; ``status`` holds each run's status."""
+    pieces = []
+    for an in analyses:
+        piece = an.drop_vars([v for v in an.data_vars if "fluid" in an[v].dims])
+        piece = piece.drop_dims([d for d in ("fluid",) if d in piece.dims])
+        pieces.append(piece.drop_vars([c for c in ("step",) if c in piece.coords]))
+    times = np.unique(np.round(np.concatenate([p["time"].values for p in pieces]), 9))
+    pieces = [p.assign_coords(time=np.round(p["time"].values, 9)).reindex(time=times)
+              for p in pieces]
+    index = pd.MultiIndex.from_tuples(keys, names=dims)
+    stacked = xr.concat(pieces, dim="run", coords="minimal", compat="override",
+                        join="outer", combine_attrs="drop")
+    stacked["status"] = ("run", np.array([p.attrs.get("status", "") for p in pieces], dtype=str))
+    stacked["fail_step"] = ("run", np.array(
+        [int(p.attrs.get("unstable_step", -1)) for p in pieces], dtype=np.int64))
+    stacked = stacked.assign_coords(
+        xr.Coordinates.from_pandas_multiindex(index, "run")).unstack("run")
+    stacked["time"].attrs = {"units": "s", "long_name": "simulated time"}
+    stacked.attrs = {"title": "sphlab sweep", "swept_dims": ",".join(dims)}
+    return stacked
+
+
+def sweep_outputs(paths: list[str], points: list[str], dims: list[str], sweep: str):
+    """(tidy DataFrame with one row per run, Dataset on the swept dims) of one sweep."""
+    rows, analyses, keys = [], [], []
+    for path, point in zip(paths, points):
+        with xr.open_dataset(path, decode_times=False) as an:
+            an = an.load()
+        values = parse_point(point)
+        rows.append({"sweep": sweep, "point": point, **values, **run_summary(an)})
+        analyses.append(an)
+        keys.append(tuple(values[d] for d in dims))
+    table = pd.DataFrame(rows)
+    # grid parameters first; a swept parameter keeps the name of its grid entry
+    table = table.loc[:, ~table.columns.duplicated()]
+    return table, sweep_dataset(analyses, keys, dims)
+
+
+def validate_against_experiment(paths, points, surge_csv, height_csv, shift_T: float):
+    """RMS errors of Z (Table 2) and H (Table 6) per run, raw and with the gate shift.
+
+    The shift delays the simulation by ``shift_T`` in T, i.e. shift_T / n in tau
+    (n = sqrt(2) for the n^2 = 2 column). Returns (summary, points) DataFrames.
+    """
+    surge = read_experiment(surge_csv)
+    height = read_experiment(height_csv)
+    rows, pts = [], []
+    for path, point in zip(paths, points):
+        with xr.open_dataset(path, decode_times=False) as an:
+            an = an.load()
+        a = float(an.attrs["dam_break_width"])
+        n = math.sqrt(float(an.attrs["dam_break_height"]) / a)
+        row = {"point": point, **parse_point(point), "N": int(an.attrs["N"]),
+               "status": an.attrs["status"], "a": a}
+        for label, shift in (("raw", 0.0), ("shifted", shift_T)):
+            z = compare_with_experiment(an["T"], an["Z"], surge["T"], surge["Z"], shift)
+            hh = compare_with_experiment(an["tau"], an["H"], height["tau"], height["H"],
+                                         shift / n)
+            row.update({f"rms_Z_{label}": z["rms"], f"max_Z_{label}": z["max_abs"],
+                        f"n_Z_{label}": z["n"], f"rms_H_{label}": hh["rms"],
+                        f"max_H_{label}": hh["max_abs"], f"n_H_{label}": hh["n"]})
+            for (T, Zexp, d) in zip(surge["T"], surge["Z"], z["diff"]):
+                pts.append({"point": point, "N": row["N"], "table": "surge", "shift": label,
+                            "time_scaled": T, "experiment": Zexp, "difference": d})
+            for (tau, Hexp, d) in zip(height["tau"], height["H"], hh["diff"]):
+                pts.append({"point": point, "N": row["N"], "table": "height", "shift": label,
+                            "time_scaled": tau, "experiment": Hexp, "difference": d})
+        rows.append(row)
+    return pd.DataFrame(rows), pd.DataFrame(pts)

@@ -1,0 +1,207 @@
+"""The written report: a Markdown template filled with numbers from the analysis outputs.
+
+Every number in the report comes from the CSV tables the analysis rules wrote; the
+template (``report/template.md``) holds the prose that does not depend on the data and
+``$placeholders`` for everything that does. Sentences that state a finding are built here
+from the numbers, so they change when the data change.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import string
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+
+def _fmt(x, digits=3):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    if isinstance(x, int | np.integer):
+        return f"{int(x)}"
+    return f"{float(x):.{digits}g}"
+
+
+def _md_table(df: pd.DataFrame, digits=3) -> str:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, row in df.iterrows():
+        cells = [v if isinstance(v, str) else _fmt(v, digits) for v in row.tolist()]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _stability_text(km: pd.DataFrame) -> dict:
+    h, dt = float(km["h"].iloc[0]), float(km["dt"].iloc[0])
+    k_lim = (h / dt) ** 2
+    n_total, n_bad = len(km), int((km["status"] != "ok").sum())
+    kinds = km.loc[km["status"] != "ok", "fail_kind"].value_counts()
+    per_mu = []
+    for mu, grp in km.groupby("mu"):
+        bad = grp.loc[grp["status"] != "ok", "kappa"]
+        ok = grp.loc[grp["status"] == "ok", "kappa"]
+        per_mu.append({"mu": mu, "largest stable kappa": ok.max() if len(ok) else np.nan,
+                       "smallest unstable kappa": bad.min() if len(bad) else np.nan})
+    per_mu = pd.DataFrame(per_mu)
+    stable_k = km.loc[km["status"] == "ok", "kappa"]
+    bad_k = km.loc[km["status"] != "ok", "kappa"]
+    consistent = (len(bad_k) == 0 or bad_k.min() > stable_k.max()) if len(stable_k) else False
+    lines = [f"{n_bad} of the {n_total} runs of the kappa x mu sweep became unstable"]
+    if n_bad:
+        lines[-1] += " (" + ", ".join(f"{v} by {k}" for k, v in kinds.items()) + ")"
+    lines[-1] += "."
+    if len(bad_k):
+        lines.append(
+            f"The smallest kappa that failed is {_fmt(bad_k.min())} and the largest that "
+            f"ran to the end is {_fmt(stable_k.max()) if len(stable_k) else 'none'}; the "
+            f"sound-speed limit c dt / h = 1 predicts kappa = (h/dt)^2 = {_fmt(k_lim)} "
+            f"(h = {_fmt(h)} m, dt = {_fmt(dt)} s)."
+        )
+        if consistent:
+            lines.append("Every run above the largest stable kappa failed and none below it, "
+                         "whatever mu: in this range the stability is set by kappa alone.")
+        else:
+            lines.append("The boundary between stable and unstable runs depends on mu as well "
+                         "(see the table by mu).")
+    return {"stability_sentences": " ".join(lines), "kappa_limit": _fmt(k_lim),
+            "stability_by_mu": _md_table(per_mu), "sweep_h": _fmt(h), "sweep_dt": _fmt(dt)}
+
+
+def _behaviour_text(km: pd.DataFrame, mu_slice: float, kappa_slice: float) -> dict:
+    mus = np.array(sorted(km["mu"].unique()))
+    kaps = np.array(sorted(km["kappa"].unique()))
+    mu0 = mus[np.argmin(np.abs(mus - mu_slice))]
+    k0 = kaps[np.argmin(np.abs(kaps - kappa_slice))]
+    by_k = km[km["mu"] == mu0].sort_values("kappa")[
+        ["kappa", "status", "front_speed", "max_compression", "energy_ratio_end"]]
+    by_mu = km[km["kappa"] == k0].sort_values("mu")[
+        ["mu", "status", "front_speed", "max_compression", "energy_ratio_end"]]
+    ok_k = by_k[by_k["status"] == "ok"]
+    sentences = []
+    if len(ok_k) >= 2:
+        lo, hi = ok_k.iloc[0], ok_k.iloc[-1]
+        sentences.append(
+            f"At mu = {_fmt(mu0)}, raising kappa from {_fmt(lo['kappa'])} to "
+            f"{_fmt(hi['kappa'])} changes the maximum compression max |rho/rho0 - 1| from "
+            f"{_fmt(lo['max_compression'])} to {_fmt(hi['max_compression'])} and the front "
+            f"speed from {_fmt(lo['front_speed'])} to {_fmt(hi['front_speed'])} m/s.")
+    ok_mu = by_mu[by_mu["status"] == "ok"]
+    if len(ok_mu) >= 2:
+        lo, hi = ok_mu.iloc[0], ok_mu.iloc[-1]
+        sentences.append(
+            f"At kappa = {_fmt(k0)}, raising mu from {_fmt(lo['mu'])} to {_fmt(hi['mu'])} "
+            f"changes the energy left at the end, E(t_end)/E(0), from "
+            f"{_fmt(lo['energy_ratio_end'])} to {_fmt(hi['energy_ratio_end'])} and the front "
+            f"speed from {_fmt(lo['front_speed'])} to {_fmt(hi['front_speed'])} m/s.")
+    rename = {"front_speed": "front speed (m/s)", "max_compression": "max compression",
+              "energy_ratio_end": "E(t_end)/E(0)"}
+    return {"behaviour_sentences": " ".join(sentences),
+            "table_by_kappa": _md_table(by_k.rename(columns=rename)),
+            "table_by_mu": _md_table(by_mu.rename(columns=rename)),
+            "slice_mu": _fmt(mu0), "slice_kappa": _fmt(k0)}
+
+
+def _beta_text(bt: pd.DataFrame) -> dict:
+    t = bt.sort_values("beta")[["beta", "status", "energy_ratio_end"]].copy()
+    t["energy lost"] = 1 - t["energy_ratio_end"]
+    ok = t[t["status"] == "ok"]
+    text = ""
+    if len(ok) >= 2:
+        text = (f"By the end of the run the dam break has lost {_fmt(ok['energy lost'].iloc[0])}"
+                f" of its mechanical energy at beta = {_fmt(ok['beta'].iloc[0])} and "
+                f"{_fmt(ok['energy lost'].iloc[-1])} at beta = {_fmt(ok['beta'].iloc[-1])}.")
+    return {"beta_sentences": text,
+            "table_beta": _md_table(t.rename(columns={"energy_ratio_end": "E(t_end)/E(0)"}))}
+
+
+def _mixing_text(mx: pd.DataFrame, com: pd.DataFrame | None) -> dict:
+    cols = ["layout", "rho_heavy", "status", "mixing_start", "mixing_end"]
+    t = mx.copy()
+    t = t[[c for c in cols if c in t.columns]]
+    if com is not None:
+        t = t.merge(com, on=["layout", "rho_heavy"], how="left")
+    sentences = []
+    for layout, grp in t.groupby("layout"):
+        grp = grp.sort_values("rho_heavy")
+        parts = [f"rho0 ratio {_fmt(r['rho_heavy'] / 1000.0)}: index {_fmt(r['mixing_end'])}"
+                 + (f", heavy-fluid centre of mass moved by {_fmt(r['heavy_com_change'])} m"
+                    if "heavy_com_change" in r and pd.notna(r["heavy_com_change"]) else "")
+                 for _, r in grp.iterrows()]
+        sentences.append(f"{layout}: " + "; ".join(parts) + ".")
+    return {"mixing_sentences": " ".join(sentences), "table_mixing": _md_table(t)}
+
+
+def _validation_text(val: pd.DataFrame) -> dict:
+    cols = ["N", "status", "rms_Z_raw", "rms_Z_shifted", "rms_H_raw", "rms_H_shifted",
+            "n_Z_raw", "n_H_raw"]
+    t = val.sort_values("N")[cols]
+    finest = t.iloc[-1]
+    met_z = finest["rms_Z_shifted"] <= 0.10 or finest["rms_Z_raw"] <= 0.10
+    met_h = finest["rms_H_shifted"] <= 0.05 or finest["rms_H_raw"] <= 0.05
+    text = (
+        f"At the finest resolution (N = {int(finest['N'])}) the RMS of Z_sim - Z_exp over "
+        f"the {int(finest['n_Z_raw'])} points of Table 2 is {_fmt(finest['rms_Z_raw'])} raw "
+        f"and {_fmt(finest['rms_Z_shifted'])} with the gate shift; the RMS of H_sim - H_exp "
+        f"over the {int(finest['n_H_raw'])} points of Table 6 is {_fmt(finest['rms_H_raw'])} "
+        f"raw and {_fmt(finest['rms_H_shifted'])} shifted. The goal (RMS Z <= 0.10, "
+        f"RMS H <= 0.05) is {'met' if met_z else 'not met'} for the front and "
+        f"{'met' if met_h else 'not met'} for the height.")
+    return {"validation_sentences": text, "table_validation": _md_table(t)}
+
+
+def _com_changes(mixing_analyses: dict) -> pd.DataFrame | None:
+    rows = []
+    for point, an in mixing_analyses.items():
+        values = dict(part.split("~", 1) for part in point.split("/"))
+        com = an["com_y"]
+        start = com.isel(time=0)
+        end = com.isel(time=-1)
+        row = {"layout": values.get("layout"), "rho_heavy": float(values.get("rho_heavy")),
+               "mixing_start": float(an["mixing"].values[0])}
+        if com.sizes.get("fluid", 0) >= 2:
+            row["heavy_com_change"] = float(end.sel(fluid=1) - start.sel(fluid=1))
+            row["light_com_change"] = float(end.sel(fluid=0) - start.sel(fluid=0))
+        rows.append(row)
+    return pd.DataFrame(rows) if rows else None
+
+
+def build_report(template: str | Path, out: str | Path, *, summary_csv, kappa_mu_csv,
+                 beta_csv, mixing_csv, validation_csv, mixing_analyses: dict,
+                 settings: dict) -> Path:
+    """Fill ``template`` and write ``out`` (Markdown). Figures are cited relative to out."""
+    summary = pd.read_csv(summary_csv)
+    km = pd.read_csv(kappa_mu_csv)
+    bt = pd.read_csv(beta_csv)
+    mx = pd.read_csv(mixing_csv)
+    val = pd.read_csv(validation_csv)
+    com = _com_changes(mixing_analyses)
+    if com is not None:
+        mx = mx.merge(com[["layout", "rho_heavy", "mixing_start"]], on=["layout", "rho_heavy"],
+                      how="left")
+        com = com.drop(columns=["mixing_start"])
+    ctx = {
+        "n_runs": str(len(summary)),
+        "n_unstable": str(int((summary["status"] != "ok").sum())),
+        "gate_shift": _fmt(settings.get("gate_shift_T", float("nan"))),
+        "figdir": settings.get("figdir", "../figures"),
+    }
+    ctx.update(_stability_text(km))
+    ctx.update(_behaviour_text(km, settings["kappa_slice_mu"], settings["mu_slice_kappa"]))
+    ctx.update(_beta_text(bt))
+    ctx.update(_mixing_text(mx, com))
+    ctx.update(_validation_text(val))
+    text = string.Template(Path(template).read_text()).substitute(ctx)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".md.tmp")
+    tmp.write_text(text)
+    tmp.replace(out)
+    return out
+
+
+def cited_figures(report_md: str | Path) -> list[str]:
+    """The image paths a Markdown report cites (``![...](path)``)."""
+    return re.findall(r"!\[[^\]]*\]\(([^)]+)\)", Path(report_md).read_text())

@@ -1,0 +1,23 @@
+rule movie:
+    """MP4 (H.264) and a small GIF preview of one run, with every boundary drawn."""
+    input:
+        f"{RESULTS}/runs/{{sweep}}/{{point}}.nc",
+    output:
+        mp4=report(
+            f"{RESULTS}/movies/{{sweep}}/{{point}}.mp4",
+            caption="../report/movie.rst",
+            category="Movies",
+        ),
+        gif=f"{RESULTS}/movies/{{sweep}}/{{point}}.gif",
+    log:
+        f"{RESULTS}/logs/movies/{{sweep}}/{{point}}.log",
+    params:
+        fps=config["movies"]["fps"],
+        max_frames=config["movies"]["max_frames"],
+    resources:
+        mem_mb=3000,
+        runtime=15,
+    conda:
+        "../envs/sphlab.yaml"
+    script:
+        "../scripts/movie.py"
