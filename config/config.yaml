@@ -65,6 +65,16 @@ sweeps:
     movie: []
     validation: true
 
+  circle:                        # sloshing in a circular domain of radius R_max at (0, 0)
+    config: config/scenarios/circle.yaml
+    set:
+      particles.n_particles: 2500
+      time.t_end: 3.0
+      time.save_every: 50
+    grid:
+      beta: {key: walls.beta, values: [0.75, 1.0]}
+    movie: all
+
 figures:
   snapshot_run: beta/beta~0.75                # the run shown in the dam-break snapshots
   snapshot_times: [0.0, 0.2, 0.4, 0.8, 1.6]   # s, dam-break snapshots

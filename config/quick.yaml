@@ -51,6 +51,15 @@ sweeps:
       n: {key: particles.n_particles, values: [200, 500]}
     movie: []
     validation: true
+  circle:                        # sloshing in a circular domain of radius R_max at (0, 0)
+    config: config/scenarios/circle.yaml
+    set:
+      particles.n_particles: 300
+      time.t_end: 0.5
+      time.save_every: 50
+    grid:
+      beta: {key: walls.beta, values: [0.75, 1.0]}
+    movie: all
 figures:
   snapshot_run: beta/beta~0.75
   snapshot_times: [0.0, 0.1, 0.2, 0.4]

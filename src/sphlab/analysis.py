@@ -199,7 +199,11 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
         out["H"].attrs = {"units": "1", "long_name": "H = h / h0 (h0: initial height)"}
         out["tau"] = t * math.sqrt(g / a)
         out["tau"].attrs = {"units": "1", "long_name": "tau = t sqrt(g / a)"}
-    keep = ("scenario", "kappa", "mu", "beta", "h", "dt", "spacing", "N", "status",
+    if ds.attrs.get("boundary") == "circle":
+        out["max_radius"] = np.sqrt(ds["x"] ** 2 + ds["y"] ** 2).max("particle")
+        out["max_radius"].attrs = {"units": "m", "long_name": "max distance from (0, 0)"}
+    keep = ("scenario", "boundary", "circle_r_max", "circle_fill_level", "circle_tilt",
+            "kappa", "mu", "beta", "h", "dt", "spacing", "N", "status",
             "unstable_step", "unstable_reason", "fluid_names", "fluid_rho0", "domain", "g",
             "dam_break_width", "dam_break_height", "dam_break_layout", "save_every")
     out.attrs = {k: ds.attrs[k] for k in keep if k in ds.attrs}
@@ -242,6 +246,10 @@ def run_summary(an: xr.Dataset) -> dict:
         "max_compression": float(np.nanmax(an["max_compression"].values)),
         "energy_ratio_end": float(e_end / e[0]) if e[0] != 0 else np.nan,
         "mixing_end": float(an["mixing"].values[-1]),
+        "max_radius": float(np.nanmax(an["max_radius"].values)) if "max_radius" in an
+        else float("nan"),
+        "r_max": float(an.attrs.get("circle_r_max", np.nan)),
+        "spacing": an.attrs.get("spacing"),
     }
 
 
@@ -347,6 +355,7 @@ def validate_against_experiment(paths, points, surge_csv, height_csv, shift_T: f
             hh = compare_with_experiment(an["tau"], an["H"], height["tau"], height["H"],
                                          shift / n)
             row.update({f"rms_Z_{label}": z["rms"], f"max_Z_{label}": z["max_abs"],
+                        f"mean_Z_{label}": float(np.nanmean(z["diff"])) if z["n"] else np.nan,
                         f"n_Z_{label}": z["n"], f"rms_H_{label}": hh["rms"],
                         f"max_H_{label}": hh["max_abs"], f"n_H_{label}": hh["n"]})
             for (T, Zexp, d) in zip(surge["T"], surge["Z"], z["diff"]):

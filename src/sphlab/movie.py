@@ -10,7 +10,7 @@ import numpy as np
 import xarray as xr
 
 from sphlab.io import file_mode
-from sphlab.plotting import OKABE_ITO
+from sphlab.plotting import OKABE_ITO, draw_boundary
 
 
 def _frames(ds: xr.Dataset, max_frames: int, color_by: str, size_px=(640, 480)):
@@ -41,8 +41,7 @@ def _frames(ds: xr.Dataset, max_frames: int, color_by: str, size_px=(640, 480)):
             ax.scatter(x, y, s=size, c=sp, cmap="cividis", vmin=0, vmax=vmax, linewidths=0)
         else:
             ax.scatter(x, y, s=size, c=colors, linewidths=0)
-        ax.add_patch(matplotlib.patches.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin,
-                                                  fill=False, lw=2, color="k"))
+        draw_boundary(ax, ds.attrs, lw=2)
         pad = 0.02 * (xmax - xmin)
         ax.set_xlim(xmin - pad, xmax + pad)
         ax.set_ylim(ymin - pad, ymax + pad)

@@ -14,6 +14,21 @@ OKABE_ITO = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "
              "#000000")
 
 
+def draw_boundary(ax, attrs, lw=1.5) -> None:
+    """Draw the run's boundary: the box walls, or the circle of a circular domain."""
+    import matplotlib.patches as mpatches
+
+    xmin, xmax, ymin, ymax = (float(v) for v in np.atleast_1d(attrs["domain"]))
+    if attrs.get("boundary") == "circle":
+        r = float(attrs.get("circle_r_max", (xmax - xmin) / 2))
+        ax.add_patch(mpatches.Circle((0.0, 0.0), r, fill=False, lw=lw, color="k"))
+        ax.add_patch(mpatches.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, fill=False,
+                                        lw=0.5, ls=":", color="0.5"))  # the hashing box
+    else:
+        ax.add_patch(mpatches.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, fill=False,
+                                        lw=lw, color="k"))
+
+
 def plot_snapshots(ds: xr.Dataset, times, path: str | os.PathLike | None = None,
                    color_by: str = "fluid"):
     """Particles at the saved frames nearest to ``times`` (s), with the box walls.
@@ -52,8 +67,7 @@ def plot_snapshots(ds: xr.Dataset, times, path: str | os.PathLike | None = None,
                 label = names[f] if f < len(names) and names[f] else f"fluid {f}"
                 ax.scatter(x[sel], y[sel], s=size, color=OKABE_ITO[f % len(OKABE_ITO)],
                            linewidths=0, label=label)
-        ax.add_patch(matplotlib.patches.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin,
-                                                  fill=False, lw=1.5, color="k"))
+        draw_boundary(ax, ds.attrs)
         ax.set_xlim(xmin - 0.02 * (xmax - xmin), xmax + 0.02 * (xmax - xmin))
         ax.set_ylim(ymin - 0.02 * (ymax - ymin), ymax + 0.02 * (ymax - ymin))
         ax.set_aspect("equal")
@@ -215,10 +229,8 @@ def com_curves(analyses: list, labels: list[str]):
     return fig
 
 
-def snapshot_grid(runs: list, labels: list[str], times):
-    """Rows of particle snapshots coloured by fluid (one row per run)."""
-    import matplotlib
-
+def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid"):
+    """Rows of particle snapshots coloured by fluid or speed (one row per run)."""
     plt = _plt()
     nrow, ncol = len(runs), len(times)
     ds0 = runs[0]
@@ -235,11 +247,14 @@ def snapshot_grid(runs: list, labels: list[str], times):
             i = int(np.argmin(np.abs(t - tt)))
             x = ds["x"].isel(time=i).values
             y = ds["y"].isel(time=i).values
-            for f in np.unique(fluid):
-                sel = fluid == f
-                ax.scatter(x[sel], y[sel], s=size, linewidths=0, color=OKABE_ITO[f])
-            ax.add_patch(matplotlib.patches.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin,
-                                                      fill=False, lw=1.0, color="k"))
+            if color_by == "speed":
+                sp = np.hypot(ds["u"].isel(time=i).values, ds["v"].isel(time=i).values)
+                ax.scatter(x, y, s=size, c=sp, cmap="cividis", vmin=0, linewidths=0)
+            else:
+                for f in np.unique(fluid):
+                    sel = fluid == f
+                    ax.scatter(x[sel], y[sel], s=size, linewidths=0, color=OKABE_ITO[f])
+            draw_boundary(ax, ds.attrs, lw=1.0)
             ax.set_xlim(xmin, xmax)
             ax.set_ylim(ymin, ymax)
             ax.set_aspect("equal")
@@ -250,6 +265,24 @@ def snapshot_grid(runs: list, labels: list[str], times):
                 ax.set_ylabel(f"{lab}\ny (m)", fontsize=7)
             if r == nrow - 1:
                 ax.set_xlabel("x (m)", fontsize=7)
+    return fig
+
+
+def circle_curves(analyses: list, labels: list[str]):
+    """Mechanical energy and the largest distance from the centre against time."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), constrained_layout=True)
+    for color, an, lab in zip(_colors(len(analyses)), analyses, labels):
+        axes[0].plot(an["time"], an["total"], color=color, label=lab)
+        axes[1].plot(an["time"], an["max_radius"], color=color, label=lab)
+    r = float(analyses[0].attrs.get("circle_r_max", np.nan))
+    axes[1].axhline(r, color="k", ls="--", lw=1, label="R_max")
+    axes[0].set_ylabel("kinetic + potential energy (J m$^{-1}$)")
+    axes[1].set_ylabel("max ||x|| over particles (m)")
+    for ax in axes:
+        ax.set_xlabel("t (s)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
     return fig
 
 

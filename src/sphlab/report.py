@@ -67,7 +67,9 @@ def _stability_text(km: pd.DataFrame) -> dict:
             lines.append("The boundary between stable and unstable runs depends on mu as well "
                          "(see the table by mu).")
     return {"stability_sentences": " ".join(lines), "kappa_limit": _fmt(k_lim),
-            "stability_by_mu": _md_table(per_mu), "sweep_h": _fmt(h), "sweep_dt": _fmt(dt)}
+            "stability_by_mu": _md_table(per_mu), "sweep_h": _fmt(h), "sweep_dt": _fmt(dt),
+            "sweep_N": str(int(km["N"].iloc[0])) if "N" in km else "n/a",
+            "h_factor": _fmt(h / float(km["spacing"].iloc[0])) if "spacing" in km else "n/a"}
 
 
 def _behaviour_text(km: pd.DataFrame, mu_slice: float, kappa_slice: float) -> dict:
@@ -131,14 +133,18 @@ def _mixing_text(mx: pd.DataFrame, com: pd.DataFrame | None) -> dict:
                     if "heavy_com_change" in r and pd.notna(r["heavy_com_change"]) else "")
                  for _, r in grp.iterrows()]
         sentences.append(f"{layout}: " + "; ".join(parts) + ".")
-    return {"mixing_sentences": " ".join(sentences), "table_mixing": _md_table(t)}
+    ratios = ", ".join(f"1000 / {_fmt(r)}" for r in sorted(mx["rho_heavy"].unique()))
+    return {"mixing_sentences": " ".join(sentences), "table_mixing": _md_table(t),
+            "mixing_cases": f"layouts {', '.join(sorted(mx['layout'].unique()))}; rest "
+                            f"densities (light / heavy, kg m-3) {ratios}"}
 
 
 def _validation_text(val: pd.DataFrame) -> dict:
     cols = ["N", "status", "rms_Z_raw", "rms_Z_shifted", "rms_H_raw", "rms_H_shifted",
             "n_Z_raw", "n_H_raw"]
-    t = val.sort_values("N")[cols]
-    finest = t.iloc[-1]
+    full = val.sort_values("N")
+    t = full[cols]
+    finest = full.iloc[-1]
     met_z = finest["rms_Z_shifted"] <= 0.10 or finest["rms_Z_raw"] <= 0.10
     met_h = finest["rms_H_shifted"] <= 0.05 or finest["rms_H_raw"] <= 0.05
     text = (
@@ -149,7 +155,14 @@ def _validation_text(val: pd.DataFrame) -> dict:
         f"raw and {_fmt(finest['rms_H_shifted'])} shifted. The goal (RMS Z <= 0.10, "
         f"RMS H <= 0.05) is {'met' if met_z else 'not met'} for the front and "
         f"{'met' if met_h else 'not met'} for the height.")
-    return {"validation_sentences": text, "table_validation": _md_table(t)}
+    if "mean_Z_raw" in finest and pd.notna(finest["mean_Z_raw"]):
+        ahead = finest["mean_Z_raw"] > 0
+        text += (f" On average the simulated front is {'ahead of' if ahead else 'behind'} the "
+                 f"experiment by {_fmt(abs(finest['mean_Z_raw']))} in Z (raw).")
+    return {"validation_sentences": text, "table_validation": _md_table(t),
+            "n_resolutions": str(len(t)),
+            "column_a": _fmt(float(finest["a"])) if "a" in finest else "n/a",
+            "resolutions": ", ".join(str(int(n)) for n in t["N"])}
 
 
 def _com_changes(mixing_analyses: dict) -> pd.DataFrame | None:
@@ -168,9 +181,26 @@ def _com_changes(mixing_analyses: dict) -> pd.DataFrame | None:
     return pd.DataFrame(rows) if rows else None
 
 
+def _circle_text(ct: pd.DataFrame | None) -> dict:
+    if ct is None or ct.empty:
+        return {"circle_sentences": "No circular-domain runs in this study.",
+                "table_circle": ""}
+    t = ct.sort_values("beta")[["beta", "N", "status", "energy_ratio_end", "max_radius"]]
+    worst = float(ct["max_radius"].max())
+    parts = [f"beta = {_fmt(r['beta'])}: E(t_end)/E(0) = {_fmt(r['energy_ratio_end'])}"
+             for _, r in t.iterrows()]
+    text = (f"{int((ct['status'] == 'ok').sum())} of {len(ct)} circular-domain runs ran to the "
+            f"end; the largest distance of any particle from the centre in any saved frame is "
+            f"{worst:.6g} m (R_max = {_fmt(ct['r_max'].iloc[0]) if 'r_max' in ct else 'n/a'} m)."
+            f" Energy left at the end: " + "; ".join(parts) + ".")
+    return {"circle_sentences": text,
+            "table_circle": _md_table(t.rename(columns={"energy_ratio_end": "E(t_end)/E(0)",
+                                                        "max_radius": "max ||x|| (m)"}))}
+
+
 def build_report(template: str | Path, out: str | Path, *, summary_csv, kappa_mu_csv,
                  beta_csv, mixing_csv, validation_csv, mixing_analyses: dict,
-                 settings: dict) -> Path:
+                 settings: dict, circle_csv=None) -> Path:
     """Fill ``template`` and write ``out`` (Markdown). Figures are cited relative to out."""
     summary = pd.read_csv(summary_csv)
     km = pd.read_csv(kappa_mu_csv)
@@ -193,6 +223,7 @@ def build_report(template: str | Path, out: str | Path, *, summary_csv, kappa_mu
     ctx.update(_beta_text(bt))
     ctx.update(_mixing_text(mx, com))
     ctx.update(_validation_text(val))
+    ctx.update(_circle_text(pd.read_csv(circle_csv) if circle_csv else None))
     text = string.Template(Path(template).read_text()).substitute(ctx)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -11,12 +11,13 @@ from pathlib import Path
 from sphlab import __version__
 from sphlab.config import SimConfig
 from sphlab.io import RunWriter
+from sphlab.scenarios import boundary_kind, hashing_box
 from sphlab.simulation import RunResult, RunSetup, run, setup
 
 
 def run_attributes(cfg: SimConfig, s: RunSetup, command: str | None = None) -> dict:
     """Global attributes of a run record: CF metadata and every parameter."""
-    d = cfg.domain
+    box = hashing_box(cfg)
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     attrs = {
         "Conventions": "CF-1.11",
@@ -43,7 +44,8 @@ def run_attributes(cfg: SimConfig, s: RunSetup, command: str | None = None) -> d
         "n_steps": s.n_steps,
         "save_every": cfg.time.save_every,
         "g": list(cfg.physics.gravity),
-        "domain": [d.xmin, d.xmax, d.ymin, d.ymax],
+        "domain": list(box),
+        "boundary": boundary_kind(cfg),
         "N": len(s.particles),
         "mass_rule": cfg.particles.mass,
         "mass_scale": list(s.mass_scale),

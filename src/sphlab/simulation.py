@@ -29,6 +29,7 @@ from typing import Protocol
 import numpy as np
 from numba import njit, prange
 
+from sphlab.boundaries.circle import count_outside, reflect_circle
 from sphlab.boundaries.walls import reflect_walls
 from sphlab.config import SimConfig
 from sphlab.grid import make_grid
@@ -36,7 +37,7 @@ from sphlab.integrate import default_dt, semi_implicit_euler
 from sphlab.neighbors import NeighborSearch, take
 from sphlab.particles import STATE_FIELDS, Particles
 from sphlab.physics import compute_density, compute_forces
-from sphlab.scenarios import get_scenario
+from sphlab.scenarios import boundary_kind, get_scenario, hashing_box
 
 
 class FrameSink(Protocol):
@@ -86,12 +87,12 @@ def setup(cfg: SimConfig) -> RunSetup:
     if cfg.particles.mass == "normalize":
         scale = _normalizing_scale(p, cfg, h, counts)
         p.mass[:] = (seed_mass * scale)[p.fluid]
-    d = cfg.domain
+    xmin, xmax, ymin, ymax = hashing_box(cfg)
     if cfg.time.dt is not None:
         dt = cfg.time.dt
     else:
         dt = default_dt(h, cfg.physics.kappa, cfg.physics.mu, min(f.rho0 for f in cfg.fluids),
-                        math.hypot(*cfg.physics.gravity), d.height, cfg.time.cfl)
+                        math.hypot(*cfg.physics.gravity), ymax - ymin, cfg.time.cfl)
     n_steps = max(1, math.ceil(cfg.time.t_end / dt - 1e-9))
     return RunSetup(p, state.spacing, h, dt, n_steps, state.fluid_area, tuple(scale))
 
@@ -102,8 +103,7 @@ def _normalizing_scale(p: Particles, cfg: SimConfig, h: float, counts) -> np.nda
     rho is linear in the masses, rho_k = sum_g c_g A_{k g}, so the factors solve the
     F x F system mean_{k in f}(sum_g c_g A_{k g}) = rho0_f.
     """
-    d = cfg.domain
-    search = NeighborSearch(make_grid(d.xmin, d.xmax, d.ymin, d.ymax, h), h, len(p))
+    search = NeighborSearch(make_grid(*hashing_box(cfg), h), h, len(p))
     order = search.sort(p.x, p.y)
     offsets, ids = search.build(p.x[order], p.y[order])
     x, y, fluid, mass = p.x[order], p.y[order], p.fluid[order], p.mass[order]
@@ -201,17 +201,19 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     t0 = _time.perf_counter()
     s = setup_ if setup_ is not None else setup(cfg)
     p = s.particles
-    d = cfg.domain
+    xmin, xmax, ymin, ymax = hashing_box(cfg)
+    circle = boundary_kind(cfg) == "circle"
+    r_max = cfg.params.r_max if circle else 0.0
     ph = cfg.physics
     gx, gy = (float(g) for g in ph.gravity)
     beta = cfg.walls.beta
     h, dt = s.h, s.dt
-    search = NeighborSearch(make_grid(d.xmin, d.xmax, d.ymin, d.ymax, h), h, len(p))
+    search = NeighborSearch(make_grid(xmin, xmax, ymin, ymax, h), h, len(p))
     vmax2 = (h / dt) ** 2
     max_ratio = cfg.stability.max_density_ratio
     save_every = cfg.time.save_every
-    xref = d.xmin if gx <= 0 else d.xmax
-    yref = d.ymin if gy <= 0 else d.ymax
+    xref = xmin if gx <= 0 else xmax
+    yref = ymin if gy <= 0 else ymax
     max_growth = cfg.stability.max_energy_growth
     e_limit = math.inf
     if max_growth is not None and len(p):
@@ -245,13 +247,18 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
         compute_forces(p.x, p.y, p.u, p.v, p.mass, p.rho, p.rho0, p.fixed, h, ph.kappa, ph.mu,
                        gx, gy, offsets, ids, p.fx, p.fy)
         semi_implicit_euler(p.x, p.y, p.u, p.v, p.fx, p.fy, p.rho, p.fixed, dt)
-        reflect_walls(p.x, p.y, p.u, p.v, p.fixed, d.xmin, d.xmax, d.ymin, d.ymax, beta)
-        n_nan, n_out, n_fast = _count_violations(p.x, p.y, p.u, p.v, d.xmin, d.xmax, d.ymin,
-                                                 d.ymax, vmax2)
+        if circle:
+            reflect_circle(p.x, p.y, p.u, p.v, p.fixed, r_max, beta)
+        else:
+            reflect_walls(p.x, p.y, p.u, p.v, p.fixed, xmin, xmax, ymin, ymax, beta)
+        n_nan, n_out, n_fast = _count_violations(p.x, p.y, p.u, p.v, xmin, xmax, ymin, ymax,
+                                                 vmax2)
+        if circle and not n_nan:
+            n_out += count_outside(p.x, p.y, r_max)
         if n_nan:
             pending = f"nonfinite: {n_nan} particle(s) with NaN/inf position or velocity"
         elif n_out:
-            pending = f"outside: {n_out} particle(s) outside the box after reflection"
+            pending = f"outside: {n_out} particle(s) outside the domain after reflection"
         elif n_fast:
             pending = f"cfl: {n_fast} particle(s) with |v| dt > h"
         elif e_limit < math.inf:

@@ -6,11 +6,11 @@ rule analyse_run:
         f"{RESULTS}/analysis/{{sweep}}/{{point}}.nc",
     log:
         f"{RESULTS}/logs/analyse/{{sweep}}/{{point}}.log",
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=2000,
         runtime=10,
-    conda:
-        "../envs/sphlab.yaml"
     script:
         "../scripts/analyse_run.py"
 
@@ -24,15 +24,15 @@ rule sweep_table:
         nc=f"{RESULTS}/analysis/{{sweep}}/sweep.nc",
     log:
         f"{RESULTS}/logs/sweep_table/{{sweep}}.log",
+    conda:
+        "../envs/sphlab.yaml"
+    resources:
+        mem_mb=2000,
+        runtime=10,
     params:
         dims=lambda w: list(SWEEPS[w.sweep]["grid"]),
         points=lambda w: points(w.sweep),
         sweep=lambda w: w.sweep,
-    resources:
-        mem_mb=2000,
-        runtime=10,
-    conda:
-        "../envs/sphlab.yaml"
     script:
         "../scripts/sweep_table.py"
 
@@ -49,11 +49,11 @@ rule study_summary:
         ),
     log:
         f"{RESULTS}/logs/study_summary.log",
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=500,
         runtime=5,
-    conda:
-        "../envs/sphlab.yaml"
     script:
         "../scripts/study_summary.py"
 
@@ -69,13 +69,13 @@ rule validation:
         points=f"{RESULTS}/analysis/{{sweep}}/validation_points.csv",
     log:
         f"{RESULTS}/logs/validation/{{sweep}}.log",
-    params:
-        shift=config["experiment"]["gate_shift_T"],
-        points=lambda w: points(w.sweep),
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=500,
         runtime=5,
-    conda:
-        "../envs/sphlab.yaml"
+    params:
+        shift=config["experiment"]["gate_shift_T"],
+        points=lambda w: points(w.sweep),
     script:
         "../scripts/validation.py"

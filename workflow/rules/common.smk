@@ -75,6 +75,8 @@ FIGURES = [
     "validation_front",
     "validation_height",
     "validation_error",
+    "circle_snapshots",
+    "circle_energy",
 ]
 
 
@@ -83,9 +85,13 @@ def study_outputs():
     out += expand(f"{RESULTS}/figures/{{f}}.{{fmt}}", f=FIGURES, fmt=["png", "pdf"])
     for sweep in SWEEPS:
         out.append(f"{RESULTS}/analysis/{sweep}/sweep.nc")
-        out += expand(f"{RESULTS}/movies/{sweep}/{{p}}.{{ext}}", p=movie_points(sweep),
-                      ext=["mp4", "gif"])
+        out += expand(
+            f"{RESULTS}/movies/{sweep}/{{p}}.{{ext}}",
+            p=movie_points(sweep),
+            ext=["mp4", "gif"],
+        )
         if SWEEPS[sweep].get("validation", False):
-            out += expand(f"{RESULTS}/figures/validation_error/{sweep}/{{p}}.png",
-                          p=points(sweep))
+            out += expand(
+                f"{RESULTS}/figures/validation_error/{sweep}/{{p}}.png", p=points(sweep)
+            )
     return out

@@ -11,13 +11,13 @@ rule movie:
         gif=f"{RESULTS}/movies/{{sweep}}/{{point}}.gif",
     log:
         f"{RESULTS}/logs/movies/{{sweep}}/{{point}}.log",
-    params:
-        fps=config["movies"]["fps"],
-        max_frames=config["movies"]["max_frames"],
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=3000,
         runtime=15,
-    conda:
-        "../envs/sphlab.yaml"
+    params:
+        fps=config["movies"]["fps"],
+        max_frames=config["movies"]["max_frames"],
     script:
         "../scripts/movie.py"

@@ -1,25 +1,23 @@
-def _run(path):
-    return f"{RESULTS}/runs/{path}.nc"
-
-
 rule fig_dam_break_snapshots:
     input:
-        run=_run(config["figures"]["snapshot_run"]),
+        run=f"{RESULTS}/runs/{config['figures']['snapshot_run']}.nc",
     output:
         report(
-            expand(f"{RESULTS}/figures/dam_break_snapshots.{{fmt}}", fmt=["png", "pdf"]),
+            expand(
+                f"{RESULTS}/figures/dam_break_snapshots.{{fmt}}", fmt=["png", "pdf"]
+            ),
             caption="../report/dam_break_snapshots.rst",
             category="Dam break",
         ),
     log:
         f"{RESULTS}/logs/figures/dam_break_snapshots.log",
-    params:
-        times=config["figures"]["snapshot_times"],
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=2000,
         runtime=10,
-    conda:
-        "../envs/sphlab.yaml"
+    params:
+        times=config["figures"]["snapshot_times"],
     script:
         "../scripts/fig_snapshots.py"
 
@@ -48,15 +46,14 @@ rule fig_sweep_curves:
         ),
     log:
         f"{RESULTS}/logs/figures/sweep_curves.log",
-    params:
-        kappa_slice_mu=config["figures"]["kappa_slice_mu"],
-        mu_slice_kappa=config["figures"]["mu_slice_kappa"],
-        out=f"{RESULTS}/figures",
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=2000,
         runtime=10,
-    conda:
-        "../envs/sphlab.yaml"
+    params:
+        kappa_slice_mu=config["figures"]["kappa_slice_mu"],
+        mu_slice_kappa=config["figures"]["mu_slice_kappa"],
     script:
         "../scripts/fig_sweep_curves.py"
 
@@ -72,11 +69,11 @@ rule fig_stability_map:
         ),
     log:
         f"{RESULTS}/logs/figures/stability_map.log",
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=1000,
         runtime=5,
-    conda:
-        "../envs/sphlab.yaml"
     script:
         "../scripts/fig_stability_map.py"
 
@@ -97,14 +94,13 @@ rule fig_mixing:
         ),
     log:
         f"{RESULTS}/logs/figures/mixing.log",
-    params:
-        points=points("mixing"),
-        out=f"{RESULTS}/figures",
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=3000,
         runtime=10,
-    conda:
-        "../envs/sphlab.yaml"
+    params:
+        points=points("mixing"),
     script:
         "../scripts/fig_mixing.py"
 
@@ -127,15 +123,14 @@ rule fig_validation:
         ),
     log:
         f"{RESULTS}/logs/figures/validation.log",
-    params:
-        points=lambda w: points(validation_sweeps()[0]),
-        shift=config["experiment"]["gate_shift_T"],
-        out=f"{RESULTS}/figures",
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=1000,
         runtime=5,
-    conda:
-        "../envs/sphlab.yaml"
+    params:
+        points=lambda w: points(validation_sweeps()[0]),
+        shift=config["experiment"]["gate_shift_T"],
     script:
         "../scripts/fig_validation.py"
 
@@ -152,10 +147,38 @@ rule fig_validation_error_run:
         ),
     log:
         f"{RESULTS}/logs/figures/validation_error/{{sweep}}/{{point}}.log",
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=1000,
         runtime=5,
-    conda:
-        "../envs/sphlab.yaml"
     script:
         "../scripts/fig_validation_error_run.py"
+
+
+rule fig_circle:
+    """Sloshing in the circular domain: snapshots, energy and the largest radius."""
+    input:
+        analyses=analysis_files("circle"),
+        runs=run_files("circle"),
+    output:
+        report(
+            expand(
+                f"{RESULTS}/figures/{{f}}.{{fmt}}",
+                f=["circle_snapshots", "circle_energy"],
+                fmt=["png", "pdf"],
+            ),
+            caption="../report/circle.rst",
+            category="Circular domain",
+        ),
+    log:
+        f"{RESULTS}/logs/figures/circle.log",
+    conda:
+        "../envs/sphlab.yaml"
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    params:
+        points=points("circle"),
+    script:
+        "../scripts/fig_circle.py"

@@ -6,6 +6,7 @@ rule report:
         kappa_mu=f"{RESULTS}/analysis/kappa_mu/summary.csv",
         beta=f"{RESULTS}/analysis/beta/summary.csv",
         mixing=f"{RESULTS}/analysis/mixing/summary.csv",
+        circle=f"{RESULTS}/analysis/circle/summary.csv",
         mixing_analyses=analysis_files("mixing"),
         validation=lambda w: f"{RESULTS}/analysis/{validation_sweeps()[0]}/validation.csv",
         figures=expand(f"{RESULTS}/figures/{{f}}.png", f=FIGURES),
@@ -17,6 +18,11 @@ rule report:
         ),
     log:
         f"{RESULTS}/logs/report.log",
+    conda:
+        "../envs/sphlab.yaml"
+    resources:
+        mem_mb=1000,
+        runtime=5,
     params:
         points=points("mixing"),
         settings={
@@ -25,10 +31,5 @@ rule report:
             "mu_slice_kappa": config["figures"]["mu_slice_kappa"],
             "figdir": "../figures",
         },
-    resources:
-        mem_mb=1000,
-        runtime=5,
-    conda:
-        "../envs/sphlab.yaml"
     script:
         "../scripts/report.py"

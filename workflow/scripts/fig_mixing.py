@@ -14,7 +14,7 @@ P = sphlab.plotting
 
 import xarray as xr  # noqa: E402
 
-out = Path(sm.params.out)
+out = Path(sm.output[0]).parent
 labels = [p.replace("layout~", "").replace("/rho_heavy~", ", heavy rho0 = ")
           for p in sm.params.points]
 analyses = []

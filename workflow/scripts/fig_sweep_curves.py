@@ -15,7 +15,7 @@ P = sphlab.plotting
 import pandas as pd  # noqa: E402
 import xarray as xr  # noqa: E402
 
-out = Path(sm.params.out)
+out = Path(sm.output[0]).parent
 
 
 def both(fig, name):

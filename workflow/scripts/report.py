@@ -21,6 +21,7 @@ for point, path in zip(sm.params.points, sm.input.mixing_analyses):
 out = sphlab.report.build_report(
     sm.input.template, sm.output.md, summary_csv=sm.input.summary,
     kappa_mu_csv=sm.input.kappa_mu, beta_csv=sm.input.beta, mixing_csv=sm.input.mixing,
+    circle_csv=sm.input.circle,
     validation_csv=sm.input.validation, mixing_analyses=mixing, settings=sm.params.settings)
 print(f"wrote {out}")
 if shutil.which("pandoc") and shutil.which("pdflatex"):

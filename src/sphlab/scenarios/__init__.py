@@ -5,17 +5,32 @@ A scenario module provides
 - ``Params``: a frozen keyword-only dataclass of its own config section (the YAML section
   named after the scenario),
 - ``make_initial_state(cfg) -> InitialState``: particles with seed masses, the initial
-  lattice spacing and the area of each fluid.
+  lattice spacing and the area of each fluid,
+- optionally ``box(cfg)`` (the hashing box, default the config's domain) and
+  ``BOUNDARY`` (``"walls"`` by default, or ``"circle"``).
 """
 
 from __future__ import annotations
 
 from types import ModuleType
 
-from sphlab.scenarios import dam_break
+from sphlab.scenarios import circle, dam_break
 from sphlab.scenarios._lattice import InitialState
 
-_REGISTRY: dict[str, ModuleType] = {"dam_break": dam_break}
+_REGISTRY: dict[str, ModuleType] = {"dam_break": dam_break, "circle": circle}
+
+
+def hashing_box(cfg) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) of the bins: the scenario's own box or the config domain."""
+    module = get_scenario(cfg.scenario)
+    if hasattr(module, "box"):
+        return module.box(cfg)
+    d = cfg.domain
+    return (d.xmin, d.xmax, d.ymin, d.ymax)
+
+
+def boundary_kind(cfg) -> str:
+    return getattr(get_scenario(cfg.scenario), "BOUNDARY", "walls")
 
 
 def scenario_names() -> tuple[str, ...]:
@@ -29,4 +44,4 @@ def get_scenario(name: str) -> ModuleType:
         raise KeyError(f"unknown scenario {name!r}; expected one of {sorted(_REGISTRY)}") from None
 
 
-__all__ = ["InitialState", "get_scenario", "scenario_names"]
+__all__ = ["InitialState", "boundary_kind", "get_scenario", "hashing_box", "scenario_names"]

@@ -1,0 +1,67 @@
+"""Sloshing in a circular domain of radius R_max centred at (0, 0).
+
+The lower part of the disc is filled with fluid up to a tilted free surface
+y = fill_level + tan(tilt) x, at rest; released under gravity, the fluid sloshes inside
+the circular wall (the circle's reflection rule: radial distance mirrored, normal
+velocity reversed and damped by beta). The box of the config is ignored: the hashing box
+is the bounding square [-R_max, R_max]^2. Runtime: 2,500 particles for 2 s take seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sphlab.config import ConfigError, _spec
+from sphlab.particles import Particles
+from sphlab.scenarios._lattice import InitialState
+
+BOUNDARY = "circle"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Params:
+    """The ``circle`` section of a config."""
+
+    r_max: float = _spec(0.5, help="radius R_max of the circular domain (m)", gt=0)
+    fill_level: float = _spec(
+        -0.1, help="height of the free surface at x = 0 (m), between -R_max and R_max"
+    )
+    tilt: float = _spec(
+        20.0, help="initial tilt of the free surface (degrees)", gt=-60, lt=60
+    )
+
+    def _check_against(self, cfg, path: str) -> None:
+        if not -self.r_max < self.fill_level < self.r_max:
+            raise ConfigError(f"{path}.fill_level", self.fill_level,
+                              f"a height between -r_max and r_max ({self.r_max})")
+
+
+def box(cfg) -> tuple[float, float, float, float]:
+    """The hashing box: the bounding square of the disc."""
+    r = cfg.params.r_max
+    return (-r, r, -r, r)
+
+
+def make_initial_state(cfg) -> InitialState:
+    p: Params = cfg.params
+    r = p.r_max
+    slope = math.tan(math.radians(p.tilt))
+    # area of the fluid region, for the lattice spacing: sample it on a fine grid
+    fine = np.linspace(-r, r, 801)
+    fx, fy = np.meshgrid(fine, fine)
+    inside = (fx**2 + fy**2 < r * r) & (fy < p.fill_level + slope * fx)
+    area = inside.mean() * (2 * r) ** 2
+    s = cfg.particles.spacing or math.sqrt(area / cfg.particles.n_particles)
+    g = np.arange(-r + s / 2, r, s)
+    gx, gy = np.meshgrid(g, g)
+    gx, gy = gx.ravel(), gy.ravel()
+    keep = (np.hypot(gx, gy) < r - s / 2) & (gy < p.fill_level + slope * gx)
+    x, y = gx[keep], gy[keep]
+    if x.size == 0:
+        raise ConfigError("circle.fill_level", p.fill_level, "a level that leaves some fluid")
+    fluid = np.zeros(x.size, dtype=np.int32)
+    particles = Particles.create(x, y, rho0=cfg.fluids[0].rho0, fluid=fluid)
+    return InitialState(particles=particles, spacing=s, fluid_area=(x.size * s * s,))

@@ -1,0 +1,199 @@
+"""Analysis functions on hand-made run records with known answers."""
+
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+
+from sphlab import analysis as A
+
+
+def _record(x, y, u=None, v=None, *, fluid=None, mass=None, rho=None, rho0=1000.0,
+            times=None, spacing=0.01, domain=(0.0, 1.0, 0.0, 1.0), g=(0.0, -9.81), **attrs):
+    """A minimal run record: x, y (N, T) arrays."""
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    n, nt = x.shape
+    times = np.arange(nt) * 0.1 if times is None else np.asarray(times, float)
+    zeros = np.zeros((n, nt))
+    ds = xr.Dataset(
+        {
+            "x": (("particle", "time"), x), "y": (("particle", "time"), y),
+            "u": (("particle", "time"), zeros if u is None else np.asarray(u, float)),
+            "v": (("particle", "time"), zeros if v is None else np.asarray(v, float)),
+            "rho": (("particle", "time"), np.full((n, nt), rho0) if rho is None else rho),
+            "mass": ("particle", np.ones(n) if mass is None else np.asarray(mass, float)),
+            "rho0": ("particle", np.full(n, rho0)),
+            "fluid": ("particle", np.zeros(n, int) if fluid is None else np.asarray(fluid)),
+            "fixed": ("particle", np.zeros(n, np.int8)),
+        },
+        coords={"time": times, "particle": np.arange(n)},
+    )
+    ds.attrs.update({"domain": np.array(domain), "g": np.array(g), "spacing": spacing,
+                     "dt": 1e-3, "status": "ok", "unstable_step": -1, "N": n, **attrs})
+    return ds
+
+
+def _front_record(U=2.0, a=0.1, s=0.005, nt=6):
+    """A layer of fluid on the floor, filling [0, a + U t], plus one spray particle."""
+    times = np.linspace(0, 0.2, nt)
+    n_max = int(round((a + U * times[-1]) / s)) * 4
+    xs = np.full((n_max + 1, nt), np.nan)
+    ys = np.full((n_max + 1, nt), np.nan)
+    for i, t in enumerate(times):
+        xf = a + U * t
+        gx, gy = np.meshgrid(np.arange(s / 2, xf, s), np.arange(s / 2, 4 * s, s))
+        k = gx.size
+        xs[:k, i], ys[:k, i] = gx.ravel(), gy.ravel()
+        xs[k:-1, i], ys[k:-1, i] = xs[0, i], ys[0, i]  # unused particles parked at the wall
+        xs[-1, i], ys[-1, i] = min(xf + 0.2, 0.99), 0.002  # detached spray ahead
+    return _record(xs, ys, times=times, spacing=s, dam_break_width=a, dam_break_height=2 * a)
+
+
+def test_front_position_known_speed_ignores_spray():
+    U, a, s = 2.0, 0.1, 0.005
+    ds = _front_record(U, a, s)
+    xf = A.front_position(ds).values
+    exact = a + U * ds["time"].values
+    assert np.all(np.abs(xf - exact) <= 2 * s + 1e-12)  # within one cell of 2 s
+    an = A.analyse_run(ds)
+    assert A.front_speed(an) == pytest.approx(U, rel=0.05)
+    assert np.allclose(an["Z"], xf / a)
+    assert np.allclose(an["T"], ds["time"] * np.sqrt(2 * 9.81 / a))
+
+
+def test_column_height_of_a_known_column():
+    s = 0.01
+    gx, gy = np.meshgrid(np.arange(s / 2, 0.1, s), np.arange(s / 2, 0.3, s))
+    x = np.repeat(gx.ravel()[:, None], 2, axis=1)
+    y = np.stack([gy.ravel(), 0.5 * gy.ravel()], axis=1)  # column halves its height
+    ds = _record(x, y, spacing=s)
+    h = A.column_height(ds).values
+    assert h[0] == pytest.approx(0.3, abs=2 * s)
+    assert h[1] == pytest.approx(0.15, abs=2 * s)
+
+
+def test_energies_known_values():
+    x = np.array([[0.5], [0.2]])
+    y = np.array([[0.3], [0.1]])
+    u = np.array([[1.0], [0.0]])
+    v = np.array([[0.0], [-2.0]])
+    ds = _record(x, y, u, v, mass=[2.0, 3.0])
+    e = A.energies(ds)
+    assert float(e["kinetic"][0]) == pytest.approx(0.5 * 2 * 1 + 0.5 * 3 * 4)
+    assert float(e["potential"][0]) == pytest.approx(9.81 * (2 * 0.3 + 3 * 0.1))
+    assert float(e["total"][0]) == pytest.approx(7.0 + 9.81 * 0.9)
+
+
+def test_compressibility_known_values():
+    x = np.zeros((3, 1)) + 0.5
+    rho = np.array([[1000.0], [1100.0], [950.0]])
+    c = A.compressibility(_record(x, x, rho=rho))
+    assert float(c["max_compression"][0]) == pytest.approx(0.1)
+    assert float(c["mean_compression"][0]) == pytest.approx(0.05)
+
+
+def test_mixing_index_separated_and_mixed():
+    s = 0.01
+    cell = 0.04  # 4 s
+    gx, gy = np.meshgrid(np.arange(s / 2, 1.0, s), np.arange(s / 2, 0.4, s))
+    x, y = gx.ravel(), gy.ravel()
+    separated = (x > 0.48).astype(int)  # the split at 0.48 = 12 cells falls on a cell edge
+    mixed = ((np.round((x - s / 2) / s) + np.round((y - s / 2) / s)) % 2).astype(int)
+    for fluid, expected in ((separated, 0.0), (mixed, 1.0)):
+        ds = _record(x[:, None], y[:, None], fluid=fluid, spacing=s)
+        assert float(A.mixing_index(ds, cell=cell)[0]) == pytest.approx(expected, abs=1e-12)
+    # half the cells mixed, half pure: index 1/2
+    half = np.where(x < 0.48, mixed, 1)
+    ds = _record(x[:, None], y[:, None], fluid=half, spacing=s)
+    assert float(A.mixing_index(ds, cell=cell)[0]) == pytest.approx(0.48, abs=1e-12)
+
+
+def test_centre_of_mass_height_per_fluid():
+    x = np.full((4, 1), 0.5)
+    y = np.array([[0.1], [0.3], [0.6], [0.8]])
+    ds = _record(x, y, fluid=[0, 0, 1, 1], mass=[1, 3, 1, 1])
+    com = A.centre_of_mass_height(ds)
+    assert float(com.sel(fluid=0)[0]) == pytest.approx((0.1 + 0.9) / 4)
+    assert float(com.sel(fluid=1)[0]) == pytest.approx(0.7)
+
+
+def test_compare_with_experiment_known_offset_and_shift():
+    T = np.linspace(0, 4, 81)
+    exp_T = np.array([0.5, 1.0, 2.0, 3.0])
+    exp_Z = 1 + 1.5 * exp_T
+    r = A.compare_with_experiment(T, 1 + 1.5 * T + 0.1, exp_T, exp_Z)
+    assert r["rms"] == pytest.approx(0.1) and r["n"] == 4
+    # a simulation running 0.2 ahead in T matches once delayed by 0.2
+    r = A.compare_with_experiment(T, 1 + 1.5 * (T + 0.2), exp_T, exp_Z, shift=0.2)
+    assert r["rms"] == pytest.approx(0.0, abs=1e-12)
+    # points outside the simulated range are skipped
+    r = A.compare_with_experiment(T[:21], 1 + 1.5 * T[:21], exp_T, exp_Z)
+    assert r["n"] == 2
+
+
+def test_sweep_dataset_dims_and_padding():
+    runs, keys = [], []
+    for kappa in (10.0, 100.0):
+        for mu in (0.1, 1.0):
+            nt = 3 if kappa == 100.0 and mu == 1.0 else 5  # one run stopped early
+            ds = _record(np.full((2, nt), 0.5), np.full((2, nt), 0.5), spacing=0.01,
+                         times=np.arange(nt) * 0.1, kappa=kappa, mu=mu)
+            if nt == 3:
+                ds.attrs.update(status="unstable", unstable_step=2)
+            runs.append(A.analyse_run(ds))
+            keys.append((kappa, mu))
+    sw = A.sweep_dataset(runs, keys, ["kappa", "mu"])
+    assert sw["kinetic"].dims == ("time", "kappa", "mu") or set(sw["kinetic"].dims) == {
+        "time", "kappa", "mu"}
+    assert sw.sizes == {"time": 5, "kappa": 2, "mu": 2}
+    assert np.isnan(sw["total"].sel(kappa=100.0, mu=1.0).values[-1])
+    assert str(sw["status"].sel(kappa=100.0, mu=1.0).values) == "unstable"
+
+
+def test_predicted_kappa_limit():
+    assert A.predicted_kappa_limit(0.02, 1e-4) == pytest.approx(200.0**2)
+
+
+def test_parse_point():
+    assert A.parse_point("layout~top_bottom/rho_heavy~2000.0") == {
+        "layout": "top_bottom", "rho_heavy": 2000.0}
+
+
+def test_report_numbers_come_from_the_tables(tmp_path):
+    """build_report fills every placeholder from the CSVs (change a number, it changes)."""
+    from sphlab import report
+
+    km = pd.DataFrame({"kappa": [10.0, 10.0, 1e5, 1e5], "mu": [0.1, 1.0, 0.1, 1.0],
+                       "status": ["ok", "ok", "unstable", "unstable"],
+                       "fail_kind": ["", "", "cfl", "cfl"], "fail_step": [-1, -1, 40, 50],
+                       "h": 0.0164, "dt": 1e-4, "front_speed": [2.1, 1.9, np.nan, np.nan],
+                       "max_compression": [0.4, 0.3, 0.9, 0.9],
+                       "energy_ratio_end": [0.6, 0.4, 3.0, 3.0]})
+    bt = pd.DataFrame({"beta": [0.0, 1.0], "status": ["ok", "ok"],
+                       "energy_ratio_end": [0.3, 0.77]})
+    mx = pd.DataFrame({"layout": ["top_bottom"], "rho_heavy": [2000.0], "status": ["ok"],
+                       "mixing_end": [0.321]})
+    val = pd.DataFrame({"N": [2000], "status": ["ok"], "rms_Z_raw": [0.0812],
+                        "rms_Z_shifted": [0.2], "rms_H_raw": [0.04], "rms_H_shifted": [0.06],
+                        "n_Z_raw": [15], "n_H_raw": [17]})
+    paths = {}
+    for name, df in (("km", km), ("bt", bt), ("mx", mx), ("val", val),
+                     ("summary", pd.concat([km, bt]))):
+        paths[name] = tmp_path / f"{name}.csv"
+        df.to_csv(paths[name], index=False)
+    tpl = tmp_path / "t.md"
+    tpl.write_text("$validation_sentences\n$stability_sentences\n$beta_sentences\n"
+                   "$mixing_sentences\n![f]($figdir/x.png)\n")
+    out = report.build_report(tpl, tmp_path / "r.md", summary_csv=paths["summary"],
+                              kappa_mu_csv=paths["km"], beta_csv=paths["bt"],
+                              mixing_csv=paths["mx"], validation_csv=paths["val"],
+                              mixing_analyses={}, settings={"kappa_slice_mu": 0.1,
+                                                            "mu_slice_kappa": 10.0,
+                                                            "figdir": "figs"})
+    text = out.read_text()
+    assert "0.0812" in text and "is met for the front and met for the height" in text
+    assert "2 of the 4 runs" in text and "smallest kappa that failed is 1e+05" in text
+    assert "0.7" in text and "0.23" in text  # energy lost at beta = 0 and beta = 1
+    assert "index 0.321" in text
+    assert report.cited_figures(out) == ["figs/x.png"]

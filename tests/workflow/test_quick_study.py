@@ -1,0 +1,104 @@
+"""The quick study end to end (config/quick.yaml), and config validation of the workflow."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import xarray as xr
+import yaml
+
+import sphlab
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _snakemake():
+    exe = shutil.which("snakemake") or str(Path(sys.executable).parent / "snakemake")
+    if not os.path.exists(exe):
+        pytest.fail("snakemake is not installed (it is in the [workflow] extra)")
+    return exe
+
+
+@pytest.fixture(scope="module")
+def quick_study(tmp_path_factory):
+    results = tmp_path_factory.mktemp("study") / "results"
+    cmd = [_snakemake(), "-j2", "--configfile", "config/quick.yaml", "--config",
+           f"results={results}", "--nolock", "--quiet", "all"]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return results
+
+
+def _quick_config():
+    return yaml.safe_load((ROOT / "config" / "quick.yaml").read_text())
+
+
+def test_every_run_is_a_readable_record(quick_study):
+    cfg = _quick_config()
+    n = 0
+    for sweep, spec in cfg["sweeps"].items():
+        files = sorted((quick_study / "runs" / sweep).rglob("*.nc"))
+        expected = 1
+        for g in spec["grid"].values():
+            expected *= len(g["values"])
+        assert len(files) == expected, sweep
+        for f in files:
+            with sphlab.open_run(f) as ds:
+                assert ds.attrs["status"] in ("ok", "unstable")
+                assert ds.sizes["time"] >= 2
+            n += 1
+    assert n >= 10
+
+
+def test_analysis_tables_and_sweep_datasets(quick_study):
+    import pandas as pd
+
+    summary = pd.read_csv(quick_study / "analysis" / "summary.csv")
+    for col in ("sweep", "status", "front_speed", "max_compression", "energy_ratio_end",
+                "mixing_end"):
+        assert col in summary.columns
+    assert set(summary["sweep"]) == set(_quick_config()["sweeps"])
+    with xr.open_dataset(quick_study / "analysis" / "kappa_mu" / "sweep.nc",
+                         decode_times=False) as sw:
+        assert {"kappa", "mu", "time"} <= set(sw["kinetic"].dims)
+        assert sw.sizes["kappa"] == 2 and sw.sizes["mu"] == 2
+    val = pd.read_csv(quick_study / "analysis" / "resolution" / "validation.csv")
+    assert {"rms_Z_raw", "rms_Z_shifted", "rms_H_raw", "rms_H_shifted"} <= set(val.columns)
+
+
+def test_figures_movies_and_report(quick_study):
+    figs = quick_study / "figures"
+    for name in ("dam_break_snapshots", "stability_map", "energy_by_kappa", "energy_by_beta",
+                 "mixing_index", "validation_front", "validation_error"):
+        for ext in ("png", "pdf"):
+            assert (figs / f"{name}.{ext}").stat().st_size > 1000
+    movies = list((quick_study / "movies").rglob("*.mp4"))
+    assert len(movies) == 3 and all(m.stat().st_size > 1000 for m in movies)
+    assert len(list((quick_study / "movies").rglob("*.gif"))) == 3
+    report = quick_study / "report" / "report.md"
+    cited = sphlab.report.cited_figures(report)
+    assert len(cited) >= 10
+    for rel in cited:
+        assert (report.parent / rel).exists(), rel
+    # every study figure is cited by the report
+    for png in figs.glob("*.png"):
+        assert any(c.endswith(png.name) for c in cited), png.name
+    assert "$" not in report.read_text().replace("$^", "")
+
+
+@pytest.mark.parametrize(
+    "patch, key",
+    [("threads_per_run: 0\n", "threads_per_run"),
+     ("movies: {fps: 20, max_frames: 120, speed: 3}\n", "speed"),
+     ("experiment: {surge: a.csv, height: b.csv, gate_shift_T: -1}\n", "gate_shift_T")],
+)
+def test_bad_study_config_is_rejected_naming_the_key(tmp_path, patch, key):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(patch)
+    proc = subprocess.run([_snakemake(), "-n", "--configfile", str(bad), "--nolock"],
+                          cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode != 0
+    assert key in (proc.stdout + proc.stderr)
