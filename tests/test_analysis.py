@@ -82,7 +82,11 @@ def test_energies_known_values():
     e = A.energies(ds)
     assert float(e["kinetic"][0]) == pytest.approx(0.5 * 2 * 1 + 0.5 * 3 * 4)
     assert float(e["potential"][0]) == pytest.approx(9.81 * (2 * 0.3 + 3 * 0.1))
+    assert float(e["internal"][0]) == 0.0  # rho = rho0
     assert float(e["total"][0]) == pytest.approx(7.0 + 9.81 * 0.9)
+    rho = np.array([[1100.0], [1000.0]])
+    e = A.energies(_record(x, y, u, v, mass=[2.0, 3.0], rho=rho, kappa=100.0))
+    assert float(e["internal"][0]) == pytest.approx(2 * 100 * (np.log(1.1) + 1 / 1.1 - 1))
 
 
 def test_compressibility_known_values():

@@ -69,6 +69,7 @@ def test_one_full_step_against_independent_implementation():
     cfg = sphlab.load_config(None, [
         "particles.n_particles=150", "time.dt=5e-3", "time.t_end=5e-3", "time.save_every=1",
         "physics.kappa=300", "physics.mu=0.5", "walls.beta=0.6",
+        "stability.max_energy_growth=null",  # a violent made-up state: test arithmetic only
     ])
     s = setup(cfg)
     p = s.particles
@@ -86,7 +87,8 @@ def test_one_full_step_against_independent_implementation():
 
     sink = Frames()
     result = run(cfg, sink, setup_=s)
-    assert result.status == "ok" and len(sink.frames) == 2
+    assert result.status == "ok", result.reason
+    assert len(sink.frames) == 2
     x1, y1, u1, v1, rho_n = reference.step(
         start.x, start.y, start.u, start.v, start.mass, start.rho0, s.h, 300.0, 0.5,
         (0.0, -9.81), 0.6, s.dt, (0.0, 1.0, 0.0, 1.0))

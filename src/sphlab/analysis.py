@@ -10,7 +10,8 @@ Definitions (also in the report):
 * **Residual column height** h(t): the same construction along y, for particles within
   2 cells of the back wall; h is the top of the first contiguous run of cells from the floor.
 * **Energies** (per unit depth, J m-1): kinetic sum m |v|^2 / 2; potential -sum m g.(x -
-  x_ref) with x_ref the box corner lowest in the potential; total = kinetic + potential.
+  x_ref) with x_ref the box corner lowest in the potential; internal sum m kappa
+  [ln(rho/rho0) + rho0/rho - 1]; total = kinetic + potential + internal.
 * **Compressibility**: max and mean over particles of |rho/rho0 - 1|.
 * **Mixing index** (entropy of fluid fractions on a coarse grid): particles are binned on
   a square grid of side ``cell`` (default 4 x spacing); in each occupied cell c with
@@ -87,18 +88,27 @@ def column_height(ds: xr.Dataset, cell: float | None = None, min_count: int = 2
 
 
 def energies(ds: xr.Dataset) -> xr.Dataset:
-    """Kinetic, potential and total energy (J m-1) against time."""
+    """Kinetic, potential, internal and total energy (J m-1) against time.
+
+    internal: sum m e(rho), e = kappa [ln(rho/rho0) + rho0/rho - 1], the elastic energy of
+    p = kappa (rho - rho0); total = kinetic + potential + internal (what the run's
+    ``energy`` stability check watches).
+    """
     xmin, xmax, ymin, ymax = _domain(ds)
     gx, gy = (float(v) for v in np.atleast_1d(ds.attrs["g"]))
+    kappa = float(ds.attrs.get("kappa", 0.0))
     xref = xmin if gx <= 0 else xmax
     yref = ymin if gy <= 0 else ymax
     m = ds["mass"].where(ds["fixed"] == 0, 0.0)
     kinetic = (0.5 * m * (ds["u"] ** 2 + ds["v"] ** 2)).sum("particle")
     potential = (-m * (gx * (ds["x"] - xref) + gy * (ds["y"] - yref))).sum("particle")
-    out = xr.Dataset({"kinetic": kinetic, "potential": potential,
-                      "total": kinetic + potential})
+    ratio = ds["rho"] / ds["rho0"]
+    internal = (m * kappa * (np.log(ratio) + 1.0 / ratio - 1.0)).sum("particle")
+    out = xr.Dataset({"kinetic": kinetic, "potential": potential, "internal": internal,
+                      "total": kinetic + potential + internal})
     for name, text in (("kinetic", "kinetic energy"), ("potential", "potential energy"),
-                       ("total", "mechanical energy (kinetic + potential)")):
+                       ("internal", "internal (elastic) energy"),
+                       ("total", "total energy (kinetic + potential + internal)")):
         out[name].attrs = {"units": "J m-1", "long_name": text + " per unit depth"}
     return out
 

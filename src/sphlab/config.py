@@ -146,8 +146,8 @@ class StabilityConfig:
     )
     max_energy_growth: float | None = _spec(
         1.5,
-        help="unstable when the mechanical energy (kinetic + potential in g) exceeds this "
-        "factor times its initial value; null disables (use for forced or open flows)",
+        help="unstable when the total energy (kinetic + potential in g + internal) exceeds "
+        "this factor times its initial value; null disables (use for forced or open flows)",
         gt=1,
     )
 

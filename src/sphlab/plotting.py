@@ -125,7 +125,7 @@ def energy_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str, unit: st
         axes[0].plot(one["time"], one["kinetic"], style, color=color, label=text)
         axes[1].plot(one["time"], one["total"], style, color=color, label=text)
     axes[0].set_ylabel("kinetic energy (J m$^{-1}$)")
-    axes[1].set_ylabel("kinetic + potential energy (J m$^{-1}$)")
+    axes[1].set_ylabel("total energy (J m$^{-1}$)")
     for ax in axes:
         ax.set_xlabel("t (s)")
         ax.grid(alpha=0.3)
@@ -164,6 +164,7 @@ def wall_losses(table):
     ax.plot(t["beta"], 1 - t["energy_ratio_end"], "o-", color=OKABE_ITO[0])
     ax.set_xlabel("wall damping beta (1)")
     ax.set_ylabel("energy lost by t_end, 1 - E(t_end)/E(0) (1)")
+    ax.set_title("E = kinetic + potential + internal", fontsize=9)
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
     return fig
@@ -277,7 +278,7 @@ def circle_curves(analyses: list, labels: list[str]):
         axes[1].plot(an["time"], an["max_radius"], color=color, label=lab)
     r = float(analyses[0].attrs.get("circle_r_max", np.nan))
     axes[1].axhline(r, color="k", ls="--", lw=1, label="R_max")
-    axes[0].set_ylabel("kinetic + potential energy (J m$^{-1}$)")
+    axes[0].set_ylabel("total energy (J m$^{-1}$)")
     axes[1].set_ylabel("max ||x|| over particles (m)")
     for ax in axes:
         ax.set_xlabel("t (s)")

@@ -11,10 +11,12 @@ where a position or velocity is not finite (``nonfinite``), a particle is outsid
 after the reflection (``outside``), a particle would move more than h in one step, which
 breaks the neighbour search (``cfl``: |v| dt > h), some rho/rho0 exceeds
 ``stability.max_density_ratio`` (``density``: particles collapsing onto each other), or
-the mechanical energy E = sum m |v|^2 / 2 - sum m g.(x - x_ref) exceeds
-``stability.max_energy_growth`` times its initial value (``energy``: in a closed box with
-beta <= 1 and mu >= 0, E can only decay, so growth is a numerical instability). x_ref is
-the corner of the box lowest in the potential, so the potential energy is >= 0.
+the total energy E (kinetic + potential in g + internal energy of the equation of state,
+see :func:`total_energy`) exceeds ``stability.max_energy_growth`` times its initial value
+(``energy``: in a closed box with beta <= 1 and mu >= 0 the energy of the continuous
+system can only decay, so growth is a numerical instability). x_ref is the corner of the
+box lowest in the potential, so the potential energy is >= 0. The energy is checked on
+each configuration right after its density is computed.
 """
 
 from __future__ import annotations
@@ -175,19 +177,22 @@ def _max_ratio(a, b):
 
 
 @njit(parallel=True, cache=True)
-def mechanical_energy(x, y, u, v, mass, gx, gy, xref, yref):
-    """E = sum_k m_k |v_k|^2 / 2 - m_k g . (x_k - x_ref)  (J m-1, per unit depth).
+def total_energy(x, y, u, v, mass, rho, rho0, kappa, gx, gy, xref, yref):
+    """E = sum_k m_k [ |v_k|^2 / 2 - g . (x_k - x_ref) + e(rho_k) ]  (J m-1, per unit depth)
 
-    Summed in fixed chunks, so the value (and the stability verdict) is the same for any
-    number of threads (for a given particle order).
+    with the internal (elastic) energy per unit mass of p = kappa (rho - rho0),
+    e(rho) = kappa [ln(rho / rho0) + rho0 / rho - 1] >= 0. Summed in fixed chunks, so the
+    value (and the stability verdict) is the same for any number of threads.
     """
     n = x.shape[0]
     part = np.zeros(_CHUNKS)
     for c in prange(_CHUNKS):
         e = 0.0
         for k in range(c * n // _CHUNKS, (c + 1) * n // _CHUNKS):
+            ratio = rho[k] / rho0[k]
+            internal = kappa * (math.log(ratio) + 1.0 / ratio - 1.0)
             e += mass[k] * (0.5 * (u[k] * u[k] + v[k] * v[k]) - gx * (x[k] - xref)
-                            - gy * (y[k] - yref))
+                            - gy * (y[k] - yref) + internal)
         part[c] = e
     return part.sum()
 
@@ -215,10 +220,7 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     xref = xmin if gx <= 0 else xmax
     yref = ymin if gy <= 0 else ymax
     max_growth = cfg.stability.max_energy_growth
-    e_limit = math.inf
-    if max_growth is not None and len(p):
-        e0 = mechanical_energy(p.x, p.y, p.u, p.v, p.mass, gx, gy, xref, yref)
-        e_limit = max_growth * e0 if e0 > 0 else math.inf
+    e_limit = math.nan  # set from the first configuration's energy
     tick = max(1, s.n_steps // 100)
     status, reason, n_frames, max_nb = "ok", "", 0, 0
     pending = ""
@@ -233,6 +235,14 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             ratio = _max_ratio(p.rho, p.rho0)
             if not ratio <= max_ratio:
                 pending = f"density: max rho/rho0 = {ratio:.4g} > {max_ratio:g}"
+        if not pending and len(p) and max_growth is not None:
+            e = total_energy(p.x, p.y, p.u, p.v, p.mass, p.rho, p.rho0, ph.kappa, gx, gy,
+                             xref, yref)
+            if math.isnan(e_limit):
+                e_limit = max_growth * e0 if (e0 := e) > 0 else math.inf
+            elif e > e_limit:
+                pending = (f"energy: total energy {e:.4g} J m-1 > {max_growth:g} x "
+                           f"initial ({e0:.4g})")
         last = step == s.n_steps or bool(pending)
         if sink is not None and (step % save_every == 0 or last):
             sink.write_frame(step, step * dt, p.in_id_order())
@@ -261,11 +271,6 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             pending = f"outside: {n_out} particle(s) outside the domain after reflection"
         elif n_fast:
             pending = f"cfl: {n_fast} particle(s) with |v| dt > h"
-        elif e_limit < math.inf:
-            e = mechanical_energy(p.x, p.y, p.u, p.v, p.mass, gx, gy, xref, yref)
-            if e > e_limit:
-                pending = (f"energy: mechanical energy {e:.4g} J m-1 > {max_growth:g} x "
-                           f"initial ({e_limit / max_growth:.4g})")
     restored = p.in_id_order()
     for name in restored.__dataclass_fields__:
         setattr(p, name, getattr(restored, name))
