@@ -1,16 +1,8 @@
 #!/usr/bin/env bash
-# Set up (first time only) and run the main job: the default dam break, written to
-# results/runs/dam_break.nc and summarized. Extra arguments go to `sphlab run`
-# (e.g. --set physics.kappa=300).
+# Set up (first time only) and run the whole study: `snakemake -j2` in the repo root
+# (sweeps -> netCDF runs -> analysis -> figures, movies -> results/report/report.md).
+# Extra arguments go to snakemake, e.g. `./run_study.sh --configfile config/quick.yaml`.
 set -euo pipefail
 cd "$(dirname "$0")"
 bash scripts/bootstrap.sh
-mkdir -p results/runs
-set +e
-.venv/bin/sphlab run config/scenarios/dam_break.yaml -o results/runs/dam_break.nc "$@"
-code=$?
-set -e
-if [ -f results/runs/dam_break.nc ]; then
-  .venv/bin/sphlab info results/runs/dam_break.nc
-fi
-exit "$code"
+exec .venv/bin/snakemake -j2 "$@"

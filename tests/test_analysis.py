@@ -197,7 +197,8 @@ def test_report_numbers_come_from_the_tables(tmp_path):
                                                             "figdir": "figs"})
     text = out.read_text()
     assert "0.0812" in text and "is met for the front and met for the height" in text
-    assert "2 of the 4 runs" in text and "smallest kappa that failed is 1e+05" in text
+    assert "2 of the 4 runs" in text and "Reason `cfl`: 2 runs, at kappa in {1e+05}" in text
+    assert "Beyond the sound-speed limit c dt / h = 1 (kappa > 2.69e+04): 2 of 2 runs" in text
     assert "0.7" in text and "0.23" in text  # energy lost at beta = 0 and beta = 1
     assert "index 0.321" in text
     assert report.cited_figures(out) == ["figs/x.png"]

@@ -174,7 +174,7 @@ def stability_map(table, h: float, dt: float, rho0: float = 1000.0):
     """Status of every (kappa, mu) run, with the limits predicted from c dt / h = 1 and
     from the viscous rate 10 mu dt / (rho0 h^2) = 1."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.0, 4.4), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(8.4, 4.4), constrained_layout=True)
     ok = table["status"] == "ok"
     ax.scatter(table.loc[ok, "kappa"], table.loc[ok, "mu"], s=70, marker="o",
                color=OKABE_ITO[2], label="ok")
@@ -198,7 +198,7 @@ def stability_map(table, h: float, dt: float, rho0: float = 1000.0):
     ax.set_xlabel("kappa (m$^2$ s$^{-2}$)")
     ax.set_ylabel("mu (seed units)")
     ax.set_title(f"dam break, dt = {dt:.3g} s, h = {h:.3g} m", fontsize=9)
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.grid(alpha=0.3, which="both")
     return fig
 
@@ -246,6 +246,21 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
         for c, tt in enumerate(times):
             ax = axes[r][c]
             i = int(np.argmin(np.abs(t - tt)))
+            if tt > t[-1] + 0.5 * (t[-1] - t[-2] if t.size > 1 else 0.0):
+                # the run stopped before this time: say so instead of repeating its last frame
+                status = ds.attrs.get("status", "")
+                ax.text(0.5, 0.5, f"run ended at t = {t[-1]:.3g} s\n({status})",
+                        ha="center", va="center", transform=ax.transAxes, fontsize=7)
+                draw_boundary(ax, ds.attrs, lw=1.0)
+                ax.set_xlim(xmin, xmax)
+                ax.set_ylim(ymin, ymax)
+                ax.set_aspect("equal")
+                ax.tick_params(labelsize=6)
+                if r == 0:
+                    ax.set_title(f"t = {tt:.2f} s", fontsize=8)
+                if r == nrow - 1:
+                    ax.set_xlabel("x (m)", fontsize=7)
+                continue
             x = ds["x"].isel(time=i).values
             y = ds["y"].isel(time=i).values
             if color_by == "speed":

@@ -34,40 +34,66 @@ def _md_table(df: pd.DataFrame, digits=3) -> str:
     return "\n".join(lines)
 
 
+def _values(series) -> str:
+    vals = sorted(set(series))
+    return "{" + ", ".join(_fmt(v) for v in vals) + "}"
+
+
 def _stability_text(km: pd.DataFrame) -> dict:
     h, dt = float(km["h"].iloc[0]), float(km["dt"].iloc[0])
+    rho0 = 1000.0
     k_lim = (h / dt) ** 2
-    n_total, n_bad = len(km), int((km["status"] != "ok").sum())
-    kinds = km.loc[km["status"] != "ok", "fail_kind"].value_counts()
+    mu_lim = rho0 * h * h / (10 * dt)
+    bad = km[km["status"] != "ok"]
+    n_total, n_bad = len(km), len(bad)
+    lines = [f"{n_bad} of the {n_total} runs of the kappa x mu sweep became unstable."]
+    for kind, grp in bad.groupby("fail_kind"):
+        t_fail = grp["fail_step"] * grp["dt"]
+        lines.append(f"Reason `{kind}`: {len(grp)} runs, at kappa in {_values(grp['kappa'])} "
+                     f"and mu in {_values(grp['mu'])}, failing after {_fmt(t_fail.min())} to "
+                     f"{_fmt(t_fail.max())} s.")
+    beyond_c = km[km["kappa"] > k_lim]
+    beyond_mu = km[km["mu"] > mu_lim]
+    for name, grp, lim in (("the sound-speed limit c dt / h = 1 (kappa > "
+                            f"{_fmt(k_lim)})", beyond_c, k_lim),
+                           (f"the viscous limit 10 mu dt / (rho0 h^2) = 1 (mu > {_fmt(mu_lim)})",
+                            beyond_mu, mu_lim)):
+        if len(grp):
+            n_fail = int((grp["status"] != "ok").sum())
+            steps = grp.loc[grp["status"] != "ok", "fail_step"]
+            lines.append(f"Beyond {name}: {n_fail} of {len(grp)} runs failed"
+                         + (f", within {int(steps.max())} steps" if len(steps) else "") + ".")
+    inside = km[(km["kappa"] <= k_lim) & (km["mu"] <= mu_lim)]
+    if len(inside):
+        n_fail = int((inside["status"] != "ok").sum())
+        lines.append(f"Inside both limits {n_fail} of {len(inside)} runs failed.")
+    dens = bad[bad["fail_kind"] == "density"]
+    ok_runs = km[km["status"] == "ok"]
+    if len(dens) and len(ok_runs):
+        c = math.sqrt(float(dens["kappa"].max()))
+        lines.append(
+            f"The `density` failures are runs whose fluid is too soft for the flow: at kappa = "
+            f"{_fmt(dens['kappa'].max())} the sound speed sqrt(kappa) = {_fmt(c)} m/s is "
+            f"comparable to the front speed of the stable runs ({_fmt(ok_runs['front_speed'].min())}"
+            f" to {_fmt(ok_runs['front_speed'].max())} m/s), so the surge compresses particles "
+            f"beyond the density limit.")
+    gain = ok_runs[ok_runs["energy_ratio_end"] > 1.0]
+    if len(gain):
+        lines.append(
+            f"{len(gain)} of the {len(ok_runs)} runs that finished end with more total energy "
+            f"than they started with (E(t_end)/E(0) up to {_fmt(gain['energy_ratio_end'].max())},"
+            f" at kappa in {_values(gain['kappa'])}, mu in {_values(gain['mu'])}): energy is "
+            f"gained below the instability threshold too, mostly at small mu.")
     per_mu = []
     for mu, grp in km.groupby("mu"):
-        bad = grp.loc[grp["status"] != "ok", "kappa"]
         ok = grp.loc[grp["status"] == "ok", "kappa"]
-        per_mu.append({"mu": mu, "largest stable kappa": ok.max() if len(ok) else np.nan,
-                       "smallest unstable kappa": bad.min() if len(bad) else np.nan})
-    per_mu = pd.DataFrame(per_mu)
-    stable_k = km.loc[km["status"] == "ok", "kappa"]
-    bad_k = km.loc[km["status"] != "ok", "kappa"]
-    consistent = (len(bad_k) == 0 or bad_k.min() > stable_k.max()) if len(stable_k) else False
-    lines = [f"{n_bad} of the {n_total} runs of the kappa x mu sweep became unstable"]
-    if n_bad:
-        lines[-1] += " (" + ", ".join(f"{v} by {k}" for k, v in kinds.items()) + ")"
-    lines[-1] += "."
-    if len(bad_k):
-        lines.append(
-            f"The smallest kappa that failed is {_fmt(bad_k.min())} and the largest that "
-            f"ran to the end is {_fmt(stable_k.max()) if len(stable_k) else 'none'}; the "
-            f"sound-speed limit c dt / h = 1 predicts kappa = (h/dt)^2 = {_fmt(k_lim)} "
-            f"(h = {_fmt(h)} m, dt = {_fmt(dt)} s)."
-        )
-        if consistent:
-            lines.append("Every run above the largest stable kappa failed and none below it, "
-                         "whatever mu: in this range the stability is set by kappa alone.")
-        else:
-            lines.append("The boundary between stable and unstable runs depends on mu as well "
-                         "(see the table by mu).")
+        failed = grp.loc[grp["status"] != "ok", "kappa"]
+        per_mu.append({"mu": mu, "stable kappa": _values(ok) if len(ok) else "none",
+                       "unstable kappa": _values(failed) if len(failed) else "none"})
     return {"stability_sentences": " ".join(lines), "kappa_limit": _fmt(k_lim),
-            "stability_by_mu": _md_table(per_mu), "sweep_h": _fmt(h), "sweep_dt": _fmt(dt),
+            "mu_limit": _fmt(mu_lim),
+            "stability_by_mu": _md_table(pd.DataFrame(per_mu)), "sweep_h": _fmt(h),
+            "sweep_dt": _fmt(dt),
             "sweep_N": str(int(km["N"].iloc[0])) if "N" in km else "n/a",
             "h_factor": _fmt(h / float(km["spacing"].iloc[0])) if "spacing" in km else "n/a"}
 
@@ -113,14 +139,15 @@ def _beta_text(bt: pd.DataFrame) -> dict:
     text = ""
     if len(ok) >= 2:
         text = (f"By the end of the run the dam break has lost {_fmt(ok['energy lost'].iloc[0])}"
-                f" of its mechanical energy at beta = {_fmt(ok['beta'].iloc[0])} and "
+                f" of its total energy at beta = {_fmt(ok['beta'].iloc[0])} and "
                 f"{_fmt(ok['energy lost'].iloc[-1])} at beta = {_fmt(ok['beta'].iloc[-1])}.")
     return {"beta_sentences": text,
             "table_beta": _md_table(t.rename(columns={"energy_ratio_end": "E(t_end)/E(0)"}))}
 
 
 def _mixing_text(mx: pd.DataFrame, com: pd.DataFrame | None) -> dict:
-    cols = ["layout", "rho_heavy", "status", "mixing_start", "mixing_end"]
+    cols = ["layout", "rho_heavy", "status", "mixing_start", "mixing_end", "t_end",
+            "max_compression"]
     t = mx.copy()
     t = t[[c for c in cols if c in t.columns]]
     if com is not None:
@@ -133,7 +160,18 @@ def _mixing_text(mx: pd.DataFrame, com: pd.DataFrame | None) -> dict:
                     if "heavy_com_change" in r and pd.notna(r["heavy_com_change"]) else "")
                  for _, r in grp.iterrows()]
         sentences.append(f"{layout}: " + "; ".join(parts) + ".")
-    ratios = ", ".join(f"1000 / {_fmt(r)}" for r in sorted(mx["rho_heavy"].unique()))
+    ratios = ", ".join(f"1000 / {r:.0f}" for r in sorted(mx["rho_heavy"].unique()))
+    bad = mx[mx["status"] != "ok"]
+    if len(bad):
+        sentences.append(
+            f"{len(bad)} of the {len(mx)} cases became unstable: "
+            + "; ".join(f"{r['layout']} at heavy rho0 = {r['rho_heavy']:.0f} ({r['fail_kind']}, "
+                        f"t = {_fmt(r['t_end'])} s, max |rho/rho0 - 1| = "
+                        f"{_fmt(r['max_compression'])})" for _, r in bad.iterrows())
+            + ". With the seed's pressure term a particle among neighbours of another fluid "
+              "gets a density (Eq. 2 sums their masses) far from its own rho0, so a sharp "
+              "density contrast drives spurious pressure at the interface; the larger the "
+              "contrast, the earlier the failure.")
     return {"mixing_sentences": " ".join(sentences), "table_mixing": _md_table(t),
             "mixing_cases": f"layouts {', '.join(sorted(mx['layout'].unique()))}; rest "
                             f"densities (light / heavy, kg m-3) {ratios}"}
@@ -191,11 +229,11 @@ def _circle_text(ct: pd.DataFrame | None) -> dict:
              for _, r in t.iterrows()]
     text = (f"{int((ct['status'] == 'ok').sum())} of {len(ct)} circular-domain runs ran to the "
             f"end; the largest distance of any particle from the centre in any saved frame is "
-            f"{worst:.6g} m (R_max = {_fmt(ct['r_max'].iloc[0]) if 'r_max' in ct else 'n/a'} m)."
+            f"{worst:.10f} m (R_max = {_fmt(ct['r_max'].iloc[0]) if 'r_max' in ct else 'n/a'} m)."
             f" Energy left at the end: " + "; ".join(parts) + ".")
     return {"circle_sentences": text,
             "table_circle": _md_table(t.rename(columns={"energy_ratio_end": "E(t_end)/E(0)",
-                                                        "max_radius": "max ||x|| (m)"}))}
+                                                        "max_radius": "max radius (m)"}))}
 
 
 def build_report(template: str | Path, out: str | Path, *, summary_csv, kappa_mu_csv,

@@ -20,7 +20,7 @@ for path in sm.input.analyses:
     with xr.open_dataset(path, decode_times=False) as an:
         analyses.append(an.load())
 runs = [sphlab.open_run(p).load() for p in sm.input.runs]
-t_end = float(runs[0]["time"].values[-1])
+t_end = max(float(r["time"].values[-1]) for r in runs)
 P.save(P.snapshot_grid(runs, labels, [0.0, t_end / 6, t_end / 3, t_end], color_by="speed"),
        [out / "circle_snapshots.png", out / "circle_snapshots.pdf"])
 P.save(P.circle_curves(analyses, labels), [out / "circle_energy.png", out / "circle_energy.pdf"])

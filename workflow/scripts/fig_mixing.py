@@ -24,7 +24,7 @@ for path in sm.input.analyses:
 P.save(P.mixing_curves(analyses, labels), [out / "mixing_index.png", out / "mixing_index.pdf"])
 P.save(P.com_curves(analyses, labels), [out / "mixing_com.png", out / "mixing_com.pdf"])
 runs = [sphlab.open_run(p).load() for p in sm.input.runs]
-t_end = float(runs[0]["time"].values[-1])
+t_end = max(float(r["time"].values[-1]) for r in runs)
 times = [0.0, t_end / 4, t_end / 2, t_end]
 P.save(P.snapshot_grid(runs, labels, times),
        [out / "mixing_snapshots.png", out / "mixing_snapshots.pdf"])

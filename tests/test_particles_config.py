@@ -1,0 +1,52 @@
+import numpy as np
+import pytest
+
+import sphlab
+from sphlab.config import ConfigError, apply_override
+from sphlab.particles import VARIABLES, Particles
+
+
+def test_structured_array_round_trip():
+    p = Particles.create([0.1, 0.2, 0.3], [0.4, 0.5, 0.6], u=[1, 2, 3], mass=2.0,
+                         rho0=[1000, 2000, 1000], fluid=[0, 1, 0], fixed=[False, True, False])
+    arr = p.as_structured()
+    assert arr.dtype.names == tuple(VARIABLES)
+    assert arr["u"].tolist() == [1, 2, 3] and arr["fixed"].tolist() == [False, True, False]
+    q = Particles.from_structured(arr)
+    for name in VARIABLES:
+        assert np.array_equal(getattr(q, name), getattr(p, name))
+
+
+def test_in_id_order_restores_the_record_order():
+    p = Particles.create(np.arange(5.0), np.zeros(5))
+    perm = np.array([3, 0, 4, 1, 2])
+    shuffled = Particles(**{n: getattr(p, n)[perm] for n in VARIABLES})
+    back = shuffled.in_id_order()
+    assert np.array_equal(back.x, p.x) and np.array_equal(back.id, np.arange(5))
+
+
+def test_overrides_nested_lists_and_yaml11_numbers():
+    data = {}
+    apply_override(data, "fluids=[{name: a, rho0: 1000}, {name: b, rho0: 1000}]")
+    apply_override(data, "fluids.1.rho0=4000")
+    apply_override(data, "time.dt=1e-4")  # YAML 1.1 reads this as a string
+    apply_override(data, "dam_break.layout=side_by_side")
+    cfg = sphlab.SimConfig.from_dict(data)
+    assert [f.rho0 for f in cfg.fluids] == [1000.0, 4000.0]
+    assert cfg.time.dt == 1e-4
+    with pytest.raises(ConfigError, match="fluids.5"):
+        apply_override(data, "fluids.5.rho0=1")
+    with pytest.raises(ConfigError, match="--set"):
+        apply_override(data, "novalue")
+
+
+def test_two_fluid_layout_needs_two_fluids():
+    with pytest.raises(ConfigError) as err:
+        sphlab.load_config(None, ["dam_break.layout=top_bottom"])
+    assert err.value.path == "dam_break.layout"
+
+
+def test_config_round_trips_through_to_dict():
+    cfg = sphlab.load_config("config/scenarios/dam_break.yaml", ["physics.kappa=321"])
+    again = sphlab.SimConfig.from_dict(cfg.to_dict())
+    assert again == cfg
