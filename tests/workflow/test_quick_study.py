@@ -75,9 +75,15 @@ def test_figures_movies_and_report(quick_study):
                  "mixing_index", "validation_front", "validation_error"):
         for ext in ("png", "pdf"):
             assert (figs / f"{name}.{ext}").stat().st_size > 1000
+    expected = 0
+    for spec in _quick_config()["sweeps"].values():
+        n_points = 1
+        for g in spec["grid"].values():
+            n_points *= len(g["values"])
+        expected += n_points if spec["movie"] == "all" else len(spec["movie"])
     movies = list((quick_study / "movies").rglob("*.mp4"))
-    assert len(movies) == 3 and all(m.stat().st_size > 1000 for m in movies)
-    assert len(list((quick_study / "movies").rglob("*.gif"))) == 3
+    assert len(movies) == expected and all(m.stat().st_size > 1000 for m in movies)
+    assert len(list((quick_study / "movies").rglob("*.gif"))) == expected
     report = quick_study / "report" / "report.md"
     cited = sphlab.report.cited_figures(report)
     assert len(cited) >= 10
