@@ -58,6 +58,8 @@ sweeps:
       domain: {xmin: 0.0, xmax: 1.0, ymin: 0.0, ymax: 0.4}
       dam_break.width: 0.1       # a; the front reaches the far wall (Z = 10) only after T = 3.3
       dam_break.height: 0.2      # 2a
+      physics.kappa: 1000.0      # c = sqrt(kappa) = 32 m/s >= 10 x the surge speed 2 sqrt(2 g a) = 2.8 m/s
+                                 # (the weakly-compressible rule Mach <= 0.1; kappa = 100 gives Mach 0.28)
       time.t_end: 0.8            # tau = 8 (Table 6 ends at tau = 7.4)
       time.save_every: 100
     grid:

@@ -45,6 +45,7 @@ sweeps:
       domain: {xmin: 0.0, xmax: 1.0, ymin: 0.0, ymax: 0.4}
       dam_break.width: 0.1
       dam_break.height: 0.2
+      physics.kappa: 1000.0
       time.t_end: 0.3
       time.save_every: 50
     grid:

@@ -359,7 +359,8 @@ def validate_against_experiment(paths, points, surge_csv, height_csv, shift_T: f
         a = float(an.attrs["dam_break_width"])
         n = math.sqrt(float(an.attrs["dam_break_height"]) / a)
         row = {"point": point, **parse_point(point), "N": int(an.attrs["N"]),
-               "status": an.attrs["status"], "a": a}
+               "status": an.attrs["status"], "a": a, "kappa": float(an.attrs["kappa"]),
+               "mu": float(an.attrs["mu"]), "beta": float(an.attrs["beta"])}
         for label, shift in (("raw", 0.0), ("shifted", shift_T)):
             z = compare_with_experiment(an["T"], an["Z"], surge["T"], surge["Z"], shift)
             hh = compare_with_experiment(an["tau"], an["H"], height["tau"], height["H"],

@@ -122,8 +122,10 @@ def energy_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str, unit: st
         status = str(one["status"].values)
         text = f"{label} = {val:g}{unit}" + (" (unstable)" if status != "ok" else "")
         style = "-" if status == "ok" else ":"
-        axes[0].plot(one["time"], one["kinetic"], style, color=color, label=text)
-        axes[1].plot(one["time"], one["total"], style, color=color, label=text)
+        ke = one["kinetic"].dropna("time")  # the sweep's time axis is the union of all runs'
+        tot = one["total"].dropna("time")
+        axes[0].plot(ke["time"], ke, style, color=color, label=text)
+        axes[1].plot(tot["time"], tot, style, color=color, label=text)
     axes[0].set_ylabel("kinetic energy (J m$^{-1}$)")
     axes[1].set_ylabel("total energy (J m$^{-1}$)")
     for ax in axes:
@@ -145,8 +147,10 @@ def compressibility_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str)
         status = str(one["status"].values)
         style = "-" if status == "ok" else ":"
         text = f"{label} = {val:g}" + (" (unstable)" if status != "ok" else "")
-        axes[0].semilogy(one["time"], one["max_compression"], style, color=color, label=text)
-        axes[1].semilogy(one["time"], one["mean_compression"], style, color=color, label=text)
+        mx = one["max_compression"].dropna("time")
+        mn = one["mean_compression"].dropna("time")
+        axes[0].semilogy(mx["time"], mx, style, color=color, label=text)
+        axes[1].semilogy(mn["time"], mn, style, color=color, label=text)
     axes[0].set_ylabel("max |rho/rho0 - 1| (1)")
     axes[1].set_ylabel("mean |rho/rho0 - 1| (1)")
     for ax in axes:

@@ -200,6 +200,10 @@ def _validation_text(val: pd.DataFrame) -> dict:
     return {"validation_sentences": text, "table_validation": _md_table(t),
             "n_resolutions": str(len(t)),
             "column_a": _fmt(float(finest["a"])) if "a" in finest else "n/a",
+            "validation_params": (f"kappa = {_fmt(finest['kappa'])} (sound speed "
+                                  f"{_fmt(math.sqrt(finest['kappa']))} m/s), mu = "
+                                  f"{_fmt(finest['mu'])}, beta = {_fmt(finest['beta'])}")
+            if "kappa" in finest else "n/a",
             "resolutions": ", ".join(str(int(n)) for n in t["N"])}
 
 
