@@ -52,39 +52,39 @@ def _first_run_edge(coord, lo, cell, min_count, n_cells):
     return lo + (last + 1) * cell
 
 
+def _extent(ds: xr.Dataset, along: str, across_limit: float, cell: float, min_count: int,
+            name: str, long_name: str) -> xr.DataArray:
+    """Edge of the first contiguous run of occupied cells along x or y, from the lower wall,
+    for the particles whose other coordinate is below ``across_limit``."""
+    xmin, xmax, ymin, ymax = _domain(ds)
+    lo, hi = (xmin, xmax) if along == "x" else (ymin, ymax)
+    n_cells = max(1, math.ceil((hi - lo) / cell))
+    moving = _moving(ds)
+    coord = ds[along].values
+    other = ds["y" if along == "x" else "x"].values
+    out = np.full(ds.sizes["time"], np.nan)
+    for i in range(ds.sizes["time"]):
+        sel = moving & (other[:, i] < across_limit) & np.isfinite(coord[:, i])
+        out[i] = min(_first_run_edge(coord[sel, i], lo, cell, min_count, n_cells), hi)
+    return xr.DataArray(out, coords={"time": ds["time"]}, dims="time", name=name,
+                        attrs={"units": "m", "long_name": long_name})
+
+
 def front_position(ds: xr.Dataset, cell: float | None = None, min_count: int = 2,
                    floor_band: float | None = None) -> xr.DataArray:
     """Front position x_f(t) (m): see the module docstring. NaN when nothing is on the floor."""
-    xmin, xmax, ymin, _ = _domain(ds)
     cell = cell or 2.0 * float(ds.attrs["spacing"])
     band = floor_band if floor_band is not None else 4.0 * cell
-    n_cells = max(1, math.ceil((xmax - xmin) / cell))
-    moving = _moving(ds)
-    x = ds["x"].values
-    y = ds["y"].values
-    out = np.full(ds.sizes["time"], np.nan)
-    for i in range(ds.sizes["time"]):
-        sel = moving & (y[:, i] < ymin + band) & np.isfinite(x[:, i])
-        out[i] = min(_first_run_edge(x[sel, i], xmin, cell, min_count, n_cells), xmax)
-    return xr.DataArray(out, coords={"time": ds["time"]}, dims="time", name="front",
-                        attrs={"units": "m", "long_name": "dam-break front position x_f"})
+    return _extent(ds, "x", _domain(ds)[2] + band, cell, min_count, "front",
+                   "dam-break front position x_f")
 
 
 def column_height(ds: xr.Dataset, cell: float | None = None, min_count: int = 2
                   ) -> xr.DataArray:
     """Residual column height h(t) (m) at the back wall: see the module docstring."""
-    xmin, _, ymin, ymax = _domain(ds)
     cell = cell or 2.0 * float(ds.attrs["spacing"])
-    n_cells = max(1, math.ceil((ymax - ymin) / cell))
-    moving = _moving(ds)
-    x = ds["x"].values
-    y = ds["y"].values
-    out = np.full(ds.sizes["time"], np.nan)
-    for i in range(ds.sizes["time"]):
-        sel = moving & (x[:, i] < xmin + 2 * cell) & np.isfinite(y[:, i])
-        out[i] = min(_first_run_edge(y[sel, i], ymin, cell, min_count, n_cells), ymax)
-    return xr.DataArray(out, coords={"time": ds["time"]}, dims="time", name="height",
-                        attrs={"units": "m", "long_name": "residual column height at x = xmin"})
+    return _extent(ds, "y", _domain(ds)[0] + 2 * cell, cell, min_count, "height",
+                   "residual column height at x = xmin")
 
 
 def energies(ds: xr.Dataset) -> xr.Dataset:

@@ -108,56 +108,43 @@ def _colors(n):
     return [OKABE_ITO[i % len(OKABE_ITO)] for i in range(n)]
 
 
-def energy_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str, unit: str = ""):
-    """Kinetic and total energy against time, one curve per value of ``dim``.
-
-    ``fixed`` selects the other swept dimensions (nearest value).
-    """
+def _sweep_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str, variables, ylabels,
+                  log: bool, unit: str = ""):
+    """One panel per variable, one curve per value of ``dim`` (others fixed, nearest)."""
     plt = _plt()
     sel = sweep.sel(fixed, method="nearest") if fixed else sweep
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), constrained_layout=True)
+    fig, axes = plt.subplots(1, len(variables), figsize=(9.0, 3.6), constrained_layout=True)
     values = sel[dim].values
     for color, val in zip(_colors(len(values)), values):
         one = sel.sel({dim: val})
         status = str(one["status"].values)
         text = f"{label} = {val:g}{unit}" + (" (unstable)" if status != "ok" else "")
         style = "-" if status == "ok" else ":"
-        ke = one["kinetic"].dropna("time")  # the sweep's time axis is the union of all runs'
-        tot = one["total"].dropna("time")
-        axes[0].plot(ke["time"], ke, style, color=color, label=text)
-        axes[1].plot(tot["time"], tot, style, color=color, label=text)
-    axes[0].set_ylabel("kinetic energy (J m$^{-1}$)")
-    axes[1].set_ylabel("total energy (J m$^{-1}$)")
-    for ax in axes:
+        for ax, name in zip(axes, variables):
+            series = one[name].dropna("time")  # the sweep's time axis is the union of runs'
+            (ax.semilogy if log else ax.plot)(series["time"], series, style, color=color,
+                                               label=text)
+    for ax, ylabel in zip(axes, ylabels):
         ax.set_xlabel("t (s)")
-        ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=7)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3, which="both")
+    axes[-1].legend(fontsize=7)
     if fixed:
         fig.suptitle(", ".join(f"{k} = {float(sel[k]):g}" for k in fixed), fontsize=9)
     return fig
 
 
+def energy_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str, unit: str = ""):
+    """Kinetic and total energy against time, one curve per value of ``dim``."""
+    return _sweep_curves(sweep, dim, fixed, label, ("kinetic", "total"),
+                         ("kinetic energy (J m$^{-1}$)", "total energy (J m$^{-1}$)"),
+                         log=False, unit=unit)
+
+
 def compressibility_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str):
-    plt = _plt()
-    sel = sweep.sel(fixed, method="nearest") if fixed else sweep
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), constrained_layout=True)
-    values = sel[dim].values
-    for color, val in zip(_colors(len(values)), values):
-        one = sel.sel({dim: val})
-        status = str(one["status"].values)
-        style = "-" if status == "ok" else ":"
-        text = f"{label} = {val:g}" + (" (unstable)" if status != "ok" else "")
-        mx = one["max_compression"].dropna("time")
-        mn = one["mean_compression"].dropna("time")
-        axes[0].semilogy(mx["time"], mx, style, color=color, label=text)
-        axes[1].semilogy(mn["time"], mn, style, color=color, label=text)
-    axes[0].set_ylabel("max |rho/rho0 - 1| (1)")
-    axes[1].set_ylabel("mean |rho/rho0 - 1| (1)")
-    for ax in axes:
-        ax.set_xlabel("t (s)")
-        ax.grid(alpha=0.3, which="both")
-    axes[1].legend(fontsize=7)
-    return fig
+    """max and mean |rho/rho0 - 1| against time, one curve per value of ``dim``."""
+    return _sweep_curves(sweep, dim, fixed, label, ("max_compression", "mean_compression"),
+                         ("max |rho/rho0 - 1| (1)", "mean |rho/rho0 - 1| (1)"), log=True)
 
 
 def wall_losses(table):
@@ -250,27 +237,19 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
         for c, tt in enumerate(times):
             ax = axes[r][c]
             i = int(np.argmin(np.abs(t - tt)))
-            if tt > t[-1] + 0.5 * (t[-1] - t[-2] if t.size > 1 else 0.0):
+            ended = tt > t[-1] + 0.5 * (t[-1] - t[-2] if t.size > 1 else 0.0)
+            if ended:
                 # the run stopped before this time: say so instead of repeating its last frame
-                status = ds.attrs.get("status", "")
-                ax.text(0.5, 0.5, f"run ended at t = {t[-1]:.3g} s\n({status})",
+                ax.text(0.5, 0.5, f"run ended at t = {t[-1]:.3g} s\n({ds.attrs.get('status', '')})",
                         ha="center", va="center", transform=ax.transAxes, fontsize=7)
-                draw_boundary(ax, ds.attrs, lw=1.0)
-                ax.set_xlim(xmin, xmax)
-                ax.set_ylim(ymin, ymax)
-                ax.set_aspect("equal")
-                ax.tick_params(labelsize=6)
-                if r == 0:
-                    ax.set_title(f"t = {tt:.2f} s", fontsize=8)
-                if r == nrow - 1:
-                    ax.set_xlabel("x (m)", fontsize=7)
-                continue
-            x = ds["x"].isel(time=i).values
-            y = ds["y"].isel(time=i).values
-            if color_by == "speed":
+            elif color_by == "speed":
+                x = ds["x"].isel(time=i).values
+                y = ds["y"].isel(time=i).values
                 sp = np.hypot(ds["u"].isel(time=i).values, ds["v"].isel(time=i).values)
                 ax.scatter(x, y, s=size, c=sp, cmap="cividis", vmin=0, linewidths=0)
             else:
+                x = ds["x"].isel(time=i).values
+                y = ds["y"].isel(time=i).values
                 for f in np.unique(fluid):
                     sel = fluid == f
                     ax.scatter(x[sel], y[sel], s=size, linewidths=0, color=OKABE_ITO[f])
@@ -280,7 +259,7 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
             ax.set_aspect("equal")
             ax.tick_params(labelsize=6)
             if r == 0:
-                ax.set_title(f"t = {t[i]:.2f} s", fontsize=8)
+                ax.set_title(f"t = {tt if ended else t[i]:.2f} s", fontsize=8)
             if c == 0:
                 ax.set_ylabel(f"{lab}\ny (m)", fontsize=7)
             if r == nrow - 1:
