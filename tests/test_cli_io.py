@@ -65,6 +65,12 @@ def test_set_overrides_reach_the_file(tmp_path):
         ("dam_break.width=2", "dam_break.width"),
         ("particles.mass=heavy", "particles.mass"),
         ("physics.gravity=[1]", "physics.gravity"),
+        ("particles.h_factor=1.0", "particles.h_factor"),
+        ("particles.h=0.001", "particles.h"),  # smaller than the lattice spacing
+        ("obstacles=[{type: disc, x: 0.99, y: 0.5, r: 0.1}]", "obstacles[0]"),
+        ("fluids=[{name: a, rho0: 1000}, {name: a, rho0: 2000}]", "fluids[1].name"),
+        ("fluids=[{name: a, rho0: 1000}, {name: b, rho0: 2000}]", "fluids"),  # b unused
+        ("forcing.shake_frequency=0", "forcing.shake_frequency"),
     ],
 )
 def test_bad_config_names_the_field_and_writes_nothing(tmp_path, capsys, override, key):

@@ -77,3 +77,23 @@ def test_neighbor_search_reuses_buffers_and_grows():
         # bin order: the bins of the sorted positions never decrease
         assert np.all(np.diff(search.sorted_bins) >= 0)
 
+
+
+def test_exactly_cap_neighbours_are_not_corrupted():
+    """A particle with exactly as many neighbours as the initial slot capacity (16), with
+    non-neighbour candidates after them in the bins, gets its exact list."""
+    h = 0.1
+    ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    ring = np.c_[0.5 + 0.05 * np.cos(ang), 0.5 + 0.05 * np.sin(ang)]
+    far_ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    far = np.c_[0.5 + 0.13 * np.cos(far_ang), 0.5 + 0.13 * np.sin(far_ang)]
+    pts = np.vstack([[0.5, 0.5], ring, far])
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, len(pts))
+    assert search.cap == 16
+    order = search.sort(pts[:, 0], pts[:, 1]).copy()
+    xs, ys = pts[order, 0], pts[order, 1]
+    offsets, ids = search.build(xs, ys)
+    for a, b in zip(_as_lists(offsets, ids), brute_force_neighbors(xs, ys, h)):
+        assert np.array_equal(np.sort(a), b)
+    centre = int(np.flatnonzero(order == 0)[0])
+    assert offsets[centre + 1] - offsets[centre] == 16

@@ -201,11 +201,12 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
     t = out["time"]
     if np.isfinite(a):
         height0 = float(ds.attrs.get("dam_break_height", 2 * a))
-        out["Z"] = out["front"] / a
+        xmin, _, ymin, _ = _domain(ds)
+        out["Z"] = (out["front"] - xmin) / a
         out["Z"].attrs = {"units": "1", "long_name": "front position Z = x_f / a"}
         out["T"] = t * math.sqrt(2 * g / a)
         out["T"].attrs = {"units": "1", "long_name": "T = t sqrt(2 g / a)"}
-        out["H"] = out["height"] / height0
+        out["H"] = (out["height"] - ymin) / height0
         out["H"].attrs = {"units": "1", "long_name": "H = h / h0 (h0: initial height)"}
         out["tau"] = t * math.sqrt(g / a)
         out["tau"].attrs = {"units": "1", "long_name": "tau = t sqrt(g / a)"}
@@ -347,8 +348,8 @@ def sweep_outputs(paths: list[str], points: list[str], dims: list[str], sweep: s
 def validate_against_experiment(paths, points, surge_csv, height_csv, shift_T: float):
     """RMS errors of Z (Table 2) and H (Table 6) per run, raw and with the gate shift.
 
-    The shift delays the simulation by ``shift_T`` in T, i.e. shift_T / n in tau
-    (n = sqrt(2) for the n^2 = 2 column). Returns (summary, points) DataFrames.
+    The shift delays the simulation by ``shift_T`` in T = t sqrt(2g/a), i.e. by
+    shift_T / sqrt(2) in tau = t sqrt(g/a). Returns (summary, points) DataFrames.
     """
     surge = read_experiment(surge_csv)
     height = read_experiment(height_csv)
@@ -357,14 +358,13 @@ def validate_against_experiment(paths, points, surge_csv, height_csv, shift_T: f
         with xr.open_dataset(path, decode_times=False) as an:
             an = an.load()
         a = float(an.attrs["dam_break_width"])
-        n = math.sqrt(float(an.attrs["dam_break_height"]) / a)
         row = {"point": point, **parse_point(point), "N": int(an.attrs["N"]),
                "status": an.attrs["status"], "a": a, "kappa": float(an.attrs["kappa"]),
                "mu": float(an.attrs["mu"]), "beta": float(an.attrs["beta"])}
         for label, shift in (("raw", 0.0), ("shifted", shift_T)):
             z = compare_with_experiment(an["T"], an["Z"], surge["T"], surge["Z"], shift)
             hh = compare_with_experiment(an["tau"], an["H"], height["tau"], height["H"],
-                                         shift / n)
+                                         shift / math.sqrt(2.0))
             row.update({f"rms_Z_{label}": z["rms"], f"max_Z_{label}": z["max_abs"],
                         f"mean_Z_{label}": float(np.nanmean(z["diff"])) if z["n"] else np.nan,
                         f"n_Z_{label}": z["n"], f"rms_H_{label}": hh["rms"],

@@ -93,6 +93,9 @@ def _run(args) -> int:
     try:
         result = simulate(cfg, out, progress=progress,
                           command="sphlab " + " ".join(sys.argv[1:]))
+    except ConfigError as exc:
+        print(f"sphlab: config error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except OSError as exc:
         print(f"sphlab: cannot write {out!r}: {exc}", file=sys.stderr)
         return EXIT_ERROR

@@ -109,7 +109,8 @@ class ParticleConfig:
     )
     h: float | None = _spec(None, help="absolute smoothing length h (m); overrides h_factor", gt=0)
     h_factor: float = _spec(
-        1.3, help="h as a multiple of the initial particle spacing (used when h is null)", gt=0
+        1.3, help="h as a multiple of the initial particle spacing (used when h is null); "
+        "> 1, or the initial lattice has no neighbours", gt=1
     )
     mass: str = _spec(
         "normalize",
@@ -153,6 +154,83 @@ class StabilityConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ObstacleConfig:
+    """A solid obstacle inside the box: a rectangle, a disc or a polygon (m).
+
+    A particle that ends a step inside is reflected across the nearest surface with the
+    wall rule (normal position mirrored, normal velocity times -beta, tangential kept).
+    """
+
+    type: str = _spec("disc", help="'rectangle', 'disc' or 'polygon'",
+                      choices=("rectangle", "disc", "polygon"))
+    xmin: float | None = _spec(None, help="rectangle: left edge (m)")
+    xmax: float | None = _spec(None, help="rectangle: right edge (m)")
+    ymin: float | None = _spec(None, help="rectangle: bottom edge (m)")
+    ymax: float | None = _spec(None, help="rectangle: top edge (m)")
+    x: float | None = _spec(None, help="disc: centre x (m)")
+    y: float | None = _spec(None, help="disc: centre y (m)")
+    r: float | None = _spec(None, help="disc: radius (m)", gt=0)
+    points: tuple[tuple[float, float], ...] | None = _spec(
+        None, help="polygon: vertices [[x, y], ...] (m), at least 3, simple")
+
+    def _check(self, path: str) -> None:
+        need = {"rectangle": ("xmin", "xmax", "ymin", "ymax"), "disc": ("x", "y", "r"),
+                "polygon": ("points",)}[self.type]
+        for key in need:
+            if getattr(self, key) is None:
+                raise ConfigError(f"{path}.{key}", None, f"a value for a {self.type} obstacle")
+        others = {"xmin", "xmax", "ymin", "ymax", "x", "y", "r", "points"} - set(need)
+        for key in sorted(others):
+            if getattr(self, key) is not None:
+                raise ConfigError(f"{path}.{key}", getattr(self, key),
+                                  f"nothing: {key!r} is not a key of a {self.type} obstacle")
+        if self.type == "rectangle":
+            if not self.xmax > self.xmin:
+                raise ConfigError(f"{path}.xmax", self.xmax, f"a number > xmin = {self.xmin}")
+            if not self.ymax > self.ymin:
+                raise ConfigError(f"{path}.ymax", self.ymax, f"a number > ymin = {self.ymin}")
+        if self.type == "polygon":
+            pts = self.points
+            if len(pts) < 3:
+                raise ConfigError(f"{path}.points", [list(p) for p in pts], "at least 3 vertices")
+            area = 0.5 * sum(pts[i][0] * pts[i - 1][1] - pts[i - 1][0] * pts[i][1]
+                             for i in range(len(pts)))
+            if abs(area) < 1e-12:
+                raise ConfigError(f"{path}.points", [list(p) for p in pts],
+                                  "vertices enclosing a non-zero area")
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        if self.type == "rectangle":
+            return (self.xmin, self.xmax, self.ymin, self.ymax)
+        if self.type == "disc":
+            return (self.x - self.r, self.x + self.r, self.y - self.r, self.y + self.r)
+        xs = [p[0] for p in self.points]
+        ys = [p[1] for p in self.points]
+        return (min(xs), max(xs), min(ys), max(ys))
+
+
+@dataclass(frozen=True, kw_only=True)
+class ForcingConfig:
+    """Time-dependent external acceleration (added to physics.gravity):
+
+        g(t) = g_0 + A sin(2 pi f t),  g_0 = physics.gravity before switch_time, then
+        gravity_after (a switched or tilted gravity).
+    """
+
+    shake_amplitude: tuple[float, float] = _spec(
+        (0.0, 0.0), help="A = (Ax, Ay) of the shaking (m s-2); (0, 0) = no shaking")
+    shake_frequency: float = _spec(1.0, help="f of the shaking (Hz)", gt=0)
+    switch_time: float | None = _spec(
+        None, help="time (s) at which gravity becomes gravity_after; null = never", ge=0)
+    gravity_after: tuple[float, float] = _spec(
+        (0.0, -9.81), help="gravity (m s-2) after switch_time")
+
+    @property
+    def time_dependent(self) -> bool:
+        return self.switch_time is not None or any(a != 0 for a in self.shake_amplitude)
+
+
+@dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """A whole run. ``params`` holds the section of the chosen scenario."""
 
@@ -164,6 +242,8 @@ class SimConfig:
     particles: ParticleConfig = _spec(ParticleConfig(), help="resolution and mass")
     time: TimeConfig = _spec(TimeConfig(), help="time stepping")
     stability: StabilityConfig = _spec(StabilityConfig(), help="instability detection")
+    obstacles: tuple[ObstacleConfig, ...] = _spec((), help="solid obstacles inside the box")
+    forcing: ForcingConfig = _spec(ForcingConfig(), help="time-dependent external forcing")
     params: Any = field(default=None, metadata={"help": "scenario section", "internal": True})
 
     # ------------------------------------------------------------------ construction
@@ -191,10 +271,30 @@ class SimConfig:
         params = _build(scenario.Params, section or {}, name)
         if not cfg.fluids:
             raise ConfigError("fluids", [], "at least one fluid")
+        names = [f.name for f in cfg.fluids]
+        for i, fl in enumerate(cfg.fluids):
+            if not fl.name or "," in fl.name or names.index(fl.name) != i:
+                raise ConfigError(f"fluids[{i}].name", fl.name,
+                                  "a unique, non-empty name without commas")
         cfg = dataclasses.replace(cfg, params=params)
         check = getattr(params, "_check_against", None)
         if check is not None:
             check(cfg, name)
+        bx0, bx1, by0, by1 = scenario.box(cfg) if hasattr(scenario, "box") else (
+            cfg.domain.xmin, cfg.domain.xmax, cfg.domain.ymin, cfg.domain.ymax)
+        for i, ob in enumerate(cfg.obstacles):
+            x0, x1, y0, y1 = ob.bounds()
+            if x0 < bx0 or x1 > bx1 or y0 < by0 or y1 > by1:
+                raise ConfigError(f"obstacles[{i}]", {k: v for k, v in _to_plain(ob).items()
+                                                      if v is not None},
+                                  f"an obstacle inside the domain [{bx0}, {bx1}] x "
+                                  f"[{by0}, {by1}] (its extent is [{x0:g}, {x1:g}] x "
+                                  f"[{y0:g}, {y1:g}])")
+        used = getattr(scenario, "fluids_used", None)
+        if used is not None and used(cfg) < len(cfg.fluids):
+            raise ConfigError("fluids", [f.name for f in cfg.fluids],
+                              f"{used(cfg)} fluid(s): scenario {name!r} with these settings "
+                              f"uses only the first {used(cfg)}")
         return cfg
 
     def to_dict(self) -> dict[str, Any]:
@@ -338,6 +438,9 @@ def _coerce(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
         if not math.isfinite(value):
             raise ConfigError(path, value, f"a finite number{_range_text(meta)}")
     elif tp is int:
+        if isinstance(value, str):
+            number = _yaml11_float(value)
+            value = number if isinstance(number, float) else value
         if isinstance(value, bool) or not (
             isinstance(value, int) or (isinstance(value, float) and value.is_integer())
         ):

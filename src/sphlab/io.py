@@ -54,6 +54,14 @@ class RunWriter:
         os.close(fd)
         os.chmod(tmp, file_mode())
         self.tmp = Path(tmp)
+        self.ds = None
+        try:
+            self._create(particles, attrs)
+        except BaseException:
+            self.abort()
+            raise
+
+    def _create(self, particles, attrs) -> None:
         n = len(particles)
         self.ds = ds = netCDF4.Dataset(self.tmp, "w", format="NETCDF4")
         ds.setncatts(_clean_attrs(attrs))
@@ -69,13 +77,18 @@ class RunWriter:
         })
         st = ds.createVariable("step", "i8", ("time",))
         st.setncatts({"long_name": "time step number", "units": "1"})
+        gxv = ds.createVariable("g_x", "f8", ("time",), fill_value=False)
+        gxv.setncatts({"units": "m s-2", "long_name": "external acceleration along x at t"})
+        gyv = ds.createVariable("g_y", "f8", ("time",), fill_value=False)
+        gyv.setncatts({"units": "m s-2", "long_name": "external acceleration along y at t"})
+        self._g = (gxv, gyv)
         chunk = (max(1, n), 1)
         self._frame_vars = {}
         for name in FRAME_VARIABLES:
             dtype, units, long_name, std = VARIABLES[name]
             var = ds.createVariable(name, dtype, ("particle", "time"), chunksizes=chunk,
                                     fill_value=False)
-            meta = {"units": units, "long_name": long_name, "coordinates": "time step particle"}
+            meta = {"units": units, "long_name": long_name, "coordinates": "time step g_x g_y particle"}
             if std:
                 meta["standard_name"] = std
             var.setncatts(meta)
@@ -88,10 +101,12 @@ class RunWriter:
         self._t, self._step = t, st
         self.n_frames = 0
 
-    def write_frame(self, step: int, t: float, particles) -> None:
+    def write_frame(self, step: int, t: float, particles, g=(np.nan, np.nan)) -> None:
         i = self.n_frames
         self._t[i] = t
         self._step[i] = step
+        self._g[0][i] = g[0]
+        self._g[1][i] = g[1]
         for name, var in self._frame_vars.items():
             var[:, i] = getattr(particles, name)
         self.n_frames += 1
@@ -100,14 +115,17 @@ class RunWriter:
         self.ds.setncatts(_clean_attrs(attrs))
 
     def close(self) -> Path:
-        """Finish the file and move it into place."""
+        """Finish the file, flush it to disk and move it into place."""
         self.ds.close()
+        with open(self.tmp, "rb") as fh:
+            os.fsync(fh.fileno())
         os.replace(self.tmp, self.path)
         return self.path
 
     def abort(self) -> None:
         try:
-            self.ds.close()
+            if self.ds is not None:
+                self.ds.close()
         except Exception:  # noqa: BLE001 - the file is being discarded anyway
             pass
         self.tmp.unlink(missing_ok=True)

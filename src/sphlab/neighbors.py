@@ -54,8 +54,9 @@ def _merge_runs(adj, n_adj, runs, n_runs):
 @njit(parallel=True, cache=True)
 def _collect_neighbors(x, y, h2, bins, runs, n_runs, bin_start, cap, slots, counts):
     """One pass over the candidates (arrays in bin order): the neighbours of k go to
-    slots[k*cap : k*cap + cap]; counts[k] is their number, even when it exceeds cap (then
-    the caller grows cap and calls again)."""
+    slots[k*cap : k*cap + cap]; counts[k] is their number. The row is exact only when
+    counts[k] < cap (the last slot doubles as the write target of misses); otherwise the
+    caller grows cap and calls again."""
     for k in prange(x.shape[0]):
         b = bins[k]
         xk = x[k]
@@ -141,9 +142,11 @@ class NeighborSearch:
                                self.bin_start, self.cap, self.slots, self.counts)
             most = int(self.counts.max()) if n else 0
             self.max_count = most
-            if most <= self.cap:
+            # a full row (count == cap) is not trustworthy: once c reaches cap - 1 every later
+            # candidate is written to the last slot, so a row is exact only if count < cap
+            if most < self.cap:
                 break
-            self.cap = most + most // 4 + 1
+            self.cap = most + most // 4 + 2
             self.slots = np.empty(n * self.cap, dtype=np.int32)
         _exclusive_cumsum(self.counts, self.offsets)
         total = int(self.offsets[-1])

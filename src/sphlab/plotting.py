@@ -27,6 +27,17 @@ def draw_boundary(ax, attrs, lw=1.5) -> None:
     else:
         ax.add_patch(mpatches.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, fill=False,
                                         lw=lw, color="k"))
+    import json
+
+    for ob in json.loads(attrs.get("obstacles", "[]") or "[]"):
+        style = {"facecolor": "0.6", "edgecolor": "k", "lw": lw}
+        if ob["type"] == "disc":
+            ax.add_patch(mpatches.Circle((ob["x"], ob["y"]), ob["r"], **style))
+        elif ob["type"] == "rectangle":
+            ax.add_patch(mpatches.Rectangle((ob["xmin"], ob["ymin"]), ob["xmax"] - ob["xmin"],
+                                            ob["ymax"] - ob["ymin"], **style))
+        else:
+            ax.add_patch(mpatches.Polygon(np.asarray(ob["points"]), closed=True, **style))
 
 
 def plot_snapshots(ds: xr.Dataset, times, path: str | os.PathLike | None = None,
@@ -293,11 +304,9 @@ def validation_curves(analyses: list, labels: list[str], exp, shift: float, whic
     for ax, s, title in ((axes[0], 0.0, "raw"), (axes[1], shift, f"simulation delayed by {shift:g}")):
         for color, an, lab in zip(_colors(len(analyses)), analyses, labels):
             if which == "front":
-                n = 1.0
                 ax.plot(an["T"] + s, an["Z"], color=color, label=lab)
-            else:
-                n = float(np.sqrt(an.attrs["dam_break_height"] / an.attrs["dam_break_width"]))
-                ax.plot(an["tau"] + s / n, an["H"], color=color, label=lab)
+            else:  # T = t sqrt(2g/a) and tau = t sqrt(g/a): a shift in T is / sqrt(2) in tau
+                ax.plot(an["tau"] + s / np.sqrt(2.0), an["H"], color=color, label=lab)
         if which == "front":
             ax.plot(exp["T"], exp["Z"], "ko", ms=4, mfc="none", label="Martin & Moyce Table 2")
             ax.plot(exp["T"], 1 + 2 * exp["T"], "k:", lw=1, label="shallow water Z = 1 + 2T")

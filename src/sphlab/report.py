@@ -83,7 +83,7 @@ def _stability_text(km: pd.DataFrame) -> dict:
             f"{len(gain)} of the {len(ok_runs)} runs that finished end with more total energy "
             f"than they started with (E(t_end)/E(0) up to {_fmt(gain['energy_ratio_end'].max())},"
             f" at kappa in {_values(gain['kappa'])}, mu in {_values(gain['mu'])}): energy is "
-            f"gained below the instability threshold too, mostly at small mu.")
+            f"gained below the instability threshold too.")
     per_mu = []
     for mu, grp in km.groupby("mu"):
         ok = grp.loc[grp["status"] == "ok", "kappa"]
@@ -155,7 +155,10 @@ def _mixing_text(mx: pd.DataFrame, com: pd.DataFrame | None) -> dict:
     sentences = []
     for layout, grp in t.groupby("layout"):
         grp = grp.sort_values("rho_heavy")
+        t_max = float(mx["t_end"].max()) if "t_end" in mx else float("nan")
         parts = [f"rho0 ratio {_fmt(r['rho_heavy'] / 1000.0)}: index {_fmt(r['mixing_end'])}"
+                 + (f" (at t = {_fmt(r['t_end'])} s, where the run stopped)"
+                    if "t_end" in r and r["t_end"] < 0.99 * t_max else "")
                  + (f", heavy-fluid centre of mass moved by {_fmt(r['heavy_com_change'])} m"
                     if "heavy_com_change" in r and pd.notna(r["heavy_com_change"]) else "")
                  for _, r in grp.iterrows()]
@@ -170,8 +173,16 @@ def _mixing_text(mx: pd.DataFrame, com: pd.DataFrame | None) -> dict:
                         f"{_fmt(r['max_compression'])})" for _, r in bad.iterrows())
             + ". With the seed's pressure term a particle among neighbours of another fluid "
               "gets a density (Eq. 2 sums their masses) far from its own rho0, so a sharp "
-              "density contrast drives spurious pressure at the interface; the larger the "
-              "contrast, the earlier the failure.")
+              "density contrast drives spurious pressure at the interface.")
+        for layout, grp in bad.groupby("layout"):
+            if len(grp) >= 2:
+                g = grp.sort_values("rho_heavy")
+                dt_end = np.diff(g["t_end"].to_numpy())
+                trend = ("earlier" if np.all(dt_end < 0) else "later" if np.all(dt_end > 0)
+                         else "with no monotone trend")
+                sentences.append(f"In {layout} the failing cases fail {trend} as the density "
+                                 f"contrast grows (t = "
+                                 + ", ".join(f"{_fmt(t)} s" for t in g["t_end"]) + ").")
     return {"mixing_sentences": " ".join(sentences), "table_mixing": _md_table(t),
             "mixing_cases": f"layouts {', '.join(sorted(mx['layout'].unique()))}; rest "
                             f"densities (light / heavy, kg m-3) {ratios}"}

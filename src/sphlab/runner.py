@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import os
 import sys
 from collections.abc import Callable
@@ -53,7 +54,13 @@ def run_attributes(cfg: SimConfig, s: RunSetup, command: str | None = None) -> d
         "fluid_rho0": [f.rho0 for f in cfg.fluids],
         "fluid_area": list(s.fluid_area),
         "max_density_ratio": cfg.stability.max_density_ratio,
+        "energy_check": ("off (time-dependent forcing)" if cfg.forcing.time_dependent
+                         else "off" if cfg.stability.max_energy_growth is None
+                         else f"on (max growth {cfg.stability.max_energy_growth:g})"),
         "config": cfg.to_yaml(),
+        "obstacles": json.dumps([{k: v for k, v in ob.items() if v is not None}
+                                 for ob in cfg.to_dict()["obstacles"]]),
+        "forcing": json.dumps(cfg.to_dict()["forcing"]),
         "status": "running",
         "unstable_step": -1,
         "unstable_reason": "",

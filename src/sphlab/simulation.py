@@ -32,8 +32,10 @@ import numpy as np
 from numba import njit, prange
 
 from sphlab.boundaries.circle import count_outside, reflect_circle
+from sphlab.boundaries.obstacles import (count_inside, inside_mask, obstacle_arrays,
+                                         reflect_obstacles)
 from sphlab.boundaries.walls import reflect_walls
-from sphlab.config import SimConfig
+from sphlab.config import ConfigError, SimConfig
 from sphlab.grid import make_grid
 from sphlab.integrate import default_dt, semi_implicit_euler
 from sphlab.neighbors import NeighborSearch, take
@@ -43,7 +45,8 @@ from sphlab.scenarios import boundary_kind, get_scenario, hashing_box
 
 
 class FrameSink(Protocol):
-    def write_frame(self, step: int, t: float, particles: Particles) -> None: ...
+    def write_frame(self, step: int, t: float, particles: Particles,
+                    g: tuple[float, float] = ...) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -78,7 +81,13 @@ def setup(cfg: SimConfig) -> RunSetup:
     """Initial state, h, masses (the mass rule), dt and the number of steps."""
     state = get_scenario(cfg.scenario).make_initial_state(cfg)
     p = state.particles
+    if cfg.obstacles:  # no fluid starts inside an obstacle
+        p, fluid_area = _drop_inside_obstacles(p, state.fluid_area, cfg)
+        state = type(state)(particles=p, spacing=state.spacing, fluid_area=fluid_area)
     h = resolve_h(cfg, state.spacing)
+    if not h > state.spacing:
+        raise ConfigError("particles.h", h, f"a smoothing length > the initial spacing "
+                          f"{state.spacing:.6g} m (else the lattice has no neighbours)")
     n_fluids = len(cfg.fluids)
     counts = np.bincount(p.fluid, minlength=n_fluids)
     seed_mass = np.array(
@@ -97,6 +106,32 @@ def setup(cfg: SimConfig) -> RunSetup:
                         math.hypot(*cfg.physics.gravity), ymax - ymin, cfg.time.cfl)
     n_steps = max(1, math.ceil(cfg.time.t_end / dt - 1e-9))
     return RunSetup(p, state.spacing, h, dt, n_steps, state.fluid_area, tuple(scale))
+
+
+def _drop_inside_obstacles(p: Particles, fluid_area, cfg: SimConfig):
+    discs, verts, offsets, _ = obstacle_arrays(cfg.obstacles)
+    inside = np.zeros(len(p), dtype=np.bool_)
+    inside_mask(p.x, p.y, discs, verts, offsets, inside)
+    keep = ~inside
+    n_f = len(cfg.fluids)
+    before = np.bincount(p.fluid, minlength=n_f)
+    after = np.bincount(p.fluid[keep], minlength=n_f)
+    area = tuple(a * (k / b) if b else 0.0 for a, k, b in zip(fluid_area, after, before))
+    kept = Particles.create(p.x[keep], p.y[keep], u=p.u[keep], v=p.v[keep], rho0=p.rho0[keep],
+                            fluid=p.fluid[keep], fixed=p.fixed[keep])
+    return kept, area
+
+
+def external_acceleration(cfg: SimConfig, t: float) -> tuple[float, float]:
+    """g(t) = g_0 + A sin(2 pi f t), g_0 = physics.gravity, or forcing.gravity_after once
+    t >= forcing.switch_time (m s-2)."""
+    f = cfg.forcing
+    g0 = cfg.physics.gravity
+    if f.switch_time is not None and t >= f.switch_time:
+        g0 = f.gravity_after
+    phase = math.sin(2.0 * math.pi * f.shake_frequency * t)
+    return (float(g0[0] + f.shake_amplitude[0] * phase),
+            float(g0[1] + f.shake_amplitude[1] * phase))
 
 
 def _normalizing_scale(p: Particles, cfg: SimConfig, h: float, counts) -> np.ndarray:
@@ -159,19 +194,24 @@ _CHUNKS = 64  # fixed chunking: parallel reductions whose result ignores the thr
 
 @njit(parallel=True, cache=True)
 def _max_ratio(a, b):
-    """max_k a_k / b_k (NaN if any ratio is NaN)."""
+    """max_k a_k / b_k; NaN if any ratio is NaN."""
     n = a.shape[0]
     part = np.full(_CHUNKS, -np.inf)
     for c in prange(_CHUNKS):
         out = -np.inf
         for k in range(c * n // _CHUNKS, (c + 1) * n // _CHUNKS):
             r = a[k] / b[k]
-            if not r <= out:  # NaN propagates
+            if r != r:
+                out = r
+                break
+            if r > out:
                 out = r
         part[c] = out
     out = -np.inf
     for c in range(_CHUNKS):
-        if not part[c] <= out:
+        if part[c] != part[c]:
+            return part[c]
+        if part[c] > out:
             out = part[c]
     return out
 
@@ -194,7 +234,10 @@ def total_energy(x, y, u, v, mass, rho, rho0, kappa, gx, gy, xref, yref):
             e += mass[k] * (0.5 * (u[k] * u[k] + v[k] * v[k]) - gx * (x[k] - xref)
                             - gy * (y[k] - yref) + internal)
         part[c] = e
-    return part.sum()
+    total = 0.0
+    for c in range(_CHUNKS):  # serial: numba would turn part.sum() into a parallel reduction
+        total += part[c]
+    return total
 
 
 def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | None = None,
@@ -211,6 +254,10 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     r_max = cfg.params.r_max if circle else 0.0
     ph = cfg.physics
     gx, gy = (float(g) for g in ph.gravity)
+    ob_discs, ob_verts, ob_offsets, ob_exposed = obstacle_arrays(cfg.obstacles,
+                                                                 (xmin, xmax, ymin, ymax))
+    has_obstacles = bool(cfg.obstacles)
+    scale = max(xmax - xmin, ymax - ymin)
     beta = cfg.walls.beta
     h, dt = s.h, s.dt
     search = NeighborSearch(make_grid(xmin, xmax, ymin, ymax, h), h, len(p))
@@ -235,7 +282,7 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             ratio = _max_ratio(p.rho, p.rho0)
             if not ratio <= max_ratio:
                 pending = f"density: max rho/rho0 = {ratio:.4g} > {max_ratio:g}"
-        if not pending and len(p) and max_growth is not None:
+        if not pending and len(p) and max_growth is not None and not cfg.forcing.time_dependent:
             e = total_energy(p.x, p.y, p.u, p.v, p.mass, p.rho, p.rho0, ph.kappa, gx, gy,
                              xref, yref)
             if math.isnan(e_limit):
@@ -245,7 +292,8 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
                            f"initial ({e0:.4g})")
         last = step == s.n_steps or bool(pending)
         if sink is not None and (step % save_every == 0 or last):
-            sink.write_frame(step, step * dt, p.in_id_order())
+            sink.write_frame(step, step * dt, p.in_id_order(),
+                             g=external_acceleration(cfg, step * dt))
             n_frames += 1
         if progress is not None and (step % tick == 0 or last):
             progress(step, s.n_steps)
@@ -254,21 +302,30 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             break
         if step == s.n_steps:
             break
+        gxt, gyt = external_acceleration(cfg, step * dt)
         compute_forces(p.x, p.y, p.u, p.v, p.mass, p.rho, p.rho0, p.fixed, h, ph.kappa, ph.mu,
-                       gx, gy, offsets, ids, p.fx, p.fy)
+                       gxt, gyt, offsets, ids, p.fx, p.fy)
         semi_implicit_euler(p.x, p.y, p.u, p.v, p.fx, p.fy, p.rho, p.fixed, dt)
         if circle:
             reflect_circle(p.x, p.y, p.u, p.v, p.fixed, r_max, beta)
         else:
             reflect_walls(p.x, p.y, p.u, p.v, p.fixed, xmin, xmax, ymin, ymax, beta)
+        if has_obstacles:
+            reflect_obstacles(p.x, p.y, p.u, p.v, p.fixed, ob_discs, ob_verts, ob_offsets,
+                              ob_exposed, beta, scale)
+            if not circle:  # a reflection off an obstacle may cross a wall
+                reflect_walls(p.x, p.y, p.u, p.v, p.fixed, xmin, xmax, ymin, ymax, beta)
         n_nan, n_out, n_fast = _count_violations(p.x, p.y, p.u, p.v, xmin, xmax, ymin, ymax,
                                                  vmax2)
         if circle and not n_nan:
             n_out += count_outside(p.x, p.y, r_max)
+        if has_obstacles and not n_nan:
+            n_out += count_inside(p.x, p.y, ob_discs, ob_verts, ob_offsets)
         if n_nan:
             pending = f"nonfinite: {n_nan} particle(s) with NaN/inf position or velocity"
         elif n_out:
-            pending = f"outside: {n_out} particle(s) outside the domain after reflection"
+            pending = (f"outside: {n_out} particle(s) outside the domain (or inside an "
+                       f"obstacle) after reflection")
         elif n_fast:
             pending = f"cfl: {n_fast} particle(s) with |v| dt > h"
     restored = p.in_id_order()

@@ -14,10 +14,11 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from sphlab.scenarios import circle, dam_break
+from sphlab.scenarios import balloon, circle, dam_break
 from sphlab.scenarios._lattice import InitialState
 
-_REGISTRY: dict[str, ModuleType] = {"dam_break": dam_break, "circle": circle}
+_REGISTRY: dict[str, ModuleType] = {
+    "dam_break": dam_break, "circle": circle, "balloon": balloon}
 
 
 def hashing_box(cfg) -> tuple[float, float, float, float]:

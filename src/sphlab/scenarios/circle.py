@@ -65,3 +65,7 @@ def make_initial_state(cfg) -> InitialState:
     fluid = np.zeros(x.size, dtype=np.int32)
     particles = Particles.create(x, y, rho0=cfg.fluids[0].rho0, fluid=fluid)
     return InitialState(particles=particles, spacing=s, fluid_area=(x.size * s * s,))
+
+
+def fluids_used(cfg) -> int:
+    return 1

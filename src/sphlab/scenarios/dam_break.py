@@ -67,3 +67,8 @@ def make_initial_state(cfg) -> InitialState:
     fluid_area = tuple(float(area * c / x.size) for c in counts)
     particles = Particles.create(x, y, rho0=rho0_of[fluid], fluid=fluid)
     return InitialState(particles=particles, spacing=s, fluid_area=fluid_area)
+
+
+def fluids_used(cfg) -> int:
+    """How many of the config's fluids this scenario places (extra ones are an error)."""
+    return 1 if cfg.params.layout == "single" else 2

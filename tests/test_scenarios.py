@@ -1,0 +1,49 @@
+"""Every registered scenario runs a few steps from its config file; balloon specifics."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sphlab
+from sphlab.scenarios import get_scenario
+from sphlab.simulation import run, setup
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("name", sphlab.scenario_names())
+def test_each_scenario_runs_a_few_steps(name):
+    cfg_file = ROOT / "config" / "scenarios" / f"{name}.yaml"
+    assert cfg_file.exists(), f"every scenario has config/scenarios/{name}.yaml"
+    assert (get_scenario(name).__doc__ or "").strip(), "every scenario has a docstring"
+    cfg = sphlab.load_config(str(cfg_file), ["particles.n_particles=300", "time.t_end=0.01"])
+    result = run(cfg, None)
+    assert result.status == "ok", result.reason
+    assert result.step >= 1
+
+
+def test_heavy_balloon_into_a_light_pool_keeps_fluid_ids_and_velocity():
+    cfg = sphlab.load_config(str(ROOT / "config/scenarios/balloon.yaml"), [
+        "fluids=[{name: light, rho0: 1000}, {name: heavy, rho0: 3000}]",
+        "balloon.balloon_fluid=1", "balloon.v=-2.0", "particles.n_particles=600"])
+    s = setup(cfg)
+    p = s.particles
+    heavy = p.fluid == 1
+    assert heavy.sum() > 20 and (~heavy).sum() > 100
+    assert np.all(p.v[heavy] == -2.0) and np.all(p.v[~heavy] == 0.0)
+    assert np.all(p.rho0[heavy] == 3000.0)
+    assert np.all(np.hypot(p.x[heavy] - 0.5, p.y[heavy] - 0.7) < 0.12)
+    assert p.mass[heavy].mean() > 2 * p.mass[~heavy].mean()  # per-fluid mass normalisation
+
+
+@pytest.mark.parametrize("override, key", [
+    ("balloon.r=0.6", "balloon.x"),
+    ("balloon.y=0.35", "balloon.y"),
+    ("balloon.balloon_fluid=1", "balloon.balloon_fluid"),
+    ("balloon.r=-0.1", "balloon.r"),
+])
+def test_bad_balloon_config(override, key):
+    with pytest.raises(sphlab.ConfigError) as err:
+        sphlab.load_config(str(ROOT / "config/scenarios/balloon.yaml"), [override])
+    assert err.value.path == key
