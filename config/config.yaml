@@ -77,6 +77,16 @@ sweeps:
       beta: {key: walls.beta, values: [0.75, 1.0]}
     movie: all
 
+  showcase:                      # heavy balloon thrown into a shaken tank with obstacles
+    config: config/scenarios/showcase.yaml
+    set:
+      particles.n_particles: 3000
+      time.t_end: 2.0
+      time.save_every: 50
+    grid:
+      shake: {key: forcing.shake_amplitude.0, values: [0.0, 3.0]}
+    movie: all
+
 figures:
   snapshot_run: beta/beta~0.75                # the run shown in the dam-break snapshots
   snapshot_times: [0.0, 0.2, 0.4, 0.8, 1.6]   # s, dam-break snapshots

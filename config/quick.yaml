@@ -61,6 +61,16 @@ sweeps:
     grid:
       beta: {key: walls.beta, values: [0.75, 1.0]}
     movie: all
+  showcase:                      # heavy balloon thrown into a shaken tank with obstacles
+    config: config/scenarios/showcase.yaml
+    set:
+      particles.n_particles: 300
+      time.t_end: 0.3
+      time.save_every: 50
+    grid:
+      shake: {key: forcing.shake_amplitude.0, values: [0.0, 3.0]}
+    movie: all
+
 figures:
   snapshot_run: beta/beta~0.75
   snapshot_times: [0.0, 0.1, 0.2, 0.4]

@@ -77,6 +77,7 @@ FIGURES = [
     "validation_error",
     "circle_snapshots",
     "circle_energy",
+    "showcase_snapshots",
 ]
 
 

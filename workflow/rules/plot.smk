@@ -182,3 +182,26 @@ rule fig_circle:
         points=points("circle"),
     script:
         "../scripts/fig_circle.py"
+
+
+rule fig_showcase:
+    """The showcase: snapshots coloured by fluid, with the obstacles drawn."""
+    input:
+        runs=run_files("showcase"),
+    output:
+        report(
+            expand(f"{RESULTS}/figures/showcase_snapshots.{{fmt}}", fmt=["png", "pdf"]),
+            caption="../report/showcase.rst",
+            category="Showcase",
+        ),
+    log:
+        f"{RESULTS}/logs/figures/showcase.log",
+    params:
+        points=points("showcase"),
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    conda:
+        "../envs/sphlab.yaml"
+    script:
+        "../scripts/fig_showcase.py"

@@ -1,0 +1,100 @@
+"""Jet or fountain: a nozzle seeds particles at a given rate and velocity into a tank.
+
+A closed box with an optional pool of fluid 0 at the bottom; a nozzle of width ``width``
+centred at (x, y), pointing at ``angle`` degrees from +x, emits fluid ``jet_fluid`` at
+``speed``, ``rate`` particles per second, until the cap ``particles.max_particles`` is
+reached. The particle spacing (of the pool and of the emitted rows) follows from
+``particles.spacing`` or, with ``n_particles``, from the pool. Runtime: seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sphlab.config import ConfigError, _spec
+from sphlab.particles import Particles
+from sphlab.scenarios._lattice import InitialState
+
+
+@dataclass(frozen=True, kw_only=True)
+class Params:
+    """The ``jet`` section of a config."""
+
+    pool_depth: float = _spec(0.2, help="depth of the pool of fluid 0 (m); 0 = empty tank", ge=0)
+    x: float = _spec(0.2, help="nozzle centre x (m)")
+    y: float = _spec(0.5, help="nozzle centre y (m)")
+    width: float = _spec(0.06, help="nozzle width (m)", gt=0)
+    angle: float = _spec(-30.0, help="jet direction (degrees from +x; 90 = up: a fountain)")
+    speed: float = _spec(2.0, help="jet speed (m s-1)", gt=0)
+    rate: float = _spec(4000.0, help="emission rate (particles per second)", gt=0)
+    jet_fluid: int = _spec(0, help="fluid id of the jet", ge=0)
+
+    def _check_against(self, cfg, path: str) -> None:
+        d = cfg.domain
+        if not (d.xmin < self.x < d.xmax and d.ymin + self.pool_depth < self.y < d.ymax):
+            raise ConfigError(f"{path}.y" if d.xmin < self.x < d.xmax else f"{path}.x",
+                              self.y if d.xmin < self.x < d.xmax else self.x,
+                              "a nozzle inside the box and above the pool")
+        if self.jet_fluid >= len(cfg.fluids):
+            raise ConfigError(f"{path}.jet_fluid", self.jet_fluid,
+                              f"an index into `fluids` (below {len(cfg.fluids)})")
+        if cfg.particles.max_particles is None:
+            raise ConfigError("particles.max_particles", None,
+                              "a cap on the number of particles for a jet")
+
+
+def _spacing(cfg) -> float:
+    p, d = cfg.params, cfg.domain
+    if cfg.particles.spacing:
+        return cfg.particles.spacing
+    area = p.pool_depth * d.width if p.pool_depth > 0 else p.width**2
+    return math.sqrt(area / cfg.particles.n_particles)
+
+
+def row_gap(cfg, spacing: float) -> float:
+    """Distance between emitted rows along the jet for the configured rate."""
+    p = cfg.params
+    per_row = max(1, round(p.width / spacing))
+    return p.speed * per_row / p.rate
+
+
+def make_initial_state(cfg) -> InitialState:
+    p, d = cfg.params, cfg.domain
+    s = _spacing(cfg)
+    gap = row_gap(cfg, s)
+    if gap < 0.5 * s:
+        per_row = max(1, round(p.width / s))
+        raise ConfigError("jet.rate", p.rate,
+                          f"at most {p.speed * per_row / (0.5 * s):.4g} particles/s: at this "
+                          f"speed and width the rows would be closer than half a spacing "
+                          f"({gap:.3g} m < {0.5 * s:.3g} m)")
+    xs, ys = np.zeros(0), np.zeros(0)
+    if p.pool_depth > 0:
+        nx = max(1, round(d.width / s))
+        s = d.width / nx
+        ny = max(1, round(p.pool_depth / s))
+        gx, gy = np.meshgrid(d.xmin + (np.arange(nx) + 0.5) * s,
+                             d.ymin + (np.arange(ny) + 0.5) * s)
+        xs, ys = gx.ravel(), gy.ravel()
+    particles = Particles.create(xs, ys, rho0=cfg.fluids[0].rho0, fluid=0)
+    return InitialState(particles=particles, spacing=s, fluid_area=(float(xs.size * s * s),)
+                        + tuple(0.0 for _ in cfg.fluids[1:]))
+
+
+def make_sources(cfg, spacing: float):
+    from sphlab.boundaries.open import Source
+
+    p = cfg.params
+    ang = math.radians(p.angle)
+    tx, ty = -math.sin(ang), math.cos(ang)  # across the nozzle
+    half = 0.5 * p.width
+    return [Source(x0=p.x - half * tx, y0=p.y - half * ty, x1=p.x + half * tx,
+                   y1=p.y + half * ty, u=p.speed * math.cos(ang), v=p.speed * math.sin(ang),
+                   fluid=p.jet_fluid, spacing=spacing, row_gap=row_gap(cfg, spacing))]
+
+
+def fluids_used(cfg) -> int:
+    return max(1, cfg.params.jet_fluid + 1)
