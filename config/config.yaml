@@ -87,6 +87,28 @@ sweeps:
       shake: {key: forcing.shake_amplitude.0, values: [0.0, 3.0]}
     movie: all
 
+  jet:                           # a jet fed by a source into a tank, N capped
+    config: config/scenarios/jet.yaml
+    set:
+      particles.n_particles: 1250
+      particles.max_particles: 4000
+      jet.rate: 600.0
+      time.t_end: 3.0
+      time.save_every: 50
+    grid:
+      angle: {key: jet.angle, values: [-20.0, 80.0]}
+    movie: all
+  tunnel:                        # open-boundary water tunnel past a fixed cylinder
+    config: config/scenarios/tunnel.yaml
+    set:
+      particles.n_particles: 2500
+      particles.max_particles: 4000
+      time.t_end: 3.0
+      time.save_every: 50
+    grid:
+      inflow: {key: tunnel.inflow_speed, values: [1.0]}
+    movie: all
+
 figures:
   snapshot_run: beta/beta~0.75                # the run shown in the dam-break snapshots
   snapshot_times: [0.0, 0.2, 0.4, 0.8, 1.6]   # s, dam-break snapshots

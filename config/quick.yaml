@@ -71,6 +71,28 @@ sweeps:
       shake: {key: forcing.shake_amplitude.0, values: [0.0, 3.0]}
     movie: all
 
+  jet:                           # a jet fed by a source into a tank, N capped
+    config: config/scenarios/jet.yaml
+    set:
+      particles.n_particles: 200
+      particles.max_particles: 640
+      jet.rate: 150.0
+      time.t_end: 0.4
+      time.save_every: 50
+    grid:
+      angle: {key: jet.angle, values: [-20.0, 80.0]}
+    movie: all
+  tunnel:                        # open-boundary water tunnel past a fixed cylinder
+    config: config/scenarios/tunnel.yaml
+    set:
+      particles.n_particles: 400
+      particles.max_particles: 640
+      time.t_end: 0.4
+      time.save_every: 50
+    grid:
+      inflow: {key: tunnel.inflow_speed, values: [1.0]}
+    movie: all
+
 figures:
   snapshot_run: beta/beta~0.75
   snapshot_times: [0.0, 0.1, 0.2, 0.4]

@@ -23,7 +23,7 @@ properties:
   sweeps:
     type: object
     description: named sweeps; each expands to one run per grid point
-    required: [kappa_mu, beta, mixing, resolution, circle, showcase]
+    required: [kappa_mu, beta, mixing, resolution, circle, showcase, jet, tunnel]
     propertyNames: {pattern: "^[a-z][a-z0-9_]*$"}
     additionalProperties:
       type: object

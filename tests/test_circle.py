@@ -56,7 +56,7 @@ def test_sloshing_in_a_circle_never_leaves_the_disc():
             self.worst = 0.0
             self.n = 0
 
-        def write_frame(self, step, t, p, g=None):
+        def write_frame(self, step, t, p, g=None, flux=None):
             self.worst = max(self.worst, float(np.max(np.hypot(p.x, p.y))))
             self.n += 1
             assert count_outside(p.x, p.y, 0.5) == 0

@@ -69,7 +69,7 @@ def test_dam_break_with_obstacles_never_enters_them():
     class Sink:
         n = 0
 
-        def write_frame(self, step, t, p, g=None):
+        def write_frame(self, step, t, p, g=None, flux=None):
             assert count_inside(p.x, p.y, discs, verts, offsets) == 0
             Sink.n += 1
 

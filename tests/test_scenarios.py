@@ -17,7 +17,9 @@ def test_each_scenario_runs_a_few_steps(name):
     cfg_file = ROOT / "config" / "scenarios" / f"{name}.yaml"
     assert cfg_file.exists(), f"every scenario has config/scenarios/{name}.yaml"
     assert (get_scenario(name).__doc__ or "").strip(), "every scenario has a docstring"
-    cfg = sphlab.load_config(str(cfg_file), ["particles.n_particles=300", "time.t_end=0.01"])
+    extra = ["jet.rate=200"] if name == "jet" else []  # the coarse pool limits the rate
+    cfg = sphlab.load_config(str(cfg_file), ["particles.n_particles=300", "time.t_end=0.01",
+                                             *extra])
     result = run(cfg, None)
     assert result.status == "ok", result.reason
     assert result.step >= 1

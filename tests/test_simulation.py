@@ -11,7 +11,7 @@ class Frames:
     def __init__(self):
         self.frames, self.times = [], []
 
-    def write_frame(self, step, t, particles, g=None):
+    def write_frame(self, step, t, particles, g=None, flux=None):
         self.frames.append(particles.copy())
         self.times.append(t)
 

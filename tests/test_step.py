@@ -82,7 +82,7 @@ def test_one_full_step_against_independent_implementation():
         def __init__(self):
             self.frames = []
 
-        def write_frame(self, step, t, particles, g=None):
+        def write_frame(self, step, t, particles, g=None, flux=None):
             self.frames.append(particles.copy())
 
     sink = Frames()

@@ -166,8 +166,8 @@ def centre_of_mass_height(ds: xr.Dataset) -> xr.DataArray:
     rows = []
     for f in ids:
         sel = (fluid == f) & (ds["fixed"] == 0)
-        m = ds["mass"].where(sel, 0.0)
-        rows.append((m * ds["y"]).sum("particle") / m.sum())
+        m = ds["mass"].where(sel & np.isfinite(ds["y"]), 0.0)  # empty slots carry no mass
+        rows.append((m * ds["y"]).sum("particle") / m.sum("particle"))
     out = xr.concat(rows, dim=xr.DataArray(ids, dims="fluid", name="fluid"))
     out.name = "com_y"
     out.attrs = {"units": "m", "long_name": "centre-of-mass height of each fluid"}
@@ -210,6 +210,9 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
         out["H"].attrs = {"units": "1", "long_name": "H = h / h0 (h0: initial height)"}
         out["tau"] = t * math.sqrt(g / a)
         out["tau"].attrs = {"units": "1", "long_name": "tau = t sqrt(g / a)"}
+    for name in ("n_active", "mass_in", "mass_out"):
+        if name in ds:
+            out[name] = ds[name].reset_coords(drop=True) if name in ds.coords else ds[name]
     if ds.attrs.get("boundary") == "circle":
         out["max_radius"] = np.sqrt(ds["x"] ** 2 + ds["y"] ** 2).max("particle")
         out["max_radius"].attrs = {"units": "m", "long_name": "max distance from (0, 0)"}
@@ -260,8 +263,24 @@ def run_summary(an: xr.Dataset) -> dict:
         "max_radius": float(np.nanmax(an["max_radius"].values)) if "max_radius" in an
         else float("nan"),
         "r_max": float(an.attrs.get("circle_r_max", np.nan)),
+        **_flux_summary(an),
         "spacing": an.attrs.get("spacing"),
     }
+
+
+def _flux_summary(an: xr.Dataset) -> dict:
+    """Population and mass fluxes over the second half of the run (open scenarios)."""
+    if "n_active" not in an:
+        return {"n_active_min": np.nan, "n_active_max": np.nan, "mass_in_rate": np.nan,
+                "mass_out_rate": np.nan}
+    t = an["time"].values
+    half = t.size // 2
+    span = t[-1] - t[half] if t.size > 1 else np.nan
+    n = an["n_active"].values
+    return {"n_active_min": int(n.min()), "n_active_max": int(n.max()),
+            "mass_in_rate": float((an["mass_in"].values[-1] - an["mass_in"].values[half]) / span),
+            "mass_out_rate": float((an["mass_out"].values[-1] - an["mass_out"].values[half])
+                                   / span)}
 
 
 def compare_with_experiment(T_sim, Z_sim, T_exp, Z_exp, shift: float = 0.0) -> dict:

@@ -112,6 +112,9 @@ class ParticleConfig:
         1.3, help="h as a multiple of the initial particle spacing (used when h is null); "
         "> 1, or the initial lattice has no neighbours", gt=1
     )
+    max_particles: int | None = _spec(
+        None, help="cap on N for scenarios with sources (jet, tunnel); null = 1.5 x the "
+        "initial count (tunnel) / required (jet)", gt=0)
     mass: str = _spec(
         "normalize",
         help="mass rule: 'normalize' (mean initial density of each fluid = rho0) or "

@@ -55,9 +55,15 @@ def make_grid(xmin: float, xmax: float, ymin: float, ymax: float, h: float) -> G
 
 @njit(cache=True)
 def _bin_of(x, y, xmin, ymax, dx, dy, nx, ny):
-    """0-based bin of one position: Eq. 1 minus one, ceil terms clamped to the box."""
-    cx = math.ceil((x - xmin) / dx) if math.isfinite(x) else 1.0
-    cy = math.ceil((ymax - y) / dy) if math.isfinite(y) else 1.0
+    """0-based bin of one position: Eq. 1 minus one, ceil terms clamped to the box.
+
+    A non-finite position (an empty particle slot) goes to the extra bin nx * ny, after
+    all real bins, so a counting sort puts empty slots last.
+    """
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return nx * ny
+    cx = math.ceil((x - xmin) / dx)
+    cy = math.ceil((ymax - y) / dy)
     i = min(max(int(cx), 1), nx)
     j = min(max(int(cy), 1), ny)
     return (i - 1) * ny + (j - 1)
@@ -76,6 +82,8 @@ def bin_numbers(x, y, grid: Grid) -> np.ndarray:
     y = np.ascontiguousarray(y, dtype=np.float64).reshape(-1)
     out = np.empty(x.shape[0], dtype=np.int64)
     bin_index(x, y, grid.xmin, grid.ymax, grid.dx, grid.dy, grid.nx, grid.ny, out)
+    if np.any(out == grid.n_bins):
+        raise ValueError("bin_numbers: positions must be finite")
     return out + 1
 
 

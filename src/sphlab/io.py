@@ -82,13 +82,29 @@ class RunWriter:
         gyv = ds.createVariable("g_y", "f8", ("time",), fill_value=False)
         gyv.setncatts({"units": "m s-2", "long_name": "external acceleration along y at t"})
         self._g = (gxv, gyv)
+        self._series = {}
+        for name, dtype, units, long_name in (
+                ("n_active", "i8", "1", "number of particles (active slots)"),
+                ("mass_in", "f8", "kg m-1", "mass emitted by sources since t = 0"),
+                ("mass_out", "f8", "kg m-1", "mass removed at open boundaries since t = 0")):
+            var = ds.createVariable(name, dtype, ("time",), fill_value=False)
+            var.setncatts({"units": units, "long_name": long_name})
+            self._series[name] = var
         chunk = (max(1, n), 1)
+        # auxiliary time series are listed as coordinates: CF then reads them as data of
+        # the trajectory record rather than as separate time series features
+        self._coords = "time step g_x g_y n_active mass_in mass_out particle"
+        act = ds.createVariable("active", "i1", ("particle", "time"), chunksizes=chunk,
+                                fill_value=False)
+        act.setncatts({"units": "1", "long_name": "1 if the slot holds a particle, else 0 "
+                       "(x, y, u, v, rho are NaN then)", "coordinates": self._coords})
+        self._active = act
         self._frame_vars = {}
         for name in FRAME_VARIABLES:
             dtype, units, long_name, std = VARIABLES[name]
             var = ds.createVariable(name, dtype, ("particle", "time"), chunksizes=chunk,
                                     fill_value=False)
-            meta = {"units": units, "long_name": long_name, "coordinates": "time step g_x g_y particle"}
+            meta = {"units": units, "long_name": long_name, "coordinates": self._coords}
             if std:
                 meta["standard_name"] = std
             var.setncatts(meta)
@@ -101,12 +117,18 @@ class RunWriter:
         self._t, self._step = t, st
         self.n_frames = 0
 
-    def write_frame(self, step: int, t: float, particles, g=(np.nan, np.nan)) -> None:
+    def write_frame(self, step: int, t: float, particles, g=(np.nan, np.nan),
+                    flux=(0.0, 0.0)) -> None:
         i = self.n_frames
         self._t[i] = t
         self._step[i] = step
         self._g[0][i] = g[0]
         self._g[1][i] = g[1]
+        active = particles.active
+        self._active[:, i] = active
+        self._series["n_active"][i] = int(np.count_nonzero(active))
+        self._series["mass_in"][i] = flux[0]
+        self._series["mass_out"][i] = flux[1]
         for name, var in self._frame_vars.items():
             var[:, i] = getattr(particles, name)
         self.n_frames += 1

@@ -115,13 +115,14 @@ class NeighborSearch:
         self.adj, self.n_adj = adjacency_table(grid)
         self.runs, self.n_runs = column_runs(self.adj, self.n_adj)
         self.bins = np.empty(n, dtype=np.int64)
-        self.bin_start = np.empty(grid.n_bins + 1, dtype=np.int64)
+        self.bin_start = np.empty(grid.n_bins + 2, dtype=np.int64)  # + the 'nowhere' bin
         self.order = np.empty(n, dtype=np.int64)
         self.sorted_bins = np.empty(n, dtype=np.int64)
         self.counts = np.empty(n, dtype=np.int64)
         self.offsets = np.empty(n + 1, dtype=np.int64)
         self.ids = np.empty(8 * max(n, 1), dtype=np.int32)
         self.max_count = 0
+        self.n_finite = n
         self.cap = 16  # slots per particle in the one-pass search; grows when needed
         self.slots = np.empty(n * self.cap, dtype=np.int32)
 
@@ -129,31 +130,37 @@ class NeighborSearch:
         """Bin the positions and return the permutation that puts them in bin order."""
         g = self.grid
         bin_index(x, y, g.xmin, g.ymax, g.dx, g.dy, g.nx, g.ny, self.bins)
-        counting_sort(self.bins, g.n_bins, self.bin_start, self.order)
+        counting_sort(self.bins, g.n_bins + 1, self.bin_start, self.order)
         take(self.bins, self.order, self.sorted_bins)
+        self.n_finite = int(self.bin_start[g.n_bins])
         return self.order
 
     def build(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Neighbour lists of positions already in the order returned by :meth:`sort`."""
+        """Neighbour lists of positions already in the order returned by :meth:`sort`.
+
+        Only the first n_finite entries (the particles with finite positions) are searched;
+        x and y may be that prefix or the whole arrays.
+        """
         h2 = self.h * self.h
-        n = x.shape[0]
+        n = min(x.shape[0], self.n_finite)
+        x, y = x[:n], y[:n]
         while True:
-            _collect_neighbors(x, y, h2, self.sorted_bins, self.runs, self.n_runs,
-                               self.bin_start, self.cap, self.slots, self.counts)
-            most = int(self.counts.max()) if n else 0
+            _collect_neighbors(x, y, h2, self.sorted_bins[:n], self.runs, self.n_runs,
+                               self.bin_start, self.cap, self.slots, self.counts[:n])
+            most = int(self.counts[:n].max()) if n else 0
             self.max_count = most
             # a full row (count == cap) is not trustworthy: once c reaches cap - 1 every later
             # candidate is written to the last slot, so a row is exact only if count < cap
             if most < self.cap:
                 break
             self.cap = most + most // 4 + 2
-            self.slots = np.empty(n * self.cap, dtype=np.int32)
-        _exclusive_cumsum(self.counts, self.offsets)
-        total = int(self.offsets[-1])
+            self.slots = np.empty(self.counts.shape[0] * self.cap, dtype=np.int32)
+        _exclusive_cumsum(self.counts[:n], self.offsets[: n + 1])
+        total = int(self.offsets[n])
         if total > self.ids.shape[0]:
             self.ids = np.empty(int(total * 1.25) + 1, dtype=np.int32)
-        _compact(self.slots, self.cap, self.offsets, self.ids)
-        return self.offsets, self.ids[:total]
+        _compact(self.slots, self.cap, self.offsets[: n + 1], self.ids)
+        return self.offsets[: n + 1], self.ids[:total]
 
 
 def find_neighbors(x, y, grid: Grid, h: float) -> tuple[np.ndarray, np.ndarray]:

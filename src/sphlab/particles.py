@@ -27,10 +27,11 @@ VARIABLES: dict[str, tuple[str, str, str, str | None]] = {
     "fluid": ("i4", "1", "fluid id (index into the run's fluids)", None),
     "fixed": ("i1", "1", "1 for a fixed (never moving) particle, else 0", None),
     "id": ("i8", "1", "particle id (its index in the run record)", None),
+    "active": ("i1", "1", "1 while the particle slot holds a particle, else 0", None),
 }
 
 #: fields carried from step to step (rho, fx, fy are recomputed every step)
-STATE_FIELDS = ("x", "y", "u", "v", "mass", "rho0", "fluid", "fixed", "id")
+STATE_FIELDS = ("x", "y", "u", "v", "mass", "rho0", "fluid", "fixed", "id", "active")
 
 
 
@@ -51,6 +52,7 @@ class Particles:
     fluid: np.ndarray
     fixed: np.ndarray
     id: np.ndarray
+    active: np.ndarray
 
     @classmethod
     def create(cls, x, y, *, u=None, v=None, mass=None, rho0=1000.0, fluid=0,
@@ -72,7 +74,7 @@ class Particles:
             rho=np.zeros(n), fx=np.zeros(n), fy=np.zeros(n),
             mass=full(mass, np.float64), rho0=full(rho0, np.float64),
             fluid=full(fluid, np.int32), fixed=full(fixed, np.bool_),
-            id=np.arange(n, dtype=np.int64),
+            id=np.arange(n, dtype=np.int64), active=np.ones(n, dtype=np.int8),
         )
 
     def __len__(self) -> int:

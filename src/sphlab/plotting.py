@@ -242,6 +242,7 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
     fig, axes = plt.subplots(nrow, ncol, figsize=(2.2 * ncol, 2.2 * aspect * nrow + 0.6),
                              squeeze=False, constrained_layout=True)
     for r, (ds, lab) in enumerate(zip(runs, labels)):
+        xmin, xmax, ymin, ymax = (float(v) for v in np.atleast_1d(ds.attrs["domain"]))
         t = ds["time"].values
         fluid = ds["fluid"].values
         size = max(0.3, 3000.0 / ds.sizes["particle"])
@@ -275,6 +276,26 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
                 ax.set_ylabel(f"{lab}\ny (m)", fontsize=7)
             if r == nrow - 1:
                 ax.set_xlabel("x (m)", fontsize=7)
+    return fig
+
+
+snapshot_grid_each = snapshot_grid  # rows may have different domains
+
+
+def population_curves(runs: list, labels: list[str]):
+    """Number of particles, and cumulative mass emitted / removed, against time."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), constrained_layout=True)
+    for color, ds, lab in zip(_colors(len(runs)), runs, labels):
+        axes[0].plot(ds["time"], ds["n_active"], color=color, label=lab)
+        axes[1].plot(ds["time"], ds["mass_in"], "-", color=color, label=f"{lab}: in")
+        axes[1].plot(ds["time"], ds["mass_out"], "--", color=color, label=f"{lab}: out")
+    axes[0].set_ylabel("number of particles (1)")
+    axes[1].set_ylabel("cumulative mass (kg m$^{-1}$)")
+    for ax in axes:
+        ax.set_xlabel("t (s)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
     return fig
 
 

@@ -251,6 +251,23 @@ def _circle_text(ct: pd.DataFrame | None) -> dict:
                                                         "max_radius": "max radius (m)"}))}
 
 
+def _open_text(summary: pd.DataFrame) -> dict:
+    if "sweep" not in summary:
+        return {"open_sentences": "No such runs."}
+    rows = summary[summary["sweep"].isin(["jet", "tunnel", "showcase"])]
+    parts = []
+    for _, r in rows.iterrows():
+        text = f"{r['sweep']} {r['point']}: {r['status']}"
+        if pd.notna(r.get("n_active_max")):
+            text += (f", {int(r['n_active_min'])} to {int(r['n_active_max'])} particles")
+        if r["sweep"] == "tunnel" and pd.notna(r.get("mass_in_rate")):
+            text += (f", mass flux in {_fmt(r['mass_in_rate'])} and out "
+                     f"{_fmt(r['mass_out_rate'])} kg m-1 s-1 over the second half "
+                     f"(out/in = {_fmt(r['mass_out_rate'] / r['mass_in_rate'])})")
+        parts.append(text)
+    return {"open_sentences": ("; ".join(parts) + ".") if parts else "No such runs."}
+
+
 def build_report(template: str | Path, out: str | Path, *, summary_csv, kappa_mu_csv,
                  beta_csv, mixing_csv, validation_csv, mixing_analyses: dict,
                  settings: dict, circle_csv=None) -> Path:
@@ -277,6 +294,7 @@ def build_report(template: str | Path, out: str | Path, *, summary_csv, kappa_mu
     ctx.update(_mixing_text(mx, com))
     ctx.update(_validation_text(val))
     ctx.update(_circle_text(pd.read_csv(circle_csv) if circle_csv else None))
+    ctx.update(_open_text(summary))
     text = string.Template(Path(template).read_text()).substitute(ctx)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

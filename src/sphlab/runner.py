@@ -12,7 +12,8 @@ from pathlib import Path
 from sphlab import __version__
 from sphlab.config import SimConfig
 from sphlab.io import RunWriter
-from sphlab.scenarios import boundary_kind, hashing_box
+from sphlab.config import _to_plain as _plain
+from sphlab.scenarios import all_obstacles, boundary_kind, hashing_box, open_sides
 from sphlab.simulation import RunResult, RunSetup, run, setup
 
 
@@ -55,11 +56,17 @@ def run_attributes(cfg: SimConfig, s: RunSetup, command: str | None = None) -> d
         "fluid_area": list(s.fluid_area),
         "max_density_ratio": cfg.stability.max_density_ratio,
         "energy_check": ("off (time-dependent forcing)" if cfg.forcing.time_dependent
+                         else "off (sources or open boundaries)"
+                         if s.sources or any(open_sides(cfg))
                          else "off" if cfg.stability.max_energy_growth is None
                          else f"on (max growth {cfg.stability.max_energy_growth:g})"),
         "config": cfg.to_yaml(),
-        "obstacles": json.dumps([{k: v for k, v in ob.items() if v is not None}
-                                 for ob in cfg.to_dict()["obstacles"]]),
+        "obstacles": json.dumps([{k: v for k, v in _plain(ob).items() if v is not None}
+                                 for ob in all_obstacles(cfg)]),
+        "open_sides": ",".join(side for side, on in zip(("left", "right"), open_sides(cfg))
+                               if on) or "none",
+        "n_capacity": len(s.particles),
+        "n_initial": s.n_initial or len(s.particles),
         "forcing": json.dumps(cfg.to_dict()["forcing"]),
         "status": "running",
         "unstable_step": -1,
@@ -86,6 +93,8 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
             "unstable_step": result.step if result.status != "ok" else -1,
             "unstable_reason": result.reason,
             "max_neighbors": result.max_neighbors,
+            "source_emitted": sum(src.n_emitted for src in s.sources),
+            "source_skipped": sum(src.n_skipped for src in s.sources),
             "wall_seconds": round(result.wall_seconds, 3),
         })
         writer.close()

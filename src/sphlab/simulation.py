@@ -32,21 +32,22 @@ import numpy as np
 from numba import njit, prange
 
 from sphlab.boundaries.circle import count_outside, reflect_circle
-from sphlab.boundaries.obstacles import (count_inside, inside_mask, obstacle_arrays,
+from sphlab.boundaries.obstacles import (count_inside_moving, inside_mask, obstacle_arrays,
                                          reflect_obstacles)
-from sphlab.boundaries.walls import reflect_walls
+from sphlab.boundaries.open import apply_buffers, emit, remove_outflow
+from sphlab.boundaries.walls import reflect_walls_sides
 from sphlab.config import ConfigError, SimConfig
 from sphlab.grid import make_grid
 from sphlab.integrate import default_dt, semi_implicit_euler
 from sphlab.neighbors import NeighborSearch, take
 from sphlab.particles import STATE_FIELDS, Particles
 from sphlab.physics import compute_density, compute_forces
-from sphlab.scenarios import boundary_kind, get_scenario, hashing_box
+from sphlab.scenarios import all_obstacles, boundary_kind, get_scenario, hashing_box, open_sides
 
 
 class FrameSink(Protocol):
     def write_frame(self, step: int, t: float, particles: Particles,
-                    g: tuple[float, float] = ...) -> None: ...
+                    g: tuple[float, float] = ..., flux: tuple[float, float] = ...) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,9 @@ class RunSetup:
     n_steps: int
     fluid_area: tuple[float, ...]
     mass_scale: tuple[float, ...]
+    sources: tuple = ()  # boundaries.open.Source objects (mutable counters)
+    mass_of_fluid: tuple[float, ...] = ()
+    n_initial: int = 0
 
 
 @dataclass(frozen=True)
@@ -78,26 +82,34 @@ def resolve_h(cfg: SimConfig, spacing: float) -> float:
 
 
 def setup(cfg: SimConfig) -> RunSetup:
-    """Initial state, h, masses (the mass rule), dt and the number of steps."""
-    state = get_scenario(cfg.scenario).make_initial_state(cfg)
+    """Initial state, h, masses (the mass rule), dt, the number of steps and, for open
+    scenarios, the sources and the empty slots up to particles.max_particles."""
+    module = get_scenario(cfg.scenario)
+    state = module.make_initial_state(cfg)
     p = state.particles
-    if cfg.obstacles:  # no fluid starts inside an obstacle
-        p, fluid_area = _drop_inside_obstacles(p, state.fluid_area, cfg)
-        state = type(state)(particles=p, spacing=state.spacing, fluid_area=fluid_area)
+    obstacles = all_obstacles(cfg)
+    if obstacles:  # no fluid starts inside an obstacle (fixed particles may)
+        p, fluid_area = _drop_inside_obstacles(p, state.fluid_area, cfg, obstacles)
+        state = type(state)(particles=p, spacing=state.spacing, fluid_area=fluid_area,
+                            fixed_mass_factor=state.fixed_mass_factor)
     h = resolve_h(cfg, state.spacing)
     if not h > state.spacing:
         raise ConfigError("particles.h", h, f"a smoothing length > the initial spacing "
                           f"{state.spacing:.6g} m (else the lattice has no neighbours)")
     n_fluids = len(cfg.fluids)
-    counts = np.bincount(p.fluid, minlength=n_fluids)
-    seed_mass = np.array(
-        [f.rho0 * a / c if c > 0 else 0.0 for f, a, c in zip(cfg.fluids, state.fluid_area, counts)]
-    )
-    p.mass[:] = seed_mass[p.fluid]
+    moving = ~p.fixed
+    counts = np.bincount(p.fluid[moving], minlength=n_fluids)
+    rho0_f = np.array([f.rho0 for f in cfg.fluids])
+    cell = state.spacing**2  # a fluid with no initial particles: m = rho0 A / N = rho0 s^2
+    seed_mass = np.array([r * a / c if c > 0 else r * cell
+                          for r, a, c in zip(rho0_f, state.fluid_area, counts)])
+    factor = np.where(p.fixed, state.fixed_mass_factor, 1.0)
+    p.mass[:] = seed_mass[p.fluid] * factor
     scale = np.ones(n_fluids)
-    if cfg.particles.mass == "normalize":
+    if cfg.particles.mass == "normalize" and len(p):
         scale = _normalizing_scale(p, cfg, h, counts)
-        p.mass[:] = (seed_mass * scale)[p.fluid]
+        p.mass[:] = (seed_mass * scale)[p.fluid] * factor
+    mass_of_fluid = seed_mass * scale
     xmin, xmax, ymin, ymax = hashing_box(cfg)
     if cfg.time.dt is not None:
         dt = cfg.time.dt
@@ -105,17 +117,42 @@ def setup(cfg: SimConfig) -> RunSetup:
         dt = default_dt(h, cfg.physics.kappa, cfg.physics.mu, min(f.rho0 for f in cfg.fluids),
                         math.hypot(*cfg.physics.gravity), ymax - ymin, cfg.time.cfl)
     n_steps = max(1, math.ceil(cfg.time.t_end / dt - 1e-9))
-    return RunSetup(p, state.spacing, h, dt, n_steps, state.fluid_area, tuple(scale))
+    sources = tuple(module.make_sources(cfg, state.spacing)) if hasattr(
+        module, "make_sources") else ()
+    n0 = len(p)
+    if sources:
+        cap = cfg.particles.max_particles or int(1.5 * n0)
+        if cap < n0:
+            raise ConfigError("particles.max_particles", cap,
+                              f">= the {n0} particles of the initial state")
+        p = _with_empty_slots(p, cap - n0, sources, rho0_f, mass_of_fluid)
+    return RunSetup(p, state.spacing, h, dt, n_steps, state.fluid_area, tuple(scale),
+                    sources, tuple(mass_of_fluid), n0)
 
 
-def _drop_inside_obstacles(p: Particles, fluid_area, cfg: SimConfig):
-    discs, verts, offsets, _ = obstacle_arrays(cfg.obstacles)
+def _with_empty_slots(p: Particles, n_extra: int, sources, rho0_f, mass_of_fluid):
+    """Append n_extra empty slots (NaN positions, active = 0), shared among the sources'
+    fluids; a slot keeps its fluid for the whole run."""
+    fluids = np.array([src.fluid for src in sources])
+    slot_fluid = fluids[np.arange(n_extra) % fluids.size].astype(np.int32)
+    nan = np.full(n_extra, np.nan)
+    extra = Particles.create(nan, nan, u=nan, v=nan, rho0=rho0_f[slot_fluid],
+                             fluid=slot_fluid, mass=mass_of_fluid[slot_fluid])
+    extra.active[:] = 0
+    merged = Particles(**{name: np.concatenate([getattr(p, name), getattr(extra, name)])
+                          for name in p.__dataclass_fields__})
+    merged.id[:] = np.arange(len(merged))
+    return merged
+
+
+def _drop_inside_obstacles(p: Particles, fluid_area, cfg: SimConfig, obstacles):
+    discs, verts, offsets, _ = obstacle_arrays(obstacles)
     inside = np.zeros(len(p), dtype=np.bool_)
     inside_mask(p.x, p.y, discs, verts, offsets, inside)
-    keep = ~inside
+    keep = ~inside | p.fixed
     n_f = len(cfg.fluids)
-    before = np.bincount(p.fluid, minlength=n_f)
-    after = np.bincount(p.fluid[keep], minlength=n_f)
+    before = np.bincount(p.fluid[~p.fixed], minlength=n_f)
+    after = np.bincount(p.fluid[keep & ~p.fixed], minlength=n_f)
     area = tuple(a * (k / b) if b else 0.0 for a, k, b in zip(fluid_area, after, before))
     kept = Particles.create(p.x[keep], p.y[keep], u=p.u[keep], v=p.v[keep], rho0=p.rho0[keep],
                             fluid=p.fluid[keep], fixed=p.fixed[keep])
@@ -144,6 +181,7 @@ def _normalizing_scale(p: Particles, cfg: SimConfig, h: float, counts) -> np.nda
     order = search.sort(p.x, p.y)
     offsets, ids = search.build(p.x[order], p.y[order])
     x, y, fluid, mass = p.x[order], p.y[order], p.fluid[order], p.mass[order]
+    moving = ~p.fixed[order]
     n_fluids = len(cfg.fluids)
     present = [f for f in range(n_fluids) if counts[f] > 0]
     a = np.zeros((len(present), len(present)))
@@ -152,7 +190,7 @@ def _normalizing_scale(p: Particles, cfg: SimConfig, h: float, counts) -> np.nda
         m = np.where(fluid == g, mass, 0.0)
         compute_density(x, y, m, h, offsets, ids, rho)
         for row, f in enumerate(present):
-            a[row, col] = rho[fluid == f].mean()
+            a[row, col] = rho[(fluid == f) & moving].mean()
     target = np.array([cfg.fluids[f].rho0 for f in present])
     sol = np.linalg.solve(a, target)
     scale = np.ones(n_fluids)
@@ -254,9 +292,19 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     r_max = cfg.params.r_max if circle else 0.0
     ph = cfg.physics
     gx, gy = (float(g) for g in ph.gravity)
-    ob_discs, ob_verts, ob_offsets, ob_exposed = obstacle_arrays(cfg.obstacles,
+    obstacles = all_obstacles(cfg)
+    ob_discs, ob_verts, ob_offsets, ob_exposed = obstacle_arrays(obstacles,
                                                                  (xmin, xmax, ymin, ymax))
-    has_obstacles = bool(cfg.obstacles)
+    has_obstacles = bool(obstacles)
+    open_left, open_right = open_sides(cfg)
+    is_open = open_left or open_right or bool(s.sources)
+    mass_of_fluid = np.array(s.mass_of_fluid) if s.mass_of_fluid else np.zeros(1)
+    rho0_of_fluid = np.array([f.rho0 for f in cfg.fluids])
+    mass_in = 0.0
+    mass_out = 0.0
+    box_x = (-math.inf if open_left else xmin, math.inf if open_right else xmax)
+    module = get_scenario(cfg.scenario)
+    buffers = module.buffers(cfg, s.h) if hasattr(module, "buffers") else None
     scale = max(xmax - xmin, ymax - ymin)
     beta = cfg.walls.beta
     h, dt = s.h, s.dt
@@ -274,17 +322,26 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     step = 0
     scratch: dict[str, np.ndarray] = {}
     for step in range(s.n_steps + 1):
+        if step > 0:
+            for src in s.sources:  # the rows that became due during the last step
+                before = src.mass_emitted
+                emit(src, p, dt, mass_of_fluid, rho0_of_fluid)
+                mass_in += src.mass_emitted - before
         _reorder(p, search.sort(p.x, p.y), scratch)
+        n = search.n_finite  # slots with a (finite) particle come first
         offsets, ids = search.build(p.x, p.y)
-        compute_density(p.x, p.y, p.mass, h, offsets, ids, p.rho)
+        x, y, u, v = p.x[:n], p.y[:n], p.u[:n], p.v[:n]
+        mass, rho, rho0, fixed = p.mass[:n], p.rho[:n], p.rho0[:n], p.fixed[:n]
+        compute_density(x, y, mass, h, offsets, ids, rho)
+        p.rho[n:] = np.nan
         max_nb = max(max_nb, search.max_count)
-        if not pending and len(p):
-            ratio = _max_ratio(p.rho, p.rho0)
+        if not pending and n:
+            ratio = _max_ratio(rho, rho0)
             if not ratio <= max_ratio:
                 pending = f"density: max rho/rho0 = {ratio:.4g} > {max_ratio:g}"
-        if not pending and len(p) and max_growth is not None and not cfg.forcing.time_dependent:
-            e = total_energy(p.x, p.y, p.u, p.v, p.mass, p.rho, p.rho0, ph.kappa, gx, gy,
-                             xref, yref)
+        if (not pending and n and max_growth is not None and not cfg.forcing.time_dependent
+                and not is_open):
+            e = total_energy(x, y, u, v, mass, rho, rho0, ph.kappa, gx, gy, xref, yref)
             if math.isnan(e_limit):
                 e_limit = max_growth * e0 if (e0 := e) > 0 else math.inf
             elif e > e_limit:
@@ -293,7 +350,7 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
         last = step == s.n_steps or bool(pending)
         if sink is not None and (step % save_every == 0 or last):
             sink.write_frame(step, step * dt, p.in_id_order(),
-                             g=external_acceleration(cfg, step * dt))
+                             g=external_acceleration(cfg, step * dt), flux=(mass_in, mass_out))
             n_frames += 1
         if progress is not None and (step % tick == 0 or last):
             progress(step, s.n_steps)
@@ -303,24 +360,32 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
         if step == s.n_steps:
             break
         gxt, gyt = external_acceleration(cfg, step * dt)
-        compute_forces(p.x, p.y, p.u, p.v, p.mass, p.rho, p.rho0, p.fixed, h, ph.kappa, ph.mu,
-                       gxt, gyt, offsets, ids, p.fx, p.fy)
-        semi_implicit_euler(p.x, p.y, p.u, p.v, p.fx, p.fy, p.rho, p.fixed, dt)
+        fx, fy = p.fx[:n], p.fy[:n]
+        compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, ph.kappa, ph.mu, gxt, gyt,
+                       offsets, ids, fx, fy)
+        if buffers is not None:
+            apply_buffers(x, y, u, v, fx, fy, rho, fixed, *buffers)
+        semi_implicit_euler(x, y, u, v, fx, fy, rho, fixed, dt)
         if circle:
-            reflect_circle(p.x, p.y, p.u, p.v, p.fixed, r_max, beta)
+            reflect_circle(x, y, u, v, fixed, r_max, beta)
         else:
-            reflect_walls(p.x, p.y, p.u, p.v, p.fixed, xmin, xmax, ymin, ymax, beta)
+            reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta, open_left,
+                                open_right)
         if has_obstacles:
-            reflect_obstacles(p.x, p.y, p.u, p.v, p.fixed, ob_discs, ob_verts, ob_offsets,
-                              ob_exposed, beta, scale)
+            reflect_obstacles(x, y, u, v, fixed, ob_discs, ob_verts, ob_offsets, ob_exposed,
+                              beta, scale)
             if not circle:  # a reflection off an obstacle may cross a wall
-                reflect_walls(p.x, p.y, p.u, p.v, p.fixed, xmin, xmax, ymin, ymax, beta)
-        n_nan, n_out, n_fast = _count_violations(p.x, p.y, p.u, p.v, xmin, xmax, ymin, ymax,
+                reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta,
+                                    open_left, open_right)
+        n_nan, n_out, n_fast = _count_violations(x, y, u, v, box_x[0], box_x[1], ymin, ymax,
                                                  vmax2)
         if circle and not n_nan:
-            n_out += count_outside(p.x, p.y, r_max)
+            n_out += count_outside(x, y, r_max)
         if has_obstacles and not n_nan:
-            n_out += count_inside(p.x, p.y, ob_discs, ob_verts, ob_offsets)
+            n_out += count_inside_moving(x, y, fixed, ob_discs, ob_verts, ob_offsets)
+        if (open_left or open_right) and not n_nan:
+            mass_out += remove_outflow(x, y, u, v, p.active[:n], fixed, xmin, xmax, h,
+                                       open_left, open_right, mass)
         if n_nan:
             pending = f"nonfinite: {n_nan} particle(s) with NaN/inf position or velocity"
         elif n_out:

@@ -78,6 +78,8 @@ FIGURES = [
     "circle_snapshots",
     "circle_energy",
     "showcase_snapshots",
+    "open_snapshots",
+    "open_population",
 ]
 
 

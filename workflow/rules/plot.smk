@@ -190,18 +190,48 @@ rule fig_showcase:
         runs=run_files("showcase"),
     output:
         report(
-            expand(f"{RESULTS}/figures/showcase_snapshots.{{fmt}}", fmt=["png", "pdf"]),
+            expand(
+                f"{RESULTS}/figures/showcase_snapshots.{{fmt}}", fmt=["png", "pdf"]
+            ),
             caption="../report/showcase.rst",
             category="Showcase",
         ),
     log:
         f"{RESULTS}/logs/figures/showcase.log",
-    params:
-        points=points("showcase"),
+    conda:
+        "../envs/sphlab.yaml"
     resources:
         mem_mb=2000,
         runtime=10,
-    conda:
-        "../envs/sphlab.yaml"
+    params:
+        points=points("showcase"),
     script:
         "../scripts/fig_showcase.py"
+
+
+rule fig_open:
+    """Jets and the open-boundary tunnel: snapshots and the population / mass fluxes."""
+    input:
+        runs=run_files("jet") + run_files("tunnel"),
+    output:
+        report(
+            expand(
+                f"{RESULTS}/figures/{{f}}.{{fmt}}",
+                f=["open_snapshots", "open_population"],
+                fmt=["png", "pdf"],
+            ),
+            caption="../report/open.rst",
+            category="Open boundaries",
+        ),
+    log:
+        f"{RESULTS}/logs/figures/open.log",
+    conda:
+        "../envs/sphlab.yaml"
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    params:
+        labels=[f"jet {p}" for p in points("jet")]
+        + [f"tunnel {p}" for p in points("tunnel")],
+    script:
+        "../scripts/fig_open.py"

@@ -179,6 +179,16 @@ def count_inside(x, y, discs, verts, offsets):
     return n
 
 
+@njit(parallel=True, cache=True)
+def count_inside_moving(x, y, fixed, discs, verts, offsets):
+    """Number of moving (not fixed) particles inside some obstacle."""
+    n = 0
+    for k in prange(x.shape[0]):
+        if not fixed[k] and inside_any(x[k], y[k], discs, verts, offsets):
+            n += 1
+    return n
+
+
 @njit(cache=True)
 def inside_mask(x, y, discs, verts, offsets, out):
     for k in range(x.shape[0]):

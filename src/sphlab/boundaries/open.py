@@ -14,6 +14,10 @@ counted (``n_skipped``).
 Outflow: a particle is removed when it is more than h beyond an open side of the box and
 still moving away from it (x > xmax + h with u > 0, or x < xmin - h with u < 0); its slot
 is freed (positions and velocities become NaN in the run record, ``active`` = 0).
+
+Buffer zones (:func:`apply_buffers`, for a channel): the first ``3 h`` after the inlet
+move with the prescribed inflow velocity, and in the last ``3 h`` before the outlet the
+SPH force is off, so neither open end is a free surface that pulls the flow.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @dataclass
@@ -112,3 +116,25 @@ def remove_outflow(x, y, u, v, active, fixed, xmin, xmax, h, open_left, open_rig
             u[k] = np.nan
             v[k] = np.nan
     return removed
+
+
+@njit(parallel=True, cache=True)
+def apply_buffers(x, y, u, v, fx, fy, rho, fixed, x_in, u_in, v_in, x_out):
+    """Inflow and outflow buffer zones of an open channel, applied before the time step.
+
+    Inflow (x < x_in): the velocity is prescribed, v = (u_in, v_in), and the force zeroed,
+    so the zone moves as a piston and feeds the channel at the inflow speed. Outflow
+    (x > x_out): the force is zeroed, so particles coast out at the velocity they had
+    (no tension from the missing fluid downstream pulls them back).
+    """
+    for k in prange(x.shape[0]):
+        if fixed[k]:
+            continue
+        if x[k] < x_in:
+            u[k] = u_in
+            v[k] = v_in
+            fx[k] = 0.0
+            fy[k] = 0.0
+        elif x[k] > x_out:
+            fx[k] = 0.0
+            fy[k] = 0.0

@@ -11,6 +11,7 @@ A particle that moved more than one box width in a step is still outside afterwa
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit, prange
 
 
@@ -21,6 +22,19 @@ def _reflect_1d(x, u, lo, hi, beta):
     if x > hi:
         return 2.0 * hi - x, -beta * u
     return x, u
+
+
+@njit(parallel=True, cache=True)
+def reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta, open_left,
+                        open_right):
+    """Seed Eq. 7-8 with the left and/or right side open (no reflection there)."""
+    lo = -np.inf if open_left else xmin
+    hi = np.inf if open_right else xmax
+    for k in prange(x.shape[0]):
+        if fixed[k]:
+            continue
+        x[k], u[k] = _reflect_1d(x[k], u[k], lo, hi, beta)
+        y[k], v[k] = _reflect_1d(y[k], v[k], ymin, ymax, beta)
 
 
 @njit(parallel=True, cache=True)

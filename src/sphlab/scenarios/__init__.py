@@ -14,11 +14,12 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from sphlab.scenarios import balloon, circle, dam_break
+from sphlab.scenarios import balloon, circle, dam_break, jet, tunnel
 from sphlab.scenarios._lattice import InitialState
 
 _REGISTRY: dict[str, ModuleType] = {
-    "dam_break": dam_break, "circle": circle, "balloon": balloon}
+    "dam_break": dam_break, "circle": circle, "balloon": balloon, "jet": jet,
+    "tunnel": tunnel}
 
 
 def hashing_box(cfg) -> tuple[float, float, float, float]:
@@ -28,6 +29,17 @@ def hashing_box(cfg) -> tuple[float, float, float, float]:
         return module.box(cfg)
     d = cfg.domain
     return (d.xmin, d.xmax, d.ymin, d.ymax)
+
+
+def all_obstacles(cfg) -> tuple:
+    """The config's obstacles plus those the scenario itself places (e.g. the tunnel's)."""
+    module = get_scenario(cfg.scenario)
+    extra = tuple(module.obstacles(cfg)) if hasattr(module, "obstacles") else ()
+    return tuple(cfg.obstacles) + extra
+
+
+def open_sides(cfg) -> tuple[bool, bool]:
+    return tuple(getattr(get_scenario(cfg.scenario), "OPEN_SIDES", (False, False)))
 
 
 def boundary_kind(cfg) -> str:
@@ -45,4 +57,4 @@ def get_scenario(name: str) -> ModuleType:
         raise KeyError(f"unknown scenario {name!r}; expected one of {sorted(_REGISTRY)}") from None
 
 
-__all__ = ["InitialState", "boundary_kind", "get_scenario", "hashing_box", "scenario_names"]
+__all__ = ["InitialState", "all_obstacles", "boundary_kind", "open_sides", "get_scenario", "hashing_box", "scenario_names"]

@@ -22,6 +22,7 @@ class InitialState:
     particles: Particles
     spacing: float
     fluid_area: tuple[float, ...]
+    fixed_mass_factor: float = 1.0  # mass of a fixed particle relative to a fluid one
 
 
 def rectangle_lattice(x0: float, y0: float, width: float, height: float,

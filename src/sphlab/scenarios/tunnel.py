@@ -5,7 +5,8 @@ Floor and ceiling reflect (seed Eq. 7-8); the upstream and downstream sides are 
 particle more than h beyond them and moving away is removed, and a source at x = xmin
 seeds a new row of particles (spacing as the initial lattice) each time the last row has
 moved one spacing, so the inflow is steady. N is capped by ``particles.max_particles``.
-The cylinder is made of tightly packed fixed particles (spacing ``fixed_spacing`` x the
+Buffer zones of 3 h at both ends (sphlab.boundaries.open.apply_buffers): the inlet zone
+moves at U, the force is off in the outlet zone. The cylinder is made of tightly packed fixed particles (spacing ``fixed_spacing`` x the
 fluid spacing) that take part in the density and forces of the others but never move; a
 geometric disc obstacle of the same radius guarantees no fluid particle ends a step
 inside it. Set gravity to 0 for a horizontal tunnel. Runtime: 2,500 particles for 2 s
@@ -24,6 +25,14 @@ from sphlab.particles import Particles
 from sphlab.scenarios._lattice import InitialState
 
 OPEN_SIDES = (True, True)
+BUFFER_WIDTH = 3.0  # buffer zones at the inlet and outlet, in units of h
+
+
+def buffers(cfg, h: float):
+    """(x_in, u_in, v_in, x_out): inflow zone x < x_in moves at (u_in, v_in); the force is
+    off for x > x_out."""
+    d = cfg.domain
+    return (d.xmin + BUFFER_WIDTH * h, cfg.params.inflow_speed, 0.0, math.inf)
 
 
 @dataclass(frozen=True, kw_only=True)
