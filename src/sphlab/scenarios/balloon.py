@@ -15,7 +15,7 @@ import numpy as np
 
 from sphlab.config import ConfigError, _spec
 from sphlab.particles import Particles
-from sphlab.scenarios._lattice import InitialState
+from sphlab.scenarios._lattice import InitialState, rectangle_lattice
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -55,17 +55,12 @@ def make_initial_state(cfg) -> InitialState:
     s = cfg.particles.spacing or math.sqrt((pool_area + disc_area) / cfg.particles.n_particles)
     xs, ys, fluid, us, vs = [], [], [], [], []
     if p.pool_depth > 0:
-        nx = max(1, round(d.width / s))
-        sx = d.width / nx
-        ny = max(1, round(p.pool_depth / sx))
-        gx, gy = np.meshgrid(d.xmin + (np.arange(nx) + 0.5) * sx,
-                             d.ymin + (np.arange(ny) + 0.5) * sx)
-        xs.append(gx.ravel())
-        ys.append(gy.ravel())
-        fluid.append(np.zeros(gx.size, dtype=np.int32))
-        us.append(np.zeros(gx.size))
-        vs.append(np.zeros(gx.size))
-        s = sx
+        px, py, s = rectangle_lattice(d.xmin, d.ymin, d.width, p.pool_depth, None, s)
+        xs.append(px)
+        ys.append(py)
+        fluid.append(np.zeros(px.size, dtype=np.int32))
+        us.append(np.zeros(px.size))
+        vs.append(np.zeros(px.size))
     g = np.arange(-p.r + s / 2, p.r, s)
     bx, by = np.meshgrid(g, g)
     inside = bx**2 + by**2 < p.r**2

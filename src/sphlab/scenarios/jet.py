@@ -16,7 +16,7 @@ import numpy as np
 
 from sphlab.config import ConfigError, _spec
 from sphlab.particles import Particles
-from sphlab.scenarios._lattice import InitialState
+from sphlab.scenarios._lattice import InitialState, rectangle_lattice
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -73,12 +73,7 @@ def make_initial_state(cfg) -> InitialState:
                           f"({gap:.3g} m < {0.5 * s:.3g} m)")
     xs, ys = np.zeros(0), np.zeros(0)
     if p.pool_depth > 0:
-        nx = max(1, round(d.width / s))
-        s = d.width / nx
-        ny = max(1, round(p.pool_depth / s))
-        gx, gy = np.meshgrid(d.xmin + (np.arange(nx) + 0.5) * s,
-                             d.ymin + (np.arange(ny) + 0.5) * s)
-        xs, ys = gx.ravel(), gy.ravel()
+        xs, ys, s = rectangle_lattice(d.xmin, d.ymin, d.width, p.pool_depth, None, s)
     particles = Particles.create(xs, ys, rho0=cfg.fluids[0].rho0, fluid=0)
     return InitialState(particles=particles, spacing=s, fluid_area=(float(xs.size * s * s),)
                         + tuple(0.0 for _ in cfg.fluids[1:]))
