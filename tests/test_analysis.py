@@ -157,6 +157,7 @@ def test_sweep_dataset_dims_and_padding():
 
 def test_predicted_kappa_limit():
     assert A.predicted_kappa_limit(0.02, 1e-4) == pytest.approx(200.0**2)
+    assert A.predicted_mu_limit(0.02, 1e-4) == pytest.approx(1000 * 4e-4 / 1e-3)
 
 
 def test_parse_point():

@@ -174,21 +174,15 @@ def centre_of_mass_height(ds: xr.Dataset) -> xr.DataArray:
     return out
 
 
-def stability(ds: xr.Dataset) -> dict:
-    """status, failing step and time (NaN when ok) and the reason's kind."""
-    status = str(ds.attrs.get("status", "unknown"))
-    step = int(ds.attrs.get("unstable_step", -1))
-    reason = str(ds.attrs.get("unstable_reason", ""))
-    dt = float(ds.attrs["dt"])
-    return {"status": status, "fail_step": step if status != "ok" else -1,
-            "fail_time": step * dt if status != "ok" else float("nan"),
-            "fail_kind": reason.split(":")[0] if reason else "",
-            "reason": reason}
-
-
 def predicted_kappa_limit(h: float, dt: float, courant: float = 1.0) -> float:
     """kappa above which the sound speed sqrt(kappa) violates c dt / h <= courant."""
     return (courant * h / dt) ** 2
+
+
+def predicted_mu_limit(h: float, dt: float, rho0: float = 1000.0) -> float:
+    """mu above which the viscous rate 10 mu / (rho0 h^2) of the pairwise term exceeds
+    1 / dt (the explicit viscous limit of sphlab.integrate.default_dt without its factor)."""
+    return rho0 * h * h / (10.0 * dt)
 
 
 def analyse_run(ds: xr.Dataset) -> xr.Dataset:

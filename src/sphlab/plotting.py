@@ -190,8 +190,10 @@ def stability_map(table, h: float, dt: float, rho0: float = 1000.0):
     for _, row in table.loc[~ok].iterrows():
         ax.annotate(f"{row['fail_step'] * row['dt']:.2g} s", (row["kappa"], row["mu"]),
                     textcoords="offset points", xytext=(6, 4), fontsize=7)
-    k_lim = (h / dt) ** 2
-    mu_lim = rho0 * h * h / (10 * dt)
+    from sphlab.analysis import predicted_kappa_limit, predicted_mu_limit
+
+    k_lim = predicted_kappa_limit(h, dt)
+    mu_lim = predicted_mu_limit(h, dt, rho0)
     ax.axvline(k_lim, color="k", ls="--", lw=1, label=f"c dt / h = 1 (kappa = {k_lim:.3g})")
     ax.axhline(mu_lim, color="k", ls=":", lw=1,
                label=f"10 mu dt / (rho0 h$^2$) = 1 (mu = {mu_lim:.3g})")
@@ -277,9 +279,6 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
             if r == nrow - 1:
                 ax.set_xlabel("x (m)", fontsize=7)
     return fig
-
-
-snapshot_grid_each = snapshot_grid  # rows may have different domains
 
 
 def population_curves(runs: list, labels: list[str]):

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from sphlab.analysis import predicted_kappa_limit, predicted_mu_limit
+
 
 def _fmt(x, digits=3):
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
@@ -41,9 +43,8 @@ def _values(series) -> str:
 
 def _stability_text(km: pd.DataFrame) -> dict:
     h, dt = float(km["h"].iloc[0]), float(km["dt"].iloc[0])
-    rho0 = 1000.0
-    k_lim = (h / dt) ** 2
-    mu_lim = rho0 * h * h / (10 * dt)
+    k_lim = predicted_kappa_limit(h, dt)
+    mu_lim = predicted_mu_limit(h, dt)
     bad = km[km["status"] != "ok"]
     n_total, n_bad = len(km), len(bad)
     lines = [f"{n_bad} of the {n_total} runs of the kappa x mu sweep became unstable."]

@@ -17,7 +17,7 @@ runs = [sphlab.open_run(p).load() for p in sm.input.runs]
 for run, lab in zip(runs, labels):
     print(lab, run.attrs["status"], int(run["n_active"].values[-1]))
 t_end = max(float(r["time"].values[-1]) for r in runs)
-P.save(P.snapshot_grid_each(runs, labels, [0.0, t_end / 3, t_end], color_by="speed"),
+P.save(P.snapshot_grid(runs, labels, [0.0, t_end / 3, t_end], color_by="speed"),
        [out / "open_snapshots.png", out / "open_snapshots.pdf"])
 P.save(P.population_curves(runs, labels), [out / "open_population.png",
                                            out / "open_population.pdf"])

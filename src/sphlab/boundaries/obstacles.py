@@ -169,14 +169,10 @@ def reflect_obstacles(x, y, u, v, fixed, discs, verts, offsets, exposed, beta, s
                                               exposed, beta, scale)
 
 
-@njit(parallel=True, cache=True)
 def count_inside(x, y, discs, verts, offsets):
     """Number of particles inside some obstacle."""
-    n = 0
-    for k in prange(x.shape[0]):
-        if inside_any(x[k], y[k], discs, verts, offsets):
-            n += 1
-    return n
+    return count_inside_moving(x, y, np.zeros(x.shape[0], dtype=np.bool_), discs, verts,
+                               offsets)
 
 
 @njit(parallel=True, cache=True)

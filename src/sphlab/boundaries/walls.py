@@ -37,11 +37,6 @@ def reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta, open_le
         y[k], v[k] = _reflect_1d(y[k], v[k], ymin, ymax, beta)
 
 
-@njit(parallel=True, cache=True)
 def reflect_walls(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta):
-    """Seed Eq. 7-8 on every moving particle, in place. x, y, u, v: (N,)."""
-    for k in prange(x.shape[0]):
-        if fixed[k]:
-            continue
-        x[k], u[k] = _reflect_1d(x[k], u[k], xmin, xmax, beta)
-        y[k], v[k] = _reflect_1d(y[k], v[k], ymin, ymax, beta)
+    """Seed Eq. 7-8 on every moving particle, in place, all four walls closed."""
+    reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta, False, False)
