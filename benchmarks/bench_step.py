@@ -5,7 +5,8 @@
 For each N (the dam break at the default h, N particles), in the same process and run:
 sphlab's step loop with all cores and with one thread, and the numpy/scipy (cKDTree)
 baseline of benchmarks/baseline.py, each started from the same state after a warm-up
-that sets the column in motion. The baseline's first step is checked against sphlab's.
+that sets the column in motion. The three are measured in interleaved rounds and the best
+of each is kept, so a slow spell of the (shared, noisy) machine hits all of them alike. The baseline's first step is checked against sphlab's.
 Writes step_speed.csv, step_speed.md and step_speed.png; also measures the peak memory of
 a full `sphlab run` (frames streamed to disk) at the largest N.
 """
@@ -106,6 +107,8 @@ def main(argv=None):
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     ap.add_argument("--work", type=float, default=4e6,
                     help="particle-steps per sphlab measurement (more = steadier)")
+    ap.add_argument("--rounds", type=int, default=5,
+                    help="interleaved rounds (sphlab, sphlab 1 thread, baseline); best of each")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -116,10 +119,13 @@ def main(argv=None):
         n_actual = len(s.particles)
         err = check_agreement(cfg, s)
         steps = max(20, int(args.work / n_actual))
-        fast = max(sphlab_rate(cfg, s, steps, threads) for _ in range(3))
-        one = max(sphlab_rate(cfg, s, steps, 1) for _ in range(2))
-        numba.set_num_threads(threads)
-        base = baseline_rate(cfg, s, max(3, int(args.work / 20 / n_actual)))
+        base_steps = max(3, int(args.work / 20 / n_actual))
+        fast = one = base = 0.0
+        for _ in range(args.rounds):  # interleaved, best of each: the machine's speed drifts
+            fast = max(fast, sphlab_rate(cfg, s, steps, threads))
+            one = max(one, sphlab_rate(cfg, s, steps, 1))
+            numba.set_num_threads(threads)
+            base = max(base, baseline_rate(cfg, s, base_steps))
         rows.append((n_actual, s.h, fast, one, base, fast / base, err))
         print(f"N={n_actual:7d} sphlab {threads} thr {fast / 1e6:7.2f} M/s, 1 thr "
               f"{one / 1e6:6.2f} M/s, baseline {base / 1e6:6.3f} M/s, x{fast / base:5.1f}, "
@@ -135,7 +141,7 @@ def main(argv=None):
         f"# sphlab step speed (dam break, default h = 1.3 x spacing), {threads} numba threads",
         "",
         f"Machine: {os.cpu_count()} cores; sphlab {sphlab.__version__}; numba {numba.__version__}."
-        " Particle-steps per second (psps), best of repeated runs, same process.",
+        f" Particle-steps per second (psps), best of {args.rounds} interleaved rounds, same process.",
         "",
         "| N | h (m) | sphlab, all threads (M psps) | sphlab, 1 thread (M psps) | "
         "numpy/cKDTree baseline (M psps) | speed-up | time per particle-step vs N=10k |"

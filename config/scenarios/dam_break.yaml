@@ -23,7 +23,8 @@ time:
   save_every: 50          # steps between saved frames
 stability:
   max_density_ratio: 3.0  # unstable when some rho/rho0 exceeds this
-  max_energy_growth: 1.5  # unstable when kinetic + potential energy exceeds 1.5 x initial
+  max_energy_growth: 1.5  # unstable when the total energy exceeds 1.5 x initial
+  energy_every: 10        # steps between energy checks (the others run every step)
 dam_break:
   width: 0.5              # m
   height: 0.8             # m

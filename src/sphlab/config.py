@@ -154,6 +154,10 @@ class StabilityConfig:
         "this factor times its initial value; null disables (use for forced or open flows)",
         gt=1,
     )
+    energy_every: int = _spec(
+        10, help="steps between energy checks (the total energy costs a logarithm per "
+        "particle); the other checks run every step", ge=1
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

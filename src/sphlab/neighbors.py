@@ -6,14 +6,21 @@ are searched only in the bin of k and its adjacent bins (the adjacency table of
 
 Because bins are numbered down each column (seed Eq. 1), the adjacent bins in one column
 are consecutive numbers, so after the counting sort their particles form one contiguous
-run: each bin's neighbourhood is at most three runs (``column_runs``, also computed once).
+run: the neighbourhood of a bin is at most three runs, one per column (``column_runs``,
+computed once from the adjacency table).
 
 The simulation keeps its particle arrays in bin order (:meth:`NeighborSearch.sort`
-returns the permutation; the caller applies it); :meth:`NeighborSearch.build` then scans
-contiguous memory, in one pass (into padded per-particle slots, then compacted). The
-neighbours of k are ``ids[offsets[k]:offsets[k + 1]]`` in the order
-of the (bin-sorted) arrays: that order depends only on the positions and the previous
-order, never on the number of threads.
+returns the permutation; the caller applies it). Inside each column the particles are
+also sorted by descending y (the bin number grows as y falls, so this refines the bin
+order). A neighbour differs from k by less than h in y, so in each of the three runs the
+candidates form a window around y_k that :meth:`NeighborSearch.build` scans in one pass,
+in contiguous memory, without looking at the rest of the three bins (about 10
+candidates per particle instead of 15 at h = 1.3 spacings). The neighbours of k are
+``ids[offsets[k]:offsets[k + 1]]`` in the order of the (bin-sorted) arrays: that order
+depends only on the positions and the previous order, never on the number of threads.
+
+The same pass can accumulate the density of seed Eq. 2 (:func:`sphlab.physics.density_pair`),
+which needs exactly the r_kj^2 of the search.
 """
 
 from __future__ import annotations
@@ -22,27 +29,32 @@ import numpy as np
 from numba import njit, prange
 
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort
+from sphlab.physics import density_constants, density_pair
+
+_CHUNKS = 64  # fixed work split of the per-column sort (balanced by particle count)
 
 
-def column_runs(adj: np.ndarray, n_adj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Merge each bin's ascending adjacent bins into runs of consecutive numbers.
+def column_runs(adj: np.ndarray, n_adj: np.ndarray, ny: int) -> tuple[np.ndarray, np.ndarray]:
+    """Merge each bin's ascending adjacent bins into runs of consecutive numbers in the
+    same column (ny bins per column).
 
-    Returns (runs, n_runs): bins runs[b, r, 0] .. runs[b, r, 1] (inclusive), r < n_runs[b].
+    Returns (runs, n_runs): bins runs[b, r, 0] .. runs[b, r, 1] (inclusive), r < n_runs[b];
+    each run is one column's adjacent bins, so n_runs[b] <= 3, in column order.
     """
     n_bins = adj.shape[0]
     runs = np.full((n_bins, 9, 2), -1, dtype=np.int64)
     n_runs = np.zeros(n_bins, dtype=np.int64)
-    _merge_runs(adj, n_adj, runs, n_runs)
+    _merge_runs(adj, n_adj, ny, runs, n_runs)
     return runs, n_runs
 
 
 @njit(cache=True)
-def _merge_runs(adj, n_adj, runs, n_runs):
+def _merge_runs(adj, n_adj, ny, runs, n_runs):
     for b in range(adj.shape[0]):
         r = -1
         for a in range(n_adj[b]):
             c = adj[b, a]
-            if r >= 0 and c == runs[b, r, 1] + 1:
+            if r >= 0 and c == runs[b, r, 1] + 1 and c // ny == runs[b, r, 0] // ny:
                 runs[b, r, 1] = c
             else:
                 r += 1
@@ -52,26 +64,98 @@ def _merge_runs(adj, n_adj, runs, n_runs):
 
 
 @njit(parallel=True, cache=True)
-def _collect_neighbors(x, y, h2, bins, runs, n_runs, bin_start, cap, slots, counts):
-    """One pass over the candidates (arrays in bin order): the neighbours of k go to
-    slots[k*cap : k*cap + cap]; counts[k] is their number. The row is exact only when
-    counts[k] < cap (the last slot doubles as the write target of misses); otherwise the
-    caller grows cap and calls again."""
+def _sort_columns_by_y(y, order, bin_start, nx, ny, key):
+    """Within each column, sort ``order`` by descending y[order] (stable insertion sort).
+
+    The counting sort leaves each bin in the previous order, which was already sorted, so
+    this costs about one pass. Columns are split into _CHUNKS groups of about equal
+    particle count (a dam break fills only part of the columns); the result does not
+    depend on the split.
+    """
+    n = bin_start[nx * ny]
+    first = np.empty(_CHUNKS + 1, dtype=np.int64)  # first column of each chunk
+    c = 0
+    for t in range(_CHUNKS + 1):
+        target = t * n // _CHUNKS
+        while c < nx and bin_start[c * ny] < target:
+            c += 1
+        first[t] = c
+    first[_CHUNKS] = nx
+    for t in prange(_CHUNKS):
+        for col in range(first[t], first[t + 1]):
+            a = bin_start[col * ny]
+            b = bin_start[(col + 1) * ny]
+            for i in range(a, b):
+                key[i] = y[order[i]]
+            for i in range(a + 1, b):
+                yi = key[i]
+                oi = order[i]
+                j = i - 1
+                while j >= a and key[j] < yi:
+                    key[j + 1] = key[j]
+                    order[j + 1] = order[j]
+                    j -= 1
+                key[j + 1] = yi
+                order[j + 1] = oi
+
+
+@njit(cache=True)
+def _hit(slots, base, c, last, j):
+    slots[base + min(c, last)] = j
+    return c + 1
+
+
+@njit(parallel=True, cache=True)
+def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, counts,
+                       mass, rho, with_density):
+    """One pass over the candidate windows (arrays in bin order, y-sorted per column):
+    the neighbours of k go to slots[k*cap : k*cap + cap]; counts[k] is their number. The
+    row is exact only when counts[k] < cap (the last slot takes the hits beyond it);
+    otherwise the caller grows cap and calls again. With with_density, rho[k] gets the
+    density of seed Eq. 2 from the same distances."""
+    h2 = h * h
+    c_self, c_pair = density_constants(h)
+    last = cap - 1
     for k in prange(x.shape[0]):
         b = bins[k]
         xk = x[k]
         yk = y[k]
+        top = yk + h  # neighbours have top > y_j > bottom
+        bottom = yk - h
         base = k * cap
-        last = cap - 1
         c = 0
+        s = 0.0
         for r in range(n_runs[b]):
-            for j in range(bin_start[runs[b, r, 0]], bin_start[runs[b, r, 1] + 1]):
+            lo = bin_start[runs[b, r, 0]]
+            hi = bin_start[runs[b, r, 1] + 1]
+            if lo <= k < hi:  # k's own column: walk up, then down, from k
+                j = k - 1
+                while j >= lo and y[j] < top:
+                    dx = xk - x[j]
+                    dy = yk - y[j]
+                    r2 = dx * dx + dy * dy
+                    if r2 < h2:
+                        c = _hit(slots, base, c, last, j)
+                        if with_density:
+                            s += density_pair(mass[j], h2, r2)
+                    j -= 1
+                j = k + 1
+            else:  # skip the part of the run above the window
+                j = lo
+                while j < hi and y[j] >= top:
+                    j += 1
+            while j < hi and y[j] > bottom:
                 dx = xk - x[j]
                 dy = yk - y[j]
-                # branch-free: always write, advance only on a hit (a miss is overwritten)
-                slots[base + min(c, last)] = j
-                c += (dx * dx + dy * dy < h2) & (j != k)
+                r2 = dx * dx + dy * dy
+                if r2 < h2:
+                    c = _hit(slots, base, c, last, j)
+                    if with_density:
+                        s += density_pair(mass[j], h2, r2)
+                j += 1
         counts[k] = c
+        if with_density:
+            rho[k] = c_self * mass[k] + c_pair * s
 
 
 @njit(parallel=True, cache=True)
@@ -101,9 +185,10 @@ def take(src, order, out):
 class NeighborSearch:
     """Bins and neighbour lists for a fixed box and h; buffers reused step after step.
 
-    Per step: ``order = sort(x, y)`` (bins by Eq. 1 + counting sort), the caller
-    reorders its arrays with ``order``, then ``offsets, ids = build(x, y)`` on the
-    reordered arrays. The adjacency table and its column runs are built once, here.
+    Per step: ``order = sort(x, y)`` (bins by Eq. 1 + counting sort, then y inside each
+    column), the caller reorders its arrays with ``order``, then
+    ``offsets, ids = build(x, y)`` on the reordered arrays (optionally with the density of
+    Eq. 2 from the same pass). The adjacency table and its column runs are built once, here.
     """
 
     def __init__(self, grid: Grid, h: float, n: int):
@@ -113,11 +198,12 @@ class NeighborSearch:
         self.grid = grid
         self.h = float(h)
         self.adj, self.n_adj = adjacency_table(grid)
-        self.runs, self.n_runs = column_runs(self.adj, self.n_adj)
+        self.runs, self.n_runs = column_runs(self.adj, self.n_adj, grid.ny)
         self.bins = np.empty(n, dtype=np.int64)
         self.bin_start = np.empty(grid.n_bins + 2, dtype=np.int64)  # + the 'nowhere' bin
         self.order = np.empty(n, dtype=np.int64)
         self.sorted_bins = np.empty(n, dtype=np.int64)
+        self._key = np.empty(n, dtype=np.float64)
         self.counts = np.empty(n, dtype=np.int64)
         self.offsets = np.empty(n + 1, dtype=np.int64)
         self.ids = np.empty(8 * max(n, 1), dtype=np.int32)
@@ -125,32 +211,41 @@ class NeighborSearch:
         self.n_finite = n
         self.cap = 16  # slots per particle in the one-pass search; grows when needed
         self.slots = np.empty(n * self.cap, dtype=np.int32)
+        self._no_mass = np.zeros(1)
 
     def sort(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Bin the positions and return the permutation that puts them in bin order."""
+        """Bin the positions and return the permutation that puts them in bin order, and
+        in descending y inside each column."""
         g = self.grid
         bin_index(x, y, g.xmin, g.ymax, g.dx, g.dy, g.nx, g.ny, self.bins)
         counting_sort(self.bins, g.n_bins + 1, self.bin_start, self.order)
+        _sort_columns_by_y(y, self.order, self.bin_start, g.nx, g.ny, self._key)
         take(self.bins, self.order, self.sorted_bins)
         self.n_finite = int(self.bin_start[g.n_bins])
         return self.order
 
-    def build(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def build(self, x: np.ndarray, y: np.ndarray, mass: np.ndarray | None = None,
+              rho: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Neighbour lists of positions already in the order returned by :meth:`sort`.
 
         Only the first n_finite entries (the particles with finite positions) are searched;
-        x and y may be that prefix or the whole arrays.
+        x and y may be that prefix or the whole arrays. Given ``mass`` and ``rho``, rho[k]
+        (k < n_finite) also receives the density of seed Eq. 2, summed over the neighbours
+        in list order (the same value as :func:`sphlab.physics.compute_density`).
         """
-        h2 = self.h * self.h
         n = min(x.shape[0], self.n_finite)
         x, y = x[:n], y[:n]
+        with_density = mass is not None and rho is not None
+        m = mass[:n] if with_density else self._no_mass
+        out = rho[:n] if with_density else self._no_mass
         while True:
-            _collect_neighbors(x, y, h2, self.sorted_bins[:n], self.runs, self.n_runs,
-                               self.bin_start, self.cap, self.slots, self.counts[:n])
+            _collect_neighbors(x, y, self.h, self.sorted_bins[:n], self.runs, self.n_runs,
+                               self.bin_start, self.cap, self.slots, self.counts[:n], m, out,
+                               with_density)
             most = int(self.counts[:n].max()) if n else 0
             self.max_count = most
             # a full row (count == cap) is not trustworthy: once c reaches cap - 1 every later
-            # candidate is written to the last slot, so a row is exact only if count < cap
+            # hit is written to the last slot, so a row is exact only if count < cap
             if most < self.cap:
                 break
             self.cap = most + most // 4 + 2

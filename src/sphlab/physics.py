@@ -14,17 +14,32 @@ import numpy as np
 from numba import njit, prange
 
 
+@njit(cache=True)
+def density_constants(h):
+    """(c_self, c_pair) = (4 / (pi h^2), 4 / (pi h^8)), the factors of seed Eq. 2."""
+    h2 = h * h
+    return 4.0 / (math.pi * h2), 4.0 / (math.pi * h2 * h2 * h2 * h2)
+
+
+@njit(cache=True)
+def density_pair(m_j, h2, r2):
+    """One neighbour's term of the Eq. 2 sum, m_j (h^2 - r_kj^2)^3 (before c_pair)."""
+    z = h2 - r2
+    return m_j * z * z * z
+
+
 @njit(parallel=True, cache=True)
 def compute_density(x, y, mass, h, offsets, ids, rho):
     """Seed Eq. 2, per-particle masses, with the self term:
 
         rho_k = 4 m_k / (pi h^2) + 4 / (pi h^8) * sum_j m_j (h^2 - r_kj^2)^3
 
-    x, y, mass: (N,); offsets (N+1,), ids: neighbour lists; writes rho (N,).
+    x, y, mass: (N,); offsets (N+1,), ids: neighbour lists; writes rho (N,). The run loop
+    gets the same values (same terms, same order) from the neighbour search itself
+    (:meth:`sphlab.neighbors.NeighborSearch.build` with masses).
     """
     h2 = h * h
-    c_self = 4.0 / (math.pi * h2)
-    c_pair = 4.0 / (math.pi * h2 * h2 * h2 * h2)
+    c_self, c_pair = density_constants(h)
     for k in prange(x.shape[0]):
         s = 0.0
         xk = x[k]
@@ -33,8 +48,7 @@ def compute_density(x, y, mass, h, offsets, ids, rho):
             j = ids[p]
             dx = xk - x[j]
             dy = yk - y[j]
-            z = h2 - (dx * dx + dy * dy)
-            s += mass[j] * z * z * z
+            s += density_pair(mass[j], h2, dx * dx + dy * dy)
         rho[k] = c_self * mass[k] + c_pair * s
 
 

@@ -12,7 +12,8 @@ after the reflection (``outside``), a particle would move more than h in one ste
 breaks the neighbour search (``cfl``: |v| dt > h), some rho/rho0 exceeds
 ``stability.max_density_ratio`` (``density``: particles collapsing onto each other), or
 the total energy E (kinetic + potential in g + internal energy of the equation of state,
-see :func:`total_energy`) exceeds ``stability.max_energy_growth`` times its initial value
+see :func:`total_energy`), checked every ``stability.energy_every`` steps, exceeds
+``stability.max_energy_growth`` times its initial value
 (``energy``: in a closed box with beta <= 1 and mu >= 0 the energy of the continuous
 system can only decay, so growth is a numerical instability). x_ref is the corner of the
 box lowest in the potential, so the potential energy is >= 0. The energy is checked on
@@ -315,6 +316,7 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     xref = xmin if gx <= 0 else xmax
     yref = ymin if gy <= 0 else ymax
     max_growth = cfg.stability.max_energy_growth
+    energy_every = cfg.stability.energy_every
     e_limit = math.nan  # set from the first configuration's energy
     tick = max(1, s.n_steps // 100)
     status, reason, n_frames, max_nb = "ok", "", 0, 0
@@ -329,10 +331,9 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
                 mass_in += src.mass_emitted - before
         _reorder(p, search.sort(p.x, p.y), scratch)
         n = search.n_finite  # slots with a (finite) particle come first
-        offsets, ids = search.build(p.x, p.y)
+        offsets, ids = search.build(p.x, p.y, p.mass, p.rho)  # + rho^n (Eq. 2)
         x, y, u, v = p.x[:n], p.y[:n], p.u[:n], p.v[:n]
         mass, rho, rho0, fixed = p.mass[:n], p.rho[:n], p.rho0[:n], p.fixed[:n]
-        compute_density(x, y, mass, h, offsets, ids, rho)
         p.rho[n:] = np.nan
         max_nb = max(max_nb, search.max_count)
         if not pending and n:
@@ -340,7 +341,7 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             if not ratio <= max_ratio:
                 pending = f"density: max rho/rho0 = {ratio:.4g} > {max_ratio:g}"
         if (not pending and n and max_growth is not None and not cfg.forcing.time_dependent
-                and not is_open):
+                and not is_open and step % energy_every == 0):
             e = total_energy(x, y, u, v, mass, rho, rho0, ph.kappa, gx, gy, xref, yref)
             if math.isnan(e_limit):
                 e_limit = max_growth * e0 if (e0 := e) > 0 else math.inf
