@@ -28,10 +28,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort
+from sphlab.grid import Grid, adjacency_table, bin_and_column, counting_sort
 from sphlab.physics import density_constants, density_pair
 
 _CHUNKS = 64  # fixed work split of the per-column sort (balanced by particle count)
+# The hot loops index with unsigned integers: numba then skips the wrap-around of
+# negative indices on every array access (measured: the search and the forces ~25 % faster).
+_U0 = np.uint64(0)
+_U1 = np.uint64(1)
 
 
 def column_runs(adj: np.ndarray, n_adj: np.ndarray, ny: int) -> tuple[np.ndarray, np.ndarray]:
@@ -64,32 +68,33 @@ def _merge_runs(adj, n_adj, ny, runs, n_runs):
 
 
 @njit(parallel=True, cache=True)
-def _sort_columns_by_y(y, order, bin_start, nx, ny, key):
-    """Within each column, sort ``order`` by descending y[order] (stable insertion sort).
+def _sort_columns(y, bins, order, col_start, nx, ny, key, bin_start, sorted_bins):
+    """Bin order from the column order: sort each column by descending y[order] (stable
+    insertion sort), then fill bin_start and sorted_bins.
 
-    The counting sort leaves each bin in the previous order, which was already sorted, so
-    this costs about one pass. Columns are split into _CHUNKS groups of about equal
-    particle count (a dam break fills only part of the columns); the result does not
-    depend on the split.
+    ``order`` comes from a stable counting sort by column, which leaves each column in the
+    previous order, already sorted up to the particles that moved; so the insertion sort
+    costs about one pass. Inside a column the bin number of Eq. 1 never decreases as y
+    falls, so the column sorted by y is in bin order. Columns are split into _CHUNKS groups
+    of about equal particle count (a dam break fills only part of the columns); the result
+    does not depend on the split.
     """
-    n = bin_start[nx * ny]
+    n = col_start[nx]
     first = np.empty(_CHUNKS + 1, dtype=np.int64)  # first column of each chunk
     c = 0
     for t in range(_CHUNKS + 1):
         target = t * n // _CHUNKS
-        while c < nx and bin_start[c * ny] < target:
+        while c < nx and col_start[c] < target:
             c += 1
         first[t] = c
     first[_CHUNKS] = nx
     for t in prange(_CHUNKS):
         for col in range(first[t], first[t + 1]):
-            a = bin_start[col * ny]
-            b = bin_start[(col + 1) * ny]
+            a = col_start[col]
+            b = col_start[col + 1]
             for i in range(a, b):
-                key[i] = y[order[i]]
-            for i in range(a + 1, b):
-                yi = key[i]
                 oi = order[i]
+                yi = y[oi]
                 j = i - 1
                 while j >= a and key[j] < yi:
                     key[j + 1] = key[j]
@@ -97,74 +102,95 @@ def _sort_columns_by_y(y, order, bin_start, nx, ny, key):
                     j -= 1
                 key[j + 1] = yi
                 order[j + 1] = oi
+            row = col * ny  # bin_start of this column's bins, from the sorted bins
+            for i in range(a, b):
+                bi = bins[order[i]]
+                sorted_bins[i] = bi
+                while row <= bi:
+                    bin_start[row] = i
+                    row += 1
+            while row < (col + 1) * ny:
+                bin_start[row] = b
+                row += 1
+    for i in range(n, order.shape[0]):  # the 'nowhere' bin (non-finite positions) last
+        sorted_bins[i] = nx * ny
+    bin_start[nx * ny] = n
+    bin_start[nx * ny + 1] = order.shape[0]
 
 
 @njit(cache=True)
 def _hit(slots, base, c, last, j):
     slots[base + min(c, last)] = j
-    return c + 1
+    return c + _U1
 
 
 @njit(parallel=True, cache=True)
-def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, counts,
-                       mass, rho, with_density):
+def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, counts, mass,
+                       rho):
     """One pass over the candidate windows (arrays in bin order, y-sorted per column):
     the neighbours of k go to slots[k*cap : k*cap + cap]; counts[k] is their number. The
     row is exact only when counts[k] < cap (the last slot takes the hits beyond it);
-    otherwise the caller grows cap and calls again. With with_density, rho[k] gets the
-    density of seed Eq. 2 from the same distances."""
+    otherwise the caller grows cap and calls again. rho[k] gets the density of seed Eq. 2
+    from the same distances, summed in the order of the list."""
     h2 = h * h
     c_self, c_pair = density_constants(h)
-    last = cap - 1
-    for k in prange(x.shape[0]):
+    ucap = np.uint64(cap)
+    last = ucap - _U1
+    for kk in prange(x.shape[0]):
+        k = np.uint64(kk)  # unsigned indices: no negative-index wrap-around per access
         b = bins[k]
         xk = x[k]
         yk = y[k]
         top = yk + h  # neighbours have top > y_j > bottom
         bottom = yk - h
-        base = k * cap
-        c = 0
+        base = k * ucap
+        c = _U0
         s = 0.0
         for r in range(n_runs[b]):
-            lo = bin_start[runs[b, r, 0]]
-            hi = bin_start[runs[b, r, 1] + 1]
-            if lo <= k < hi:  # k's own column: walk up, then down, from k
-                j = k - 1
-                while j >= lo and y[j] < top:
+            lo = np.uint64(bin_start[runs[b, r, 0]])
+            hi = np.uint64(bin_start[runs[b, r, 1] + 1])
+            if lo <= k and k < hi:  # k's own column: walk up, then down, from k
+                j = k
+                while j > lo:
+                    j -= _U1
+                    yj = y[j]
+                    if yj >= top:
+                        break
                     dx = xk - x[j]
-                    dy = yk - y[j]
+                    dy = yk - yj
                     r2 = dx * dx + dy * dy
                     if r2 < h2:
                         c = _hit(slots, base, c, last, j)
-                        if with_density:
-                            s += density_pair(mass[j], h2, r2)
-                    j -= 1
-                j = k + 1
+                        s += density_pair(mass[j], h2, r2)
+                j = k + _U1
             else:  # skip the part of the run above the window
                 j = lo
                 while j < hi and y[j] >= top:
-                    j += 1
-            while j < hi and y[j] > bottom:
+                    j += _U1
+            while j < hi:
+                yj = y[j]
+                if yj <= bottom:
+                    break
                 dx = xk - x[j]
-                dy = yk - y[j]
+                dy = yk - yj
                 r2 = dx * dx + dy * dy
                 if r2 < h2:
                     c = _hit(slots, base, c, last, j)
-                    if with_density:
-                        s += density_pair(mass[j], h2, r2)
-                j += 1
+                    s += density_pair(mass[j], h2, r2)
+                j += _U1
         counts[k] = c
-        if with_density:
-            rho[k] = c_self * mass[k] + c_pair * s
+        rho[k] = c_self * mass[k] + c_pair * s
 
 
 @njit(parallel=True, cache=True)
 def _compact(slots, cap, offsets, ids):
     """Copy the padded slots into the compressed lists ids[offsets[k]:offsets[k+1]]."""
-    for k in prange(offsets.shape[0] - 1):
-        base = k * cap
-        o = offsets[k]
-        for c in range(offsets[k + 1] - o):
+    ucap = np.uint64(cap)
+    for kk in prange(offsets.shape[0] - 1):
+        k = np.uint64(kk)
+        base = k * ucap
+        o = np.uint64(offsets[k])
+        for c in range(np.uint64(offsets[k + _U1]) - o):
             ids[o + c] = slots[base + c]
 
 
@@ -179,7 +205,8 @@ def _exclusive_cumsum(counts, offsets):
 def take(src, order, out):
     """out[i] = src[order[i]] in parallel (a permutation gather)."""
     for p in prange(order.shape[0]):
-        out[p] = src[order[p]]
+        i = np.uint64(p)
+        out[i] = src[np.uint64(order[i])]
 
 
 class NeighborSearch:
@@ -204,23 +231,29 @@ class NeighborSearch:
         self.order = np.empty(n, dtype=np.int64)
         self.sorted_bins = np.empty(n, dtype=np.int64)
         self._key = np.empty(n, dtype=np.float64)
+        self._col_start = np.empty(grid.nx + 2, dtype=np.int64)
+        self._cols = np.empty(n, dtype=np.int64)
         self.counts = np.empty(n, dtype=np.int64)
         self.offsets = np.empty(n + 1, dtype=np.int64)
-        self.ids = np.empty(8 * max(n, 1), dtype=np.int32)
+        if n >= 2**32:
+            raise ValueError(f"{n} particles; the neighbour ids are uint32 (< 2**32)")
+        self.ids = np.empty(8 * max(n, 1), dtype=np.uint32)
         self.max_count = 0
         self.n_finite = n
         self.cap = 16  # slots per particle in the one-pass search; grows when needed
-        self.slots = np.empty(n * self.cap, dtype=np.int32)
-        self._no_mass = np.zeros(1)
+        self.slots = np.empty(n * self.cap, dtype=np.uint32)
+        self._unit_mass = np.zeros(0)
+        self.rho = np.zeros(0)  # the density of the last build without masses
 
     def sort(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Bin the positions and return the permutation that puts them in bin order, and
         in descending y inside each column."""
         g = self.grid
-        bin_index(x, y, g.xmin, g.ymax, g.dx, g.dy, g.nx, g.ny, self.bins)
-        counting_sort(self.bins, g.n_bins + 1, self.bin_start, self.order)
-        _sort_columns_by_y(y, self.order, self.bin_start, g.nx, g.ny, self._key)
-        take(self.bins, self.order, self.sorted_bins)
+        bin_and_column(x, y, g.xmin, g.ymax, g.dx, g.dy, g.nx, g.ny, self.bins, self._cols)
+        # by column (the 'nowhere' bin nx * ny is column nx), then by y inside each column
+        counting_sort(self._cols, g.nx + 1, self._col_start, self.order)
+        _sort_columns(y, self.bins, self.order, self._col_start, g.nx, g.ny, self._key,
+                      self.bin_start, self.sorted_bins)
         self.n_finite = int(self.bin_start[g.n_bins])
         return self.order
 
@@ -229,19 +262,23 @@ class NeighborSearch:
         """Neighbour lists of positions already in the order returned by :meth:`sort`.
 
         Only the first n_finite entries (the particles with finite positions) are searched;
-        x and y may be that prefix or the whole arrays. Given ``mass`` and ``rho``, rho[k]
-        (k < n_finite) also receives the density of seed Eq. 2, summed over the neighbours
-        in list order (the same value as :func:`sphlab.physics.compute_density`).
+        x and y may be that prefix or the whole arrays. The same pass computes the density
+        of seed Eq. 2, summed over the neighbours in list order (the same value as
+        :func:`sphlab.physics.compute_density`): rho[k] for k < n_finite, given the
+        masses (without them the search uses unit masses and keeps the result).
+        Returns (offsets, ids), ids as uint32.
         """
         n = min(x.shape[0], self.n_finite)
         x, y = x[:n], y[:n]
-        with_density = mass is not None and rho is not None
-        m = mass[:n] if with_density else self._no_mass
-        out = rho[:n] if with_density else self._no_mass
+        if mass is None or rho is None:
+            if self._unit_mass.shape[0] < n:
+                self._unit_mass = np.ones(n)
+                self.rho = np.empty(n)
+            mass, rho = self._unit_mass, self.rho
         while True:
             _collect_neighbors(x, y, self.h, self.sorted_bins[:n], self.runs, self.n_runs,
-                               self.bin_start, self.cap, self.slots, self.counts[:n], m, out,
-                               with_density)
+                               self.bin_start, self.cap, self.slots, self.counts[:n],
+                               mass[:n], rho[:n])
             most = int(self.counts[:n].max()) if n else 0
             self.max_count = most
             # a full row (count == cap) is not trustworthy: once c reaches cap - 1 every later
@@ -249,11 +286,11 @@ class NeighborSearch:
             if most < self.cap:
                 break
             self.cap = most + most // 4 + 2
-            self.slots = np.empty(self.counts.shape[0] * self.cap, dtype=np.int32)
+            self.slots = np.empty(self.counts.shape[0] * self.cap, dtype=np.uint32)
         _exclusive_cumsum(self.counts[:n], self.offsets[: n + 1])
         total = int(self.offsets[n])
         if total > self.ids.shape[0]:
-            self.ids = np.empty(int(total * 1.25) + 1, dtype=np.int32)
+            self.ids = np.empty(int(total * 1.25) + 1, dtype=np.uint32)
         _compact(self.slots, self.cap, self.offsets[: n + 1], self.ids)
         return self.offsets[: n + 1], self.ids[:total]
 

@@ -13,6 +13,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
+# Unsigned indices in the loops: numba skips the negative-index wrap-around per access.
+_U1 = np.uint64(1)
+
 
 @njit(cache=True)
 def density_constants(h):
@@ -40,12 +43,13 @@ def compute_density(x, y, mass, h, offsets, ids, rho):
     """
     h2 = h * h
     c_self, c_pair = density_constants(h)
-    for k in prange(x.shape[0]):
+    for kk in prange(x.shape[0]):
+        k = np.uint64(kk)
         s = 0.0
         xk = x[k]
         yk = y[k]
-        for p in range(offsets[k], offsets[k + 1]):
-            j = ids[p]
+        for p in range(np.uint64(offsets[k]), np.uint64(offsets[k + _U1])):
+            j = np.uint64(ids[p])
             dx = xk - x[j]
             dy = yk - y[j]
             s += density_pair(mass[j], h2, dx * dx + dy * dy)
@@ -75,7 +79,8 @@ def compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gx, gy, off
     inv_h = 1.0 / h
     c_p = 15.0 * kappa
     c_v = 40.0 * mu
-    for k in prange(n):
+    for kk in prange(n):
+        k = np.uint64(kk)
         if fixed[k]:
             fx[k] = 0.0
             fy[k] = 0.0
@@ -87,8 +92,8 @@ def compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gx, gy, off
         dk = dev[k]
         sx = 0.0
         sy = 0.0
-        for p in range(offsets[k], offsets[k + 1]):
-            j = ids[p]
+        for p in range(np.uint64(offsets[k]), np.uint64(offsets[k + _U1])):
+            j = np.uint64(ids[p])
             dx = xk - x[j]
             dy = yk - y[j]
             r = math.sqrt(dx * dx + dy * dy)
