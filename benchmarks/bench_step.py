@@ -105,7 +105,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[2500, 10000, 40000, 160000])
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
-    ap.add_argument("--work", type=float, default=4e6,
+    ap.add_argument("--work", type=float, default=1.6e7,
                     help="particle-steps per sphlab measurement (more = steadier)")
     ap.add_argument("--rounds", type=int, default=5,
                     help="interleaved rounds (sphlab, sphlab 1 thread, baseline); best of each")

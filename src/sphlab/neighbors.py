@@ -233,6 +233,7 @@ class NeighborSearch:
         self._key = np.empty(n, dtype=np.float64)
         self._col_start = np.empty(grid.nx + 2, dtype=np.int64)
         self._cols = np.empty(n, dtype=np.int64)
+        self._sorted_once = False
         self.counts = np.empty(n, dtype=np.int64)
         self.offsets = np.empty(n + 1, dtype=np.int64)
         if n >= 2**32:
@@ -252,6 +253,10 @@ class NeighborSearch:
         bin_and_column(x, y, g.xmin, g.ymax, g.dx, g.dy, g.nx, g.ny, self.bins, self._cols)
         # by column (the 'nowhere' bin nx * ny is column nx), then by y inside each column
         counting_sort(self._cols, g.nx + 1, self._col_start, self.order)
+        if not self._sorted_once:  # arbitrary initial order: insertion sort is O(n^2)
+            # the same stable order (column, then descending y) in O(n log n)
+            self.order[:] = np.lexsort((-y, self._cols))
+            self._sorted_once = True
         _sort_columns(y, self.bins, self.order, self._col_start, g.nx, g.ny, self._key,
                       self.bin_start, self.sorted_bins)
         self.n_finite = int(self.bin_start[g.n_bins])
