@@ -131,11 +131,14 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, count
     the neighbours of k go to slots[k*cap : k*cap + cap]; counts[k] is their number. The
     row is exact only when counts[k] < cap (the last slot takes the hits beyond it);
     otherwise the caller grows cap and calls again. rho[k] gets the density of seed Eq. 2
-    from the same distances, summed in the order of the list."""
+    from the same distances, summed in the order of the list. Returns (max count, total
+    count), integer reductions (exact for any number of threads)."""
     h2 = h * h
     c_self, c_pair = density_constants(h)
     ucap = np.uint64(cap)
     last = ucap - _U1
+    most = 0
+    total = 0
     for kk in prange(x.shape[0]):
         k = np.uint64(kk)  # unsigned indices: no negative-index wrap-around per access
         b = bins[k]
@@ -180,25 +183,36 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, count
                 j += _U1
         counts[k] = c
         rho[k] = c_self * mass[k] + c_pair * s
+        most = max(most, np.int64(c))
+        total += np.int64(c)
+    return most, total
 
 
 @njit(parallel=True, cache=True)
-def _compact(slots, cap, offsets, ids):
-    """Copy the padded slots into the compressed lists ids[offsets[k]:offsets[k+1]]."""
+def _compact(slots, cap, counts, offsets, ids):
+    """The compressed lists: offsets = exclusive prefix sum of counts (in _CHUNKS fixed
+    chunks: chunk sums, their prefix, then each chunk's own), and the padded slots copied
+    to ids[offsets[k]:offsets[k+1]]."""
+    n = counts.shape[0]
+    part = np.zeros(_CHUNKS + 1, dtype=np.int64)
+    for t in prange(_CHUNKS):
+        acc = 0
+        for k in range(t * n // _CHUNKS, (t + 1) * n // _CHUNKS):
+            acc += counts[k]
+        part[t + 1] = acc
+    for t in range(_CHUNKS):
+        part[t + 1] += part[t]
     ucap = np.uint64(cap)
-    for kk in prange(offsets.shape[0] - 1):
-        k = np.uint64(kk)
-        base = k * ucap
-        o = np.uint64(offsets[k])
-        for c in range(np.uint64(offsets[k + _U1]) - o):
-            ids[o + c] = slots[base + c]
-
-
-@njit(cache=True)
-def _exclusive_cumsum(counts, offsets):
-    offsets[0] = 0
-    for k in range(counts.shape[0]):
-        offsets[k + 1] = offsets[k] + counts[k]
+    for t in prange(_CHUNKS):
+        o = np.uint64(part[t])
+        for kk in range(t * n // _CHUNKS, (t + 1) * n // _CHUNKS):
+            k = np.uint64(kk)
+            offsets[k] = o
+            base = k * ucap
+            for c in range(np.uint64(counts[k])):
+                ids[o + c] = slots[base + c]
+            o += np.uint64(counts[k])
+    offsets[n] = part[_CHUNKS]
 
 
 @njit(parallel=True, cache=True)
@@ -281,10 +295,9 @@ class NeighborSearch:
                 self.rho = np.empty(n)
             mass, rho = self._unit_mass, self.rho
         while True:
-            _collect_neighbors(x, y, self.h, self.sorted_bins[:n], self.runs, self.n_runs,
-                               self.bin_start, self.cap, self.slots, self.counts[:n],
-                               mass[:n], rho[:n])
-            most = int(self.counts[:n].max()) if n else 0
+            most, total = _collect_neighbors(x, y, self.h, self.sorted_bins[:n], self.runs,
+                                             self.n_runs, self.bin_start, self.cap,
+                                             self.slots, self.counts[:n], mass[:n], rho[:n])
             self.max_count = most
             # a full row (count == cap) is not trustworthy: once c reaches cap - 1 every later
             # hit is written to the last slot, so a row is exact only if count < cap
@@ -292,11 +305,9 @@ class NeighborSearch:
                 break
             self.cap = most + most // 4 + 2
             self.slots = np.empty(self.counts.shape[0] * self.cap, dtype=np.uint32)
-        _exclusive_cumsum(self.counts[:n], self.offsets[: n + 1])
-        total = int(self.offsets[n])
         if total > self.ids.shape[0]:
             self.ids = np.empty(int(total * 1.25) + 1, dtype=np.uint32)
-        _compact(self.slots, self.cap, self.offsets[: n + 1], self.ids)
+        _compact(self.slots, self.cap, self.counts[:n], self.offsets[: n + 1], self.ids)
         return self.offsets[: n + 1], self.ids[:total]
 
 

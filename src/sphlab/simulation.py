@@ -40,7 +40,7 @@ from sphlab.boundaries.walls import reflect_walls_sides
 from sphlab.config import ConfigError, SimConfig
 from sphlab.grid import make_grid
 from sphlab.integrate import default_dt, semi_implicit_euler
-from sphlab.neighbors import NeighborSearch, take
+from sphlab.neighbors import NeighborSearch
 from sphlab.particles import STATE_FIELDS, Particles
 from sphlab.physics import compute_density, compute_forces
 from sphlab.scenarios import all_obstacles, boundary_kind, get_scenario, hashing_box, open_sides
@@ -218,14 +218,34 @@ def _count_violations(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
 
 def _reorder(p: Particles, order: np.ndarray, scratch: dict[str, np.ndarray]) -> None:
     """Put the state arrays in bin order, new[i] = old[order[i]] (buffers are swapped)."""
-    for name in STATE_FIELDS:
-        old = getattr(p, name)
-        buf = scratch.get(name)
-        if buf is None or buf.shape != old.shape:
-            buf = np.empty_like(old)
-        take(old, order, buf)
-        setattr(p, name, buf)
-        scratch[name] = old
+    old = [getattr(p, name) for name in STATE_FIELDS]
+    new = [scratch.get(name) for name in STATE_FIELDS]
+    for i, (a, b) in enumerate(zip(old, new)):
+        if b is None or b.shape != a.shape:
+            new[i] = np.empty_like(a)
+    _permute_state(order, *old, *new)
+    for name, a, b in zip(STATE_FIELDS, old, new):
+        setattr(p, name, b)
+        scratch[name] = a
+
+
+@njit(parallel=True, cache=True)
+def _permute_state(order, x, y, u, v, mass, rho0, fluid, fixed, id_, active,
+                   ox, oy, ou, ov, omass, orho0, ofluid, ofixed, oid, oactive):
+    """o<field>[i] = <field>[order[i]] for the STATE_FIELDS (in that order), one pass."""
+    for ii in prange(order.shape[0]):
+        i = np.uint64(ii)
+        k = np.uint64(order[i])
+        ox[i] = x[k]
+        oy[i] = y[k]
+        ou[i] = u[k]
+        ov[i] = v[k]
+        omass[i] = mass[k]
+        orho0[i] = rho0[k]
+        ofluid[i] = fluid[k]
+        ofixed[i] = fixed[k]
+        oid[i] = id_[k]
+        oactive[i] = active[k]
 
 
 _CHUNKS = 64  # fixed chunking: parallel reductions whose result ignores the thread count
@@ -317,6 +337,9 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     yref = ymin if gy <= 0 else ymax
     max_growth = cfg.stability.max_energy_growth
     energy_every = cfg.stability.energy_every
+    check_energy = (max_growth is not None and not cfg.forcing.time_dependent
+                    and not is_open)
+    kappa, mu = ph.kappa, ph.mu
     e_limit = math.nan  # set from the first configuration's energy
     tick = max(1, s.n_steps // 100)
     status, reason, n_frames, max_nb = "ok", "", 0, 0
@@ -340,9 +363,8 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             ratio = _max_ratio(rho, rho0)
             if not ratio <= max_ratio:
                 pending = f"density: max rho/rho0 = {ratio:.4g} > {max_ratio:g}"
-        if (not pending and n and max_growth is not None and not cfg.forcing.time_dependent
-                and not is_open and step % energy_every == 0):
-            e = total_energy(x, y, u, v, mass, rho, rho0, ph.kappa, gx, gy, xref, yref)
+        if not pending and n and check_energy and step % energy_every == 0:
+            e = total_energy(x, y, u, v, mass, rho, rho0, kappa, gx, gy, xref, yref)
             if math.isnan(e_limit):
                 e_limit = max_growth * e0 if (e0 := e) > 0 else math.inf
             elif e > e_limit:
@@ -362,8 +384,8 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             break
         gxt, gyt = external_acceleration(cfg, step * dt)
         fx, fy = p.fx[:n], p.fy[:n]
-        compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, ph.kappa, ph.mu, gxt, gyt,
-                       offsets, ids, fx, fy)
+        compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gxt, gyt, offsets,
+                       ids, fx, fy)
         if buffers is not None:
             apply_buffers(x, y, u, v, fx, fy, rho, fixed, *buffers)
         semi_implicit_euler(x, y, u, v, fx, fy, rho, fixed, dt)
