@@ -4,8 +4,10 @@
 
 For each N (the dam break at the default h, N particles), in the same process and run:
 sphlab's step loop with all cores and with one thread, and the numpy/scipy (cKDTree)
-baseline of benchmarks/baseline.py, each started from the same state after a warm-up
-that sets the column in motion. The three are measured in interleaved rounds and the best
+baseline of benchmarks/baseline.py, each started from the same state: the dam break at
+t = 0.25 s (--warm-time), when the surge runs along the floor. (The first steps of a run,
+while the particles still sit on their lattice, are faster for sphlab: its neighbour
+tests are then predictable. Measuring there would flatter it.) The three are measured in interleaved rounds and the best
 of each is kept, so a slow spell of the (shared, noisy) machine hits all of them alike. The baseline's first step is checked against sphlab's.
 Writes step_speed.csv, step_speed.md and step_speed.png; also measures the peak memory of
 a full `sphlab run` (frames streamed to disk) at the largest N.
@@ -78,9 +80,12 @@ def check_agreement(cfg, s):
     return err
 
 
-def warmed_state(n, warm_steps):
+def warmed_state(n, warm_time):
+    """The dam break of about n particles run to t = warm_time (s), past the lattice
+    start-up: a moving, disordered fluid, as in most of a real run."""
     cfg = _cfg(n)
     s = setup(cfg)
+    warm_steps = max(1, round(warm_time / s.dt))
     cfg_w = sphlab.SimConfig.from_dict({**cfg.to_dict(), "time": {
         **cfg.to_dict()["time"], "t_end": warm_steps * s.dt, "dt": s.dt}})
     sw = setup(cfg_w)
@@ -107,6 +112,8 @@ def main(argv=None):
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     ap.add_argument("--work", type=float, default=1.6e7,
                     help="particle-steps per sphlab measurement (more = steadier)")
+    ap.add_argument("--warm-time", type=float, default=0.25,
+                    help="measure from the state at this time (s): the surge is under way")
     ap.add_argument("--rounds", type=int, default=5,
                     help="interleaved rounds (sphlab, sphlab 1 thread, baseline); best of each")
     args = ap.parse_args(argv)
@@ -115,7 +122,7 @@ def main(argv=None):
     threads = numba.config.NUMBA_NUM_THREADS
     rows = []
     for n in args.sizes:
-        cfg, s = warmed_state(n, warm_steps=200)
+        cfg, s = warmed_state(n, args.warm_time)
         n_actual = len(s.particles)
         err = check_agreement(cfg, s)
         steps = max(20, int(args.work / n_actual))
@@ -141,7 +148,9 @@ def main(argv=None):
         f"# sphlab step speed (dam break, default h = 1.3 x spacing), {threads} numba threads",
         "",
         f"Machine: {os.cpu_count()} cores; sphlab {sphlab.__version__}; numba {numba.__version__}."
-        f" Particle-steps per second (psps), best of {args.rounds} interleaved rounds, same process.",
+        f" Particle-steps per second (psps) from the state at t = {args.warm_time:g} s,"
+        f" {args.work:.3g} particle-steps per measurement, best of {args.rounds} interleaved"
+        " rounds, same process.",
         "",
         "| N | h (m) | sphlab, all threads (M psps) | sphlab, 1 thread (M psps) | "
         "numpy/cKDTree baseline (M psps) | speed-up | time per particle-step vs N=10k |"

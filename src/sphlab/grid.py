@@ -60,21 +60,13 @@ def _bin_of(x, y, xmin, ymax, dx, dy, nx, ny):
     A non-finite position (an empty particle slot) goes to the extra bin nx * ny, after
     all real bins, so a counting sort puts empty slots last.
     """
-    col, row = _cell_of(x, y, xmin, ymax, dx, dy, nx, ny)
-    return col * ny + row
-
-
-@njit(cache=True)
-def _cell_of(x, y, xmin, ymax, dx, dy, nx, ny):
-    """0-based (column, row) of one position: the two clamped ceil terms of Eq. 1 minus
-    one; a non-finite position gets (nx, 0), the column of the extra bin nx * ny."""
     if not (math.isfinite(x) and math.isfinite(y)):
-        return nx, 0
+        return nx * ny
     cx = math.ceil((x - xmin) / dx)
     cy = math.ceil((ymax - y) / dy)
     i = min(max(int(cx), 1), nx)
     j = min(max(int(cy), 1), ny)
-    return i - 1, j - 1
+    return (i - 1) * ny + (j - 1)
 
 
 @njit(parallel=True, cache=True)
@@ -82,15 +74,6 @@ def bin_index(x, y, xmin, ymax, dx, dy, nx, ny, out):
     """Write the 0-based bin (Eq. 1 minus one) of each position (x[k], y[k]) into out[k]."""
     for k in prange(x.shape[0]):
         out[k] = _bin_of(x[k], y[k], xmin, ymax, dx, dy, nx, ny)
-
-
-@njit(parallel=True, cache=True)
-def bin_and_column(x, y, xmin, ymax, dx, dy, nx, ny, bins, cols):
-    """bin_index, plus the 0-based column of each bin (bins[k] // ny) in cols[k]."""
-    for k in prange(x.shape[0]):
-        col, row = _cell_of(x[k], y[k], xmin, ymax, dx, dy, nx, ny)
-        bins[k] = col * ny + row
-        cols[k] = col
 
 
 def bin_numbers(x, y, grid: Grid) -> np.ndarray:
@@ -140,37 +123,17 @@ def counting_sort(bins, n_bins, bin_start, bin_particles):
     bin_particles (N,) so that the ids in bin b, ascending, are
     bin_particles[bin_start[b]:bin_start[b + 1]].
     """
-    n = bins.shape[0]
     bin_start[:] = 0
-    # Runs of equal bins (the usual case: the particles were sorted the step before) are
-    # counted in a register, not one memory increment per particle.
-    prev = bins[0] if n else 0
-    run = 0
-    for k in range(n):
-        b = bins[k]
-        if b != prev:
-            bin_start[prev + 1] += run
-            prev = b
-            run = 0
-        run += 1
-    bin_start[prev + 1] += run
+    for k in range(bins.shape[0]):
+        bin_start[bins[k] + 1] += 1
     for b in range(n_bins):
         bin_start[b + 1] += bin_start[b]
     # bin_start[b + 1] now holds the end of bin b. Filling from the last particle
     # backwards moves it to the start of bin b and keeps ids ascending within a bin.
-    prev = -1
-    cursor = 0
-    for k in range(n - 1, -1, -1):
+    for k in range(bins.shape[0] - 1, -1, -1):
         b = bins[k]
-        if b != prev:
-            if prev >= 0:
-                bin_start[prev + 1] = cursor
-            prev = b
-            cursor = bin_start[b + 1]
-        cursor -= 1
-        bin_particles[cursor] = k
-    if prev >= 0:
-        bin_start[prev + 1] = cursor
+        bin_start[b + 1] -= 1
+        bin_particles[bin_start[b + 1]] = k
     for b in range(n_bins):
         bin_start[b] = bin_start[b + 1]
     bin_start[n_bins] = bins.shape[0]
