@@ -97,3 +97,26 @@ def test_exactly_cap_neighbours_are_not_corrupted():
         assert np.array_equal(np.sort(a), b)
     centre = int(np.flatnonzero(order == 0)[0])
     assert offsets[centre + 1] - offsets[centre] == 16
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_density_of_the_search_pass_equals_the_list_density(seed):
+    """build() sums Eq. 2 while it searches (non-neighbours add an exact 0): bit-identical
+    to compute_density on the lists it returns, with per-particle masses."""
+    from sphlab.physics import compute_density
+
+    rng = np.random.default_rng(seed)
+    h, n = 0.08, 600
+    x, y = _random_points(rng, n, (0, 1, 0, 1), h)
+    m = rng.uniform(0.5, 2.0, n)
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+    order = search.sort(x, y).copy()
+    xs, ys, ms = x[order], y[order], m[order]
+    rho_search = np.empty(n)
+    offsets, ids = search.build(xs, ys, ms, rho_search)
+    rho_lists = np.empty(n)
+    compute_density(xs, ys, ms, h, offsets, ids, rho_lists)
+    assert np.array_equal(rho_search, rho_lists)
+    assert search.max_count == np.diff(offsets).max()
+    for a, b in zip(_as_lists(offsets, ids), brute_force_neighbors(xs, ys, h)):
+        assert np.array_equal(np.sort(a), b)

@@ -50,3 +50,26 @@ def test_config_round_trips_through_to_dict():
     cfg = sphlab.load_config("config/scenarios/dam_break.yaml", ["physics.kappa=321"])
     again = sphlab.SimConfig.from_dict(cfg.to_dict())
     assert again == cfg
+
+
+def test_reorder_permutes_every_state_field():
+    """The one-pass permutation of the run loop moves every STATE_FIELDS array alike."""
+    from sphlab.particles import STATE_FIELDS, Particles
+    from sphlab.simulation import _reorder
+
+    rng = np.random.default_rng(0)
+    n = 50
+    p = Particles.create(rng.random(n), rng.random(n), u=rng.random(n), v=rng.random(n),
+                         mass=rng.random(n), rho0=rng.random(n),
+                         fluid=rng.integers(0, 3, n), fixed=rng.random(n) < 0.5)
+    p.active[:] = rng.integers(0, 2, n)
+    before = {name: getattr(p, name).copy() for name in STATE_FIELDS}
+    order = rng.permutation(n)
+    scratch = {}
+    _reorder(p, order, scratch)
+    for name in STATE_FIELDS:
+        assert np.array_equal(getattr(p, name), before[name][order]), name
+        assert getattr(p, name).dtype == before[name].dtype, name
+    _reorder(p, np.argsort(order), scratch)  # the buffers are reused and swapped back
+    for name in STATE_FIELDS:
+        assert np.array_equal(getattr(p, name), before[name]), name

@@ -109,3 +109,17 @@ def test_frames_recomputed_from_the_file_with_an_independent_step(tmp_path):
             scale = np.abs(exp).max()
             worst = max(worst, np.abs(got - exp).max() / scale)
     assert worst < 1e-8
+
+
+def test_energy_is_checked_every_energy_every_steps():
+    """h = 1.8 spacings gains energy (README): with energy_every = 1 the run stops at the
+    first step past the limit; with 7 at the first multiple of 7 from there on."""
+    over = ["particles.n_particles=400", "particles.h_factor=1.8", "time.t_end=3.0"]
+    _, every1, _ = _run(over + ["stability.energy_every=1"])
+    _, every7, sink = _run(over + ["stability.energy_every=7"])
+    for r in (every1, every7):
+        assert r.status == "unstable" and r.reason.startswith("energy"), r.reason
+    assert every7.step % 7 == 0
+    assert every1.step <= every7.step < every1.step + 7
+    with pytest.raises(sphlab.ConfigError, match="stability.energy_every"):
+        sphlab.load_config(None, ["stability.energy_every=0"])

@@ -59,7 +59,8 @@ def run_attributes(cfg: SimConfig, s: RunSetup, command: str | None = None) -> d
                          else "off (sources or open boundaries)"
                          if s.sources or any(open_sides(cfg))
                          else "off" if cfg.stability.max_energy_growth is None
-                         else f"on (max growth {cfg.stability.max_energy_growth:g})"),
+                         else f"on (max growth {cfg.stability.max_energy_growth:g}, every "
+                              f"{cfg.stability.energy_every} steps)"),
         "config": cfg.to_yaml(),
         "obstacles": json.dumps([{k: v for k, v in _plain(ob).items() if v is not None}
                                  for ob in all_obstacles(cfg)]),
