@@ -7,8 +7,9 @@ sphlab's step loop with all cores and with one thread, and the numpy/scipy (cKDT
 baseline of benchmarks/baseline.py, each started from the same state: the dam break at
 t = 0.25 s (--warm-time), when the surge runs along the floor. (The first steps of a run,
 while the particles still sit on their lattice, are faster for sphlab: its neighbour
-tests are then predictable. Measuring there would flatter it.) The three are measured in interleaved rounds and the best
-of each is kept, so a slow spell of the (shared, noisy) machine hits all of them alike. The baseline's first step is checked against sphlab's.
+tests are then predictable. Measuring there would flatter it.) The three are measured in
+interleaved rounds and the best of each is kept, so a slow spell of the (shared, noisy)
+machine hits all of them alike. The baseline's first step is checked against sphlab's.
 Writes step_speed.csv, step_speed.md and step_speed.png; also measures the peak memory of
 a full `sphlab run` (frames streamed to disk) at the largest N.
 """

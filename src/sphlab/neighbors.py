@@ -164,10 +164,13 @@ class NeighborSearch:
 
     Per step: ``order = sort(x, y)`` (bins by Eq. 1 + counting sort), the caller reorders
     its arrays with ``order``, then ``offsets, ids = build(x, y, mass, rho)`` on the
-    reordered arrays (with the density of Eq. 2 from the same pass). The adjacency table and its column runs are built once, here.
+    reordered arrays (with the density of Eq. 2 from the same pass). The adjacency table
+    and its column runs are built once, here.
     """
 
     def __init__(self, grid: Grid, h: float, n: int):
+        if n >= 2**32:
+            raise ValueError(f"{n} particles; the neighbour ids are uint32 (< 2**32)")
         tol = 1 + 1e-12  # dx = L / floor(L / h) >= h up to rounding; a single bin needs none
         if (grid.nx > 1 and h > grid.dx * tol) or (grid.ny > 1 and h > grid.dy * tol):
             raise ValueError(f"bins of {grid.dx} x {grid.dy} are smaller than h = {h}")
@@ -181,8 +184,6 @@ class NeighborSearch:
         self.sorted_bins = np.empty(n, dtype=np.int64)
         self.counts = np.empty(n, dtype=np.int64)
         self.offsets = np.empty(n + 1, dtype=np.int64)
-        if n >= 2**32:
-            raise ValueError(f"{n} particles; the neighbour ids are uint32 (< 2**32)")
         self.ids = np.empty(8 * max(n, 1), dtype=np.uint32)
         self.max_count = 0
         self.n_finite = n
