@@ -120,3 +120,26 @@ def test_density_of_the_search_pass_equals_the_list_density(seed):
     assert search.max_count == np.diff(offsets).max()
     for a, b in zip(_as_lists(offsets, ids), brute_force_neighbors(xs, ys, h)):
         assert np.array_equal(np.sort(a), b)
+
+
+def test_non_finite_positions_have_no_neighbours_and_build_checks_its_input():
+    rng = np.random.default_rng(5)
+    h, n = 0.1, 300
+    x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+    x[::7] = np.nan
+    y[3::11] = np.inf
+    offsets, ids = find_neighbors(x, y, make_grid(0, 1, 0, 1, h), h)
+    bad = ~(np.isfinite(x) & np.isfinite(y))
+    good = np.flatnonzero(~bad)
+    lists = _as_lists(offsets, ids)
+    expected = brute_force_neighbors(x[good], y[good], h)
+    for k in np.flatnonzero(bad):
+        assert lists[k].size == 0
+    for i, k in enumerate(good):
+        assert np.array_equal(np.sort(lists[k]), good[expected[i]])
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+    order = search.sort(x, y).copy()
+    with pytest.raises(ValueError, match="both mass and rho"):
+        search.build(x[order], y[order], mass=np.ones(n))
+    with pytest.raises(ValueError, match="fewer than"):
+        search.build(x[order][:10], y[order][:10])

@@ -11,7 +11,7 @@ computed once from the adjacency table).
 
 The simulation keeps its particle arrays in bin order (:meth:`NeighborSearch.sort`
 returns the permutation; the caller applies it), so :meth:`NeighborSearch.build` scans
-contiguous memory: one loop per particle over its three runs joined end to end, with a
+contiguous memory: one loop per particle over its (up to) three runs joined end to end, with a
 branch-free body (in a moving fluid a test "is it a neighbour?" is a coin flip that a
 branch predictor gets wrong half the time; measured on a developed dam break, the joined
 branch-free loop is 1.5x faster than per-run loops with branches). The neighbours of k are
@@ -45,7 +45,7 @@ def column_runs(adj: np.ndarray, n_adj: np.ndarray, ny: int) -> tuple[np.ndarray
     each run is one column's adjacent bins, so n_runs[b] <= 3, in column order.
     """
     n_bins = adj.shape[0]
-    runs = np.full((n_bins, 9, 2), -1, dtype=np.int64)
+    runs = np.full((n_bins, 3, 2), -1, dtype=np.int64)
     n_runs = np.zeros(n_bins, dtype=np.int64)
     _merge_runs(adj, n_adj, ny, runs, n_runs)
     return runs, n_runs
@@ -71,7 +71,8 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, count
                        rho):
     """One pass over the candidates (arrays in bin order): the neighbours of k go to
     slots[k*cap : k*cap + cap]; counts[k] is their number. The row is exact only when
-    counts[k] < cap (the last slot takes the hits beyond it); otherwise the caller grows
+    counts[k] < cap (from c = cap - 1 on, every later candidate, hit or miss, is written
+    to the last slot); otherwise the caller grows
     cap and calls again. rho[k] gets the density of seed Eq. 2 from the same distances,
     summed in the order of the list (a non-neighbour adds an exact 0). Returns
     (max count, total count), integer reductions (exact for any number of threads)."""
@@ -208,11 +209,17 @@ class NeighborSearch:
         Only the first n_finite entries (the particles with finite positions) are searched;
         x and y may be that prefix or the whole arrays. The same pass computes the density
         of seed Eq. 2, summed over the neighbours in list order (the same value as
-        :func:`sphlab.physics.compute_density`): rho[k] for k < n_finite, given the
-        masses (without them the search uses unit masses and keeps the result).
+        :func:`sphlab.physics.compute_density`, for finite masses): rho[k] for
+        k < n_finite, given the masses (without them the search uses unit masses and keeps
+        the result in ``self.rho``).
         Returns (offsets, ids), ids as uint32.
         """
-        n = min(x.shape[0], self.n_finite)
+        if x.shape[0] < self.n_finite or y.shape[0] < self.n_finite:
+            raise ValueError(f"build: {x.shape[0]} positions, fewer than the {self.n_finite} "
+                             "finite ones binned by sort()")
+        if (mass is None) != (rho is None):
+            raise ValueError("build: give both mass and rho, or neither")
+        n = self.n_finite
         x, y = x[:n], y[:n]
         if mass is None or rho is None:
             if self._unit_mass.shape[0] < n:
@@ -225,7 +232,7 @@ class NeighborSearch:
                                              self.slots, self.counts[:n], mass[:n], rho[:n])
             self.max_count = most
             # a full row (count == cap) is not trustworthy: once c reaches cap - 1 every later
-            # hit is written to the last slot, so a row is exact only if count < cap
+            # candidate (hit or miss) is written to the last slot: exact only if count < cap
             if most < self.cap:
                 break
             self.cap = most + most // 4 + 2
@@ -248,11 +255,12 @@ def find_neighbors(x, y, grid: Grid, h: float) -> tuple[np.ndarray, np.ndarray]:
     search = NeighborSearch(grid, h, n)
     order = search.sort(x, y).copy()
     s_off, s_ids = search.build(x[order], y[order])
-    counts = np.empty(n, dtype=np.int64)
-    counts[order] = np.diff(s_off)
+    n_finite = search.n_finite  # a particle with a non-finite position has no neighbours
+    counts = np.zeros(n, dtype=np.int64)
+    counts[order[:n_finite]] = np.diff(s_off)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     ids = np.empty(int(offsets[-1]), dtype=np.int64)
-    for p in range(n):
+    for p in range(n_finite):
         k = order[p]
         ids[offsets[k]: offsets[k + 1]] = order[s_ids[s_off[p]: s_off[p + 1]]]
     return offsets, ids

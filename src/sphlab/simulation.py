@@ -16,8 +16,10 @@ see :func:`total_energy`), checked every ``stability.energy_every`` steps, excee
 ``stability.max_energy_growth`` times its initial value
 (``energy``: in a closed box with beta <= 1 and mu >= 0 the energy of the continuous
 system can only decay, so growth is a numerical instability). x_ref is the corner of the
-box lowest in the potential, so the potential energy is >= 0. The energy is checked on
-each configuration right after its density is computed.
+box lowest in the potential, so the potential energy is >= 0. The energy is checked right
+after the density of every ``energy_every``-th configuration and of the last one (it
+costs a logarithm per particle), so an energy instability is caught up to
+energy_every - 1 steps late, possibly as one of the other kinds.
 """
 
 from __future__ import annotations
@@ -180,6 +182,8 @@ def _normalizing_scale(p: Particles, cfg: SimConfig, h: float, counts) -> np.nda
     """
     search = NeighborSearch(make_grid(*hashing_box(cfg), h), h, len(p))
     order = search.sort(p.x, p.y)
+    if search.n_finite != len(p):
+        raise ValueError(f"the initial state of {cfg.scenario!r} has non-finite positions")
     offsets, ids = search.build(p.x[order], p.y[order])
     x, y, fluid, mass = p.x[order], p.y[order], p.fluid[order], p.mass[order]
     moving = ~p.fixed[order]
@@ -363,7 +367,8 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             ratio = _max_ratio(rho, rho0)
             if not ratio <= max_ratio:
                 pending = f"density: max rho/rho0 = {ratio:.4g} > {max_ratio:g}"
-        if not pending and n and check_energy and step % energy_every == 0:
+        if (not pending and n and check_energy
+                and (step % energy_every == 0 or step == s.n_steps)):
             e = total_energy(x, y, u, v, mass, rho, rho0, kappa, gx, gy, xref, yref)
             if math.isnan(e_limit):
                 e_limit = max_growth * e0 if (e0 := e) > 0 else math.inf
