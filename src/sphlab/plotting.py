@@ -199,6 +199,7 @@ def stability_map(table, h: float, dt: float, rho0: float = 1000.0):
                label=f"10 mu dt / (rho0 h$^2$) = 1 (mu = {mu_lim:.3g})")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.margins(x=0.15, y=0.08)  # room for the failure-time labels of the outer points
     ax.set_xlabel("kappa (m$^2$ s$^{-2}$)")
     ax.set_ylabel("mu (seed units)")
     ax.set_title(f"dam break, dt = {dt:.3g} s, h = {h:.3g} m", fontsize=9)
