@@ -11,10 +11,12 @@ computed once from the adjacency table).
 
 The simulation keeps its particle arrays in bin order (:meth:`NeighborSearch.sort`
 returns the permutation; the caller applies it), so :meth:`NeighborSearch.build` scans
-contiguous memory: one loop per particle over its (up to) three runs joined end to end, with a
-branch-free body (in a moving fluid a test "is it a neighbour?" is a coin flip that a
+contiguous memory: per particle, its (up to) three runs joined end to end, without
+branches on the distance test (in a moving fluid "is it a neighbour?" is a coin flip that a
 branch predictor gets wrong half the time; measured on a developed dam break, the joined
-branch-free loop is 1.5x faster than per-run loops with branches). The neighbours of k are
+branch-free loop is 1.5x faster than per-run loops with branches), in two loops: the
+distances and density terms (vectorised by LLVM), then the appends (another 1.2x).
+The neighbours of k are
 ``ids[offsets[k]:offsets[k + 1]]`` in the order of the (bin-sorted) arrays: that order
 depends only on the positions and the previous order, never on the number of threads.
 
@@ -30,7 +32,7 @@ from numba import njit, prange
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort
 from sphlab.physics import density_constants, density_pair
 
-_CHUNKS = 64  # fixed chunks of the prefix sum (integer, exact for any thread count)
+_CHUNKS = 64  # fixed particle chunks of the search and the prefix sum
 # The hot loops index with unsigned integers: numba then skips the wrap-around of
 # negative indices on every array access (measured: the search and the forces ~25 % faster).
 _U0 = np.uint64(0)
@@ -66,62 +68,93 @@ def _merge_runs(adj, n_adj, ny, runs, n_runs):
         n_runs[b] = r + 1
 
 
+_BUF = 128  # candidates per particle handled by the vectorised path (more: a scalar loop)
+
+
 @njit(parallel=True, cache=True)
 def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, counts, mass,
                        rho):
     """One pass over the candidates (arrays in bin order): the neighbours of k go to
     slots[k*cap : k*cap + cap]; counts[k] is their number. The row is exact only when
     counts[k] < cap (from c = cap - 1 on, every later candidate, hit or miss, is written
-    to the last slot); otherwise the caller grows
-    cap and calls again. rho[k] gets the density of seed Eq. 2 from the same distances,
-    summed in the order of the list (a non-neighbour adds an exact 0). Returns
-    (max count, total count), integer reductions (exact for any number of threads)."""
+    to the last slot); otherwise the caller grows cap and calls again. rho[k] gets the
+    density of seed Eq. 2 from the same distances, summed in the order of the list (a
+    non-neighbour adds an exact 0). Returns (max count, total count), integer reductions
+    (exact for any number of threads).
+
+    Per particle, a first loop computes every candidate's hit flag and density term into
+    small buffers (LLVM vectorises it: gathers and 4-wide arithmetic); a second loop
+    appends the hits and sums the terms in candidate order. Particles are taken in _CHUNKS
+    fixed chunks, each with its own buffers.
+    """
     h2 = h * h
     c_self, c_pair = density_constants(h)
     ucap = np.uint64(cap)
     last = ucap - _U1
+    n = x.shape[0]
     most = 0
     total = 0
-    for kk in prange(x.shape[0]):
-        k = np.uint64(kk)  # unsigned indices: no negative-index wrap-around per access
-        b = bins[k]
-        xk = x[k]
-        yk = y[k]
-        # the (up to) three runs, joined: candidate t < n0 is a0 + t, t < n01 is
-        # a1 + (t - n0), else a2 + (t - n01) (unsigned offsets wrap consistently)
-        nr = n_runs[b]
-        a0 = np.uint64(bin_start[runs[b, 0, 0]])
-        n0 = np.uint64(bin_start[runs[b, 0, 1] + 1]) - a0
-        a1 = a0
-        n1 = _U0
-        a2 = a0
-        n2 = _U0
-        if nr > 1:
-            a1 = np.uint64(bin_start[runs[b, 1, 0]])
-            n1 = np.uint64(bin_start[runs[b, 1, 1] + 1]) - a1
-        if nr > 2:
-            a2 = np.uint64(bin_start[runs[b, 2, 0]])
-            n2 = np.uint64(bin_start[runs[b, 2, 1] + 1]) - a2
-        n01 = n0 + n1
-        d1 = a1 - n0
-        d2 = a2 - n01
-        base = k * ucap
-        c = _U0
-        s = 0.0
-        for t in range(n01 + n2):
-            j = t + (a0 if t < n0 else (d1 if t < n01 else d2))
-            dx = xk - x[j]
-            dy = yk - y[j]
-            r2 = dx * dx + dy * dy
-            # branch-free: always write, advance only on a hit (a miss is overwritten)
-            slots[base + min(c, last)] = j
-            c += np.uint64((r2 < h2) & (j != k))
-            # a non-neighbour's term is m_j (h^2 - h^2)^3 = 0 exactly: no branch on the hit
-            s += density_pair(mass[j], h2, min(r2, h2) if j != k else h2)
-        counts[k] = c
-        rho[k] = c_self * mass[k] + c_pair * s
-        most = max(most, np.int64(c))
-        total += np.int64(c)
+    for chunk in prange(_CHUNKS):
+        hit_buf = np.empty(_BUF, dtype=np.uint64)
+        term_buf = np.empty(_BUF)
+        chunk_most = 0
+        chunk_total = 0
+        for kk in range(chunk * n // _CHUNKS, (chunk + 1) * n // _CHUNKS):
+            k = np.uint64(kk)  # unsigned indices: no negative-index wrap-around per access
+            b = bins[k]
+            xk = x[k]
+            yk = y[k]
+            # the (up to) three runs, joined: candidate t < n0 is a0 + t, t < n01 is
+            # a1 + (t - n0), else a2 + (t - n01) (unsigned offsets wrap consistently)
+            nr = n_runs[b]
+            a0 = np.uint64(bin_start[runs[b, 0, 0]])
+            n0 = np.uint64(bin_start[runs[b, 0, 1] + 1]) - a0
+            a1 = a0
+            n1 = _U0
+            a2 = a0
+            n2 = _U0
+            if nr > 1:
+                a1 = np.uint64(bin_start[runs[b, 1, 0]])
+                n1 = np.uint64(bin_start[runs[b, 1, 1] + 1]) - a1
+            if nr > 2:
+                a2 = np.uint64(bin_start[runs[b, 2, 0]])
+                n2 = np.uint64(bin_start[runs[b, 2, 1] + 1]) - a2
+            n01 = n0 + n1
+            d1 = a1 - n0
+            d2 = a2 - n01
+            n_cand = n01 + n2
+            base = k * ucap
+            c = _U0
+            s = 0.0
+            if n_cand <= _BUF:
+                for t in range(n_cand):  # vectorised: no stores that depend on c
+                    j = t + (a0 if t < n0 else (d1 if t < n01 else d2))
+                    dx = xk - x[j]
+                    dy = yk - y[j]
+                    r2 = dx * dx + dy * dy
+                    hit_buf[t] = np.uint64((r2 < h2) & (j != k))
+                    # a non-neighbour's term is m_j (h^2 - h^2)^3 = 0 exactly
+                    term_buf[t] = density_pair(mass[j], h2, min(r2, h2) if j != k else h2)
+                for t in range(n_cand):
+                    # branch-free: always write, advance only on a hit (a miss is overwritten)
+                    slots[base + min(c, last)] = t + (a0 if t < n0 else (d1 if t < n01 else d2))
+                    c += hit_buf[t]
+                    s += term_buf[t]
+            else:  # the same, one candidate at a time
+                for t in range(n_cand):
+                    j = t + (a0 if t < n0 else (d1 if t < n01 else d2))
+                    dx = xk - x[j]
+                    dy = yk - y[j]
+                    r2 = dx * dx + dy * dy
+                    slots[base + min(c, last)] = j
+                    c += np.uint64((r2 < h2) & (j != k))
+                    s += density_pair(mass[j], h2, min(r2, h2) if j != k else h2)
+            counts[k] = c
+            rho[k] = c_self * mass[k] + c_pair * s
+            chunk_most = max(chunk_most, np.int64(c))
+            chunk_total += np.int64(c)
+        most = max(most, chunk_most)
+        total += chunk_total
     return most, total
 
 
