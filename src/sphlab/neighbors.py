@@ -68,7 +68,8 @@ def _merge_runs(adj, n_adj, ny, runs, n_runs):
         n_runs[b] = r + 1
 
 
-_BUF = 128  # candidates per particle handled by the vectorised path (more: a scalar loop)
+_BUF = 128  # candidates per block of the two-loop search (a particle may have more blocks)
+_UBUF = np.uint64(_BUF)
 
 
 @njit(parallel=True, cache=True)
@@ -84,7 +85,8 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, count
 
     Per particle, a first loop computes every candidate's hit flag and density term into
     small buffers (LLVM vectorises it: gathers and 4-wide arithmetic); a second loop
-    appends the hits and sums the terms in candidate order. Particles are taken in _CHUNKS
+    appends the hits and sums the terms in candidate order (in blocks of _BUF candidates).
+    Particles are taken in _CHUNKS
     fixed chunks, each with its own buffers.
     """
     h2 = h * h
@@ -126,29 +128,22 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, count
             base = k * ucap
             c = _U0
             s = 0.0
-            if n_cand <= _BUF:
-                for t in range(n_cand):  # vectorised: no stores that depend on c
+            for start in range(_U0, n_cand, _UBUF):  # blocks of at most _BUF candidates
+                stop = min(start + _UBUF, n_cand)
+                for t in range(start, stop):  # vectorised: no stores that depend on c
                     j = t + (a0 if t < n0 else (d1 if t < n01 else d2))
                     dx = xk - x[j]
                     dy = yk - y[j]
                     r2 = dx * dx + dy * dy
-                    hit_buf[t] = np.uint64((r2 < h2) & (j != k))
+                    hit_buf[t - start] = np.uint64((r2 < h2) & (j != k))
                     # a non-neighbour's term is m_j (h^2 - h^2)^3 = 0 exactly
-                    term_buf[t] = density_pair(mass[j], h2, min(r2, h2) if j != k else h2)
-                for t in range(n_cand):
+                    term_buf[t - start] = density_pair(mass[j], h2,
+                                                       min(r2, h2) if j != k else h2)
+                for t in range(start, stop):
                     # branch-free: always write, advance only on a hit (a miss is overwritten)
                     slots[base + min(c, last)] = t + (a0 if t < n0 else (d1 if t < n01 else d2))
-                    c += hit_buf[t]
-                    s += term_buf[t]
-            else:  # the same, one candidate at a time
-                for t in range(n_cand):
-                    j = t + (a0 if t < n0 else (d1 if t < n01 else d2))
-                    dx = xk - x[j]
-                    dy = yk - y[j]
-                    r2 = dx * dx + dy * dy
-                    slots[base + min(c, last)] = j
-                    c += np.uint64((r2 < h2) & (j != k))
-                    s += density_pair(mass[j], h2, min(r2, h2) if j != k else h2)
+                    c += hit_buf[t - start]
+                    s += term_buf[t - start]
             counts[k] = c
             rho[k] = c_self * mass[k] + c_pair * s
             chunk_most = max(chunk_most, np.int64(c))
