@@ -282,6 +282,15 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
     return fig
 
 
+def _time_axes(axes, ylabels):
+    """Label panels of curves against time: t on x, ylabels, a light grid, a legend each."""
+    for ax, ylabel in zip(axes, ylabels):
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+
+
 def population_curves(runs: list, labels: list[str]):
     """Number of particles, and cumulative mass emitted / removed, against time."""
     plt = _plt()
@@ -290,12 +299,7 @@ def population_curves(runs: list, labels: list[str]):
         axes[0].plot(ds["time"], ds["n_active"], color=color, label=lab)
         axes[1].plot(ds["time"], ds["mass_in"], "-", color=color, label=f"{lab}: in")
         axes[1].plot(ds["time"], ds["mass_out"], "--", color=color, label=f"{lab}: out")
-    axes[0].set_ylabel("number of particles (1)")
-    axes[1].set_ylabel("cumulative mass (kg m$^{-1}$)")
-    for ax in axes:
-        ax.set_xlabel("t (s)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+    _time_axes(axes, ("number of particles (1)", "cumulative mass (kg m$^{-1}$)"))
     return fig
 
 
@@ -308,12 +312,7 @@ def circle_curves(analyses: list, labels: list[str]):
         axes[1].plot(an["time"], an["max_radius"], color=color, label=lab)
     r = float(analyses[0].attrs.get("circle_r_max", np.nan))
     axes[1].axhline(r, color="k", ls="--", lw=1, label="R_max")
-    axes[0].set_ylabel("total energy (J m$^{-1}$)")
-    axes[1].set_ylabel("max ||x|| over particles (m)")
-    for ax in axes:
-        ax.set_xlabel("t (s)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+    _time_axes(axes, ("total energy (J m$^{-1}$)", "max ||x|| over particles (m)"))
     return fig
 
 
