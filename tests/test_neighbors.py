@@ -79,9 +79,9 @@ def test_neighbor_search_reuses_buffers_and_grows():
 
 
 
-def test_exactly_cap_neighbours_are_not_corrupted():
-    """A particle with exactly as many neighbours as the initial slot capacity (16), with
-    non-neighbour candidates after them in the bins, gets its exact list."""
+def test_crowded_particle_gets_its_exact_list():
+    """A particle with 16 neighbours, with non-neighbour candidates after them in the
+    bins, gets its exact list."""
     h = 0.1
     ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
     ring = np.c_[0.5 + 0.05 * np.cos(ang), 0.5 + 0.05 * np.sin(ang)]
@@ -89,7 +89,6 @@ def test_exactly_cap_neighbours_are_not_corrupted():
     far = np.c_[0.5 + 0.13 * np.cos(far_ang), 0.5 + 0.13 * np.sin(far_ang)]
     pts = np.vstack([[0.5, 0.5], ring, far])
     search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, len(pts))
-    assert search.cap == 16
     order = search.sort(pts[:, 0], pts[:, 1]).copy()
     xs, ys = pts[order, 0], pts[order, 1]
     offsets, ids = search.build(xs, ys)
@@ -97,6 +96,39 @@ def test_exactly_cap_neighbours_are_not_corrupted():
         assert np.array_equal(np.sort(a), b)
     centre = int(np.flatnonzero(order == 0)[0])
     assert offsets[centre + 1] - offsets[centre] == 16
+
+
+@pytest.mark.parametrize("size", [0, 1, 7])
+def test_overflowing_chunk_regions_grow_and_give_the_same_lists(size, monkeypatch):
+    """The search writes each chunk's lists into a region sized from the last search; a
+    region too small for a particle's candidates makes the search grow it and start
+    again. Tiny regions (all chunks overflow, several times) give the same lists and
+    densities as the default regions."""
+    import sphlab.neighbors as nb
+
+    rng = np.random.default_rng(11)
+    h, n = 0.05, 3000
+    x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+    ref = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+    order = ref.sort(x, y).copy()
+    xs, ys = x[order], y[order]
+    mass = rng.uniform(0.5, 2.0, n)
+    rho_ref = np.empty(n)
+    off_ref, ids_ref = (a.copy() for a in ref.build(xs, ys, mass, rho_ref))
+    small = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+    small.sort(x, y)
+    small.region = np.arange(nb._CHUNKS + 1, dtype=np.int64) * size
+    calls = []
+    search_pass = nb._collect_neighbors
+    monkeypatch.setattr(nb, "_collect_neighbors", lambda *a: calls.append(1) or search_pass(*a))
+    rho = np.empty(n)
+    off, ids = small.build(xs, ys, mass, rho)
+    assert len(calls) > 1  # it overflowed and started again
+    assert np.array_equal(off, off_ref) and np.array_equal(ids, ids_ref)
+    assert np.array_equal(rho, rho_ref)
+    expected = brute_force_neighbors(xs, ys, h)
+    for a, b in zip(_as_lists(off, ids), expected):
+        assert np.array_equal(np.sort(a), b)
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -16,9 +16,12 @@ branches on the distance test (in a moving fluid "is it a neighbour?" is a coin 
 branch predictor gets wrong half the time; measured on a developed dam break, the joined
 branch-free loop is 1.5x faster than per-run loops with branches), in two loops: the
 distances and density terms (vectorised by LLVM), then the appends (another 1.2x).
+Fixed chunks of particles append their lists to their own regions of one buffer, which
+are then joined (8 % faster than fixed-size rows per particle compacted afterwards).
 The neighbours of k are
 ``ids[offsets[k]:offsets[k + 1]]`` in the order of the (bin-sorted) arrays: that order
-depends only on the positions and the previous order, never on the number of threads.
+depends only on the positions and the previous order, never on the number of threads
+(nor on the chunk regions).
 
 The same pass accumulates the density of seed Eq. 2 (:func:`sphlab.physics.density_pair`),
 which needs exactly the r_kj^2 of the search.
@@ -73,34 +76,35 @@ _UBUF = np.uint64(_BUF)
 
 
 @njit(parallel=True, cache=True)
-def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, counts, mass,
-                       rho):
-    """One pass over the candidates (arrays in bin order): the neighbours of k go to
-    slots[k*cap : k*cap + cap]; counts[k] is their number. The row is exact only when
-    counts[k] < cap (from c = cap - 1 on, every later candidate, hit or miss, is written
-    to the last slot); otherwise the caller grows cap and calls again. rho[k] gets the
-    density of seed Eq. 2 from the same distances, summed in the order of the list (a
-    non-neighbour adds an exact 0). Returns (max count, total count), integer reductions
-    (exact for any number of threads).
+def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, chunk_end,
+                       offsets, mass, rho):
+    """One pass over the candidates (arrays in bin order), in _CHUNKS fixed chunks of
+    particles: chunk c writes its lists one after another into its own region
+    gapped[region[c]:region[c + 1]], the list of k from offsets[k]; chunk_end[c] is where
+    the chunk's lists end, or -1 if they did not fit (before each particle, its region
+    must have room for all its candidates; the caller then grows the regions and calls
+    again). :func:`_close_gaps` joins the chunks into the compressed lists. rho[k] gets
+    the density of seed Eq. 2 from the same distances, summed in the order of the list (a
+    non-neighbour adds an exact 0). Returns the largest neighbour count.
 
     Per particle, a first loop computes every candidate's hit flag and density term into
     small buffers (LLVM vectorises it: gathers and 4-wide arithmetic); a second loop
-    appends the hits and sums the terms in candidate order (in blocks of _BUF candidates).
-    Particles are taken in _CHUNKS
-    fixed chunks, each with its own buffers.
+    appends the hits branch-free (every candidate is written, the position advances only
+    on a hit) and sums the terms in candidate order, in blocks of _BUF candidates.
+    (chunk_end is stored per particle on purpose: keeping the running position live after
+    the particle loop stops LLVM from vectorising the first loop; checked in the asm.)
     """
     h2 = h * h
     c_self, c_pair = density_constants(h)
-    ucap = np.uint64(cap)
-    last = ucap - _U1
     n = x.shape[0]
     most = 0
-    total = 0
     for chunk in prange(_CHUNKS):
         hit_buf = np.empty(_BUF, dtype=np.uint64)
         term_buf = np.empty(_BUF)
         chunk_most = 0
-        chunk_total = 0
+        o = np.uint64(region[chunk])  # where the next list starts
+        room = np.uint64(region[chunk + 1])
+        chunk_end[chunk] = np.int64(o)
         for kk in range(chunk * n // _CHUNKS, (chunk + 1) * n // _CHUNKS):
             k = np.uint64(kk)  # unsigned indices: no negative-index wrap-around per access
             b = bins[k]
@@ -125,8 +129,10 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, count
             d1 = a1 - n0
             d2 = a2 - n01
             n_cand = n01 + n2
-            base = k * ucap
-            c = _U0
+            if o + n_cand > room:  # the appends write up to o + n_cand - 1
+                chunk_end[chunk] = -1
+                break
+            c = o
             s = 0.0
             for start in range(_U0, n_cand, _UBUF):  # blocks of at most _BUF candidates
                 stop = min(start + _UBUF, n_cand)
@@ -141,43 +147,42 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, cap, slots, count
                                                        min(r2, h2) if j != k else h2)
                 for t in range(start, stop):
                     # branch-free: always write, advance only on a hit (a miss is overwritten)
-                    slots[base + min(c, last)] = t + (a0 if t < n0 else (d1 if t < n01 else d2))
+                    gapped[c] = t + (a0 if t < n0 else (d1 if t < n01 else d2))
                     c += hit_buf[t - start]
                     s += term_buf[t - start]
-            counts[k] = c
             rho[k] = c_self * mass[k] + c_pair * s
-            chunk_most = max(chunk_most, np.int64(c))
-            chunk_total += np.int64(c)
+            offsets[k] = o
+            chunk_most = max(chunk_most, np.int64(c - o))
+            o = c
+            chunk_end[chunk] = np.int64(o)
         most = max(most, chunk_most)
-        total += chunk_total
-    return most, total
+    return most
 
 
 @njit(parallel=True, cache=True)
-def _compact(slots, cap, counts, offsets, ids):
-    """The compressed lists: offsets = exclusive prefix sum of counts (in _CHUNKS fixed
-    chunks: chunk sums, their prefix, then each chunk's own), and the padded slots copied
-    to ids[offsets[k]:offsets[k+1]]."""
-    n = counts.shape[0]
-    part = np.zeros(_CHUNKS + 1, dtype=np.int64)
-    for t in prange(_CHUNKS):
-        acc = 0
-        for k in range(t * n // _CHUNKS, (t + 1) * n // _CHUNKS):
-            acc += counts[k]
-        part[t + 1] = acc
-    for t in range(_CHUNKS):
-        part[t + 1] += part[t]
-    ucap = np.uint64(cap)
-    for t in prange(_CHUNKS):
-        o = np.uint64(part[t])
-        for kk in range(t * n // _CHUNKS, (t + 1) * n // _CHUNKS):
-            k = np.uint64(kk)
-            offsets[k] = o
-            base = k * ucap
-            for c in range(np.uint64(counts[k])):
-                ids[o + c] = slots[base + c]
-            o += np.uint64(counts[k])
-    offsets[n] = part[_CHUNKS]
+def _close_gaps(region, chunk_end, gapped, offsets, ids, next_region, slack):
+    """The compressed lists from the chunk regions of :func:`_collect_neighbors`: each
+    chunk's lists, gapped[region[c]:chunk_end[c]], are copied to ids closed up, and its
+    offsets shifted by as much; offsets[n] = the total, which is returned. next_region:
+    regions for the next search, each chunk's total times slack plus 64 entries."""
+    n = offsets.shape[0] - 1
+    dest = np.zeros(_CHUNKS + 1, dtype=np.int64)
+    for c in range(_CHUNKS):
+        dest[c + 1] = dest[c] + chunk_end[c] - region[c]
+    for c in prange(_CHUNKS):
+        src = np.uint64(region[c])
+        dst = np.uint64(dest[c])
+        for i in range(np.uint64(chunk_end[c]) - src):
+            ids[dst + i] = gapped[src + i]
+        shift = region[c] - dest[c]
+        for k in range(c * n // _CHUNKS, (c + 1) * n // _CHUNKS):
+            offsets[k] -= shift
+    offsets[n] = dest[_CHUNKS]
+    next_region[0] = 0
+    for c in range(_CHUNKS):
+        next_region[c + 1] = (next_region[c] + np.int64((chunk_end[c] - region[c]) * slack)
+                              + 64)
+    return dest[_CHUNKS]
 
 
 @njit(parallel=True, cache=True)
@@ -211,15 +216,24 @@ class NeighborSearch:
         self.bin_start = np.empty(grid.n_bins + 2, dtype=np.int64)  # + the 'nowhere' bin
         self.order = np.empty(n, dtype=np.int64)
         self.sorted_bins = np.empty(n, dtype=np.int64)
-        self.counts = np.empty(n, dtype=np.int64)
         self.offsets = np.empty(n + 1, dtype=np.int64)
-        self.ids = np.empty(8 * max(n, 1), dtype=np.uint32)
+        # chunk c of the search writes into gapped[region[c]:region[c + 1]]; the regions
+        # follow the chunk totals of the last search (+25 %) and grow when a chunk overflows
+        self.region = np.arange(_CHUNKS + 1, dtype=np.int64) * (8 * (n // _CHUNKS) + 64)
+        self.next_region = np.empty(_CHUNKS + 1, dtype=np.int64)
+        self.chunk_end = np.empty(_CHUNKS, dtype=np.int64)
+        self.gapped = np.empty(int(self.region[-1]), dtype=np.uint32)
+        self.ids = np.empty(int(self.region[-1]), dtype=np.uint32)
         self.max_count = 0
         self.n_finite = n
-        self.cap = 16  # slots per particle in the one-pass search; grows when needed
-        self.slots = np.empty(n * self.cap, dtype=np.uint32)
         self._unit_mass = np.zeros(0)
         self.rho = np.zeros(0)  # the density of the last build without masses
+
+    def _set_regions(self, size: np.ndarray) -> None:
+        """Chunk regions of the given sizes (entries); the buffer grows to hold them."""
+        self.region = np.concatenate([[0], np.cumsum(size)]).astype(np.int64)
+        if self.region[-1] > self.gapped.shape[0]:
+            self.gapped = np.empty(int(self.region[-1] * 1.25), dtype=np.uint32)
 
     def sort(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Bin the positions and return the permutation that puts them in bin order."""
@@ -255,19 +269,23 @@ class NeighborSearch:
                 self.rho = np.empty(n)
             mass, rho = self._unit_mass, self.rho
         while True:
-            most, total = _collect_neighbors(x, y, self.h, self.sorted_bins[:n], self.runs,
-                                             self.n_runs, self.bin_start, self.cap,
-                                             self.slots, self.counts[:n], mass[:n], rho[:n])
-            self.max_count = most
-            # a full row (count == cap) is not trustworthy: once c reaches cap - 1 every later
-            # candidate (hit or miss) is written to the last slot: exact only if count < cap
-            if most < self.cap:
+            self.max_count = _collect_neighbors(
+                x, y, self.h, self.sorted_bins[:n], self.runs, self.n_runs, self.bin_start,
+                self.region, self.gapped, self.chunk_end, self.offsets[: n + 1], mass[:n],
+                rho[:n])
+            full = self.chunk_end < 0
+            if not full.any():
                 break
-            self.cap = most + most // 4 + 2
-            self.slots = np.empty(self.counts.shape[0] * self.cap, dtype=np.uint32)
-        if total > self.ids.shape[0]:
-            self.ids = np.empty(int(total * 1.25) + 1, dtype=np.uint32)
-        _compact(self.slots, self.cap, self.counts[:n], self.offsets[: n + 1], self.ids)
+            size = np.diff(self.region)  # double the regions that overflowed, and retry
+            size[full] = 2 * size[full] + 64
+            self._set_regions(size)
+        if self.ids.shape[0] < self.gapped.shape[0]:  # the lists fit in what the regions hold
+            self.ids = np.empty(self.gapped.shape[0], dtype=np.uint32)
+        total = int(_close_gaps(self.region, self.chunk_end, self.gapped,
+                                self.offsets[: n + 1], self.ids, self.next_region, 1.25))
+        self.region, self.next_region = self.next_region, self.region
+        if self.region[-1] > self.gapped.shape[0]:
+            self._set_regions(np.diff(self.region))
         return self.offsets[: n + 1], self.ids[:total]
 
 
