@@ -103,3 +103,36 @@ def test_one_full_step_against_independent_implementation():
     for got, exp in ((f1.x, x1), (f1.y, y1), (f1.u, u1), (f1.v, v1)):
         assert np.allclose(got, exp, rtol=1e-12, atol=1e-15)
     assert np.allclose(f1.rho, reference.density(x1, y1, start.mass, s.h), rtol=1e-13)
+
+
+@pytest.mark.parametrize("open_left, open_right", [(False, False), (True, False), (False, True)])
+def test_one_pass_advance_equals_euler_walls_and_checks(open_left, open_right):
+    """The run loop's one-pass kernel (box without obstacles) gives bit for bit the arrays
+    and violation counts of semi_implicit_euler, reflect_walls_sides and _count_violations
+    in turn, with fixed particles, wall crossings, a NaN and a too-fast particle."""
+    from sphlab.boundaries.walls import reflect_walls_sides
+    from sphlab.simulation import _advance_in_box, _count_violations
+
+    rng = np.random.default_rng(5)
+    n = 4000
+    state = [rng.uniform(-0.05, 1.05, n), rng.uniform(-0.05, 1.05, n),
+             rng.normal(0, 2, n), rng.normal(0, 2, n)]
+    state[2][7] = np.nan  # non-finite
+    state[3][8] = 1e4  # too fast (and out)
+    fx, fy = rng.normal(0, 1e4, n), rng.normal(0, 1e4, n)
+    rho = rng.uniform(900, 1100, n)
+    fixed = rng.random(n) < 0.1
+    dt, beta, vmax2 = 1e-3, 0.75, 25.0
+    a = [s.copy() for s in state]
+    semi_implicit_euler(*a, fx, fy, rho, fixed, dt)
+    reflect_walls_sides(*a, fixed, 0.0, 1.0, 0.0, 1.0, beta, open_left, open_right)
+    lo = -np.inf if open_left else 0.0
+    hi = np.inf if open_right else 1.0
+    counts = _count_violations(*a, lo, hi, 0.0, 1.0, vmax2)
+    b = [s.copy() for s in state]
+    fused = _advance_in_box(*b, fx, fy, rho, fixed, dt, 0.0, 1.0, 0.0, 1.0, beta, open_left,
+                            open_right, vmax2)
+    assert tuple(fused) == tuple(counts)
+    assert counts[0] >= 1 and counts[1] >= 1 and counts[2] >= 1
+    for s, t in zip(a, b):
+        assert np.array_equal(s, t, equal_nan=True)

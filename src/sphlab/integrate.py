@@ -7,19 +7,24 @@ import math
 from numba import njit, prange
 
 
-@njit(parallel=True, cache=True)
-def semi_implicit_euler(x, y, u, v, fx, fy, rho, fixed, dt):
-    """Seed Eq. 5-6, in place, on moving particles:
+@njit(cache=True)
+def euler_update(x, y, u, v, fx, fy, rho, dt):
+    """Seed Eq. 5-6 for one particle: returns (x, y, u, v) at n+1 from those at n,
 
         v^{n+1} = v^n + dt f_k / rho_k,    x^{n+1} = x^n + dt v^{n+1}
     """
+    u = u + dt * fx / rho
+    v = v + dt * fy / rho
+    return x + dt * u, y + dt * v, u, v
+
+
+@njit(parallel=True, cache=True)
+def semi_implicit_euler(x, y, u, v, fx, fy, rho, fixed, dt):
+    """Seed Eq. 5-6 (:func:`euler_update`), in place, on moving particles."""
     for k in prange(x.shape[0]):
         if fixed[k]:
             continue
-        u[k] = u[k] + dt * fx[k] / rho[k]
-        v[k] = v[k] + dt * fy[k] / rho[k]
-        x[k] = x[k] + dt * u[k]
-        y[k] = y[k] + dt * v[k]
+        x[k], y[k], u[k], v[k] = euler_update(x[k], y[k], u[k], v[k], fx[k], fy[k], rho[k], dt)
 
 
 def default_dt(h: float, kappa: float, mu: float, rho0_min: float, g: float,

@@ -38,10 +38,10 @@ from sphlab.boundaries.circle import count_outside, reflect_circle
 from sphlab.boundaries.obstacles import (count_inside_moving, inside_mask, obstacle_arrays,
                                          reflect_obstacles)
 from sphlab.boundaries.open import apply_buffers, emit, remove_outflow
-from sphlab.boundaries.walls import reflect_walls_sides
+from sphlab.boundaries.walls import reflect_1d, reflect_walls_sides
 from sphlab.config import ConfigError, SimConfig
 from sphlab.grid import make_grid
-from sphlab.integrate import default_dt, semi_implicit_euler
+from sphlab.integrate import default_dt, euler_update, semi_implicit_euler
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import STATE_FIELDS, Particles
 from sphlab.physics import compute_density, compute_forces
@@ -203,6 +203,18 @@ def _normalizing_scale(p: Particles, cfg: SimConfig, h: float, counts) -> np.nda
     return scale
 
 
+@njit(cache=True)
+def _violation(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
+    """0 for a healthy particle, else 1 (non-finite), 2 (outside the box), 3 (|v| > h/dt)."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(u) and math.isfinite(v)):
+        return 1
+    if x < xmin or x > xmax or y < ymin or y > ymax:
+        return 2
+    if u * u + v * v > vmax2:
+        return 3
+    return 0
+
+
 @njit(parallel=True, cache=True)
 def _count_violations(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
     """(non-finite, outside the box, faster than h/dt) particle counts."""
@@ -210,13 +222,36 @@ def _count_violations(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
     n_out = 0
     n_fast = 0
     for k in prange(x.shape[0]):
-        if not (math.isfinite(x[k]) and math.isfinite(y[k]) and math.isfinite(u[k])
-                and math.isfinite(v[k])):
-            n_nan += 1
-        elif x[k] < xmin or x[k] > xmax or y[k] < ymin or y[k] > ymax:
-            n_out += 1
-        elif u[k] * u[k] + v[k] * v[k] > vmax2:
-            n_fast += 1
+        kind = _violation(x[k], y[k], u[k], v[k], xmin, xmax, ymin, ymax, vmax2)
+        n_nan += kind == 1
+        n_out += kind == 2
+        n_fast += kind == 3
+    return n_nan, n_out, n_fast
+
+
+@njit(parallel=True, cache=True)
+def _advance_in_box(x, y, u, v, fx, fy, rho, fixed, dt, xmin, xmax, ymin, ymax, beta,
+                    open_left, open_right, vmax2):
+    """Seed Eq. 5-6, then the walls of Eq. 7-8 (left/right side possibly open), then the
+    checks of :func:`_count_violations`, in one pass: the same operations per particle as
+    semi_implicit_euler, reflect_walls_sides and _count_violations in turn (for a box
+    without obstacles), without three passes over the arrays."""
+    lo = -np.inf if open_left else xmin
+    hi = np.inf if open_right else xmax
+    n_nan = 0
+    n_out = 0
+    n_fast = 0
+    for k in prange(x.shape[0]):
+        xk, yk, uk, vk = x[k], y[k], u[k], v[k]
+        if not fixed[k]:
+            xk, yk, uk, vk = euler_update(xk, yk, uk, vk, fx[k], fy[k], rho[k], dt)
+            xk, uk = reflect_1d(xk, uk, lo, hi, beta)
+            yk, vk = reflect_1d(yk, vk, ymin, ymax, beta)
+            x[k], y[k], u[k], v[k] = xk, yk, uk, vk
+        kind = _violation(xk, yk, uk, vk, lo, hi, ymin, ymax, vmax2)
+        n_nan += kind == 1
+        n_out += kind == 2
+        n_fast += kind == 3
     return n_nan, n_out, n_fast
 
 
@@ -393,20 +428,25 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
                        ids, fx, fy)
         if buffers is not None:
             apply_buffers(x, y, u, v, fx, fy, rho, fixed, *buffers)
-        semi_implicit_euler(x, y, u, v, fx, fy, rho, fixed, dt)
-        if circle:
-            reflect_circle(x, y, u, v, fixed, r_max, beta)
-        else:
-            reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta, open_left,
-                                open_right)
-        if has_obstacles:
-            reflect_obstacles(x, y, u, v, fixed, ob_discs, ob_verts, ob_offsets, ob_exposed,
-                              beta, scale)
-            if not circle:  # a reflection off an obstacle may cross a wall
+        if circle or has_obstacles:
+            semi_implicit_euler(x, y, u, v, fx, fy, rho, fixed, dt)
+            if circle:
+                reflect_circle(x, y, u, v, fixed, r_max, beta)
+            else:
                 reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta,
                                     open_left, open_right)
-        n_nan, n_out, n_fast = _count_violations(x, y, u, v, box_x[0], box_x[1], ymin, ymax,
-                                                 vmax2)
+            if has_obstacles:
+                reflect_obstacles(x, y, u, v, fixed, ob_discs, ob_verts, ob_offsets,
+                                  ob_exposed, beta, scale)
+                if not circle:  # a reflection off an obstacle may cross a wall
+                    reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta,
+                                        open_left, open_right)
+            n_nan, n_out, n_fast = _count_violations(x, y, u, v, box_x[0], box_x[1], ymin,
+                                                     ymax, vmax2)
+        else:  # the same operations, one pass
+            n_nan, n_out, n_fast = _advance_in_box(x, y, u, v, fx, fy, rho, fixed, dt, xmin,
+                                                   xmax, ymin, ymax, beta, open_left,
+                                                   open_right, vmax2)
         if circle and not n_nan:
             n_out += count_outside(x, y, r_max)
         if has_obstacles and not n_nan:

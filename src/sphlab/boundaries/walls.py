@@ -16,7 +16,8 @@ from numba import njit, prange
 
 
 @njit(cache=True)
-def _reflect_1d(x, u, lo, hi, beta):
+def reflect_1d(x, u, lo, hi, beta):
+    """Seed Eq. 7-8 for one component of one particle: (x_d, v_d) after the walls lo, hi."""
     if x < lo:
         return 2.0 * lo - x, -beta * u
     if x > hi:
@@ -33,8 +34,8 @@ def reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta, open_le
     for k in prange(x.shape[0]):
         if fixed[k]:
             continue
-        x[k], u[k] = _reflect_1d(x[k], u[k], lo, hi, beta)
-        y[k], v[k] = _reflect_1d(y[k], v[k], ymin, ymax, beta)
+        x[k], u[k] = reflect_1d(x[k], u[k], lo, hi, beta)
+        y[k], v[k] = reflect_1d(y[k], v[k], ymin, ymax, beta)
 
 
 def reflect_walls(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta):
