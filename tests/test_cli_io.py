@@ -103,7 +103,7 @@ def test_unstable_run_exit_code_and_status(tmp_path, capsys):
 def test_interrupted_run_leaves_no_file(tmp_path, monkeypatch):
     import sphlab.simulation as sim
 
-    real = sim.compute_forces
+    real = sim.pair_forces
     calls = {"n": 0}
 
     def boom(*args):
@@ -112,7 +112,7 @@ def test_interrupted_run_leaves_no_file(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(*args)
 
-    monkeypatch.setattr(sim, "compute_forces", boom)
+    monkeypatch.setattr(sim, "pair_forces", boom)
     out = tmp_path / "int.nc"
     assert main(["run", CONFIG, "-o", str(out), *TINY]) == 130
     assert list(tmp_path.iterdir()) == []

@@ -141,3 +141,22 @@ def test_total_momentum_conserved_to_round_off_without_gravity_and_walls():
     p1 = np.array([np.sum(m * u), np.sum(m * v)])
     assert np.abs(p1 - p0).max() <= 1e-12 * scale
     assert x.min() > box[0] and x.max() < box[1]
+
+
+def test_particle_factors_and_the_density_check():
+    """vol = m/rho, dev = rho - rho0 elementwise, and the count of particles with
+    rho/rho0 above the limit equals numpy's; a NaN ratio counts (the check must fire)."""
+    from sphlab.physics import particle_factors
+
+    rng = np.random.default_rng(2)
+    n = 5000
+    m, rho, rho0 = rng.uniform(0.5, 2, n), rng.uniform(800, 1200, n), rng.uniform(900, 1100, n)
+    vol, dev = np.empty(n), np.empty(n)
+    for limit in (0.5, 1.0, 1.2, np.max(rho / rho0), 2.0):
+        assert particle_factors(m, rho, rho0, limit, vol, dev) == np.sum(rho / rho0 > limit)
+    assert np.array_equal(vol, m / rho) and np.array_equal(dev, rho - rho0)
+    for where in (0, 1234, n - 1):
+        bad = rho.copy()
+        bad[where] = np.nan
+        assert particle_factors(m, bad, rho0, 2.0, vol, dev) == 1
+    assert particle_factors(m[:0], rho[:0], rho0[:0], 1.0, vol[:0], dev[:0]) == 0

@@ -82,6 +82,20 @@ def test_unstable_run_is_reported_not_raised():
     assert result.step < 500 and len(sink.frames) >= 2  # the failing frame is saved too
 
 
+def test_density_check_stops_at_the_first_configuration_over_the_limit():
+    """stability.max_density_ratio: the run stops at step 0 when some rho/rho0 of the
+    initial configuration exceeds the limit, and the reason gives that maximum."""
+    cfg, r0, s0 = _run(["particles.n_particles=400", "time.t_end=0.01"])
+    p = s0.frames[0]
+    worst = float(np.max(p.rho / p.rho0))
+    assert r0.status == "ok" and worst > 1.0
+    limit = 1.0 + 0.5 * (worst - 1.0)
+    cfg, result, sink = _run(["particles.n_particles=400", "time.t_end=0.01",
+                              f"stability.max_density_ratio={limit!r}"])
+    assert result.status == "unstable" and result.step == 0 and len(sink.frames) == 1
+    assert result.reason == f"density: max rho/rho0 = {worst:.4g} > {limit:g}"
+
+
 def test_frames_recomputed_from_the_file_with_an_independent_step(tmp_path):
     """save_every = 1: frame n+1 of the file follows from frame n by Eq. 2-8 (rtol 1e-8)."""
     cfg = sphlab.load_config("config/scenarios/dam_break.yaml", [

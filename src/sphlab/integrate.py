@@ -7,7 +7,7 @@ import math
 from numba import njit, prange
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # numba-level inlining: kernels using it stay vectorised
 def euler_update(x, y, u, v, fx, fy, rho, dt):
     """Seed Eq. 5-6 for one particle: returns (x, y, u, v) at n+1 from those at n,
 

@@ -24,7 +24,7 @@ def density_constants(h):
     return 4.0 / (math.pi * h2), 4.0 / (math.pi * h2 * h2 * h2 * h2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def density_pair(m_j, h2, r2):
     """One neighbour's term of the Eq. 2 sum, m_j (h^2 - r_kj^2)^3 (before c_pair)."""
     z = h2 - r2
@@ -57,24 +57,35 @@ def compute_density(x, y, mass, h, offsets, ids, rho):
 
 
 @njit(parallel=True, cache=True)
-def compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gx, gy, offsets, ids,
-                   fx, fy):
+def particle_factors(mass, rho, rho0, max_ratio, vol, dev):
+    """The per-particle factors of seed Eq. 3-4, vol_k = m_k / rho_k and
+    dev_k = rho_k - rho0_k (written to vol and dev), in one pass that also counts, for the
+    density check, the particles whose rho_k / rho0_k is not <= max_ratio (a NaN counts).
+    An integer count: the same for any number of threads."""
+    n_over = 0
+    for kk in prange(rho.shape[0]):
+        k = np.uint64(kk)
+        vol[k] = mass[k] / rho[k]
+        dev[k] = rho[k] - rho0[k]
+        n_over += not rho[k] / rho0[k] <= max_ratio
+    return n_over
+
+
+@njit(parallel=True, cache=True)
+def pair_forces(x, y, u, v, vol, dev, rho, fixed, h, kappa, mu, gx, gy, offsets, ids, fx,
+                fy):
     """Seed Eq. 3-4: f_k = rho_k g_ext + sum_j f_kj, with q = r_kj / h and
 
         f_kj = m_j / (pi h^4 rho_j) (1 - q) [ 15 kappa (rho_k + rho_j - rho0_k - rho0_j)
                (1 - q) / q (x_k - x_j) - 40 mu (v_k - v_j) ]
 
+    given the per-particle factors vol_j = m_j / rho_j and dev_j = rho_j - rho0_j of
+    :func:`particle_factors`, so a pair costs one square root and one division.
     Coincident particles (r = 0) contribute no pressure term (the viscous term stays).
     Fixed particles get f = 0 (they never move). Writes fx, fy (N,), force density
-    (N m-3; rho times acceleration). Per-particle factors m_j / rho_j and rho_j - rho0_j
-    are computed once, so a pair costs one square root and one division.
+    (N m-3; rho times acceleration).
     """
     n = x.shape[0]
-    vol = np.empty(n)  # m_j / rho_j
-    dev = np.empty(n)  # rho_j - rho0_j
-    for k in prange(n):
-        vol[k] = mass[k] / rho[k]
-        dev[k] = rho[k] - rho0[k]
     c0 = 1.0 / (math.pi * h ** 4)
     inv_h = 1.0 / h
     c_p = 15.0 * kappa
@@ -108,3 +119,14 @@ def compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gx, gy, off
                 sy += w * (-c_v * (vk - v[j]))
         fx[k] = rho[k] * gx + c0 * sx
         fy[k] = rho[k] * gy + c0 * sy
+
+
+def compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gx, gy, offsets, ids,
+                   fx, fy):
+    """Seed Eq. 3-4 (:func:`pair_forces`) from masses and densities: writes fx, fy (N,).
+    The run loop calls :func:`particle_factors` (which it also uses for the density
+    check) and :func:`pair_forces` itself, with buffers it keeps."""
+    vol = np.empty(x.shape[0])
+    dev = np.empty(x.shape[0])
+    particle_factors(mass, rho, rho0, np.inf, vol, dev)
+    pair_forces(x, y, u, v, vol, dev, rho, fixed, h, kappa, mu, gx, gy, offsets, ids, fx, fy)

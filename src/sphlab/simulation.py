@@ -44,7 +44,7 @@ from sphlab.grid import make_grid
 from sphlab.integrate import default_dt, euler_update, semi_implicit_euler
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import STATE_FIELDS, Particles
-from sphlab.physics import compute_density, compute_forces
+from sphlab.physics import compute_density, pair_forces, particle_factors
 from sphlab.scenarios import all_obstacles, boundary_kind, get_scenario, hashing_box, open_sides
 
 
@@ -203,7 +203,7 @@ def _normalizing_scale(p: Particles, cfg: SimConfig, h: float, counts) -> np.nda
     return scale
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _violation(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
     """0 for a healthy particle, else 1 (non-finite), 2 (outside the box), 3 (|v| > h/dt)."""
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(u) and math.isfinite(v)):
@@ -223,9 +223,12 @@ def _count_violations(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
     n_fast = 0
     for k in prange(x.shape[0]):
         kind = _violation(x[k], y[k], u[k], v[k], xmin, xmax, ymin, ymax, vmax2)
-        n_nan += kind == 1
-        n_out += kind == 2
-        n_fast += kind == 3
+        if kind == 1:
+            n_nan += 1
+        elif kind == 2:
+            n_out += 1
+        elif kind == 3:
+            n_fast += 1
     return n_nan, n_out, n_fast
 
 
@@ -242,16 +245,18 @@ def _advance_in_box(x, y, u, v, fx, fy, rho, fixed, dt, xmin, xmax, ymin, ymax, 
     n_out = 0
     n_fast = 0
     for k in prange(x.shape[0]):
-        xk, yk, uk, vk = x[k], y[k], u[k], v[k]
         if not fixed[k]:
-            xk, yk, uk, vk = euler_update(xk, yk, uk, vk, fx[k], fy[k], rho[k], dt)
+            xk, yk, uk, vk = euler_update(x[k], y[k], u[k], v[k], fx[k], fy[k], rho[k], dt)
             xk, uk = reflect_1d(xk, uk, lo, hi, beta)
             yk, vk = reflect_1d(yk, vk, ymin, ymax, beta)
             x[k], y[k], u[k], v[k] = xk, yk, uk, vk
-        kind = _violation(xk, yk, uk, vk, lo, hi, ymin, ymax, vmax2)
-        n_nan += kind == 1
-        n_out += kind == 2
-        n_fast += kind == 3
+        kind = _violation(x[k], y[k], u[k], v[k], lo, hi, ymin, ymax, vmax2)
+        if kind == 1:
+            n_nan += 1
+        elif kind == 2:
+            n_out += 1
+        elif kind == 3:
+            n_fast += 1
     return n_nan, n_out, n_fast
 
 
@@ -288,30 +293,6 @@ def _permute_state(order, x, y, u, v, mass, rho0, fluid, fixed, id_, active,
 
 
 _CHUNKS = 64  # fixed chunking: parallel reductions whose result ignores the thread count
-
-
-@njit(parallel=True, cache=True)
-def _max_ratio(a, b):
-    """max_k a_k / b_k; NaN if any ratio is NaN."""
-    n = a.shape[0]
-    part = np.full(_CHUNKS, -np.inf)
-    for c in prange(_CHUNKS):
-        out = -np.inf
-        for k in range(c * n // _CHUNKS, (c + 1) * n // _CHUNKS):
-            r = a[k] / b[k]
-            if r != r:
-                out = r
-                break
-            if r > out:
-                out = r
-        part[c] = out
-    out = -np.inf
-    for c in range(_CHUNKS):
-        if part[c] != part[c]:
-            return part[c]
-        if part[c] > out:
-            out = part[c]
-    return out
 
 
 @njit(parallel=True, cache=True)
@@ -385,6 +366,7 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
     pending = ""
     step = 0
     scratch: dict[str, np.ndarray] = {}
+    vol_buf, dev_buf = np.empty(len(p)), np.empty(len(p))
     for step in range(s.n_steps + 1):
         if step > 0:
             for src in s.sources:  # the rows that became due during the last step
@@ -398,10 +380,11 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
         mass, rho, rho0, fixed = p.mass[:n], p.rho[:n], p.rho0[:n], p.fixed[:n]
         p.rho[n:] = np.nan
         max_nb = max(max_nb, search.max_count)
-        if not pending and n:
-            ratio = _max_ratio(rho, rho0)
-            if not ratio <= max_ratio:
-                pending = f"density: max rho/rho0 = {ratio:.4g} > {max_ratio:g}"
+        vol, dev = vol_buf[:n], dev_buf[:n]  # m/rho, rho - rho0 (for the forces)
+        if particle_factors(mass, rho, rho0, max_ratio, vol, dev) and not pending:
+            ratio = rho / rho0
+            worst = math.nan if np.isnan(ratio).any() else float(ratio.max())
+            pending = f"density: max rho/rho0 = {worst:.4g} > {max_ratio:g}"
         if (not pending and n and check_energy
                 and (step % energy_every == 0 or step == s.n_steps)):
             e = total_energy(x, y, u, v, mass, rho, rho0, kappa, gx, gy, xref, yref)
@@ -424,8 +407,8 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
             break
         gxt, gyt = external_acceleration(cfg, step * dt)
         fx, fy = p.fx[:n], p.fy[:n]
-        compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gxt, gyt, offsets,
-                       ids, fx, fy)
+        pair_forces(x, y, u, v, vol, dev, rho, fixed, h, kappa, mu, gxt, gyt, offsets, ids, fx,
+                    fy)
         if buffers is not None:
             apply_buffers(x, y, u, v, fx, fy, rho, fixed, *buffers)
         if circle or has_obstacles:

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def reflect_1d(x, u, lo, hi, beta):
     """Seed Eq. 7-8 for one component of one particle: (x_d, v_d) after the walls lo, hi."""
     if x < lo:
