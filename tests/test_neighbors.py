@@ -75,7 +75,7 @@ def test_neighbor_search_reuses_buffers_and_grows():
         for a, b in zip(_as_lists(offsets, ids), expected):
             assert np.array_equal(np.sort(a), b)
         # bin order: the bins of the sorted positions never decrease
-        assert np.all(np.diff(search.sorted_bins) >= 0)
+        assert np.all(np.diff(search.sorted_bins.astype(np.int64)) >= 0)
 
 
 
@@ -175,3 +175,25 @@ def test_non_finite_positions_have_no_neighbours_and_build_checks_its_input():
         search.build(x[order], y[order], mass=np.ones(n))
     with pytest.raises(ValueError, match="fewer than"):
         search.build(x[order][:10], y[order][:10])
+
+
+@pytest.mark.parametrize("nx, ny", [(1, 1), (1, 5), (4, 1), (3, 4), (7, 6)])
+def test_column_runs_cover_exactly_the_adjacent_bins(nx, ny):
+    """Each bin's runs (at most 3, one per column, consecutive bins in one column, in
+    ascending order) list exactly its adjacent bins of the adjacency table."""
+    from sphlab.grid import Grid, adjacency_table
+    from sphlab.neighbors import column_runs
+
+    g = Grid(0.0, 1.0, 1.0 / nx, 1.0 / ny, nx, ny)
+    adj, n_adj = adjacency_table(g)
+    runs, n_runs = column_runs(adj, n_adj, ny)
+    assert runs.dtype == np.uint32 and n_runs.dtype == np.uint8
+    for b in range(g.n_bins):
+        assert 1 <= n_runs[b] <= 3
+        listed = []
+        for r in range(n_runs[b]):
+            lo, hi = int(runs[b, r, 0]), int(runs[b, r, 1])
+            assert lo <= hi and lo // ny == hi // ny  # one column
+            listed += range(lo, hi + 1)
+        assert listed == sorted(listed) == list(adj[b, : n_adj[b]])
+        assert n_runs[b] == len({c // ny for c in adj[b, : n_adj[b]]})

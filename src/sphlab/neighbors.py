@@ -47,13 +47,18 @@ def column_runs(adj: np.ndarray, n_adj: np.ndarray, ny: int) -> tuple[np.ndarray
     same column (ny bins per column).
 
     Returns (runs, n_runs): bins runs[b, r, 0] .. runs[b, r, 1] (inclusive), r < n_runs[b];
-    each run is one column's adjacent bins, so n_runs[b] <= 3, in column order.
+    each run is one column's adjacent bins, so n_runs[b] <= 3, in column order. Unused
+    entries are 0. Compact types (runs uint32, n_runs uint8): the search reads a bin's
+    runs for every particle, and the 64-bit table did not fit in L2 (measured: the
+    search 6-7 % faster at N = 40k).
     """
     n_bins = adj.shape[0]
+    if n_bins >= 2**32:
+        raise ValueError(f"{n_bins} bins; the run table is uint32 (< 2**32)")
     runs = np.full((n_bins, 3, 2), -1, dtype=np.int64)
     n_runs = np.zeros(n_bins, dtype=np.int64)
     _merge_runs(adj, n_adj, ny, runs, n_runs)
-    return runs, n_runs
+    return np.maximum(runs, 0).astype(np.uint32), n_runs.astype(np.uint8)
 
 
 @njit(cache=True)
@@ -212,10 +217,10 @@ class NeighborSearch:
         self.h = float(h)
         self.adj, self.n_adj = adjacency_table(grid)
         self.runs, self.n_runs = column_runs(self.adj, self.n_adj, grid.ny)
-        self.bins = np.empty(n, dtype=np.int64)
+        self.bins = np.empty(n, dtype=np.uint32)  # 0-based bins (uint32: less to move)
         self.bin_start = np.empty(grid.n_bins + 2, dtype=np.int64)  # + the 'nowhere' bin
         self.order = np.empty(n, dtype=np.int64)
-        self.sorted_bins = np.empty(n, dtype=np.int64)
+        self.sorted_bins = np.empty(n, dtype=np.uint32)
         self.offsets = np.empty(n + 1, dtype=np.int64)
         # chunk c of the search writes into gapped[region[c]:region[c + 1]]; the regions
         # follow the chunk totals of the last search (+25 %) and grow when a chunk overflows
