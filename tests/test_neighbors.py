@@ -197,3 +197,77 @@ def test_column_runs_cover_exactly_the_adjacent_bins(nx, ny):
             listed += range(lo, hi + 1)
         assert listed == sorted(listed) == list(adj[b, : n_adj[b]])
         assert n_runs[b] == len({c // ny for c in adj[b, : n_adj[b]]})
+
+
+def _candidates(search, n):
+    """Per particle (bin order), the number of candidates the search visits."""
+    b = search.sorted_bins[:n].astype(np.int64)
+    nc = np.zeros(n, dtype=np.int64)
+    for r in range(3):
+        has = search.n_runs[b] > r
+        lo = search.runs[b, r, 0].astype(np.int64)
+        hi = search.runs[b, r, 1].astype(np.int64)
+        nc += np.where(has, search.bin_start[hi + 1] - search.bin_start[lo], 0)
+    return nc
+
+
+def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(monkeypatch):
+    """Before each particle the search needs room for all its candidates (the branch-free
+    appends write up to there). Regions of exactly that size are enough (one pass, the
+    same lists); one entry less in one chunk makes it start again (same lists)."""
+    import sphlab.neighbors as nb
+
+    rng = np.random.default_rng(4)
+    h, n = 0.05, 2000
+    x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+    ref = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+    order = ref.sort(x, y).copy()
+    xs, ys = x[order], y[order]
+    off_ref, ids_ref = (a.copy() for a in ref.build(xs, ys))
+    nc = _candidates(ref, n)
+    need = np.zeros(nb._CHUNKS, dtype=np.int64)
+    for c in range(nb._CHUNKS):
+        k = np.arange(c * n // nb._CHUNKS, (c + 1) * n // nb._CHUNKS)
+        need[c] = np.max(off_ref[k] - off_ref[k[0]] + nc[k])
+    calls = []
+    search_pass = nb._collect_neighbors
+    monkeypatch.setattr(nb, "_collect_neighbors", lambda *a: calls.append(1) or search_pass(*a))
+    for c_short, passes in ((None, 1), (0, 2), (37, 2), (nb._CHUNKS - 1, 2)):
+        size = need.copy()
+        if c_short is not None:
+            size[c_short] -= 1
+        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+        search.sort(xs, ys)
+        search._set_regions(size)
+        calls.clear()
+        off, ids = search.build(xs, ys)
+        assert len(calls) == passes
+        assert np.array_equal(off, off_ref) and np.array_equal(ids, ids_ref)
+
+
+def test_one_search_reused_while_the_number_of_finite_particles_changes():
+    """The run loop reuses one NeighborSearch; particles with non-finite positions (empty
+    slots) come and go. Each build equals a fresh search of the same positions."""
+    rng = np.random.default_rng(9)
+    h, n = 0.06, 1500
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+    for frac_empty in (0.0, 0.5, 0.0, 0.9, 0.2):
+        x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+        empty = rng.random(n) < frac_empty
+        x[empty] = np.nan
+        order = search.sort(x, y).copy()
+        xs, ys = x[order], y[order]
+        m = rng.uniform(0.5, 2, n)[order]
+        rho = np.empty(n)
+        off, ids = (a.copy() for a in search.build(xs, ys, m, rho))
+        fresh = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+        assert np.array_equal(fresh.sort(x, y), order)
+        rho_f = np.empty(n)
+        off_f, ids_f = fresh.build(xs, ys, m, rho_f)
+        nf = search.n_finite
+        assert nf == np.count_nonzero(~empty)
+        assert np.array_equal(off, off_f) and np.array_equal(ids, ids_f)
+        assert np.array_equal(rho[:nf], rho_f[:nf])
+        expected = brute_force_neighbors(xs[:nf], ys[:nf], h)
+        for a, b in zip(_as_lists(off, ids), expected):
+            assert np.array_equal(np.sort(a), b)

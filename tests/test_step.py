@@ -136,3 +136,21 @@ def test_one_pass_advance_equals_euler_walls_and_checks(open_left, open_right):
     assert counts[0] >= 1 and counts[1] >= 1 and counts[2] >= 1
     for s, t in zip(a, b):
         assert np.array_equal(s, t, equal_nan=True)
+    # and both equal Eq. 5-8 and the checks written out in numpy
+    x, y, u, v = (s.copy() for s in state)
+    move = ~fixed
+    u1, v1 = u + dt * fx / rho, v + dt * fy / rho
+    x1, y1 = x + dt * u1, y + dt * v1
+    for pos, vel, lo_, hi_ in ((x1, u1, lo, hi), (y1, v1, 0.0, 1.0)):
+        low, high = pos < lo_, pos > hi_
+        pos[:] = np.where(low, 2 * lo_ - pos, np.where(high, 2 * hi_ - pos, pos))
+        vel[:] = np.where(low | high, -beta * vel, vel)
+    ref = [np.where(move, new, old) for new, old in ((x1, x), (y1, y), (u1, u), (v1, v))]
+    for s, t in zip(ref, b):
+        assert np.array_equal(s, t, equal_nan=True)
+    xr, yr, ur, vr = ref
+    with np.errstate(invalid="ignore"):
+        bad = ~(np.isfinite(xr) & np.isfinite(yr) & np.isfinite(ur) & np.isfinite(vr))
+        out = ~bad & ((xr < lo) | (xr > hi) | (yr < 0.0) | (yr > 1.0))
+        fast = ~bad & ~out & (ur * ur + vr * vr > vmax2)
+    assert tuple(fused) == (bad.sum(), out.sum(), fast.sum())

@@ -7,7 +7,10 @@ import math
 from numba import njit, prange
 
 
-@njit(cache=True, inline="always")  # numba-level inlining: kernels using it stay vectorised
+# Inlined at numba level into the kernels that call it (as a called function it made
+# the one-pass advance 2x slower). numba's cache does not see edits here from callers
+# in other modules: clear the __pycache__ directories after changing it.
+@njit(cache=True, inline="always")
 def euler_update(x, y, u, v, fx, fy, rho, dt):
     """Seed Eq. 5-6 for one particle: returns (x, y, u, v) at n+1 from those at n,
 

@@ -35,7 +35,7 @@ from numba import njit, prange
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort
 from sphlab.physics import density_constants, density_pair
 
-_CHUNKS = 64  # fixed particle chunks of the search and the prefix sum
+_CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer region)
 # The hot loops index with unsigned integers: numba then skips the wrap-around of
 # negative indices on every array access (measured: the search and the forces ~25 % faster).
 _U0 = np.uint64(0)
@@ -224,7 +224,7 @@ class NeighborSearch:
         self.offsets = np.empty(n + 1, dtype=np.int64)
         # chunk c of the search writes into gapped[region[c]:region[c + 1]]; the regions
         # follow the chunk totals of the last search (+25 %) and grow when a chunk overflows
-        self.region = np.arange(_CHUNKS + 1, dtype=np.int64) * (8 * (n // _CHUNKS) + 64)
+        self.region = np.arange(_CHUNKS + 1, dtype=np.int64) * (16 * (n // _CHUNKS) + 64)
         self.next_region = np.empty(_CHUNKS + 1, dtype=np.int64)
         self.chunk_end = np.empty(_CHUNKS, dtype=np.int64)
         self.gapped = np.empty(int(self.region[-1]), dtype=np.uint32)

@@ -24,6 +24,9 @@ def density_constants(h):
     return 4.0 / (math.pi * h2), 4.0 / (math.pi * h2 * h2 * h2 * h2)
 
 
+# Inlined at numba level into the kernels that call it (as a called function it made
+# the one-pass advance 2x slower). numba's cache does not see edits here from callers
+# in other modules: clear the __pycache__ directories after changing it.
 @njit(cache=True, inline="always")
 def density_pair(m_j, h2, r2):
     """One neighbour's term of the Eq. 2 sum, m_j (h^2 - r_kj^2)^3 (before c_pair)."""

@@ -382,8 +382,8 @@ def run(cfg: SimConfig, sink: FrameSink | None = None, *, setup_: RunSetup | Non
         max_nb = max(max_nb, search.max_count)
         vol, dev = vol_buf[:n], dev_buf[:n]  # m/rho, rho - rho0 (for the forces)
         if particle_factors(mass, rho, rho0, max_ratio, vol, dev) and not pending:
-            ratio = rho / rho0
-            worst = math.nan if np.isnan(ratio).any() else float(ratio.max())
+            with np.errstate(all="ignore"):
+                worst = float(np.max(rho / rho0))  # NaN if any ratio is NaN
             pending = f"density: max rho/rho0 = {worst:.4g} > {max_ratio:g}"
         if (not pending and n and check_energy
                 and (step % energy_every == 0 or step == s.n_steps)):

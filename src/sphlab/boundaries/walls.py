@@ -15,6 +15,9 @@ import numpy as np
 from numba import njit, prange
 
 
+# Inlined at numba level into the kernels that call it (as a called function it made
+# the one-pass advance 2x slower). numba's cache does not see edits here from callers
+# in other modules: clear the __pycache__ directories after changing it.
 @njit(cache=True, inline="always")
 def reflect_1d(x, u, lo, hi, beta):
     """Seed Eq. 7-8 for one component of one particle: (x_d, v_d) after the walls lo, hi."""
