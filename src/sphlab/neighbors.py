@@ -15,7 +15,9 @@ contiguous memory: per particle, its (up to) three runs joined end to end, witho
 branches on the distance test (in a moving fluid "is it a neighbour?" is a coin flip that a
 branch predictor gets wrong half the time; measured on a developed dam break, the joined
 branch-free loop is 1.5x faster than per-run loops with branches), in two loops: the
-distances and density terms (vectorised by LLVM), then the appends (another 1.2x).
+distances and density terms (vectorised by LLVM), then the appends (another 1.2x), eight
+candidates per compress-store over candidates padded to a multiple of eight (another
+1.1x: loop counts in steps of eight are predictable).
 Fixed chunks of particles append their lists to their own regions of one buffer, which
 are then joined (8 % faster than fixed-size rows per particle compacted afterwards).
 The neighbours of k are
@@ -34,6 +36,7 @@ from numba import njit, prange
 
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort
 from sphlab.physics import density_constants, density_pair
+from sphlab.simd import LANES, compress_store8
 
 _CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer region)
 # The hot loops index with unsigned integers: numba then skips the wrap-around of
@@ -78,6 +81,8 @@ def _merge_runs(adj, n_adj, ny, runs, n_runs):
 
 _BUF = 128  # candidates per block of the two-loop search (a particle may have more blocks)
 _UBUF = np.uint64(_BUF)
+_ULANES = np.uint64(LANES)  # candidates per compress-store
+assert _BUF % LANES == 0, "a block holds whole groups of LANES candidates"
 
 
 @njit(parallel=True, cache=True)
@@ -92,10 +97,16 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
     the density of seed Eq. 2 from the same distances, summed in the order of the list (a
     non-neighbour adds an exact 0). Returns the largest neighbour count.
 
-    Per particle, a first loop computes every candidate's hit flag and density term into
-    small buffers (LLVM vectorises it: gathers and 4-wide arithmetic); a second loop
-    appends the hits branch-free (every candidate is written, the position advances only
-    on a hit) and sums the terms in candidate order, in blocks of _BUF candidates.
+    Per particle, a first loop computes every candidate's hit flag, id and density term
+    into small buffers (LLVM vectorises it: gathers and 4-wide arithmetic); a second loop
+    takes them eight at a time: one compress-store appends the hits among the eight
+    (:func:`sphlab.simd.compress_store8`, no branch per candidate) and the eight terms
+    are added in candidate order. The candidates are padded to a multiple of eight with
+    k itself (never a hit; its term is an exact 0, so the sum is unchanged): the loops
+    then run a multiple of eight times, which the CPU predicts far better than the
+    exact count (measured at N = 40k: the search 11 % faster than one branch-free
+    append per candidate; padding without the compress-store gained nothing).
+    Blocks of _BUF candidates keep the buffers small.
     (chunk_end is stored per particle on purpose: keeping the running position live after
     the particle loop stops LLVM from vectorising the first loop; checked in the asm.)
     """
@@ -104,7 +115,8 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
     n = x.shape[0]
     most = 0
     for chunk in prange(_CHUNKS):
-        hit_buf = np.empty(_BUF, dtype=np.uint64)
+        hit_buf = np.empty(_BUF, dtype=np.uint32)
+        id_buf = np.empty(_BUF, dtype=np.uint32)
         term_buf = np.empty(_BUF)
         chunk_most = 0
         o = np.uint64(region[chunk])  # where the next list starts
@@ -133,28 +145,30 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
             n01 = n0 + n1
             d1 = a1 - n0
             d2 = a2 - n01
-            n_cand = n01 + n2
-            if o + n_cand > room:  # the appends write up to o + n_cand - 1
+            n_real = n01 + n2
+            if o + n_real > room:  # the appends write at most one entry per candidate
                 chunk_end[chunk] = -1
                 break
+            n_cand = (n_real + _ULANES - _U1) & ~(_ULANES - _U1)  # padded with k itself
             c = o
             s = 0.0
             for start in range(_U0, n_cand, _UBUF):  # blocks of at most _BUF candidates
                 stop = min(start + _UBUF, n_cand)
                 for t in range(start, stop):  # vectorised: no stores that depend on c
                     j = t + (a0 if t < n0 else (d1 if t < n01 else d2))
+                    j = j if t < n_real else k
                     dx = xk - x[j]
                     dy = yk - y[j]
                     r2 = dx * dx + dy * dy
-                    hit_buf[t - start] = np.uint64((r2 < h2) & (j != k))
+                    hit_buf[t - start] = np.uint32((r2 < h2) & (j != k))
+                    id_buf[t - start] = np.uint32(j)
                     # a non-neighbour's term is m_j (h^2 - h^2)^3 = 0 exactly
                     term_buf[t - start] = density_pair(mass[j], h2,
                                                        min(r2, h2) if j != k else h2)
-                for t in range(start, stop):
-                    # branch-free: always write, advance only on a hit (a miss is overwritten)
-                    gapped[c] = t + (a0 if t < n0 else (d1 if t < n01 else d2))
-                    c += hit_buf[t - start]
-                    s += term_buf[t - start]
+                for g in range(_U0, stop - start, _ULANES):
+                    c += compress_store8(gapped, c, id_buf, hit_buf, g)
+                    for lane in range(_ULANES):
+                        s += term_buf[g + lane]
             rho[k] = c_self * mass[k] + c_pair * s
             offsets[k] = o
             chunk_most = max(chunk_most, np.int64(c - o))
