@@ -36,10 +36,12 @@ def _random_points(rng, n, box, h):
     [((0, 1, 0, 1), 0.1, 400), ((0, 1, 0, 1), 0.25, 300), ((-1, 2, 0.5, 1.2), 0.07, 800),
      ((0, 1, 0, 1), 2.0, 50), ((0, 1, 0, 1), 0.3333333333333333, 200)],
 )
-def test_neighbor_lists_equal_brute_force(seed, box, h, n):
+@pytest.mark.parametrize("compress", [False, True])
+def test_neighbor_lists_equal_brute_force(seed, box, h, n, compress):
+    """Both ways of appending the hits (plain, vector compress) give the exact lists."""
     rng = np.random.default_rng(seed)
     x, y = _random_points(rng, n, box, h)
-    offsets, ids = find_neighbors(x, y, make_grid(*box, h), h)
+    offsets, ids = find_neighbors(x, y, make_grid(*box, h), h, compress)
     expected = brute_force_neighbors(x, y, h)
     got = _as_lists(offsets, ids)
     assert len(got) == len(expected)
@@ -60,10 +62,12 @@ def test_neighbors_strict_inequality_and_symmetry():
     assert 0 not in lists[0]
 
 
-def test_neighbor_search_reuses_buffers_and_grows():
+@pytest.mark.parametrize("compress", [False, True])
+def test_neighbor_search_reuses_buffers_and_grows(compress):
+    """Second call: all 500 particles in one bin, so more than _BUF candidates each."""
     rng = np.random.default_rng(3)
     h = 0.2
-    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, 500)
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, 500, compress)
     for spread in (1.0, 0.05):  # second call: everything clumped, many more neighbours
         x = rng.uniform(0, spread, 500)
         y = rng.uniform(0, spread, 500)
@@ -98,8 +102,9 @@ def test_crowded_particle_gets_its_exact_list():
     assert offsets[centre + 1] - offsets[centre] == 16
 
 
+@pytest.mark.parametrize("compress", [False, True])
 @pytest.mark.parametrize("size", [0, 1, 7])
-def test_overflowing_chunk_regions_grow_and_give_the_same_lists(size, monkeypatch):
+def test_overflowing_chunk_regions_grow_and_give_the_same_lists(size, compress, monkeypatch):
     """The search writes each chunk's lists into a region sized from the last search; a
     region too small for a particle's candidates makes the search grow it and start
     again. Tiny regions (all chunks overflow, several times) give the same lists and
@@ -109,13 +114,13 @@ def test_overflowing_chunk_regions_grow_and_give_the_same_lists(size, monkeypatc
     rng = np.random.default_rng(11)
     h, n = 0.05, 3000
     x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
-    ref = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+    ref = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
     order = ref.sort(x, y).copy()
     xs, ys = x[order], y[order]
     mass = rng.uniform(0.5, 2.0, n)
     rho_ref = np.empty(n)
     off_ref, ids_ref = (a.copy() for a in ref.build(xs, ys, mass, rho_ref))
-    small = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+    small = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
     small.sort(x, y)
     small.region = np.arange(nb._CHUNKS + 1, dtype=np.int64) * size
     calls = []
@@ -131,8 +136,9 @@ def test_overflowing_chunk_regions_grow_and_give_the_same_lists(size, monkeypatc
         assert np.array_equal(np.sort(a), b)
 
 
+@pytest.mark.parametrize("compress", [False, True])
 @pytest.mark.parametrize("seed", range(4))
-def test_density_of_the_search_pass_equals_the_list_density(seed):
+def test_density_of_the_search_pass_equals_the_list_density(seed, compress):
     """build() sums Eq. 2 while it searches (non-neighbours add an exact 0): bit-identical
     to compute_density on the lists it returns, with per-particle masses."""
     from sphlab.physics import compute_density
@@ -141,7 +147,7 @@ def test_density_of_the_search_pass_equals_the_list_density(seed):
     h, n = 0.08, 600
     x, y = _random_points(rng, n, (0, 1, 0, 1), h)
     m = rng.uniform(0.5, 2.0, n)
-    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
     order = search.sort(x, y).copy()
     xs, ys, ms = x[order], y[order], m[order]
     rho_search = np.empty(n)
@@ -211,20 +217,24 @@ def _candidates(search, n):
     return nc
 
 
-def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(monkeypatch):
-    """Before each particle the search needs room for all its candidates (the branch-free
-    appends write up to there). Regions of exactly that size are enough (one pass, the
-    same lists); one entry less in one chunk makes it start again (same lists)."""
+@pytest.mark.parametrize("compress", [False, True])
+def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(compress, monkeypatch):
+    """Before each particle the search needs room for all its candidates (padded to whole
+    groups of LANES with the compress: the appends write below there). Regions of exactly
+    that size are enough (one pass, the same lists); one entry less in one chunk makes it
+    start again (same lists)."""
     import sphlab.neighbors as nb
 
     rng = np.random.default_rng(4)
     h, n = 0.05, 2000
     x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
-    ref = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+    ref = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
     order = ref.sort(x, y).copy()
     xs, ys = x[order], y[order]
     off_ref, ids_ref = (a.copy() for a in ref.build(xs, ys))
     nc = _candidates(ref, n)
+    if compress:
+        nc = -(-nc // nb.LANES) * nb.LANES
     need = np.zeros(nb._CHUNKS, dtype=np.int64)
     for c in range(nb._CHUNKS):
         k = np.arange(c * n // nb._CHUNKS, (c + 1) * n // nb._CHUNKS)
@@ -236,13 +246,33 @@ def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(monkeypa
         size = need.copy()
         if c_short is not None:
             size[c_short] -= 1
-        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n)
+        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
         search.sort(xs, ys)
         search._set_regions(size)
         calls.clear()
         off, ids = search.build(xs, ys)
         assert len(calls) == passes
         assert np.array_equal(off, off_ref) and np.array_equal(ids, ids_ref)
+
+
+def test_both_ways_of_appending_give_identical_lists_and_densities():
+    """compress=True and False: the same offsets, ids and densities, bit for bit, on a
+    clumped configuration (crowded bins, more than _BUF candidates) and a uniform one."""
+    rng = np.random.default_rng(12)
+    h, n = 0.04, 4000
+    clump = np.clip(rng.normal(0.5, 0.03, (2, n)), 0, 1)
+    for x, y in ((rng.uniform(0, 1, n), rng.uniform(0, 1, n)), (clump[0], clump[1])):
+        m = rng.uniform(0.5, 2.0, n)
+        out = []
+        for compress in (False, True):
+            search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
+            order = search.sort(x, y).copy()
+            rho = np.empty(n)
+            off, ids = search.build(x[order], y[order], m[order], rho)
+            out.append((order, off.copy(), ids.copy(), rho))
+        for a, b in zip(*out):
+            assert np.array_equal(a, b)
+        assert out[0][1][-1] > 0
 
 
 def test_one_search_reused_while_the_number_of_finite_particles_changes():

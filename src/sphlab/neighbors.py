@@ -15,9 +15,10 @@ contiguous memory: per particle, its (up to) three runs joined end to end, witho
 branches on the distance test (in a moving fluid "is it a neighbour?" is a coin flip that a
 branch predictor gets wrong half the time; measured on a developed dam break, the joined
 branch-free loop is 1.5x faster than per-run loops with branches), in two loops: the
-distances and density terms (vectorised by LLVM), then the appends (another 1.2x), eight
-candidates per compress-store over candidates padded to a multiple of eight (another
-1.1x: loop counts in steps of eight are predictable).
+distances and density terms (vectorised by LLVM), then the appends (another 1.2x); on
+CPUs with AVX-512 the appends take eight candidates per vector compress, over candidates
+padded to a multiple of eight (another 1.1x: loop counts in steps of eight are
+predictable).
 Fixed chunks of particles append their lists to their own regions of one buffer, which
 are then joined (8 % faster than fixed-size rows per particle compacted afterwards).
 The neighbours of k are
@@ -36,7 +37,7 @@ from numba import njit, prange
 
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort
 from sphlab.physics import density_constants, density_pair
-from sphlab.simd import LANES, compress_store8
+from sphlab.simd import LANES, compress_store8, target_has_compress
 
 _CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer region)
 # The hot loops index with unsigned integers: numba then skips the wrap-around of
@@ -81,13 +82,13 @@ def _merge_runs(adj, n_adj, ny, runs, n_runs):
 
 _BUF = 128  # candidates per block of the two-loop search (a particle may have more blocks)
 _UBUF = np.uint64(_BUF)
-_ULANES = np.uint64(LANES)  # candidates per compress-store
+_ULANES = np.uint64(LANES)  # candidates per compress (with compress=True)
 assert _BUF % LANES == 0, "a block holds whole groups of LANES candidates"
 
 
 @njit(parallel=True, cache=True)
 def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, chunk_end,
-                       offsets, mass, rho):
+                       offsets, mass, rho, compress):
     """One pass over the candidates (arrays in bin order), in _CHUNKS fixed chunks of
     particles: chunk c writes its lists one after another into its own region
     gapped[region[c]:region[c + 1]], the list of k from offsets[k]; chunk_end[c] is where
@@ -99,14 +100,22 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
 
     Per particle, a first loop computes every candidate's hit flag, id and density term
     into small buffers (LLVM vectorises it: gathers and 4-wide arithmetic); a second loop
-    takes them eight at a time: one compress-store appends the hits among the eight
-    (:func:`sphlab.simd.compress_store8`, no branch per candidate) and the eight terms
-    are added in candidate order. The candidates are padded to a multiple of eight with
-    k itself (never a hit; its term is an exact 0, so the sum is unchanged): the loops
-    then run a multiple of eight times, which the CPU predicts far better than the
-    exact count (measured at N = 40k: the search 11 % faster than one branch-free
-    append per candidate; padding without the compress-store gained nothing).
-    Blocks of _BUF candidates keep the buffers small.
+    appends the hits and sums the terms in candidate order, in one of two ways (the
+    same lists and densities, bit for bit):
+
+    - compress=True (CPUs with AVX-512, :func:`sphlab.simd.target_has_compress`): the
+      candidates are padded to a multiple of eight with k itself (never a hit; its term
+      is an exact 0, so the sum is unchanged) and taken eight at a time: one compress
+      (:func:`sphlab.simd.compress_store8`) appends the hits among the eight, then the
+      eight terms are added. The loops then run a multiple of eight times, which the CPU
+      predicts far better than the exact count (measured at N = 40k: the search 11 %
+      faster than the appends below; padding alone gained nothing).
+    - compress=False: branch-free appends, one per candidate (every candidate is
+      written, the position advances only on a hit).
+
+    Either way the appends write below o + (the candidate count, padded with compress),
+    which is what a region must have room for. Blocks of _BUF candidates keep the buffers
+    small.
     (chunk_end is stored per particle on purpose: keeping the running position live after
     the particle loop stops LLVM from vectorising the first loop; checked in the asm.)
     """
@@ -146,10 +155,12 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
             d1 = a1 - n0
             d2 = a2 - n01
             n_real = n01 + n2
-            if o + n_real > room:  # the appends write at most one entry per candidate
+            n_cand = n_real
+            if compress:  # padded with k itself to whole groups of LANES
+                n_cand = (n_real + _ULANES - _U1) & ~(_ULANES - _U1)
+            if o + n_cand > room:  # the appends write below o + n_cand
                 chunk_end[chunk] = -1
                 break
-            n_cand = (n_real + _ULANES - _U1) & ~(_ULANES - _U1)  # padded with k itself
             c = o
             s = 0.0
             for start in range(_U0, n_cand, _UBUF):  # blocks of at most _BUF candidates
@@ -165,10 +176,17 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
                     # a non-neighbour's term is m_j (h^2 - h^2)^3 = 0 exactly
                     term_buf[t - start] = density_pair(mass[j], h2,
                                                        min(r2, h2) if j != k else h2)
-                for g in range(_U0, stop - start, _ULANES):
-                    c += compress_store8(gapped, c, id_buf, hit_buf, g)
-                    for lane in range(_ULANES):
-                        s += term_buf[g + lane]
+                if compress:  # stop - start is a multiple of LANES
+                    for g in range(_U0, stop - start, _ULANES):
+                        c += compress_store8(gapped, c, id_buf, hit_buf, g)
+                        for lane in range(_ULANES):
+                            s += term_buf[g + lane]
+                else:
+                    for i in range(stop - start):
+                        # branch-free: always write, advance only on a hit
+                        gapped[c] = id_buf[i]
+                        c += np.uint64(hit_buf[i])
+                        s += term_buf[i]
             rho[k] = c_self * mass[k] + c_pair * s
             offsets[k] = o
             chunk_most = max(chunk_most, np.int64(c - o))
@@ -218,10 +236,12 @@ class NeighborSearch:
     Per step: ``order = sort(x, y)`` (bins by Eq. 1 + counting sort), the caller reorders
     its arrays with ``order``, then ``offsets, ids = build(x, y, mass, rho)`` on the
     reordered arrays (with the density of Eq. 2 from the same pass). The adjacency table
-    and its column runs are built once, here.
+    and its column runs are built once, here. compress: append the hits with the vector
+    compress (see :func:`_collect_neighbors`); None (default) uses it where the CPU has
+    it fast (:func:`sphlab.simd.target_has_compress`). Results are the same either way.
     """
 
-    def __init__(self, grid: Grid, h: float, n: int):
+    def __init__(self, grid: Grid, h: float, n: int, compress: bool | None = None):
         if n >= 2**32:
             raise ValueError(f"{n} particles; the neighbour ids are uint32 (< 2**32)")
         tol = 1 + 1e-12  # dx = L / floor(L / h) >= h up to rounding; a single bin needs none
@@ -229,6 +249,7 @@ class NeighborSearch:
             raise ValueError(f"bins of {grid.dx} x {grid.dy} are smaller than h = {h}")
         self.grid = grid
         self.h = float(h)
+        self.compress = target_has_compress() if compress is None else bool(compress)
         self.adj, self.n_adj = adjacency_table(grid)
         self.runs, self.n_runs = column_runs(self.adj, self.n_adj, grid.ny)
         self.bins = np.empty(n, dtype=np.uint32)  # 0-based bins (uint32: less to move)
@@ -291,7 +312,7 @@ class NeighborSearch:
             self.max_count = _collect_neighbors(
                 x, y, self.h, self.sorted_bins[:n], self.runs, self.n_runs, self.bin_start,
                 self.region, self.gapped, self.chunk_end, self.offsets[: n + 1], mass[:n],
-                rho[:n])
+                rho[:n], self.compress)
             full = self.chunk_end < 0
             if not full.any():
                 break
@@ -308,16 +329,18 @@ class NeighborSearch:
         return self.offsets[: n + 1], self.ids[:total]
 
 
-def find_neighbors(x, y, grid: Grid, h: float) -> tuple[np.ndarray, np.ndarray]:
+def find_neighbors(x, y, grid: Grid, h: float,
+                   compress: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Neighbour lists (offsets, ids) of positions x, y (m) in their given order.
 
     Same binned search as the simulation, mapped back to the caller's particle ids:
-    the neighbours of k are ids[offsets[k]:offsets[k + 1]].
+    the neighbours of k are ids[offsets[k]:offsets[k + 1]]. compress: as for
+    :class:`NeighborSearch`.
     """
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
     n = x.shape[0]
-    search = NeighborSearch(grid, h, n)
+    search = NeighborSearch(grid, h, n, compress)
     order = search.sort(x, y).copy()
     s_off, s_ids = search.build(x[order], y[order])
     n_finite = search.n_finite  # a particle with a non-finite position has no neighbours

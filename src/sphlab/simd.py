@@ -1,40 +1,73 @@
-"""A vector instruction that numba does not generate by itself: the compress-store.
+"""A vector operation that numba does not generate by itself: the compress.
 
-``compress_store8(dst, pos, src, flags, at)`` appends, in order, those of the eight
-values src[at:at + 8] whose flags[at:at + 8] are non-zero to dst[pos:], and returns how
-many it wrote. It is LLVM's ``llvm.masked.compressstore`` on eight 32-bit lanes, called
-through numba's public intrinsic API (``numba.extending.intrinsic``): on CPUs with
-AVX-512 it is one ``vpcompressd`` instruction; elsewhere LLVM expands it into eight
-conditional scalar stores (the same result, only slower). The neighbour search uses it
-to append the hits among a particle's candidates without a branch per candidate
-(:mod:`sphlab.neighbors`).
+``compress_store8(dst, pos, src, flags, at)`` packs those of the eight values
+src[at:at + 8] whose flags[at:at + 8] are non-zero, in order, into the first lanes of an
+8-lane vector, stores all eight lanes to dst[pos:pos + 8] and returns how many were
+packed (c): dst[pos:pos + c] are the packed values, dst[pos + c:pos + 8] are overwritten
+with unspecified values. It is LLVM's generic ``llvm.experimental.vector.compress``
+(LLVM >= 19) followed by one plain vector store, emitted through numba's intrinsic API
+(``numba.extending.intrinsic`` with llvmlite's IR builder). With AVX-512 (VL) it is one
+register ``vpcompressd`` and a store. (LLVM's ``masked.compressstore``, which writes
+only the packed lanes, was as fast here but is microcoded and very slow on AMD Zen 4 in
+its memory form.)
+
+Without AVX-512, LLVM expands the compress into scalar code that is slower than a plain
+branch-free append (measured: the neighbour search 1.24x slower, compiled for AVX2), so
+:func:`target_has_compress` tells the caller whether to use it.
 
 No bounds are checked (it is meant for hot loops): src and flags must hold at least
-at + 8 entries and dst at least pos + (the number of non-zero flags) entries; entries
-of dst past the ones written are left as they were. Arrays are 1-D, C-contiguous,
-uint32.
+at + 8 entries and dst at least pos + 8. Arrays are 1-D, C-contiguous, uint32; dst must be
+writable.
+
+numba's on-disk cache does not see edits to this module from ``cache=True`` callers in
+other modules: clear the ``__pycache__`` directories after changing it.
 """
 
 from __future__ import annotations
 
+import llvmlite.binding as llvm
 from llvmlite import ir
 from numba import types
-from numba.core import cgutils
+from numba.core import config
 from numba.core.errors import TypingError
 from numba.extending import intrinsic
 
-LANES = 8  # values per compress-store
+LANES = 8  # values per compress (fixed by compress_store8: eight 32-bit lanes)
 
-_U32_ARRAY = types.Array(types.uint32, 1, "C")
+
+def target_has_compress() -> bool:
+    """Whether the CPU that numba compiles for has AVX-512 F and VL (a fast 8 x 32-bit
+    compress). Follows numba's own choice: NUMBA_CPU_FEATURES if set, else the host's."""
+    features = config.CPU_FEATURES
+    if features is None:
+        features = llvm.get_host_cpu_features().flatten()
+    enabled = {f[1:] for f in features.split(",") if f.startswith("+")}
+    return {"avx512f", "avx512vl"} <= enabled
+
+
+def _declare(module: ir.Module, fnty: ir.FunctionType, name: str) -> ir.Function:
+    """The LLVM function ``name`` of ``module``, declared on first use."""
+    fn = module.globals.get(name)
+    return fn if fn is not None else ir.Function(module, fnty, name)
+
+
+def _check_array(name: str, ty, writable: bool) -> None:
+    ok = (isinstance(ty, types.Array) and ty.dtype == types.uint32 and ty.ndim == 1
+          and ty.layout == "C")
+    if not ok:
+        raise TypingError(f"compress_store8: {name} must be a 1-D C-contiguous uint32 "
+                          f"array, got {ty}")
+    if writable and not ty.mutable:
+        raise TypingError(f"compress_store8: {name} must be writable, got {ty}")
 
 
 @intrinsic
 def compress_store8(typingctx, dst, pos, src, flags, at):
-    """dst[pos:pos + c] = src[at:at + 8][flags[at:at + 8] != 0]; returns c (uint64)."""
-    for name, ty in (("dst", dst), ("src", src), ("flags", flags)):
-        if ty != _U32_ARRAY:
-            raise TypingError(f"compress_store8: {name} must be a 1-D C-contiguous uint32 "
-                              f"array, got {ty}")
+    """dst[pos:pos + c] = src[at:at + 8][flags[at:at + 8] != 0] (dst[pos + c:pos + 8]
+    overwritten); returns c (uint64)."""
+    _check_array("dst", dst, writable=True)
+    _check_array("src", src, writable=False)
+    _check_array("flags", flags, writable=False)
     for name, ty in (("pos", pos), ("at", at)):
         if not isinstance(ty, types.Integer):
             raise TypingError(f"compress_store8: {name} must be an integer, got {ty}")
@@ -42,27 +75,26 @@ def compress_store8(typingctx, dst, pos, src, flags, at):
 
     def codegen(context, builder, signature, args):
         dst_v, pos_v, src_v, flags_v, at_v = args
-        i64 = ir.IntType(64)
         pos_v = context.cast(builder, pos_v, signature.args[1], types.int64)
         at_v = context.cast(builder, at_v, signature.args[4], types.int64)
-        data = [context.make_array(signature.args[i])(context, builder, v).data
-                for i, v in ((0, dst_v), (2, src_v), (3, flags_v))]
-        i32 = ir.IntType(32)
-        vec = ir.VectorType(i32, LANES)
+        dst_p, src_p, flags_p = (context.make_array(signature.args[i])(context, builder, v).data
+                                 for i, v in ((0, dst_v), (2, src_v), (3, flags_v)))
+        vec = ir.VectorType(ir.IntType(32), LANES)
         mask_ty = ir.VectorType(ir.IntType(1), LANES)
-        p_dst = builder.gep(data[0], [pos_v])
-        p_src = builder.bitcast(builder.gep(data[1], [at_v]), vec.as_pointer())
-        p_flags = builder.bitcast(builder.gep(data[2], [at_v]), vec.as_pointer())
-        values = builder.load(p_src, align=4)
-        mask = builder.icmp_unsigned("!=", builder.load(p_flags, align=4),
-                                     ir.Constant(vec, [0] * LANES))
-        store = cgutils.get_or_insert_function(
-            builder.module, ir.FunctionType(ir.VoidType(), [vec, i32.as_pointer(), mask_ty]),
-            f"llvm.masked.compressstore.v{LANES}i32")
-        builder.call(store, [values, p_dst, mask])
-        i8 = ir.IntType(LANES)
-        popcount = cgutils.get_or_insert_function(
-            builder.module, ir.FunctionType(i8, [i8]), f"llvm.ctpop.i{LANES}")
-        return builder.zext(builder.call(popcount, [builder.bitcast(mask, i8)]), i64)
+        values = builder.load(builder.bitcast(builder.gep(src_p, [at_v]), vec.as_pointer()),
+                              align=4)
+        flag_values = builder.load(
+            builder.bitcast(builder.gep(flags_p, [at_v]), vec.as_pointer()), align=4)
+        mask = builder.icmp_unsigned("!=", flag_values, ir.Constant(vec, [0] * LANES))
+        compress = _declare(builder.module, ir.FunctionType(vec, [vec, mask_ty, vec]),
+                            f"llvm.experimental.vector.compress.v{LANES}i32")
+        packed = builder.call(compress, [values, mask, ir.Constant(vec, ir.Undefined)])
+        builder.store(packed, builder.bitcast(builder.gep(dst_p, [pos_v]), vec.as_pointer()),
+                      align=4)
+        mask_bits = ir.IntType(LANES)
+        popcount = _declare(builder.module, ir.FunctionType(mask_bits, [mask_bits]),
+                            f"llvm.ctpop.i{LANES}")
+        count = builder.call(popcount, [builder.bitcast(mask, mask_bits)])
+        return builder.zext(count, ir.IntType(64))
 
     return sig, codegen
