@@ -115,7 +115,7 @@ def main(argv=None):
                     help="particle-steps per sphlab measurement (more = steadier)")
     ap.add_argument("--warm-time", type=float, default=0.25,
                     help="measure from the state at this time (s): the surge is under way")
-    ap.add_argument("--rounds", type=int, default=5,
+    ap.add_argument("--rounds", type=int, default=10,
                     help="interleaved rounds (sphlab, sphlab 1 thread, baseline); best of each")
     args = ap.parse_args(argv)
     out = Path(args.out)
