@@ -30,6 +30,15 @@ def _random_points(rng, n, box, h):
     return np.clip(x, xmin, xmax), np.clip(y, ymin, ymax)
 
 
+def _uniform_sorted(rng, h, n, compress):
+    """n uniform points in the unit box, a search over them and the points in bin order:
+    (search, x, y, x sorted, y sorted)."""
+    x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
+    order = search.sort(x, y).copy()
+    return search, x, y, x[order], y[order]
+
+
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize(
     "box, h, n",
@@ -113,10 +122,7 @@ def test_overflowing_chunk_regions_grow_and_give_the_same_lists(size, compress, 
 
     rng = np.random.default_rng(11)
     h, n = 0.05, 3000
-    x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
-    ref = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
-    order = ref.sort(x, y).copy()
-    xs, ys = x[order], y[order]
+    ref, x, y, xs, ys = _uniform_sorted(rng, h, n, compress)
     mass = rng.uniform(0.5, 2.0, n)
     rho_ref = np.empty(n)
     off_ref, ids_ref = (a.copy() for a in ref.build(xs, ys, mass, rho_ref))
@@ -227,10 +233,7 @@ def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(compress
 
     rng = np.random.default_rng(4)
     h, n = 0.05, 2000
-    x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
-    ref = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
-    order = ref.sort(x, y).copy()
-    xs, ys = x[order], y[order]
+    ref, _, _, xs, ys = _uniform_sorted(rng, h, n, compress)
     off_ref, ids_ref = (a.copy() for a in ref.build(xs, ys))
     nc = _candidates(ref, n)
     if compress:

@@ -223,12 +223,9 @@ def _count_violations(x, y, u, v, xmin, xmax, ymin, ymax, vmax2):
     n_fast = 0
     for k in prange(x.shape[0]):
         kind = _violation(x[k], y[k], u[k], v[k], xmin, xmax, ymin, ymax, vmax2)
-        if kind == 1:
-            n_nan += 1
-        elif kind == 2:
-            n_out += 1
-        elif kind == 3:
-            n_fast += 1
+        n_nan += kind == 1
+        n_out += kind == 2
+        n_fast += kind == 3
     return n_nan, n_out, n_fast
 
 
@@ -251,12 +248,9 @@ def _advance_in_box(x, y, u, v, fx, fy, rho, fixed, dt, xmin, xmax, ymin, ymax, 
             yk, vk = reflect_1d(yk, vk, ymin, ymax, beta)
             x[k], y[k], u[k], v[k] = xk, yk, uk, vk
         kind = _violation(x[k], y[k], u[k], v[k], lo, hi, ymin, ymax, vmax2)
-        if kind == 1:
-            n_nan += 1
-        elif kind == 2:
-            n_out += 1
-        elif kind == 3:
-            n_fast += 1
+        n_nan += kind == 1
+        n_out += kind == 2
+        n_fast += kind == 3
     return n_nan, n_out, n_fast
 
 
