@@ -99,3 +99,12 @@ def test_target_has_compress_follows_numba_cpu_features(monkeypatch):
     assert not target_has_compress()
     monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,+fma")
     assert not target_has_compress()
+
+
+def test_target_has_compress_needs_an_llvm_with_the_generic_compress(monkeypatch):
+    import llvmlite.binding as llvm
+    from numba.core import config
+
+    monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,+avx512f,+avx512vl,+fma")
+    monkeypatch.setattr(llvm, "llvm_version_info", (14, 0, 6))
+    assert not target_has_compress()

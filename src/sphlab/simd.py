@@ -37,7 +37,10 @@ LANES = 8  # values per compress (fixed by compress_store8: eight 32-bit lanes)
 
 def target_has_compress() -> bool:
     """Whether the CPU that numba compiles for has AVX-512 F and VL (a fast 8 x 32-bit
-    compress). Follows numba's own choice: NUMBA_CPU_FEATURES if set, else the host's."""
+    compress), following numba's own choice (NUMBA_CPU_FEATURES if set, else the host's),
+    and numba's LLVM has the generic compress (LLVM >= 19)."""
+    if tuple(llvm.llvm_version_info) < (19,):
+        return False
     features = config.CPU_FEATURES
     if features is None:
         features = llvm.get_host_cpu_features().flatten()
