@@ -108,7 +108,7 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
       is an exact 0, so the sum is unchanged) and taken eight at a time: one compress
       (:func:`sphlab.simd.compress_store8`) appends the hits among the eight, then the
       eight terms are added. The loops then run a multiple of eight times, which the CPU
-      predicts far better than the exact count (measured at N = 40k: the search 11 %
+      predicts far better than the exact count (measured at N = 40k: the search 7-11 %
       faster than the appends below; padding alone gained nothing).
     - compress=False: branch-free appends, one per candidate (every candidate is
       written, the position advances only on a hit).

@@ -8,8 +8,8 @@ with unspecified values. It is LLVM's generic ``llvm.experimental.vector.compres
 (LLVM >= 19) followed by one plain vector store, emitted through numba's intrinsic API
 (``numba.extending.intrinsic`` with llvmlite's IR builder). With AVX-512 (VL) it is one
 register ``vpcompressd`` and a store. (LLVM's ``masked.compressstore``, which writes
-only the packed lanes, was as fast here but is microcoded and very slow on AMD Zen 4 in
-its memory form.)
+only the packed lanes, was as fast here, but its memory-form ``vpcompressd`` is reported
+to be microcoded and very slow on AMD Zen 4; not measured here.)
 
 Without AVX-512, LLVM expands the compress into scalar code that is slower than a plain
 branch-free append (measured: the neighbour search 1.24x slower, compiled for AVX2), so
