@@ -154,3 +154,31 @@ def test_cf_compliance_checker_has_no_failures(tmp_path):
                 for item in result[pri] for m in item["msgs"]]
     assert result["scored_points"] == result["possible_points"], problems
     assert problems == []
+
+
+def _readme_lists(readme: str, key: str) -> bool:
+    """Whether the README's key table names `key`, as itself or, in a row that names
+    another key of its section, as the shorthand `.leaf`."""
+    if f"`{key}`" in readme:
+        return True
+    section, _, leaf = key.rpartition(".")
+    return any(line.startswith("|") and f"`{section}." in line and f"`.{leaf}`" in line
+               for line in readme.splitlines())
+
+
+def test_readme_lists_every_config_key():
+    """The issue asks the README to list the keys: every key of the config and of every
+    scenario's parameters (what `sphlab keys --scenario S` prints) is in its table."""
+    from sphlab.config import SimConfig, describe_keys
+    from sphlab.scenarios import get_scenario, scenario_names
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    keys = [k for k, _, _ in describe_keys(SimConfig)]
+    for name in scenario_names():
+        keys += [k for k, _, _ in describe_keys(get_scenario(name).Params, name)]
+    assert len(keys) > 40
+    missing = [k for k in keys if not _readme_lists(readme, k)]
+    assert not missing, f"README key table lacks {missing}"
+    # the check itself can fail: a key that is not there is reported
+    assert not _readme_lists(readme, "physics.no_such_key")
+    assert not _readme_lists(readme.replace("`.cylinder_r`", ""), "tunnel.cylinder_r")
