@@ -1,8 +1,10 @@
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -71,6 +73,15 @@ def test_set_overrides_reach_the_file(tmp_path):
         ("fluids=[{name: a, rho0: 1000}, {name: a, rho0: 2000}]", "fluids[1].name"),
         ("fluids=[{name: a, rho0: 1000}, {name: b, rho0: 2000}]", "fluids"),  # b unused
         ("forcing.shake_frequency=0", "forcing.shake_frequency"),
+        # a repeated vertex, a bow tie: not simple polygons
+        ("obstacles=[{type: polygon, points: [[0.6, 0.02], [0.8, 0.02], [0.8, 0.02], "
+         "[0.7, 0.12]]}]", "obstacles[0].points"),
+        ("obstacles=[{type: polygon, points: [[0.1, 0.1], [0.5, 0.4], [0.5, 0.1], "
+         "[0.1, 0.3]]}]", "obstacles[0].points"),
+        ("obstacles=[{type: rectangle, xmin: 0, xmax: 1, ymin: 0, ymax: 1}]", "obstacles"),
+        ("time.t_end=1e-5", "time.t_end"),  # shorter than one (default) time step
+        ("domain.xmax=1e5", "domain"),  # billions of bins
+        ("particles.spacing=2", "particles.spacing"),  # wider than the box
     ],
 )
 def test_bad_config_names_the_field_and_writes_nothing(tmp_path, capsys, override, key):
@@ -118,6 +129,53 @@ def test_interrupted_run_leaves_no_file(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_sigterm_leaves_no_file(tmp_path):
+    """SIGTERM (a SLURM time limit, a cancelled job) removes the partial record and
+    exits 143, as Ctrl-C does with 130."""
+    out = tmp_path / "term.nc"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sphlab", "run", CONFIG, "-o", str(out), "--quiet",
+         "--threads", "1", "--set", "particles.n_particles=400", "--set", "time.t_end=1e4"],
+        stderr=subprocess.PIPE, text=True)
+    try:
+        for _ in range(600):  # until the temporary record exists (the run is under way)
+            if list(tmp_path.glob(".term.nc.*.tmp")):
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail("the run never started writing")
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, err
+    assert "terminated" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_keys_of_an_unknown_scenario(capsys):
+    assert main(["keys", "--scenario", "volcano"]) == 2
+    assert "--scenario: got 'volcano'; expected one of" in capsys.readouterr().err
+
+
+def test_snapshot_errors_and_atomic_output(tmp_path, capsys):
+    run = tmp_path / "r.nc"
+    assert main(["run", CONFIG, "-o", str(run), *TINY]) == 0
+    junk = tmp_path / "junk.nc"
+    junk.write_text("not netCDF")
+    assert main(["snapshot", str(junk), "-o", str(tmp_path / "j.png")]) == 1
+    assert "is not a sphlab run record" in capsys.readouterr().err
+    assert main(["snapshot", str(run), "-o", str(tmp_path / "n.png"), "--times", "nan"]) == 2
+    assert "--times: got nan" in capsys.readouterr().err
+    fig = tmp_path / "new" / "dir" / "f.png"  # parent directories are made
+    assert main(["snapshot", str(run), "-o", str(fig), "--times", "0", "99"]) == 0
+    assert "after the last saved frame" in capsys.readouterr().err
+    assert fig.stat().st_size > 1000
+    assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == [
+        "f.png", "junk.nc", "r.nc"]
+
+
 def test_info_on_missing_file(capsys, tmp_path):
     assert main(["info", str(tmp_path / "nope.nc")]) == 2
 
@@ -156,14 +214,28 @@ def test_cf_compliance_checker_has_no_failures(tmp_path):
     assert problems == []
 
 
-def _readme_lists(readme: str, key: str) -> bool:
-    """Whether the README's key table names `key`, as itself or, in a row that names
-    another key of its section, as the shorthand `.leaf`."""
-    if f"`{key}`" in readme:
-        return True
-    section, _, leaf = key.rpartition(".")
-    return any(line.startswith("|") and f"`{section}." in line and f"`.{leaf}`" in line
-               for line in readme.splitlines())
+def _key_table(readme: str) -> str:
+    """The README's key table: the run of consecutive table lines holding
+    `physics.kappa` (a blank line would end the table in the rendered page)."""
+    lines = readme.splitlines()
+    at = next(i for i, line in enumerate(lines) if line.startswith("| `physics.kappa`"))
+    start, stop = at, at
+    while start > 0 and lines[start - 1].startswith("|"):
+        start -= 1
+    while stop + 1 < len(lines) and lines[stop + 1].startswith("|"):
+        stop += 1
+    return "\n".join(lines[start:stop + 1])
+
+
+def _readme_lists(table: str, key: str) -> bool:
+    """Whether the key table names `key` in its first column, as itself or, in a row
+    that names another key of its section, as the shorthand `.leaf`."""
+    for line in table.splitlines():
+        first = line.split("|")[1] if line.count("|") > 1 else ""
+        section, _, leaf = key.rpartition(".")
+        if f"`{key}`" in first or (f"`{section}." in first and f"`.{leaf}`" in first):
+            return True
+    return False
 
 
 def test_readme_lists_every_config_key():
@@ -173,12 +245,15 @@ def test_readme_lists_every_config_key():
     from sphlab.scenarios import get_scenario, scenario_names
 
     readme = (Path(__file__).parents[1] / "README.md").read_text()
+    table = _key_table(readme)
     keys = [k for k, _, _ in describe_keys(SimConfig)]
     for name in scenario_names():
         keys += [k for k, _, _ in describe_keys(get_scenario(name).Params, name)]
     assert len(keys) > 40
-    missing = [k for k in keys if not _readme_lists(readme, k)]
+    missing = [k for k in keys if not _readme_lists(table, k)]
     assert not missing, f"README key table lacks {missing}"
-    # the check itself can fail: a key that is not there is reported
-    assert not _readme_lists(readme, "physics.no_such_key")
-    assert not _readme_lists(readme.replace("`.cylinder_r`", ""), "tunnel.cylinder_r")
+    # the check itself can fail: a missing key, or a table split by a blank line
+    assert not _readme_lists(table, "physics.no_such_key")
+    assert not _readme_lists(table.replace("`.cylinder_r`", ""), "tunnel.cylinder_r")
+    split = readme.replace("| `walls.beta`", "\n| `walls.beta`")
+    assert not all(_readme_lists(_key_table(split), k) for k in keys)

@@ -92,6 +92,35 @@ def test_bad_obstacle_config(spec, key):
     assert err.value.path == key
 
 
+@pytest.mark.parametrize("points, defect", [
+    ([[0.6, 0.1], [0.8, 0.1], [0.7, 0.3]], ""),
+    ([[0.1, 0.1], [0.5, 0.1], [0.5, 0.5], [0.3, 0.2], [0.1, 0.5]], ""),  # concave
+    ([[0.1, 0.1], [0.3, 0.1], [0.5, 0.1], [0.5, 0.5], [0.1, 0.5]], ""),  # straight angle
+    ([[0.6, 0.1], [0.8, 0.1], [0.8, 0.1], [0.7, 0.3]], "vertices 1 and 2 coincide"),
+    ([[0.6, 0.1], [0.8, 0.1], [0.7, 0.3], [0.6, 0.1]], "vertices 3 and 0 coincide"),
+    ([[0.1, 0.1], [0.5, 0.4], [0.5, 0.1], [0.1, 0.3]], "edges 0 and 2 cross or touch"),
+    ([[0.5, 0.9], [0.3, 0.2], [0.8, 0.6], [0.2, 0.6], [0.7, 0.2]],  # pentagram
+     "edges 0 and 2 cross or touch"),
+    ([[0.1, 0.1], [0.5, 0.1], [0.3, 0.1], [0.3, 0.5]], "edges 0 and 1 overlap"),  # folds back
+    ([[0.1, 0.1], [0.5, 0.1], [0.5, 0.5], [0.3, 0.1], [0.1, 0.5]],  # vertex on an edge
+     "edges 0 and 2 cross or touch"),
+])
+def test_polygon_simplicity_hand_cases(points, defect):
+    """Hand-made polygons: simple ones pass; a repeated vertex, crossing edges, an edge
+    folding back, a vertex touching another edge are refused (the reflection would divide
+    by a zero edge length or pick a wrong inside)."""
+    from sphlab.config import _polygon_defect
+
+    assert _polygon_defect([tuple(p) for p in points]) == defect
+    spec = f"[{{type: polygon, points: {points}}}]"
+    if defect:
+        with pytest.raises(sphlab.ConfigError, match="a simple polygon") as err:
+            sphlab.load_config(None, [f"obstacles={spec}"])
+        assert err.value.path == "obstacles[0].points"
+    else:
+        sphlab.load_config(None, [f"obstacles={spec}"])
+
+
 def test_external_acceleration_shake_and_switch():
     cfg = sphlab.load_config(None, ["forcing.shake_amplitude=[2.0, 0.0]",
                                     "forcing.shake_frequency=0.5", "forcing.switch_time=1.0",

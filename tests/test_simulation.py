@@ -74,6 +74,51 @@ def test_results_identical_for_one_and_two_threads():
             assert np.array_equal(getattr(a, name), getattr(b, name)), name
 
 
+def test_unstable_verdict_identical_for_one_and_two_threads():
+    """An unstable run is data (the kappa x mu sweep maps them): its status, step, reason
+    and saved frames do not depend on the number of threads."""
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs numba with at least 2 threads")
+    for over in (["physics.kappa=1e6", "time.dt=1e-3"],  # blows up (nonfinite/outside/cfl)
+                 ["particles.h_factor=1.8", "time.t_end=3.0"]):  # gains energy
+        over = ["particles.n_particles=400", "time.t_end=0.5", "time.save_every=5", *over]
+        _, r1, s1 = _run(over, threads=1)
+        _, r2, s2 = _run(over, threads=2)
+        assert r1.status == r2.status == "unstable"
+        assert (r1.step, r1.reason) == (r2.step, r2.reason)
+        assert len(s1.frames) == len(s2.frames)
+        for name in ("x", "y", "u", "v", "rho"):
+            assert np.array_equal(getattr(s1.frames[-1], name), getattr(s2.frames[-1], name))
+
+
+def test_total_energy_against_numpy():
+    """total_energy (the energy check) equals the formula evaluated with numpy, and is
+    the same for one and two threads (fixed chunks)."""
+    from sphlab.simulation import total_energy
+
+    rng = np.random.default_rng(3)
+    n = 1001
+    x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+    u, v = rng.normal(0, 1, n), rng.normal(0, 1, n)
+    m = rng.uniform(0.1, 0.2, n)
+    rho0 = np.where(rng.random(n) < 0.5, 1000.0, 2000.0)
+    rho = rho0 * rng.uniform(0.9, 1.2, n)
+    kappa, gx, gy, xref, yref = 300.0, 0.5, -9.81, 0.0, 0.0
+    ratio = rho / rho0
+    expected = np.sum(m * (0.5 * (u**2 + v**2) - gx * (x - xref) - gy * (y - yref)
+                           + kappa * (np.log(ratio) + 1 / ratio - 1)))
+    got = total_energy(x, y, u, v, m, rho, rho0, kappa, gx, gy, xref, yref)
+    assert got == pytest.approx(expected, rel=1e-12)
+    if numba.config.NUMBA_NUM_THREADS >= 2:
+        old = numba.get_num_threads()
+        try:
+            numba.set_num_threads(1)
+            one = total_energy(x, y, u, v, m, rho, rho0, kappa, gx, gy, xref, yref)
+        finally:
+            numba.set_num_threads(old)
+        assert one == got
+
+
 def test_unstable_run_is_reported_not_raised():
     cfg, result, sink = _run(["particles.n_particles=400", "physics.kappa=1e6",
                               "time.dt=1e-3", "time.t_end=0.5"])
@@ -122,7 +167,7 @@ def test_frames_recomputed_from_the_file_with_an_independent_step(tmp_path):
                          (vs[:, n + 1], v1)):
             scale = np.abs(exp).max()
             worst = max(worst, np.abs(got - exp).max() / scale)
-    assert worst < 1e-8
+    assert worst < 1e-12  # the contract is 1e-8; measured about 4e-15
 
 
 def test_energy_is_checked_every_energy_every_steps():

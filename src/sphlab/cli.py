@@ -2,16 +2,22 @@
 
 Exit codes of ``sphlab run``: 0 the run finished with status ok; 3 the run became
 unstable (the file is written, with status = unstable); 2 bad config or usage (nothing
-written); 1 any other error (nothing written).
+written); 1 any other error (nothing written); 130 interrupted (Ctrl-C) and 143
+terminated (SIGTERM), nothing written.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import signal
 import sys
+import tempfile
+import threading
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNSTABLE = 0, 1, 2, 3
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -39,15 +45,33 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+class _Terminated(BaseException):
+    """SIGTERM (a SLURM time limit, a cancelled Snakemake job) raised as an exception,
+    so that the partial output is removed on the way out, as for Ctrl-C."""
+
+
+def _raise_terminated(signum, frame):
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return {"run": _run, "info": _info, "scenarios": _scenarios, "keys": _keys,
                 "snapshot": _snapshot}[
             args.command](args)
     except KeyboardInterrupt:
         print("sphlab: interrupted; no output written", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except _Terminated:
+        print("sphlab: terminated (SIGTERM); no output written", file=sys.stderr)
+        return EXIT_TERMINATED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _run(args) -> int:
@@ -127,7 +151,7 @@ def _info(args) -> int:
 
 
 def _snapshot(args) -> int:
-    from sphlab.io import open_run
+    from sphlab.io import file_mode, open_run
     from sphlab.plotting import plot_snapshots
 
     if not os.path.isfile(args.file):
@@ -137,8 +161,41 @@ def _snapshot(args) -> int:
         print(f"sphlab: snapshot: --output {args.output!r}; expected a .png or .pdf path",
               file=sys.stderr)
         return EXIT_USAGE
-    with open_run(args.file) as ds:
-        plot_snapshots(ds, args.times, args.output, color_by=args.color_by)
+    bad = [t for t in args.times if not (math.isfinite(t) and t >= 0)]
+    if bad:
+        print(f"sphlab: snapshot: --times: got {bad[0]}; expected finite times >= 0 (s)",
+              file=sys.stderr)
+        return EXIT_USAGE
+    out = os.path.abspath(args.output)
+    try:
+        ds_ctx = open_run(args.file)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"sphlab: snapshot: {args.file!r} is not a sphlab run record ({exc})",
+              file=sys.stderr)
+        return EXIT_ERROR
+    with ds_ctx as ds:
+        missing = sorted({"x", "y", "u", "v", "fluid", "time"} - set(ds.variables))
+        if missing or "domain" not in ds.attrs:
+            print(f"sphlab: snapshot: {args.file!r} is not a sphlab run record (it lacks "
+                  f"{missing or ['the domain attribute']})", file=sys.stderr)
+            return EXIT_ERROR
+        t_last = float(ds["time"].values[-1]) if ds.sizes.get("time") else 0.0
+        for t in args.times:
+            if t > t_last:
+                print(f"sphlab: snapshot: t = {t:g} s is after the last saved frame "
+                      f"(t = {t_last:g} s); that frame is shown", file=sys.stderr)
+        os.makedirs(os.path.dirname(out), exist_ok=True)
+        suffix = os.path.splitext(out)[1]
+        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(out)}.", suffix=suffix,
+                                   dir=os.path.dirname(out))
+        os.close(fd)
+        try:  # written next to the target, then renamed: never a half-written figure
+            plot_snapshots(ds, args.times, tmp, color_by=args.color_by)
+            os.chmod(tmp, file_mode())
+            os.replace(tmp, out)
+        except BaseException:
+            os.unlink(tmp)
+            raise
     return EXIT_OK
 
 
@@ -153,8 +210,12 @@ def _scenarios(args) -> int:
 
 def _keys(args) -> int:
     from sphlab.config import SimConfig, describe_keys
-    from sphlab.scenarios import get_scenario
+    from sphlab.scenarios import get_scenario, scenario_names
 
+    if args.scenario not in scenario_names():
+        print(f"sphlab: keys: --scenario: got {args.scenario!r}; expected one of "
+              f"{sorted(scenario_names())}", file=sys.stderr)
+        return EXIT_USAGE
     rows = describe_keys(SimConfig) + describe_keys(get_scenario(args.scenario).Params,
                                                    args.scenario)
     for key, default, text in rows:

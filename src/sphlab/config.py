@@ -76,7 +76,7 @@ class FluidConfig:
     """One fluid; its index in ``fluids`` is the particle's ``fluid`` id."""
 
     name: str = _spec("water", help="label of the fluid")
-    rho0: float = _spec(1000.0, help="rest density rho0 (kg m-2 in 2D)", gt=0)
+    rho0: float = _spec(1000.0, help="rest density rho0 (kg m-3; 2D, per unit depth)", gt=0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -131,7 +131,7 @@ class ParticleConfig:
 class TimeConfig:
     """Time stepping (seed Eq. 5-6) and output schedule."""
 
-    t_end: float = _spec(1.0, help="simulated time (s)", gt=0)
+    t_end: float = _spec(1.0, help="simulated time (s); at least one time step dt", gt=0)
     dt: float | None = _spec(
         None, help="time step (s); null = the CFL-type default of sphlab.default_dt", gt=0
     )
@@ -178,7 +178,8 @@ class ObstacleConfig:
     y: float | None = _spec(None, help="disc: centre y (m)")
     r: float | None = _spec(None, help="disc: radius (m)", gt=0)
     points: tuple[tuple[float, float], ...] | None = _spec(
-        None, help="polygon: vertices [[x, y], ...] (m), at least 3, simple")
+        None, help="polygon: vertices [[x, y], ...] (m), at least 3, simple (no repeated "
+        "vertex, no crossing or touching edges)")
 
     def _check(self, path: str) -> None:
         need = {"rectangle": ("xmin", "xmax", "ymin", "ymax"), "disc": ("x", "y", "r"),
@@ -205,6 +206,10 @@ class ObstacleConfig:
             if abs(area) < 1e-12:
                 raise ConfigError(f"{path}.points", [list(p) for p in pts],
                                   "vertices enclosing a non-zero area")
+            problem = _polygon_defect(pts)
+            if problem:
+                raise ConfigError(f"{path}.points", [list(p) for p in pts],
+                                  f"a simple polygon ({problem})")
 
     def bounds(self) -> tuple[float, float, float, float]:
         if self.type == "rectangle":
@@ -214,6 +219,50 @@ class ObstacleConfig:
         xs = [p[0] for p in self.points]
         ys = [p[1] for p in self.points]
         return (min(xs), max(xs), min(ys), max(ys))
+
+
+def _polygon_defect(pts) -> str:
+    """Why the closed polygon pts is not simple ('' if it is): a zero-length edge (a
+    repeated vertex), or two edges that touch or cross (adjacent edges may only share
+    their common vertex)."""
+    n = len(pts)
+    edges = [(pts[i], pts[(i + 1) % n]) for i in range(n)]
+    for i, (a, b) in enumerate(edges):
+        if a[0] == b[0] and a[1] == b[1]:
+            return f"vertices {i} and {(i + 1) % n} coincide"
+
+    def orient(p, q, r):
+        v = (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+        return (v > 0) - (v < 0)
+
+    def on_segment(p, q, r):  # r on segment pq, given the three are collinear
+        return (min(p[0], q[0]) <= r[0] <= max(p[0], q[0])
+                and min(p[1], q[1]) <= r[1] <= max(p[1], q[1]))
+
+    def touch(a, b, c, d):
+        o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+        if o1 != o2 and o3 != o4 and 0 not in (o1, o2, o3, o4):
+            return True
+        return ((o1 == 0 and on_segment(a, b, c)) or (o2 == 0 and on_segment(a, b, d))
+                or (o3 == 0 and on_segment(c, d, a)) or (o4 == 0 and on_segment(c, d, b)))
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            a, b = edges[i]
+            c, d = edges[j]
+            if j == i + 1 or (i == 0 and j == n - 1):  # neighbours share one vertex
+                shared = b if j == i + 1 else a
+                far = d if j == i + 1 else c
+                near_end = a if j == i + 1 else b
+                # they may only meet at the shared vertex: the far end of one must not
+                # lie on the other, and they must not fold back onto each other
+                if orient(near_end, shared, far) == 0 and (
+                        on_segment(near_end, shared, far) or on_segment(shared, far, near_end)):
+                    return f"edges {i} and {j} overlap"
+                continue
+            if touch(a, b, c, d):
+                return f"edges {i} and {j} cross or touch"
+    return ""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -297,6 +346,11 @@ class SimConfig:
                                   f"an obstacle inside the domain [{bx0}, {bx1}] x "
                                   f"[{by0}, {by1}] (its extent is [{x0:g}, {x1:g}] x "
                                   f"[{y0:g}, {y1:g}])")
+        side = min(bx1 - bx0, by1 - by0)
+        sp = cfg.particles.spacing
+        if sp is not None and not sp < side:
+            raise ConfigError("particles.spacing", sp,
+                              f"a spacing smaller than the domain's shorter side ({side:g} m)")
         used = getattr(scenario, "fluids_used", None)
         if used is not None and used(cfg) < len(cfg.fluids):
             raise ConfigError("fluids", [f.name for f in cfg.fluids],

@@ -42,6 +42,10 @@ class Grid(NamedTuple):
         return self.nx * self.ny
 
 
+# The largest grid a run may use: its tables take about 170 bytes a bin.
+MAX_BINS = 50_000_000
+
+
 def make_grid(xmin: float, xmax: float, ymin: float, ymax: float, h: float) -> Grid:
     """Bins of side >= h covering the box (seed Eq. 1)."""
     if not (xmax > xmin and ymax > ymin):

@@ -40,7 +40,7 @@ from sphlab.boundaries.obstacles import (count_inside_moving, inside_mask, obsta
 from sphlab.boundaries.open import apply_buffers, emit, remove_outflow
 from sphlab.boundaries.walls import reflect_1d, reflect_walls_sides
 from sphlab.config import ConfigError, SimConfig
-from sphlab.grid import make_grid
+from sphlab.grid import MAX_BINS, make_grid
 from sphlab.integrate import default_dt, euler_update, semi_implicit_euler
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import STATE_FIELDS, Particles
@@ -95,10 +95,21 @@ def setup(cfg: SimConfig) -> RunSetup:
         p, fluid_area = _drop_inside_obstacles(p, state.fluid_area, cfg, obstacles)
         state = type(state)(particles=p, spacing=state.spacing, fluid_area=fluid_area,
                             fixed_mass_factor=state.fixed_mass_factor)
+        if not (~p.fixed).any() and not hasattr(module, "make_sources"):
+            raise ConfigError("obstacles", [o.type for o in obstacles],
+                              "obstacles that leave some fluid outside them: every fluid "
+                              "particle of the initial state starts inside one")
     h = resolve_h(cfg, state.spacing)
     if not h > state.spacing:
         raise ConfigError("particles.h", h, f"a smoothing length > the initial spacing "
                           f"{state.spacing:.6g} m (else the lattice has no neighbours)")
+    xmin, xmax, ymin, ymax = hashing_box(cfg)
+    n_bins = max(1, math.floor((xmax - xmin) / h)) * max(1, math.floor((ymax - ymin) / h))
+    if n_bins > MAX_BINS:
+        raise ConfigError("domain", [xmin, xmax, ymin, ymax],
+                          f"at most {MAX_BINS:.0e} bins of size h = {h:.4g} m (got "
+                          f"{n_bins:.3g}; about 170 bytes of tables each): a smaller domain "
+                          "or a coarser resolution")
     n_fluids = len(cfg.fluids)
     moving = ~p.fixed
     counts = np.bincount(p.fluid[moving], minlength=n_fluids)
@@ -113,13 +124,15 @@ def setup(cfg: SimConfig) -> RunSetup:
         scale = _normalizing_scale(p, cfg, h, counts)
         p.mass[:] = (seed_mass * scale)[p.fluid] * factor
     mass_of_fluid = seed_mass * scale
-    xmin, xmax, ymin, ymax = hashing_box(cfg)
     if cfg.time.dt is not None:
         dt = cfg.time.dt
     else:
         dt = default_dt(h, cfg.physics.kappa, cfg.physics.mu, min(f.rho0 for f in cfg.fluids),
                         math.hypot(*cfg.physics.gravity), ymax - ymin, cfg.time.cfl)
-    n_steps = max(1, math.ceil(cfg.time.t_end / dt - 1e-9))
+    if cfg.time.t_end < dt * (1 - 1e-9):
+        raise ConfigError("time.t_end", cfg.time.t_end,
+                          f"at least one time step, dt = {dt:.6g} s")
+    n_steps = math.ceil(cfg.time.t_end / dt - 1e-9)
     sources = tuple(module.make_sources(cfg, state.spacing)) if hasattr(
         module, "make_sources") else ()
     n0 = len(p)

@@ -30,10 +30,12 @@ def test_snakefiles_are_snakefmt_formatted():
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
-def test_slurm_profile_dry_run():
-    """The same workflow plans through the SLURM executor plugin (no cluster needed)."""
+def test_slurm_profile_dry_run(tmp_path):
+    """The same workflow plans through the SLURM executor plugin (no cluster needed);
+    into an empty results directory, so the plan holds every job whatever is on disk."""
     proc = subprocess.run([_tool("snakemake"), "--profile", "config/profiles/slurm", "-n",
-                           "--configfile", "config/quick.yaml", "--nolock"], cwd=ROOT,
+                           "--configfile", "config/quick.yaml", "--config",
+                           f"results={tmp_path / 'results'}", "--nolock"], cwd=ROOT,
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "simulate" in proc.stdout + proc.stderr

@@ -14,7 +14,7 @@ rule warm_numba_cache:
         python=sys.executable,
     shell:
         "{params.python} -m sphlab run -o {output} --quiet"
-        " --set particles.n_particles=100 --set time.t_end=0.001 > {log} 2>&1"
+        " --set particles.n_particles=100 --set time.t_end=0.01 > {log} 2>&1"
 
 
 rule simulate:
