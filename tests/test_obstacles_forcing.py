@@ -37,6 +37,36 @@ def test_rectangle_and_polygon_reflection_hand_computed():
     assert _reflect(cw, 0.5, 0.29, 0.2, -2.0, beta=0.5)[1][0] == pytest.approx(0.31)
 
 
+def test_slanted_edge_reflection_hand_computed():
+    """Triangle with hypotenuse x + y = 0.8 (outward normal (1, 1)/sqrt 2): a particle
+    0.02/sqrt 2 inside it is mirrored to x + y = 0.82; its normal velocity -1.5/sqrt 2
+    becomes +beta 1.5/sqrt 2, the tangential part (-0.25, 0.25) is kept."""
+    tri = "[{type: polygon, points: [[0.4, 0.2], [0.6, 0.2], [0.4, 0.4]]}]"
+    x, y, u, v = _reflect(tri, 0.45, 0.33, -1.0, -0.5, beta=0.5)
+    assert (x[0], y[0]) == pytest.approx((0.47, 0.35), abs=1e-12)
+    assert (u[0], v[0]) == pytest.approx((-0.25 + 0.375, 0.25 + 0.375), abs=1e-12)
+
+
+def test_inside_test_against_matplotlib_path():
+    """inside_mask (discs and polygons, a concave one included) against matplotlib's
+    independent point-in-path test and the disc formula, on random points."""
+    from matplotlib.path import Path as MplPath
+
+    from sphlab.boundaries.obstacles import inside_mask
+
+    poly = [[0.4, 0.6], [0.7, 0.6], [0.7, 0.9], [0.6, 0.7], [0.4, 0.9]]
+    spec = f"[{{type: disc, x: 0.3, y: 0.3, r: 0.1}}, {{type: polygon, points: {poly}}}]"
+    discs, verts, offsets, _ = obstacle_arrays(_obstacles(spec), BOX)
+    rng = np.random.default_rng(11)
+    x, y = rng.uniform(0, 1, (2, 50000))
+    got = np.zeros(x.size, dtype=np.bool_)
+    inside_mask(x, y, discs, verts, offsets, got)
+    expected = (np.hypot(x - 0.3, y - 0.3) < 0.1) | MplPath(poly).contains_points(
+        np.c_[x, y])
+    assert expected.sum() > 2000
+    assert np.array_equal(got, expected)
+
+
 def test_edges_on_a_wall_are_not_surfaces():
     tri = "[{type: polygon, points: [[0.85, 0.0], [1.0, 0.0], [1.0, 0.3]]}]"
     x, y, u, v = _reflect(tri, 0.95, 0.01, 0.5, -0.1)  # nearest edge is the floor: skipped

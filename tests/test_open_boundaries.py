@@ -80,3 +80,71 @@ def test_jet_needs_a_cap():
     with pytest.raises(sphlab.ConfigError) as err:
         sphlab.load_config("config/scenarios/jet.yaml", ["particles.max_particles=null"])
     assert err.value.path == "particles.max_particles"
+
+
+def test_source_rows_hand_computed():
+    """A nozzle from (0, 0.2) to (0, 0.4) at spacing 0.05 has 4 row points at the cell
+    centres; at 2 m s-1 with rows 0.05 apart, a step of 0.06 s (0.12 m) makes two rows,
+    0.07 m and 0.02 m from the nozzle (the leftover 0.02 m carries over to the next steps)."""
+    from sphlab.boundaries.open import Source
+
+    src = Source(x0=0.0, y0=0.2, x1=0.0, y1=0.4, u=2.0, v=0.0, fluid=0, spacing=0.05,
+                 row_gap=0.05)
+    assert np.allclose(src._row, [[0, 0.225], [0, 0.275], [0, 0.325], [0, 0.375]])
+    assert src.rows_due(0.06) == pytest.approx([0.07, 0.02])
+    assert src.rows_due(0.01) == []  # 0.02 + 0.02 m: short of a row
+    assert src.rows_due(0.01) == pytest.approx([0.01])  # 0.04 + 0.02 m: one row, 0.01 out
+
+
+def test_emit_fills_free_slots_of_its_fluid_and_counts_what_it_skips():
+    from sphlab.boundaries.open import Source, emit
+    from sphlab.particles import Particles
+
+    nan = np.full(6, np.nan)
+    p = Particles.create(nan, nan, u=nan, v=nan, rho0=np.full(6, 1000.0),
+                         fluid=np.array([0, 1, 0, 0, 1, 0], np.int32), mass=np.zeros(6))
+    p.active[:] = 0
+    src = Source(x0=0.0, y0=0.2, x1=0.0, y1=0.3, u=1.0, v=0.0, fluid=0, spacing=0.05,
+                 row_gap=0.05)  # 2 points a row
+    mass_of_fluid, rho0_of_fluid = np.array([0.5, 0.7]), np.array([1000.0, 3000.0])
+    assert emit(src, p, 0.11, mass_of_fluid, rho0_of_fluid) == 4  # rows at 0.06 and 0.01
+    assert np.flatnonzero(p.active).tolist() == [0, 2, 3, 5]  # fluid-0 slots only
+    assert np.allclose(p.x[[0, 2, 3, 5]], [0.06, 0.06, 0.01, 0.01])
+    assert np.allclose(p.y[[0, 2, 3, 5]], [0.225, 0.275, 0.225, 0.275])
+    assert np.all(p.mass[[0, 2, 3, 5]] == 0.5) and np.all(p.u[[0, 2, 3, 5]] == 1.0)
+    assert src.mass_emitted == pytest.approx(2.0)
+    assert emit(src, p, 0.05, mass_of_fluid, rho0_of_fluid) == 0  # no free slot left
+    assert src.n_skipped == 2 and src.n_emitted == 4
+
+
+def test_remove_outflow_rule_hand_cases():
+    """Removed: beyond an open side by more than h and moving away; kept: inside, within
+    h, moving back, fixed, or beyond a closed side."""
+    from sphlab.boundaries.open import remove_outflow
+
+    x = np.array([1.2, 1.05, 1.2, 1.2, -0.2, -0.2, 0.5])
+    u = np.array([1.0, 1.0, -1.0, 1.0, -1.0, -1.0, 1.0])
+    fixed = np.array([0, 0, 0, 1, 0, 0, 0], bool)
+    mass = np.arange(1.0, 8.0)
+    for open_left, removed in ((False, [0]), (True, [0, 4, 5])):
+        xx, yy, uu, vv = x.copy(), np.full(7, 0.5), u.copy(), np.zeros(7)
+        active = np.ones(7, np.int8)
+        active[5] = 0 if open_left else 1  # an empty slot is never removed twice
+        gone_mass = remove_outflow(xx, yy, uu, vv, active, fixed, 0.0, 1.0, 0.1, open_left,
+                                   True, mass)
+        expect = [k for k in removed if not (open_left and k == 5)]
+        assert np.flatnonzero(np.isnan(xx)).tolist() == expect
+        assert gone_mass == sum(mass[k] for k in expect)
+        assert all(active[k] == 0 for k in expect)
+
+
+def test_buffers_prescribe_the_inflow_and_free_the_outflow():
+    from sphlab.boundaries.open import apply_buffers
+
+    x = np.array([0.05, 0.5, 0.95, 0.05])
+    u, v = np.full(4, 0.3), np.full(4, 0.1)
+    fx, fy = np.full(4, 7.0), np.full(4, -2.0)
+    fixed = np.array([0, 0, 0, 1], bool)
+    apply_buffers(x, np.zeros(4), u, v, fx, fy, np.ones(4), fixed, 0.1, 1.5, 0.0, 0.9)
+    assert u.tolist() == [1.5, 0.3, 0.3, 0.3] and v.tolist() == [0.0, 0.1, 0.1, 0.1]
+    assert fx.tolist() == [0.0, 7.0, 0.0, 7.0] and fy.tolist() == [0.0, -2.0, 0.0, -2.0]
