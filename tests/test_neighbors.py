@@ -225,9 +225,9 @@ def _candidates(search, n):
 
 @pytest.mark.parametrize("compress", [False, True])
 def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(compress, monkeypatch):
-    """Before each particle the search needs room for all its candidates (padded to whole
-    groups of LANES with the compress: the appends write below there). Regions of exactly
-    that size are enough (one pass, the same lists); one entry less in one chunk makes it
+    """Before each particle the search needs room for all its candidates (+ LANES with
+    the compress: a block writes LANES ids from the list's end). Regions of exactly that
+    size are enough (one pass, the same lists); one entry less in one chunk makes it
     start again (same lists)."""
     import sphlab.neighbors as nb
 
@@ -237,7 +237,7 @@ def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(compress
     off_ref, ids_ref = (a.copy() for a in ref.build(xs, ys))
     nc = _candidates(ref, n)
     if compress:
-        nc = -(-nc // nb.LANES) * nb.LANES
+        nc = nc + nb.LANES
     need = np.zeros(nb._CHUNKS, dtype=np.int64)
     for c in range(nb._CHUNKS):
         k = np.arange(c * n // nb._CHUNKS, (c + 1) * n // nb._CHUNKS)

@@ -3,108 +3,117 @@ import pytest
 from numba import njit
 from numba.core.errors import TypingError
 
-from sphlab.simd import LANES, compress_store8, target_has_compress
+from sphlab.simd import LANES, search_block8, target_has_fast_blocks
 
 # No cache=True here: numba's cache would not see an edit of sphlab/simd.py, and these
 # tests must run the intrinsic as it is now.
 
 
 @njit
-def _append_all(dst, src, flags):
-    """Compress src in groups of LANES (len(src) a multiple of LANES) to dst, one
-    group after the other: the packed values end to end."""
-    c = np.uint64(0)
-    for g in range(0, src.shape[0], LANES):
-        c += compress_store8(dst, c, src, flags, np.uint64(g))
-    return c
+def _block(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    return search_block8(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
 
 
-@pytest.mark.parametrize("seed", range(5))
-def test_compress_packs_the_flagged_values_in_order(seed):
-    """Against numpy's boolean indexing; nothing at or after the last group's 8 lanes
-    is touched."""
+def _expected(x, y, mass, a, n, k, xk, yk, h2, s):
+    """A plain loop over the candidates a .. a + min(n, 8) - 1, in order."""
+    ids = []
+    for j in range(a, a + min(n, LANES)):
+        dx, dy = xk - x[j], yk - y[j]
+        r2 = dx * dx + dy * dy
+        if r2 < h2 and j != k:
+            ids.append(j)
+            z = h2 - r2
+            s = s + mass[j] * z * z * z
+    return ids, s
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_block_equals_a_plain_loop(seed):
+    """Hits, their ids in order and the density sum, bit for bit; k inside or outside
+    the block; runs shorter and longer than a block; nothing written past pos + 8."""
     rng = np.random.default_rng(seed)
-    m = LANES * int(rng.integers(1, 20))
-    src = rng.integers(0, 2**32, m, dtype=np.uint64).astype(np.uint32)
-    flags = (rng.uniform(size=m) < rng.uniform()).astype(np.uint32)
-    flags[flags != 0] = rng.integers(1, 2**32, int(flags.sum()), dtype=np.uint64)  # any non-zero
+    m = 40
+    x, y = rng.uniform(0, 0.1, m), rng.uniform(0, 0.1, m)
+    mass = rng.uniform(0.5, 2.0, m)
+    h2 = 0.05**2
     sentinel = np.uint32(0xDEADBEEF)
-    dst = np.full(m + 5, sentinel, dtype=np.uint32)
-    count = _append_all(dst, src, flags)
-    expected = src[flags != 0]
-    assert count == expected.size
-    assert np.array_equal(dst[:count], expected)
-    last_group_start = count - np.count_nonzero(flags[-LANES:])
-    assert np.all(dst[last_group_start + LANES:] == sentinel)
+    for _ in range(50):
+        a = int(rng.integers(0, m - LANES))
+        n = int(rng.integers(0, 12))
+        k = int(rng.integers(0, m))
+        xk, yk = (x[k], y[k]) if rng.random() < 0.7 else rng.uniform(0, 0.1, 2)
+        s0 = float(rng.uniform(0, 1e-3))
+        pos = int(rng.integers(0, 5))
+        dst = np.full(pos + LANES + 3, sentinel, dtype=np.uint32)
+        hits, s = _block(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s0)
+        ids, s_ref = _expected(x, y, mass, a, n, k, xk, yk, h2, s0)
+        assert hits == len(ids)
+        assert list(dst[pos:pos + hits]) == ids
+        assert s == s_ref  # same terms, same order
+        assert np.all(dst[:pos] == sentinel) and np.all(dst[pos + LANES:] == sentinel)
 
 
-def test_compress_at_an_offset_writes_from_pos():
-    src = np.arange(100, 116, dtype=np.uint32)
-    flags = np.array([1, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1], dtype=np.uint32)
-    dst = np.zeros(14, dtype=np.uint32)
-
-    @njit
-    def two(dst, src, flags):
-        c = compress_store8(dst, 3, src, flags, 8)  # only 115: flags[8:16]
-        return c, compress_store8(dst, 3 + c, src, flags, 0)  # then 100, 103, 104
-
-    assert two(dst, src, flags) == (1, 3)
-    assert list(dst[:7]) == [0, 0, 0, 115, 100, 103, 104]
-    assert list(dst[12:]) == [0, 0]  # the second store wrote dst[4:12]
+def test_block_at_the_end_of_the_arrays_reads_only_its_lanes():
+    """A run that ends where the arrays end: the lanes past n are not loaded."""
+    x = np.array([0.0, 0.01, 0.02, 0.03, 0.5])
+    y = np.zeros(5)
+    mass = np.ones(5)
+    dst = np.zeros(LANES, dtype=np.uint32)
+    hits, s = _block(x, y, mass, 2, 3, 2, 0.02, 0.0, 0.0004, dst, 0, 0.0)  # j = 2, 3, 4
+    assert hits == 1 and dst[0] == 3  # 2 is k itself, 4 is too far
+    assert s == (0.0004 - 0.01**2) ** 3
 
 
-def test_compress_with_no_flags_and_all_flags():
-    src = np.arange(8, dtype=np.uint32) + 7
+def test_block_with_no_candidates_changes_nothing():
+    x = np.zeros(8)
     dst = np.zeros(8, dtype=np.uint32)
-
-    @njit
-    def one(dst, src, flags):
-        return compress_store8(dst, 0, src, flags, 0)
-
-    assert one(dst, src, np.zeros(8, np.uint32)) == 0
-    assert one(dst, src, np.ones(8, np.uint32)) == 8
-    assert np.array_equal(dst, src)
+    assert _block(x, x, x, 0, 0, 99, 0.0, 0.0, 1.0, dst, 0, 0.25) == (0, 0.25)
 
 
-def _call(dst, src, flags):
-    return compress_store8(dst, 0, src, flags, 0)
-
-
-@pytest.mark.parametrize("which, args, message", [
-    ("src", (np.zeros(8, np.uint32), np.zeros(8, np.int64), np.zeros(8, np.uint32)),
-     "src must be a 1-D C-contiguous uint32"),
-    ("flags", (np.zeros(8, np.uint32), np.zeros(8, np.uint32), np.zeros(8, np.bool_)),
-     "flags must be a 1-D C-contiguous uint32"),
-    ("dst", (np.zeros(16, np.uint32)[::2], np.zeros(8, np.uint32), np.zeros(8, np.uint32)),
+@pytest.mark.parametrize("args, message", [
+    ((np.zeros(8, np.int64), np.zeros(8), np.zeros(8), np.zeros(8, np.uint32)),
+     "x must be a 1-D C-contiguous float64"),
+    ((np.zeros(8), np.zeros(16)[::2], np.zeros(8), np.zeros(8, np.uint32)),
+     "y must be a 1-D C-contiguous float64"),
+    ((np.zeros(8), np.zeros(8), np.zeros(8, np.float32), np.zeros(8, np.uint32)),
+     "mass must be a 1-D C-contiguous float64"),
+    ((np.zeros(8), np.zeros(8), np.zeros(8), np.zeros(8, np.int32)),
      "dst must be a 1-D C-contiguous uint32"),
 ])
-def test_compress_refuses_other_arrays(which, args, message):
+def test_block_refuses_other_arrays(args, message):
+    x, y, mass, dst = args
     with pytest.raises(TypingError, match=message):
-        njit(_call)(*args)
+        _block(x, y, mass, 0, 1, 0, 0.0, 0.0, 1.0, dst, 0, 0.0)
 
 
-def test_compress_refuses_a_read_only_destination():
+def test_block_refuses_a_read_only_destination_and_non_float_scalars():
     dst = np.zeros(8, np.uint32)
     dst.flags.writeable = False
+    z = np.zeros(8)
     with pytest.raises(TypingError, match="dst must be writable"):
-        njit(_call)(dst, np.zeros(8, np.uint32), np.zeros(8, np.uint32))
+        _block(z, z, z, 0, 1, 0, 0.0, 0.0, 1.0, dst, 0, 0.0)
+    with pytest.raises(TypingError, match="s must be a float64"):
+        _block(z, z, z, 0, 1, 0, 0.0, 0.0, 1.0, np.zeros(8, np.uint32), 0, 1)
+    with pytest.raises(TypingError, match="a must be an integer"):
+        _block(z, z, z, 0.5, 1, 0, 0.0, 0.0, 1.0, np.zeros(8, np.uint32), 0, 0.0)
 
 
-def test_target_has_compress_follows_numba_cpu_features(monkeypatch):
+def test_fast_blocks_follow_numba_cpu_features(monkeypatch):
     from numba.core import config
 
-    monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,+avx512f,+avx512vl,+fma")
-    assert target_has_compress()
-    monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,+avx512f,-avx512vl,+fma")
-    assert not target_has_compress()
-    monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,+fma")
-    assert not target_has_compress()
+    for features, expected in (("+avx2,+avx512f,+avx512vl,+fma", True),
+                               ("-avx2,+avx512f,+avx512vl", True),
+                               ("+avx2,+fma", True),
+                               ("-avx2,+avx512f,-avx512vl,+sse4.2", False),
+                               ("+sse4.2,+neon", False)):
+        monkeypatch.setattr(config, "CPU_FEATURES", features)
+        assert target_has_fast_blocks() is expected, features
 
 
-def test_target_has_compress_needs_an_llvm_with_the_generic_compress(monkeypatch):
+def test_fast_blocks_need_an_llvm_with_the_generic_compress(monkeypatch):
     import llvmlite.binding as llvm
     from numba.core import config
 
     monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,+avx512f,+avx512vl,+fma")
     monkeypatch.setattr(llvm, "llvm_version_info", (14, 0, 6))
-    assert not target_has_compress()
+    assert not target_has_fast_blocks()

@@ -11,14 +11,14 @@ computed once from the adjacency table).
 
 The simulation keeps its particle arrays in bin order (:meth:`NeighborSearch.sort`
 returns the permutation; the caller applies it), so :meth:`NeighborSearch.build` scans
-contiguous memory: per particle, its (up to) three runs joined end to end, without
-branches on the distance test (in a moving fluid "is it a neighbour?" is a coin flip that a
-branch predictor gets wrong half the time; measured on a developed dam break, the joined
-branch-free loop is 1.5x faster than per-run loops with branches), in two loops: the
-distances and density terms (vectorised by LLVM), then the appends (another 1.2x); on
-CPUs with AVX-512 the appends take eight candidates per vector compress, over candidates
-padded to a multiple of eight (another 1.1x: loop counts in steps of eight are
-predictable).
+contiguous memory, without branches on the distance test (in a moving fluid "is it a
+neighbour?" is a coin flip that a branch predictor gets wrong half the time; measured on
+a developed dam break, branch-free loops are 1.5x faster than loops with branches). On
+x86 CPUs with AVX2 or AVX-512 (and numba's LLVM >= 19) each run is taken in blocks of
+eight consecutive candidates at once (:func:`sphlab.simd.search_block8`: masked
+contiguous loads, one vector compress of the hits; 1.6x faster than the other way);
+elsewhere the three runs are joined end to end and taken in two loops, the distances and
+density terms (vectorised by LLVM, with gathers), then branch-free appends.
 Fixed chunks of particles append their lists to their own regions of one buffer, which
 are then joined (8 % faster than fixed-size rows per particle compacted afterwards).
 The neighbours of k are
@@ -37,7 +37,7 @@ from numba import njit, prange
 
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort
 from sphlab.physics import density_constants, density_pair
-from sphlab.simd import LANES, compress_store8, target_has_compress
+from sphlab.simd import LANES, search_block8, target_has_fast_blocks
 
 _CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer region)
 # The hot loops index with unsigned integers: numba then skips the wrap-around of
@@ -82,8 +82,7 @@ def _merge_runs(adj, n_adj, ny, runs, n_runs):
 
 _BUF = 128  # candidates per block of the two-loop search (a particle may have more blocks)
 _UBUF = np.uint64(_BUF)
-_ULANES = np.uint64(LANES)  # candidates per compress (with compress=True)
-assert _BUF % LANES == 0, "a block holds whole groups of LANES candidates"
+_ULANES = np.uint64(LANES)  # candidates per block of search_block8 (with compress=True)
 
 
 @njit(parallel=True, cache=True)
@@ -93,29 +92,27 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
     particles: chunk c writes its lists one after another into its own region
     gapped[region[c]:region[c + 1]], the list of k from offsets[k]; chunk_end[c] is where
     the chunk's lists end, or -1 if they did not fit (before each particle, its region
-    must have room for all its candidates; the caller then grows the regions and calls
+    must have room for what it may write; the caller then grows the regions and calls
     again). :func:`_close_gaps` joins the chunks into the compressed lists. rho[k] gets
-    the density of seed Eq. 2 from the same distances, summed in the order of the list (a
+    the density of seed Eq. 2 from the same distances, summed in candidate order (a
     non-neighbour adds an exact 0). Returns the largest neighbour count.
 
-    Per particle, a first loop computes every candidate's hit flag, id and density term
-    into small buffers (LLVM vectorises it: gathers and 4-wide arithmetic); a second loop
-    appends the hits and sums the terms in candidate order, in one of two ways (the
-    same lists and densities, bit for bit):
+    The candidates of k are its (up to) three column runs, in order; two ways to take
+    them, which give the same lists and densities, bit for bit:
 
-    - compress=True (CPUs with AVX-512, :func:`sphlab.simd.target_has_compress`): the
-      candidates are padded to a multiple of eight with k itself (never a hit; its term
-      is an exact 0, so the sum is unchanged) and taken eight at a time: one compress
-      (:func:`sphlab.simd.compress_store8`) appends the hits among the eight, then the
-      eight terms are added. The loops then run a multiple of eight times, which the CPU
-      predicts far better than the exact count (measured at N = 40k: the search 7-11 %
-      faster than the appends below; padding alone gained nothing).
-    - compress=False: branch-free appends, one per candidate (every candidate is
-      written, the position advances only on a hit).
+    - compress=True (x86 with AVX2 or AVX-512, :func:`sphlab.simd.target_has_fast_blocks`):
+      each run in blocks of eight consecutive candidates, each block at once with
+      :func:`sphlab.simd.search_block8` (masked contiguous loads, the hits packed with
+      one vector compress). Measured at N = 40k, one thread: 1.6x faster than the way
+      below. A block writes 8 ids from the list's current end, so a particle needs room
+      for its candidates + 8.
+    - compress=False: the runs joined end to end, per particle two loops: the first
+      computes every candidate's hit flag, id and density term into small buffers (LLVM
+      vectorises it: gathers and 4-wide arithmetic), the second appends branch-free (every
+      candidate is written, the position advances only on a hit) and sums the terms.
+      A particle needs room for its candidates. Blocks of _BUF candidates keep the
+      buffers small.
 
-    Either way the appends write below o + (the candidate count, padded with compress),
-    which is what a region must have room for. Blocks of _BUF candidates keep the buffers
-    small.
     (chunk_end is stored per particle on purpose: keeping the running position live after
     the particle loop stops LLVM from vectorising the first loop; checked in the asm.)
     """
@@ -136,8 +133,7 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
             b = bins[k]
             xk = x[k]
             yk = y[k]
-            # the (up to) three runs, joined: candidate t < n0 is a0 + t, t < n01 is
-            # a1 + (t - n0), else a2 + (t - n01) (unsigned offsets wrap consistently)
+            # the (up to) three runs: candidates a_r .. a_r + n_r - 1
             nr = n_runs[b]
             a0 = np.uint64(bin_start[runs[b, 0, 0]])
             n0 = np.uint64(bin_start[runs[b, 0, 1] + 1]) - a0
@@ -151,37 +147,42 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
             if nr > 2:
                 a2 = np.uint64(bin_start[runs[b, 2, 0]])
                 n2 = np.uint64(bin_start[runs[b, 2, 1] + 1]) - a2
-            n01 = n0 + n1
-            d1 = a1 - n0
-            d2 = a2 - n01
-            n_real = n01 + n2
-            n_cand = n_real
-            if compress:  # padded with k itself to whole groups of LANES
-                n_cand = (n_real + _ULANES - _U1) & ~(_ULANES - _U1)
-            if o + n_cand > room:  # the appends write below o + n_cand
+            n_real = n0 + n1 + n2
+            if o + n_real + (_ULANES if compress else _U0) > room:
                 chunk_end[chunk] = -1
                 break
             c = o
             s = 0.0
-            for start in range(_U0, n_cand, _UBUF):  # blocks of at most _BUF candidates
-                stop = min(start + _UBUF, n_cand)
-                for t in range(start, stop):  # vectorised: no stores that depend on c
-                    j = t + (a0 if t < n0 else (d1 if t < n01 else d2))
-                    j = j if t < n_real else k
-                    dx = xk - x[j]
-                    dy = yk - y[j]
-                    r2 = dx * dx + dy * dy
-                    hit_buf[t - start] = np.uint32((r2 < h2) & (j != k))
-                    id_buf[t - start] = np.uint32(j)
-                    # a non-neighbour's term is m_j (h^2 - h^2)^3 = 0 exactly
-                    term_buf[t - start] = density_pair(mass[j], h2,
-                                                       min(r2, h2) if j != k else h2)
-                if compress:  # stop - start is a multiple of LANES
-                    for g in range(_U0, stop - start, _ULANES):
-                        c += compress_store8(gapped, c, id_buf, hit_buf, g)
-                        for lane in range(_ULANES):
-                            s += term_buf[g + lane]
-                else:
+            if compress:
+                for r in range(nr):
+                    a = a0 if r == 0 else (a1 if r == 1 else a2)
+                    m = n0 if r == 0 else (n1 if r == 1 else n2)
+                    done = _U0
+                    while True:  # one block for a run of up to eight candidates
+                        hits, s = search_block8(x, y, mass, a + done, m - done, k, xk, yk, h2,
+                                                gapped, c, s)
+                        c += hits
+                        done += _ULANES
+                        if done >= m:
+                            break
+            else:
+                # joined: candidate t < n0 is a0 + t, t < n01 is a1 + (t - n0), else
+                # a2 + (t - n01) (unsigned offsets wrap consistently)
+                n01 = n0 + n1
+                d1 = a1 - n0
+                d2 = a2 - n01
+                for start in range(_U0, n_real, _UBUF):  # blocks of at most _BUF candidates
+                    stop = min(start + _UBUF, n_real)
+                    for t in range(start, stop):  # vectorised: no stores that depend on c
+                        j = t + (a0 if t < n0 else (d1 if t < n01 else d2))
+                        dx = xk - x[j]
+                        dy = yk - y[j]
+                        r2 = dx * dx + dy * dy
+                        hit_buf[t - start] = np.uint32((r2 < h2) & (j != k))
+                        id_buf[t - start] = np.uint32(j)
+                        # a non-neighbour's term is m_j (h^2 - h^2)^3 = 0 exactly
+                        term_buf[t - start] = density_pair(mass[j], h2,
+                                                           min(r2, h2) if j != k else h2)
                     for i in range(stop - start):
                         # branch-free: always write, advance only on a hit
                         gapped[c] = id_buf[i]
@@ -236,9 +237,10 @@ class NeighborSearch:
     Per step: ``order = sort(x, y)`` (bins by Eq. 1 + counting sort), the caller reorders
     its arrays with ``order``, then ``offsets, ids = build(x, y, mass, rho)`` on the
     reordered arrays (with the density of Eq. 2 from the same pass). The adjacency table
-    and its column runs are built once, here. compress: append the hits with the vector
-    compress (see :func:`_collect_neighbors`); None (default) uses it where the CPU has
-    it fast (:func:`sphlab.simd.target_has_compress`). Results are the same either way.
+    and its column runs are built once, here. compress: take the candidates in blocks of
+    eight with the vector compress (see :func:`_collect_neighbors`); None (default) does
+    where it is fast (:func:`sphlab.simd.target_has_fast_blocks`). Results are the same,
+    bit for bit, either way.
     """
 
     def __init__(self, grid: Grid, h: float, n: int, compress: bool | None = None):
@@ -249,7 +251,7 @@ class NeighborSearch:
             raise ValueError(f"bins of {grid.dx} x {grid.dy} are smaller than h = {h}")
         self.grid = grid
         self.h = float(h)
-        self.compress = target_has_compress() if compress is None else bool(compress)
+        self.compress = target_has_fast_blocks() if compress is None else bool(compress)
         self.adj, self.n_adj = adjacency_table(grid)
         self.runs, self.n_runs = column_runs(self.adj, self.n_adj, grid.ny)
         self.bins = np.empty(n, dtype=np.uint32)  # 0-based bins (uint32: less to move)

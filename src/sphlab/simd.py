@@ -1,23 +1,29 @@
-"""A vector operation that numba does not generate by itself: the compress.
+"""Vector code that numba does not generate by itself: the neighbour search's block.
 
-``compress_store8(dst, pos, src, flags, at)`` packs those of the eight values
-src[at:at + 8] whose flags[at:at + 8] are non-zero, in order, into the first lanes of an
-8-lane vector, stores all eight lanes to dst[pos:pos + 8] and returns how many were
-packed (c): dst[pos:pos + c] are the packed values, dst[pos + c:pos + 8] are overwritten
-with unspecified values. It is LLVM's generic ``llvm.experimental.vector.compress``
-(LLVM >= 19) followed by one plain vector store, emitted through numba's intrinsic API
-(``numba.extending.intrinsic`` with llvmlite's IR builder). With AVX-512 (VL) it is one
-register ``vpcompressd`` and a store. (LLVM's ``masked.compressstore``, which writes
-only the packed lanes, was as fast here, but its memory-form ``vpcompressd`` is reported
-to be microcoded and very slow on AMD Zen 4; not measured here.)
+``search_block8(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)`` takes the candidates
+j = a, ..., a + min(n, 8) - 1 of one column run of the search (consecutive particles in
+bin order), all at once: their squared distances r2 to (xk, yk), the hits (r2 < h2 and
+j != k), and the density terms m_j (h2 - r2)^3 of the hits (seed Eq. 2, before its
+constant). The hits' ids are packed, in order, into the first lanes of an 8-lane vector
+that is stored to dst[pos:pos + 8] (the lanes after the hits are overwritten with
+unspecified values); the terms are added to s one after the other in candidate order, so
+the sum is the one of a plain loop over the candidates (a non-hit adds nothing). Returns
+(number of hits, new s).
 
-Without AVX-512, LLVM expands the compress into scalar code that is slower than a plain
-branch-free append (measured: the neighbour search 1.24x slower, compiled for AVX2), so
-:func:`target_has_compress` tells the caller whether to use it.
+The loads are LLVM's masked loads of eight consecutive values (lanes at or past n are not
+read, so a block may end where the arrays end); the packing is LLVM's generic
+``llvm.experimental.vector.compress`` (LLVM >= 19), then one plain vector store; emitted
+through numba's intrinsic API (``numba.extending.intrinsic`` with llvmlite's IR
+builder). With AVX-512 (F, VL) the packing is one register ``vpcompressd``; with AVX2
+LLVM expands it into other instructions. Measured at N = 40k on the moving dam break, on
+one thread, the search with these blocks is 1.6x faster than the joined runs with
+gathers and plain appends, both natively (AVX-512) and compiled for Haswell (AVX2), and
+1.5-1.6x faster than the earlier search that compressed the joined runs;
+:func:`target_has_fast_blocks` tells the caller where to use it.
 
-No bounds are checked (it is meant for hot loops): src and flags must hold at least
-at + 8 entries and dst at least pos + 8. Arrays are 1-D, C-contiguous, uint32; dst must be
-writable.
+No bounds are checked (it is meant for hot loops): x, y, mass must hold a + min(n, 8)
+entries, dst at least pos + 8. x, y, mass are 1-D C-contiguous float64; dst is a
+writable 1-D C-contiguous uint32 array; a, n, k, pos are integers; j < 2**32.
 
 numba's on-disk cache does not see edits to this module from ``cache=True`` callers in
 other modules: clear the ``__pycache__`` directories after changing it.
@@ -32,20 +38,23 @@ from numba.core import config
 from numba.core.errors import TypingError
 from numba.extending import intrinsic
 
-LANES = 8  # values per compress (fixed by compress_store8: eight 32-bit lanes)
+LANES = 8  # candidates per block of search_block8 (eight 32-bit ids per compress)
 
 
-def target_has_compress() -> bool:
-    """Whether the CPU that numba compiles for has AVX-512 F and VL (a fast 8 x 32-bit
-    compress), following numba's own choice (NUMBA_CPU_FEATURES if set, else the host's),
-    and numba's LLVM has the generic compress (LLVM >= 19)."""
+def target_has_fast_blocks() -> bool:
+    """Whether :func:`search_block8` is fast on the CPU that numba compiles for (numba's
+    own choice: NUMBA_CPU_FEATURES if set, else the host's): x86 with AVX-512 F and VL
+    (native masked loads and compress) or with AVX2 (masked loads; LLVM expands the
+    compress, and the search is still 1.6x faster than with the plain appends, measured
+    compiled for Haswell), and numba's LLVM has the generic compress (LLVM >= 19).
+    Elsewhere (other CPUs, older LLVM) the search uses its plain appends."""
     if tuple(llvm.llvm_version_info) < (19,):
         return False
     features = config.CPU_FEATURES
     if features is None:
         features = llvm.get_host_cpu_features().flatten()
     enabled = {f[1:] for f in features.split(",") if f.startswith("+")}
-    return {"avx512f", "avx512vl"} <= enabled
+    return "avx2" in enabled or {"avx512f", "avx512vl"} <= enabled
 
 
 def _declare(module: ir.Module, fnty: ir.FunctionType, name: str) -> ir.Function:
@@ -54,50 +63,82 @@ def _declare(module: ir.Module, fnty: ir.FunctionType, name: str) -> ir.Function
     return fn if fn is not None else ir.Function(module, fnty, name)
 
 
-def _check_array(name: str, ty, writable: bool) -> None:
-    ok = (isinstance(ty, types.Array) and ty.dtype == types.uint32 and ty.ndim == 1
-          and ty.layout == "C")
+def _check_array(name: str, ty, dtype, writable: bool = False) -> None:
+    ok = isinstance(ty, types.Array) and ty.dtype == dtype and ty.ndim == 1 and ty.layout == "C"
     if not ok:
-        raise TypingError(f"compress_store8: {name} must be a 1-D C-contiguous uint32 "
+        raise TypingError(f"search_block8: {name} must be a 1-D C-contiguous {dtype} "
                           f"array, got {ty}")
     if writable and not ty.mutable:
-        raise TypingError(f"compress_store8: {name} must be writable, got {ty}")
+        raise TypingError(f"search_block8: {name} must be writable, got {ty}")
 
 
 @intrinsic
-def compress_store8(typingctx, dst, pos, src, flags, at):
-    """dst[pos:pos + c] = src[at:at + 8][flags[at:at + 8] != 0] (dst[pos + c:pos + 8]
-    overwritten); returns c (uint64)."""
-    _check_array("dst", dst, writable=True)
-    _check_array("src", src, writable=False)
-    _check_array("flags", flags, writable=False)
-    for name, ty in (("pos", pos), ("at", at)):
+def search_block8(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    """One block of up to 8 candidates a .. a + min(n, 8) - 1: appends the hits' ids to
+    dst[pos:] (8 lanes written), adds their density terms to s in candidate order;
+    returns (hits as uint64, s)."""
+    for name, ty in (("x", x), ("y", y), ("mass", mass)):
+        _check_array(name, ty, types.float64)
+    _check_array("dst", dst, types.uint32, writable=True)
+    for name, ty in (("a", a), ("n", n), ("k", k), ("pos", pos)):
         if not isinstance(ty, types.Integer):
-            raise TypingError(f"compress_store8: {name} must be an integer, got {ty}")
-    sig = types.uint64(dst, pos, src, flags, at)
+            raise TypingError(f"search_block8: {name} must be an integer, got {ty}")
+    for name, ty in (("xk", xk), ("yk", yk), ("h2", h2), ("s", s)):
+        if ty != types.float64:
+            raise TypingError(f"search_block8: {name} must be a float64, got {ty}")
+    sig = types.Tuple((types.uint64, types.float64))(x, y, mass, a, n, k, xk, yk, h2, dst,
+                                                      pos, s)
 
     def codegen(context, builder, signature, args):
-        dst_v, pos_v, src_v, flags_v, at_v = args
-        pos_v = context.cast(builder, pos_v, signature.args[1], types.int64)
-        at_v = context.cast(builder, at_v, signature.args[4], types.int64)
-        dst_p, src_p, flags_p = (context.make_array(signature.args[i])(context, builder, v).data
-                                 for i, v in ((0, dst_v), (2, src_v), (3, flags_v)))
-        vec = ir.VectorType(ir.IntType(32), LANES)
-        mask_ty = ir.VectorType(ir.IntType(1), LANES)
-        values = builder.load(builder.bitcast(builder.gep(src_p, [at_v]), vec.as_pointer()),
-                              align=4)
-        flag_values = builder.load(
-            builder.bitcast(builder.gep(flags_p, [at_v]), vec.as_pointer()), align=4)
-        mask = builder.icmp_unsigned("!=", flag_values, ir.Constant(vec, [0] * LANES))
-        compress = _declare(builder.module, ir.FunctionType(vec, [vec, mask_ty, vec]),
+        x_v, y_v, m_v, a_v, n_v, k_v, xk_v, yk_v, h2_v, dst_v, pos_v, s_v = args
+        x_p, y_p, m_p, dst_p = (
+            context.make_array(signature.args[i])(context, builder, v).data
+            for i, v in ((0, x_v), (1, y_v), (2, m_v), (9, dst_v)))
+        a_v, n_v, k_v, pos_v = (context.cast(builder, v, signature.args[i], types.uint64)
+                                for i, v in ((3, a_v), (4, n_v), (5, k_v), (10, pos_v)))
+        i32, i64, f64 = ir.IntType(32), ir.IntType(64), ir.DoubleType()
+        vi64, vi32 = ir.VectorType(i64, LANES), ir.VectorType(i32, LANES)
+        vf64, mask_ty = ir.VectorType(f64, LANES), ir.VectorType(ir.IntType(1), LANES)
+
+        def splat(value, ty):
+            one = builder.insert_element(ir.Constant(ty, ir.Undefined), value,
+                                         ir.Constant(i32, 0))
+            return builder.shuffle_vector(one, one, ir.Constant(vi32, [0] * LANES))
+
+        lane = ir.Constant(vi64, list(range(LANES)))
+        valid = builder.icmp_unsigned("<", lane, splat(n_v, vi64))  # lanes of the run
+        j = builder.add(splat(a_v, vi64), lane)
+        masked_load = _declare(builder.module,
+                               ir.FunctionType(vf64, [vf64.as_pointer(), i32, mask_ty, vf64]),
+                               f"llvm.masked.load.v{LANES}f64.p0")
+        zero = ir.Constant(vf64, [0.0] * LANES)
+
+        def load(ptr):
+            at = builder.bitcast(builder.gep(ptr, [a_v]), vf64.as_pointer())
+            return builder.call(masked_load, [at, ir.Constant(i32, 8), valid, zero])
+
+        xj, yj, mj = load(x_p), load(y_p), load(m_p)
+        dx = builder.fsub(splat(xk_v, vf64), xj)
+        dy = builder.fsub(splat(yk_v, vf64), yj)
+        r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
+        h2s = splat(h2_v, vf64)
+        hit = builder.and_(builder.and_(valid, builder.icmp_unsigned("!=", j, splat(k_v, vi64))),
+                           builder.fcmp_ordered("<", r2, h2s))
+        z = builder.fsub(h2s, r2)  # m_j z^3, evaluated as ((m_j z) z) z like density_pair
+        term = builder.select(hit, builder.fmul(builder.fmul(builder.fmul(mj, z), z), z), zero)
+        total = s_v
+        for i in range(LANES):  # in candidate order
+            total = builder.fadd(total, builder.extract_element(term, ir.Constant(i32, i)))
+        compress = _declare(builder.module, ir.FunctionType(vi32, [vi32, mask_ty, vi32]),
                             f"llvm.experimental.vector.compress.v{LANES}i32")
-        packed = builder.call(compress, [values, mask, ir.Constant(vec, ir.Undefined)])
-        builder.store(packed, builder.bitcast(builder.gep(dst_p, [pos_v]), vec.as_pointer()),
+        packed = builder.call(compress, [builder.trunc(j, vi32), hit,
+                                         ir.Constant(vi32, ir.Undefined)])
+        builder.store(packed, builder.bitcast(builder.gep(dst_p, [pos_v]), vi32.as_pointer()),
                       align=4)
         mask_bits = ir.IntType(LANES)
         popcount = _declare(builder.module, ir.FunctionType(mask_bits, [mask_bits]),
                             f"llvm.ctpop.i{LANES}")
-        count = builder.call(popcount, [builder.bitcast(mask, mask_bits)])
-        return builder.zext(count, ir.IntType(64))
+        count = builder.zext(builder.call(popcount, [builder.bitcast(hit, mask_bits)]), i64)
+        return context.make_tuple(builder, signature.return_type, [count, total])
 
     return sig, codegen
