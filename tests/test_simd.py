@@ -64,6 +64,19 @@ def test_block_at_the_end_of_the_arrays_reads_only_its_lanes():
     assert s == (0.0004 - 0.01**2) ** 3
 
 
+def test_block_on_unaligned_arrays():
+    """numba types unaligned arrays as aligned; the block assumes no alignment."""
+    rng = np.random.default_rng(5)
+    raw = bytearray(8 * 3 * 12 + 4)
+    x, y, mass = (np.ndarray(12, np.float64, raw, 4 + 96 * i) for i in range(3))
+    assert not x.flags.aligned
+    x[:], y[:], mass[:] = rng.uniform(0, 0.1, 12), rng.uniform(0, 0.1, 12), 1.0
+    dst = np.ndarray(8, np.uint32, bytearray(34), 2)
+    hits, s = _block(x, y, mass, 2, 8, 5, x[5], y[5], 0.05**2, dst, 0, 0.0)
+    ids, s_ref = _expected(x, y, mass, 2, 8, 5, x[5], y[5], 0.05**2, 0.0)
+    assert (hits, s) == (len(ids), s_ref) and list(dst[:hits]) == ids
+
+
 def test_block_with_no_candidates_changes_nothing():
     x = np.zeros(8)
     dst = np.zeros(8, dtype=np.uint32)
@@ -103,8 +116,8 @@ def test_fast_blocks_follow_numba_cpu_features(monkeypatch):
 
     for features, expected in (("+avx2,+avx512f,+avx512vl,+fma", True),
                                ("-avx2,+avx512f,+avx512vl", True),
-                               ("+avx2,+fma", True),
-                               ("-avx2,+avx512f,-avx512vl,+sse4.2", False),
+                               ("+avx2,+fma", False),  # AVX2 only: measured no faster
+                               ("+avx2,+avx512f,-avx512vl,+sse4.2", False),
                                ("+sse4.2,+neon", False)):
         monkeypatch.setattr(config, "CPU_FEATURES", features)
         assert target_has_fast_blocks() is expected, features

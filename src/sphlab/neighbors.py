@@ -14,9 +14,9 @@ returns the permutation; the caller applies it), so :meth:`NeighborSearch.build`
 contiguous memory, without branches on the distance test (in a moving fluid "is it a
 neighbour?" is a coin flip that a branch predictor gets wrong half the time; measured on
 a developed dam break, branch-free loops are 1.5x faster than loops with branches). On
-x86 CPUs with AVX2 or AVX-512 (and numba's LLVM >= 19) each run is taken in blocks of
-eight consecutive candidates at once (:func:`sphlab.simd.search_block8`: masked
-contiguous loads, one vector compress of the hits; 1.6x faster than the other way);
+CPUs with AVX-512 (and numba's LLVM >= 19) each run is taken in blocks of eight
+consecutive candidates at once (:func:`sphlab.simd.search_block8`: masked contiguous
+loads, one vector compress of the hits; 1.6x faster than the other way there);
 elsewhere the three runs are joined end to end and taken in two loops, the distances and
 density terms (vectorised by LLVM, with gathers), then branch-free appends.
 Fixed chunks of particles append their lists to their own regions of one buffer, which
@@ -43,7 +43,6 @@ _CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer 
 # The hot loops index with unsigned integers: numba then skips the wrap-around of
 # negative indices on every array access (measured: the search and the forces ~25 % faster).
 _U0 = np.uint64(0)
-_U1 = np.uint64(1)
 
 
 def column_runs(adj: np.ndarray, n_adj: np.ndarray, ny: int) -> tuple[np.ndarray, np.ndarray]:
@@ -100,12 +99,12 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
     The candidates of k are its (up to) three column runs, in order; two ways to take
     them, which give the same lists and densities, bit for bit:
 
-    - compress=True (x86 with AVX2 or AVX-512, :func:`sphlab.simd.target_has_fast_blocks`):
+    - compress=True (CPUs with AVX-512, :func:`sphlab.simd.target_has_fast_blocks`):
       each run in blocks of eight consecutive candidates, each block at once with
       :func:`sphlab.simd.search_block8` (masked contiguous loads, the hits packed with
       one vector compress). Measured at N = 40k, one thread: 1.6x faster than the way
-      below. A block writes 8 ids from the list's current end, so a particle needs room
-      for its candidates + 8.
+      below (compiled for AVX2 only, no faster). A block writes 8 ids from the list's
+      current end, so a particle needs room for its candidates + 8.
     - compress=False: the runs joined end to end, per particle two loops: the first
       computes every candidate's hit flag, id and density term into small buffers (LLVM
       vectorises it: gathers and 4-wide arithmetic), the second appends branch-free (every
@@ -240,7 +239,8 @@ class NeighborSearch:
     and its column runs are built once, here. compress: take the candidates in blocks of
     eight with the vector compress (see :func:`_collect_neighbors`); None (default) does
     where it is fast (:func:`sphlab.simd.target_has_fast_blocks`). Results are the same,
-    bit for bit, either way.
+    bit for bit, either way (for finite masses: the plain way adds m_j x 0 for
+    non-neighbours, NaN for an infinite mass).
     """
 
     def __init__(self, grid: Grid, h: float, n: int, compress: bool | None = None):

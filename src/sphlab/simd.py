@@ -14,16 +14,19 @@ The loads are LLVM's masked loads of eight consecutive values (lanes at or past 
 read, so a block may end where the arrays end); the packing is LLVM's generic
 ``llvm.experimental.vector.compress`` (LLVM >= 19), then one plain vector store; emitted
 through numba's intrinsic API (``numba.extending.intrinsic`` with llvmlite's IR
-builder). With AVX-512 (F, VL) the packing is one register ``vpcompressd``; with AVX2
-LLVM expands it into other instructions. Measured at N = 40k on the moving dam break, on
-one thread, the search with these blocks is 1.6x faster than the joined runs with
-gathers and plain appends, both natively (AVX-512) and compiled for Haswell (AVX2), and
-1.5-1.6x faster than the earlier search that compressed the joined runs;
-:func:`target_has_fast_blocks` tells the caller where to use it.
+builder). With AVX-512 (F, VL) the packing is one register ``vpcompressd``. Measured at
+N = 40k on the moving dam break, on one thread: with AVX-512 the search with these
+blocks is 1.6x faster than the joined runs with gathers and plain appends, and 1.5-1.6x
+faster than the earlier search that compressed the joined runs; compiled for AVX2 only
+(NUMBA_CPU_FEATURES with every AVX-512 feature off: masked loads become ``vmaskmovpd``
+and LLVM expands the compress through memory) it is no faster than the plain appends
+(2.0 ms both). :func:`target_has_fast_blocks` tells the caller where to use it.
 
 No bounds are checked (it is meant for hot loops): x, y, mass must hold a + min(n, 8)
 entries, dst at least pos + 8. x, y, mass are 1-D C-contiguous float64; dst is a
-writable 1-D C-contiguous uint32 array; a, n, k, pos are integers; j < 2**32.
+writable 1-D C-contiguous uint32 array (none need be aligned: the loads and the store
+assume 1-byte alignment, which costs nothing on x86); a, n, k, pos are integers;
+j < 2**32.
 
 numba's on-disk cache does not see edits to this module from ``cache=True`` callers in
 other modules: clear the ``__pycache__`` directories after changing it.
@@ -42,19 +45,18 @@ LANES = 8  # candidates per block of search_block8 (eight 32-bit ids per compres
 
 
 def target_has_fast_blocks() -> bool:
-    """Whether :func:`search_block8` is fast on the CPU that numba compiles for (numba's
-    own choice: NUMBA_CPU_FEATURES if set, else the host's): x86 with AVX-512 F and VL
-    (native masked loads and compress) or with AVX2 (masked loads; LLVM expands the
-    compress, and the search is still 1.6x faster than with the plain appends, measured
-    compiled for Haswell), and numba's LLVM has the generic compress (LLVM >= 19).
-    Elsewhere (other CPUs, older LLVM) the search uses its plain appends."""
+    """Whether :func:`search_block8` pays on the CPU that numba compiles for (numba's own
+    choice: NUMBA_CPU_FEATURES if set, else the host's): it needs AVX-512 F and VL (native
+    masked loads and compress; with AVX2 only it is no faster than the plain appends) and
+    an LLVM with the generic compress (LLVM >= 19). Elsewhere the search uses its plain
+    appends."""
     if tuple(llvm.llvm_version_info) < (19,):
         return False
     features = config.CPU_FEATURES
     if features is None:
         features = llvm.get_host_cpu_features().flatten()
     enabled = {f[1:] for f in features.split(",") if f.startswith("+")}
-    return "avx2" in enabled or {"avx512f", "avx512vl"} <= enabled
+    return {"avx512f", "avx512vl"} <= enabled
 
 
 def _declare(module: ir.Module, fnty: ir.FunctionType, name: str) -> ir.Function:
@@ -115,7 +117,7 @@ def search_block8(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
 
         def load(ptr):
             at = builder.bitcast(builder.gep(ptr, [a_v]), vf64.as_pointer())
-            return builder.call(masked_load, [at, ir.Constant(i32, 8), valid, zero])
+            return builder.call(masked_load, [at, ir.Constant(i32, 1), valid, zero])
 
         xj, yj, mj = load(x_p), load(y_p), load(m_p)
         dx = builder.fsub(splat(xk_v, vf64), xj)
@@ -134,7 +136,7 @@ def search_block8(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
         packed = builder.call(compress, [builder.trunc(j, vi32), hit,
                                          ir.Constant(vi32, ir.Undefined)])
         builder.store(packed, builder.bitcast(builder.gep(dst_p, [pos_v]), vi32.as_pointer()),
-                      align=4)
+                      align=1)
         mask_bits = ir.IntType(LANES)
         popcount = _declare(builder.module, ir.FunctionType(mask_bits, [mask_bits]),
                             f"llvm.ctpop.i{LANES}")
