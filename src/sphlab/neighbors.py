@@ -16,7 +16,7 @@ neighbour?" is a coin flip that a branch predictor gets wrong half the time; mea
 a developed dam break, branch-free loops are 1.5x faster than loops with branches). On
 CPUs with AVX-512 (and numba's LLVM >= 19) each run is taken in blocks of eight
 consecutive candidates at once (:func:`sphlab.simd.search_block8`: masked contiguous
-loads, one vector compress of the hits; 1.6x faster than the other way there);
+loads, one vector compress of the hits; 1.5-1.6x faster than the other way there);
 elsewhere the three runs are joined end to end and taken in two loops, the distances and
 density terms (vectorised by LLVM, with gathers), then branch-free appends.
 Fixed chunks of particles append their lists to their own regions of one buffer, which
@@ -102,7 +102,7 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
     - compress=True (CPUs with AVX-512, :func:`sphlab.simd.target_has_fast_blocks`):
       each run in blocks of eight consecutive candidates, each block at once with
       :func:`sphlab.simd.search_block8` (masked contiguous loads, the hits packed with
-      one vector compress). Measured at N = 40k, one thread: 1.6x faster than the way
+      one vector compress). Measured at N = 40k, one thread: 1.5-1.6x faster than the way
       below (compiled for AVX2 only, no faster). A block writes 8 ids from the list's
       current end, so a particle needs room for its candidates + 8.
     - compress=False: the runs joined end to end, per particle two loops: the first

@@ -16,8 +16,8 @@ read, so a block may end where the arrays end); the packing is LLVM's generic
 through numba's intrinsic API (``numba.extending.intrinsic`` with llvmlite's IR
 builder). With AVX-512 (F, VL) the packing is one register ``vpcompressd``. Measured at
 N = 40k on the moving dam break, on one thread: with AVX-512 the search with these
-blocks is 1.6x faster than the joined runs with gathers and plain appends, and 1.5-1.6x
-faster than the earlier search that compressed the joined runs; compiled for AVX2 only
+blocks is 1.5-1.6x faster than the joined runs with gathers and plain appends, and as
+much faster than the earlier search that compressed the joined runs; compiled for AVX2 only
 (NUMBA_CPU_FEATURES with every AVX-512 feature off: masked loads become ``vmaskmovpd``
 and LLVM expands the compress through memory) it is no faster than the plain appends
 (2.0 ms both). :func:`target_has_fast_blocks` tells the caller where to use it.
