@@ -13,8 +13,8 @@ import math
 import os
 import signal
 import sys
-import tempfile
 import threading
+from pathlib import Path
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNSTABLE = 0, 1, 2, 3
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
@@ -151,7 +151,7 @@ def _info(args) -> int:
 
 
 def _snapshot(args) -> int:
-    from sphlab.io import file_mode, open_run
+    from sphlab.io import open_run, write_atomically
     from sphlab.plotting import plot_snapshots
 
     if not os.path.isfile(args.file):
@@ -166,7 +166,6 @@ def _snapshot(args) -> int:
         print(f"sphlab: snapshot: --times: got {bad[0]}; expected finite times >= 0 (s)",
               file=sys.stderr)
         return EXIT_USAGE
-    out = os.path.abspath(args.output)
     try:
         ds_ctx = open_run(args.file)
     except (OSError, ValueError, KeyError) as exc:
@@ -184,18 +183,9 @@ def _snapshot(args) -> int:
             if t > t_last:
                 print(f"sphlab: snapshot: t = {t:g} s is after the last saved frame "
                       f"(t = {t_last:g} s); that frame is shown", file=sys.stderr)
-        os.makedirs(os.path.dirname(out), exist_ok=True)
-        suffix = os.path.splitext(out)[1]
-        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(out)}.", suffix=suffix,
-                                   dir=os.path.dirname(out))
-        os.close(fd)
-        try:  # written next to the target, then renamed: never a half-written figure
-            plot_snapshots(ds, args.times, tmp, color_by=args.color_by)
-            os.chmod(tmp, file_mode())
-            os.replace(tmp, out)
-        except BaseException:
-            os.unlink(tmp)
-            raise
+        # written next to the target, then renamed: never a half-written figure
+        write_atomically(args.output, lambda tmp: plot_snapshots(
+            ds, args.times, tmp, color_by=args.color_by), suffix=Path(args.output).suffix)
     return EXIT_OK
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -174,36 +175,35 @@ def _clean_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _atomic_target(path):
+def write_atomically(path: str | os.PathLike, write: Callable[[Path], None],
+                     suffix: str = ".tmp") -> Path:
+    """Create ``path`` atomically: ``write(tmp)`` writes a temporary file (name ending in
+    ``suffix``) next to it, which is then renamed to ``path``; if ``write`` fails, nothing
+    is left behind. Parent directories are made; the file gets the ordinary mode."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
-    os.chmod(tmp, file_mode())
-    return path, Path(tmp)
+    tmp = Path(tmp)
+    try:
+        os.chmod(tmp, file_mode())
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
 
 
 def write_dataset(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     """Write an analysis Dataset to netCDF atomically (no fill value on coordinates)."""
-    path, tmp = _atomic_target(path)
     encoding = {name: {"_FillValue": None} for name in ds.coords}
-    try:
-        ds.to_netcdf(tmp, encoding=encoding, format="NETCDF4")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return write_atomically(path, lambda tmp: ds.to_netcdf(tmp, encoding=encoding,
+                                                           format="NETCDF4"))
 
 
 def write_csv(table, path: str | os.PathLike) -> Path:
     """Write a pandas DataFrame to CSV atomically."""
-    path, tmp = _atomic_target(path)
-    try:
-        table.to_csv(tmp, index=False)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return write_atomically(path, lambda tmp: table.to_csv(tmp, index=False))
 
 
 def open_run(path: str | os.PathLike, *, decode_times: bool = False) -> xr.Dataset:

@@ -104,7 +104,7 @@ def setup(cfg: SimConfig) -> RunSetup:
         raise ConfigError("particles.h", h, f"a smoothing length > the initial spacing "
                           f"{state.spacing:.6g} m (else the lattice has no neighbours)")
     xmin, xmax, ymin, ymax = hashing_box(cfg)
-    n_bins = max(1, math.floor((xmax - xmin) / h)) * max(1, math.floor((ymax - ymin) / h))
+    n_bins = make_grid(xmin, xmax, ymin, ymax, h).n_bins
     if n_bins > MAX_BINS:
         raise ConfigError("domain", [xmin, xmax, ymin, ymax],
                           f"at most {MAX_BINS:.0e} bins of size h = {h:.4g} m (got "
