@@ -6,37 +6,55 @@ Public API::
     cfg = sphlab.load_config("config/scenarios/dam_break.yaml", ["physics.kappa=300"])
     result = sphlab.simulate(cfg, "run.nc")
     ds = sphlab.open_run("run.nc")
+
+Names are imported on first use (PEP 562), so ``import sphlab`` and the CLI start without
+loading numba, xarray or matplotlib until a command needs them.
 """
 
-__version__ = "0.1.0"
+from __future__ import annotations
 
-from sphlab.config import ConfigError, SimConfig, load_config  # noqa: E402
-from sphlab import analysis, movie, plotting, report  # noqa: E402
-from sphlab.io import open_run, summarize, write_csv, write_dataset  # noqa: E402
-from sphlab.plotting import plot_snapshots  # noqa: E402
-from sphlab.particles import Particles  # noqa: E402
-from sphlab.runner import simulate  # noqa: E402
-from sphlab.scenarios import scenario_names  # noqa: E402
-from sphlab.simulation import RunResult, run, setup  # noqa: E402
+import importlib
+from importlib.metadata import PackageNotFoundError, version
 
-__all__ = [
-    "ConfigError",
-    "Particles",
-    "RunResult",
-    "SimConfig",
-    "__version__",
-    "analysis",
-    "movie",
-    "plotting",
-    "report",
-    "load_config",
-    "open_run",
-    "plot_snapshots",
-    "run",
-    "scenario_names",
-    "setup",
-    "simulate",
-    "summarize",
-    "write_csv",
-    "write_dataset",
-]
+try:
+    __version__ = version("sphlab")
+except PackageNotFoundError:  # running from a source tree that was never installed
+    __version__ = "0+unknown"
+
+# public name -> module it lives in (a module itself when the name is the module)
+_PUBLIC = {
+    "ConfigError": "sphlab.config",
+    "SimConfig": "sphlab.config",
+    "load_config": "sphlab.config",
+    "analysis": "sphlab.analysis",
+    "movie": "sphlab.movie",
+    "plotting": "sphlab.plotting",
+    "report": "sphlab.report",
+    "open_run": "sphlab.io",
+    "summarize": "sphlab.io",
+    "write_csv": "sphlab.io",
+    "write_dataset": "sphlab.io",
+    "plot_snapshots": "sphlab.plotting",
+    "Particles": "sphlab.particles",
+    "simulate": "sphlab.runner",
+    "scenario_names": "sphlab.scenarios",
+    "RunResult": "sphlab.simulation",
+    "run": "sphlab.simulation",
+    "setup": "sphlab.simulation",
+}
+
+__all__ = sorted([*_PUBLIC, "__version__"])
+
+
+def __getattr__(name: str):
+    module_name = _PUBLIC.get(name)
+    if module_name is None:
+        raise AttributeError(f"module 'sphlab' has no attribute {name!r}")
+    module = importlib.import_module(module_name)
+    value = module if module_name == f"sphlab.{name}" else getattr(module, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__
