@@ -4,6 +4,7 @@ import pytest
 import sphlab
 from sphlab.boundaries.circle import count_outside, reflect_circle
 from sphlab.integrate import semi_implicit_euler
+from sphlab.plan import make_plan
 from sphlab.simulation import run
 
 
@@ -62,7 +63,7 @@ def test_sloshing_in_a_circle_never_leaves_the_disc():
             assert count_outside(p.x, p.y, 0.5) == 0
 
     sink = Sink()
-    result = run(cfg, sink)
+    result = run(make_plan(cfg), sink)
     assert result.status == "ok", result.reason
     assert sink.n > 5 and sink.worst <= 0.5
 

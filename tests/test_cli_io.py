@@ -37,7 +37,7 @@ def test_run_and_info(tmp_path, capsys):
                     "mass_rule", "config", "sphlab_version", "Conventions", "featureType",
                     "title", "history", "status"):
             assert key in ds.attrs, key
-        cfg = sphlab.SimConfig.from_dict(__import__("yaml").safe_load(ds.attrs["config"]))
+        cfg = sphlab.config_from_dict(__import__("yaml").safe_load(ds.attrs["config"]))
         assert cfg.particles.n_particles == 200
         assert np.all(np.isfinite(ds["rho"].values))
 

@@ -4,7 +4,8 @@ import reference
 
 import sphlab
 from sphlab.boundaries.obstacles import count_inside, obstacle_arrays, reflect_obstacles
-from sphlab.simulation import external_acceleration, run
+from sphlab.plan import make_plan
+from sphlab.simulation import run
 
 BOX = (0.0, 1.0, 0.0, 1.0)
 
@@ -103,7 +104,7 @@ def test_dam_break_with_obstacles_never_enters_them():
             assert count_inside(p.x, p.y, discs, verts, offsets) == 0
             Sink.n += 1
 
-    result = run(cfg, Sink())
+    result = run(make_plan(cfg), Sink())
     assert result.status == "ok", result.reason
     assert Sink.n > 10
 
@@ -139,7 +140,7 @@ def test_polygon_simplicity_hand_cases(points, defect):
     """Hand-made polygons: simple ones pass; a repeated vertex, crossing edges, an edge
     folding back, a vertex touching another edge are refused (the reflection would divide
     by a zero edge length or pick a wrong inside)."""
-    from sphlab.config import _polygon_defect
+    from sphlab.geometry import polygon_defect as _polygon_defect
 
     assert _polygon_defect([tuple(p) for p in points]) == defect
     spec = f"[{{type: polygon, points: {points}}}]"
@@ -155,9 +156,10 @@ def test_external_acceleration_shake_and_switch():
     cfg = sphlab.load_config(None, ["forcing.shake_amplitude=[2.0, 0.0]",
                                     "forcing.shake_frequency=0.5", "forcing.switch_time=1.0",
                                     "forcing.gravity_after=[-3.0, -5.0]"])
-    assert external_acceleration(cfg, 0.0) == pytest.approx((0.0, -9.81))
-    assert external_acceleration(cfg, 0.5) == pytest.approx((2.0, -9.81))  # sin(pi/2)
-    assert external_acceleration(cfg, 1.5) == pytest.approx((-3.0 - 2.0, -5.0))  # sin(3pi/2)
+    g = make_plan(cfg).forcing.at
+    assert g(0.0) == pytest.approx((0.0, -9.81))
+    assert g(0.5) == pytest.approx((2.0, -9.81))  # sin(pi/2)
+    assert g(1.5) == pytest.approx((-3.0 - 2.0, -5.0))  # sin(3pi/2)
     assert cfg.forcing.time_dependent
     assert not sphlab.load_config(None, []).forcing.time_dependent
 
@@ -189,5 +191,5 @@ def test_forcing_disables_the_energy_check():
     cfg = sphlab.load_config(None, ["particles.n_particles=400", "time.t_end=1.0",
                                     "forcing.shake_amplitude=[8.0, 0.0]",
                                     "forcing.shake_frequency=1.5"])
-    result = run(cfg, None)
+    result = run(make_plan(cfg), None)
     assert result.status == "ok", result.reason

@@ -5,7 +5,7 @@ import pytest
 
 import sphlab
 from sphlab.boundaries.obstacles import count_inside_moving, obstacle_arrays
-from sphlab.scenarios import all_obstacles
+from sphlab.plan import make_plan
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +46,8 @@ def test_tunnel_mass_flux_in_equals_out_on_average_once_steady(tunnel):
 
 def test_no_fluid_particle_enters_the_cylinder(tunnel):
     cfg, ds = tunnel
-    discs, verts, offsets, _ = obstacle_arrays(all_obstacles(cfg))
+    ob = make_plan(cfg).obstacles
+    discs, verts, offsets = ob.discs, ob.verts, ob.offsets
     fixed = ds["fixed"].values.astype(bool)
     for i in range(ds.sizes["time"]):
         x = ds["x"].isel(time=i).values
@@ -72,7 +73,7 @@ def test_jet_respects_the_cap_and_counts_what_it_could_not_seed(tmp_path):
 
 def test_jet_rate_that_cannot_be_met_is_a_config_error():
     with pytest.raises(sphlab.ConfigError) as err:
-        sphlab.setup(sphlab.load_config("config/scenarios/jet.yaml", ["jet.rate=1e6"]))
+        sphlab.make_plan(sphlab.load_config("config/scenarios/jet.yaml", ["jet.rate=1e6"]))
     assert err.value.path == "jet.rate"
 
 

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 import sphlab
-from sphlab.config import ConfigError, apply_override
+from sphlab.load import apply_override
+from sphlab.spec import ConfigError
 from sphlab.particles import VARIABLES, Particles
 
 
@@ -31,7 +32,7 @@ def test_overrides_nested_lists_and_yaml11_numbers():
     apply_override(data, "fluids.1.rho0=4000")
     apply_override(data, "time.dt=1e-4")  # YAML 1.1 reads this as a string
     apply_override(data, "dam_break.layout=side_by_side")
-    cfg = sphlab.SimConfig.from_dict(data)
+    cfg = sphlab.config_from_dict(data)
     assert [f.rho0 for f in cfg.fluids] == [1000.0, 4000.0]
     assert cfg.time.dt == 1e-4
     with pytest.raises(ConfigError, match="fluids.5"):
@@ -48,7 +49,7 @@ def test_two_fluid_layout_needs_two_fluids():
 
 def test_config_round_trips_through_to_dict():
     cfg = sphlab.load_config("config/scenarios/dam_break.yaml", ["physics.kappa=321"])
-    again = sphlab.SimConfig.from_dict(cfg.to_dict())
+    again = sphlab.config_from_dict(cfg.to_dict())
     assert again == cfg
 
 

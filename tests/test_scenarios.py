@@ -7,7 +7,8 @@ import pytest
 
 import sphlab
 from sphlab.scenarios import get_scenario
-from sphlab.simulation import run, setup
+from sphlab.plan import make_plan
+from sphlab.simulation import initial_state, run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -16,11 +17,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_each_scenario_runs_a_few_steps(name):
     cfg_file = ROOT / "config" / "scenarios" / f"{name}.yaml"
     assert cfg_file.exists(), f"every scenario has config/scenarios/{name}.yaml"
-    assert (get_scenario(name).__doc__ or "").strip(), "every scenario has a docstring"
+    scenario = get_scenario(name)
+    assert scenario.summary != name, "every scenario module has a docstring"
+    assert scenario.name == name
     extra = ["jet.rate=200"] if name == "jet" else []  # the coarse pool limits the rate
     cfg = sphlab.load_config(str(cfg_file), ["particles.n_particles=300", "time.t_end=0.01",
                                              *extra])
-    result = run(cfg, None)
+    result = run(make_plan(cfg), None)
     assert result.status == "ok", result.reason
     assert result.step >= 1
 
@@ -29,8 +32,7 @@ def test_heavy_balloon_into_a_light_pool_keeps_fluid_ids_and_velocity():
     cfg = sphlab.load_config(str(ROOT / "config/scenarios/balloon.yaml"), [
         "fluids=[{name: light, rho0: 1000}, {name: heavy, rho0: 3000}]",
         "balloon.balloon_fluid=1", "balloon.v=-2.0", "particles.n_particles=600"])
-    s = setup(cfg)
-    p = s.particles
+    p = make_plan(cfg).particles
     heavy = p.fluid == 1
     assert heavy.sum() > 20 and (~heavy).sum() > 100
     assert np.all(p.v[heavy] == -2.0) and np.all(p.v[~heavy] == 0.0)

@@ -4,7 +4,8 @@ import pytest
 import reference
 
 import sphlab
-from sphlab.simulation import run, setup
+from sphlab.plan import make_plan
+from sphlab.simulation import initial_state, run
 
 
 class Frames:
@@ -23,7 +24,7 @@ def _run(overrides, threads=None):
         old = numba.get_num_threads()
         numba.set_num_threads(threads)
     try:
-        result = run(cfg, sink)
+        result = run(make_plan(cfg), sink)
     finally:
         if threads is not None:
             numba.set_num_threads(old)
@@ -57,7 +58,7 @@ def test_mean_initial_density_is_rho0_with_normalize():
 
 def test_seed_mass_rule():
     cfg = sphlab.load_config(None, ["particles.mass=seed", "particles.n_particles=400"])
-    s = setup(cfg)
+    s = make_plan(cfg)
     area = 0.5 * (s.particles.y.max() + 0.5 * s.spacing)
     assert np.allclose(s.particles.mass, 1000.0 * area / len(s.particles), rtol=1e-12)
 
@@ -94,7 +95,7 @@ def test_unstable_verdict_identical_for_one_and_two_threads():
 def test_total_energy_against_numpy():
     """total_energy (the energy check) equals the formula evaluated with numpy, and is
     the same for one and two threads (fixed chunks)."""
-    from sphlab.simulation import total_energy
+    from sphlab.kernels import total_energy
 
     rng = np.random.default_rng(3)
     n = 1001

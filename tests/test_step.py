@@ -64,15 +64,17 @@ def test_default_dt_bounds():
 def test_one_full_step_against_independent_implementation():
     """bins -> Eq. 2 -> Eq. 3-4 -> Eq. 5-6 -> Eq. 7-8 of sphlab vs tests/reference.py."""
     import sphlab
-    from sphlab.simulation import run, setup
+    from sphlab.plan import make_plan
+    from sphlab.simulation import initial_state, run
 
     cfg = sphlab.load_config(None, [
         "particles.n_particles=150", "time.dt=5e-3", "time.t_end=5e-3", "time.save_every=1",
         "physics.kappa=300", "physics.mu=0.5", "walls.beta=0.6",
         "stability.max_energy_growth=null",  # a violent made-up state: test arithmetic only
     ])
-    s = setup(cfg)
-    p = s.particles
+    s = make_plan(cfg)
+    state = initial_state(s)
+    p = state.particles
     rng = np.random.default_rng(5)
     p.u[:] = rng.uniform(-8.0, 8.0, len(p))  # strong velocities: some particles hit the walls
     p.v[:] = rng.uniform(-8.0, 8.0, len(p))
@@ -86,7 +88,7 @@ def test_one_full_step_against_independent_implementation():
             self.frames.append(particles.copy())
 
     sink = Frames()
-    result = run(cfg, sink, setup_=s)
+    result = run(s, sink, state=state)
     assert result.status == "ok", result.reason
     assert len(sink.frames) == 2
     x1, y1, u1, v1, rho_n = reference.step(
@@ -111,7 +113,8 @@ def test_one_pass_advance_equals_euler_walls_and_checks(open_left, open_right):
     and violation counts of semi_implicit_euler, reflect_walls_sides and _count_violations
     in turn, with fixed particles, wall crossings, a NaN and a too-fast particle."""
     from sphlab.boundaries.walls import reflect_walls_sides
-    from sphlab.simulation import _advance_in_box, _count_violations
+    from sphlab.kernels import advance_in_box as _advance_in_box
+    from sphlab.kernels import count_violations as _count_violations
 
     rng = np.random.default_rng(5)
     n = 4000

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import sphlab
+from sphlab.plan import make_plan
 from sphlab.simulation import run
 
 CASES = {
@@ -31,7 +32,7 @@ def _run(path, overrides, threads):
     numba.set_num_threads(threads)
     try:
         sink = Frames()
-        result = run(cfg, sink)
+        result = run(make_plan(cfg), sink)
     finally:
         numba.set_num_threads(old)
     return result, sink.frames

@@ -23,9 +23,13 @@ except PackageNotFoundError:  # running from a source tree that was never instal
 
 # public name -> module it lives in (a module itself when the name is the module)
 _PUBLIC = {
-    "ConfigError": "sphlab.config",
+    "ConfigError": "sphlab.spec",
     "SimConfig": "sphlab.config",
-    "load_config": "sphlab.config",
+    "load_config": "sphlab.load",
+    "config_from_dict": "sphlab.load",
+    "RunPlan": "sphlab.plan",
+    "make_plan": "sphlab.plan",
+    "extend": "sphlab.runner",
     "analysis": "sphlab.analysis",
     "movie": "sphlab.movie",
     "plotting": "sphlab.plotting",
@@ -40,7 +44,6 @@ _PUBLIC = {
     "scenario_names": "sphlab.scenarios",
     "RunResult": "sphlab.simulation",
     "run": "sphlab.simulation",
-    "setup": "sphlab.simulation",
 }
 
 __all__ = sorted([*_PUBLIC, "__version__"])

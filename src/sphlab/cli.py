@@ -2,8 +2,9 @@
 
 Exit codes of ``sphlab run``: 0 the run finished with status ok; 3 the run became
 unstable (the file is written, with status = unstable); 2 bad config or usage (nothing
-written); 1 any other error (nothing written); 130 interrupted (Ctrl-C) and 143
-terminated (SIGTERM), nothing written.
+written); 1 any other error (nothing written); 130 interrupted (Ctrl-C), 143 terminated
+(SIGTERM) and 129 hung up (SIGHUP): nothing written, except a checkpoint for --resume
+after SIGTERM or SIGHUP when time.checkpoint_every is set.
 """
 
 from __future__ import annotations
@@ -11,13 +12,12 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import signal
 import sys
-import threading
 from pathlib import Path
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNSTABLE = 0, 1, 2, 3
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
+_SIGNAL_WORDS = {1: "hung up (SIGHUP)", 2: "interrupted", 15: "terminated (SIGTERM)"}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -25,7 +25,12 @@ def _parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a simulation and write its netCDF run record")
     r.add_argument("config", nargs="?", help="YAML config (default: built-in defaults)")
-    r.add_argument("-o", "--output", required=True, help="output netCDF file (run.nc)")
+    r.add_argument("-o", "--output", help="output netCDF file (run.nc); with --extend, "
+                   "default: the extended record itself")
+    r.add_argument("--resume", action="store_true",
+                   help="continue from OUTPUT.checkpoint if there is one (else start afresh)")
+    r.add_argument("--extend", metavar="RUN.nc",
+                   help="continue a finished run record to a later time.t_end (--set)")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key (dotted for nested sections); repeatable")
     r.add_argument("--threads", type=int, default=None,
@@ -45,47 +50,35 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-class _Terminated(BaseException):
-    """SIGTERM (a SLURM time limit, a cancelled Snakemake job) raised as an exception,
-    so that the partial output is removed on the way out, as for Ctrl-C."""
-
-
-def _raise_terminated(signum, frame):
-    raise _Terminated()
-
-
 def main(argv: list[str] | None = None) -> int:
+    from sphlab.signals import Interrupted, StopFlag
+
     args = _parser().parse_args(argv)
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    flag = StopFlag(raise_first=args.command != "run")
+    commands = {"info": _info, "scenarios": _scenarios, "keys": _keys, "snapshot": _snapshot}
     try:
-        return {"run": _run, "info": _info, "scenarios": _scenarios, "keys": _keys,
-                "snapshot": _snapshot}[
-            args.command](args)
-    except KeyboardInterrupt:
-        print("sphlab: interrupted; no output written", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except _Terminated:
-        print("sphlab: terminated (SIGTERM); no output written", file=sys.stderr)
-        return EXIT_TERMINATED
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        with flag.installed():
+            if args.command == "run":
+                return _run(args, flag)
+            return commands[args.command](args)
+    except (Interrupted, KeyboardInterrupt) as exc:
+        signum = getattr(exc, "signum", 2)
+        print(f"sphlab: {_SIGNAL_WORDS.get(signum, 'stopped')}; no output written",
+              file=sys.stderr)
+        return 128 + signum
 
 
-def _run(args) -> int:
-    from sphlab.config import ConfigError, load_config
+def _run(args, flag) -> int:
+    from sphlab.spec import ConfigError
 
-    try:
-        cfg = load_config(args.config, args.overrides)
-    except ConfigError as exc:
-        print(f"sphlab: config error: {exc}", file=sys.stderr)
+    if args.extend is None and not args.output:
+        print("sphlab: run: -o/--output is required (except with --extend)", file=sys.stderr)
         return EXIT_USAGE
-    except OSError as exc:
-        print(f"sphlab: cannot read config {args.config!r}: {exc.strerror}", file=sys.stderr)
+    if args.extend is not None and (args.config or args.resume):
+        print("sphlab: run: --extend takes the record's own config; give no CONFIG and no "
+              "--resume", file=sys.stderr)
         return EXIT_USAGE
-    out = args.output
+    out = args.output if args.output else args.extend
     if os.path.isdir(out):
         print(f"sphlab: --output {out!r} is a directory; expected a file path", file=sys.stderr)
         return EXIT_USAGE
@@ -98,28 +91,33 @@ def _run(args) -> int:
             return EXIT_USAGE
         numba.set_num_threads(args.threads)
 
-    from sphlab.runner import simulate
-    from sphlab.simulation import text_progress
+    from sphlab.checkpoint import CheckpointError
+    from sphlab.load import load_config
+    from sphlab.runner import Stopped, extend, simulate
 
-    progress, bar = None, None
-    if not args.quiet:
-        if sys.stderr.isatty():
-            from tqdm import tqdm
-
-            bar = tqdm(total=None, unit="step", desc="sphlab", dynamic_ncols=True)
-
-            def progress(step, n_steps):
-                bar.total = n_steps
-                bar.n = step
-                bar.refresh()
-        else:
-            progress = text_progress()
+    progress, bar = _progress(args)
+    command = "sphlab " + " ".join(sys.argv[1:])
     try:
-        result = simulate(cfg, out, progress=progress,
-                          command="sphlab " + " ".join(sys.argv[1:]))
+        if args.extend is not None:
+            result = extend(args.extend, args.overrides, out, progress=progress,
+                            command=command, stop=flag)
+        else:
+            cfg = load_config(args.config, args.overrides)
+            if flag():
+                return 128 + flag.signum
+            result = simulate(cfg, out, progress=progress, command=command, stop=flag,
+                              resume=args.resume)
     except ConfigError as exc:
         print(f"sphlab: config error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except CheckpointError as exc:
+        print(f"sphlab: cannot resume: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except Stopped as exc:
+        kept = (f"; checkpoint kept in {exc.checkpoint} (continue with --resume)"
+                if exc.checkpoint else "; no output written")
+        print(f"sphlab: {_SIGNAL_WORDS.get(exc.signum, 'stopped')}{kept}", file=sys.stderr)
+        return 128 + exc.signum
     except OSError as exc:
         print(f"sphlab: cannot write {out!r}: {exc}", file=sys.stderr)
         return EXIT_ERROR
@@ -134,6 +132,26 @@ def _run(args) -> int:
         print(f"sphlab: wrote {out} ({result.n_frames} frames, {result.wall_seconds:.1f} s)",
               file=sys.stderr)
     return EXIT_OK
+
+
+def _progress(args):
+    """(progress callback, tqdm bar or None): a bar on a terminal, else a line every 10 %."""
+    from sphlab.simulation import text_progress
+
+    if args.quiet:
+        return None, None
+    if not sys.stderr.isatty():
+        return text_progress(), None
+    from tqdm import tqdm
+
+    bar = tqdm(total=None, unit="step", desc="sphlab", dynamic_ncols=True)
+
+    def progress(step, n_steps):
+        bar.total = n_steps
+        bar.n = step
+        bar.refresh()
+
+    return progress, bar
 
 
 def _info(args) -> int:
@@ -193,8 +211,7 @@ def _scenarios(args) -> int:
     from sphlab.scenarios import get_scenario, scenario_names
 
     for name in scenario_names():
-        doc = (get_scenario(name).__doc__ or "").strip().splitlines()[0]
-        print(f"{name:16s} {doc}")
+        print(f"{name:16s} {get_scenario(name).summary}")
     return EXIT_OK
 
 

@@ -47,12 +47,17 @@ class RunWriter:
     Use as a context manager: an exception inside the block deletes the partial file.
     """
 
-    def __init__(self, path: str | os.PathLike, particles, attrs: dict[str, Any]):
+    def __init__(self, path: str | os.PathLike, particles, attrs: dict[str, Any],
+                 partial: str | os.PathLike | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
-                                   dir=self.path.parent)
-        os.close(fd)
+        if partial is None:  # a fresh temporary name next to the target
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
+                                       dir=self.path.parent)
+            os.close(fd)
+        else:  # a known name, so that a checkpoint can find the frames again
+            tmp = str(partial)
+            open(tmp, "wb").close()
         os.chmod(tmp, file_mode())
         self.tmp = Path(tmp)
         self.ds = None
@@ -61,6 +66,54 @@ class RunWriter:
         except BaseException:
             self.abort()
             raise
+
+    @classmethod
+    def reopen(cls, path: str | os.PathLike, partial: str | os.PathLike,
+               n_frames: int) -> RunWriter:
+        """Continue the record in ``partial`` (frames from index ``n_frames`` on are
+        overwritten), to be moved to ``path`` on :meth:`close`."""
+        self = cls.__new__(cls)
+        self.path, self.tmp = Path(path), Path(partial)
+        self.ds = netCDF4.Dataset(self.tmp, "a")
+        try:
+            if self.ds.dimensions["time"].size < n_frames:
+                raise ValueError(f"{partial} holds {self.ds.dimensions['time'].size} frames; "
+                                 f"the checkpoint expects at least {n_frames}")
+            self._bind()
+        except BaseException:
+            self.ds.close()
+            raise
+        self.n_frames = n_frames
+        return self
+
+    def sync(self) -> None:
+        """Flush what has been written to disk (before a checkpoint refers to it)."""
+        self.ds.sync()
+
+    def suspend(self) -> Path:
+        """Close the partial record and keep it (for a resume); returns its path."""
+        self.ds.close()
+        self.ds = None
+        return self.tmp
+
+    def _bind(self) -> None:
+        ds = self.ds
+        self._t, self._step = ds["time"], ds["step"]
+        self._g = (ds["g_x"], ds["g_y"])
+        self._series = {name: ds[name] for name in ("n_active", "mass_in", "mass_out")}
+        self._active = ds["active"]
+        self._frame_vars = {name: ds[name] for name in FRAME_VARIABLES}
+
+    def write_end_state(self, bin_position: np.ndarray, restart_state: str) -> None:
+        """The end state of a finished run (see :mod:`sphlab.checkpoint`)."""
+        if "bin_position" not in self.ds.variables:
+            var = self.ds.createVariable("bin_position", "i8", ("particle",),
+                                         fill_value=False)
+            var.setncatts({"units": "1", "long_name": "position of the particle in the "
+                           "kernels' summation order after the last step (for sphlab run "
+                           "--extend)"})
+        self.ds["bin_position"][:] = bin_position
+        self.ds.setncatts({"restart_state": restart_state})
 
     def _create(self, particles, attrs) -> None:
         n = len(particles)
@@ -115,7 +168,7 @@ class RunWriter:
             var = ds.createVariable(name, dtype, ("particle",), fill_value=False)
             var.setncatts({"units": units, "long_name": long_name})
             var[:] = getattr(particles, name).astype(dtype)
-        self._t, self._step = t, st
+        self._bind()
         self.n_frames = 0
 
     def write_frame(self, step: int, t: float, particles, g=(np.nan, np.nan),
@@ -151,6 +204,7 @@ class RunWriter:
                 self.ds.close()
         except Exception:  # noqa: BLE001 - the file is being discarded anyway
             pass
+        self.ds = None
         self.tmp.unlink(missing_ok=True)
 
     def __enter__(self) -> RunWriter:

@@ -27,7 +27,7 @@ _EPS = 1e-9  # relative offset off a surface after the fallback projection
 def obstacle_arrays(obstacles, box=None):
     """(discs, vertices, offsets, exposed) from config ObstacleConfig objects.
 
-    Polygons are made counter-clockwise. exposed[i] is False for the edge ending at vertex
+    Outlines come counter-clockwise from ``ObstacleConfig.vertices`` (:mod:`sphlab.geometry`). exposed[i] is False for the edge ending at vertex
     i when that edge lies on a wall of ``box`` (xmin, xmax, ymin, ymax): such an edge is
     not a surface the fluid can reach, so no particle is reflected across it.
     """
@@ -36,15 +36,7 @@ def obstacle_arrays(obstacles, box=None):
         if ob.type == "disc":
             discs.append((ob.x, ob.y, ob.r))
             continue
-        if ob.type == "rectangle":
-            pts = [(ob.xmin, ob.ymin), (ob.xmax, ob.ymin), (ob.xmax, ob.ymax), (ob.xmin, ob.ymax)]
-        else:
-            pts = [tuple(p) for p in ob.points]
-        area = 0.5 * sum(pts[i - 1][0] * pts[i][1] - pts[i][0] * pts[i - 1][1]
-                         for i in range(len(pts)))
-        if area < 0:
-            pts = pts[::-1]
-        verts.extend(pts)
+        verts.extend(ob.vertices())  # rectangles and polygons, counter-clockwise
         offsets.append(len(verts))
     verts_a = np.array(verts, dtype=np.float64).reshape(-1, 2)
     exposed = np.ones(len(verts), dtype=np.bool_)

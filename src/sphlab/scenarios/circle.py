@@ -14,58 +14,65 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphlab.config import ConfigError, _spec
+from sphlab.spec import ConfigError, spec
 from sphlab.particles import Particles
+from sphlab.scenarios.base import Scenario
 from sphlab.scenarios._lattice import InitialState
 
-BOUNDARY = "circle"
 
 
 @dataclass(frozen=True, kw_only=True)
 class Params:
     """The ``circle`` section of a config."""
 
-    r_max: float = _spec(0.5, help="radius R_max of the circular domain (m)", gt=0)
-    fill_level: float = _spec(
+    r_max: float = spec(0.5, help="radius R_max of the circular domain (m)", gt=0)
+    fill_level: float = spec(
         -0.1, help="height of the free surface at x = 0 (m), between -R_max and R_max"
     )
-    tilt: float = _spec(
+    tilt: float = spec(
         20.0, help="initial tilt of the free surface (degrees)", gt=-60, lt=60
     )
 
-    def _check_against(self, cfg, path: str) -> None:
-        if not -self.r_max < self.fill_level < self.r_max:
-            raise ConfigError(f"{path}.fill_level", self.fill_level,
-                              f"a height between -r_max and r_max ({self.r_max})")
 
+class Circle(Scenario):
+    """Scenario ``circle`` (see the module docstring)."""
 
-def box(cfg) -> tuple[float, float, float, float]:
-    """The hashing box: the bounding square of the disc."""
-    r = cfg.params.r_max
-    return (-r, r, -r, r)
+    name = "circle"
+    Params = Params
+    boundary = "circle"
 
+    def check(self, cfg) -> None:
+        p: Params = cfg.params
+        path = self.name
+        if not -p.r_max < p.fill_level < p.r_max:
+            raise ConfigError(f"{path}.fill_level", p.fill_level,
+                              f"a height between -r_max and r_max ({p.r_max})")
 
-def make_initial_state(cfg) -> InitialState:
-    p: Params = cfg.params
-    r = p.r_max
-    slope = math.tan(math.radians(p.tilt))
-    # area of the fluid region, for the lattice spacing: sample it on a fine grid
-    fine = np.linspace(-r, r, 801)
-    fx, fy = np.meshgrid(fine, fine)
-    inside = (fx**2 + fy**2 < r * r) & (fy < p.fill_level + slope * fx)
-    area = inside.mean() * (2 * r) ** 2
-    s = cfg.particles.spacing or math.sqrt(area / cfg.particles.n_particles)
-    g = np.arange(-r + s / 2, r, s)
-    gx, gy = np.meshgrid(g, g)
-    gx, gy = gx.ravel(), gy.ravel()
-    keep = (np.hypot(gx, gy) < r - s / 2) & (gy < p.fill_level + slope * gx)
-    x, y = gx[keep], gy[keep]
-    if x.size == 0:
-        raise ConfigError("circle.fill_level", p.fill_level, "a level that leaves some fluid")
-    fluid = np.zeros(x.size, dtype=np.int32)
-    particles = Particles.create(x, y, rho0=cfg.fluids[0].rho0, fluid=fluid)
-    return InitialState(particles=particles, spacing=s, fluid_area=(x.size * s * s,))
+    def make_initial_state(self, cfg) -> InitialState:
+        p: Params = cfg.params
+        r = p.r_max
+        slope = math.tan(math.radians(p.tilt))
+        # area of the fluid region, for the lattice spacing: sample it on a fine grid
+        fine = np.linspace(-r, r, 801)
+        fx, fy = np.meshgrid(fine, fine)
+        inside = (fx**2 + fy**2 < r * r) & (fy < p.fill_level + slope * fx)
+        area = inside.mean() * (2 * r) ** 2
+        s = cfg.particles.spacing or math.sqrt(area / cfg.particles.n_particles)
+        g = np.arange(-r + s / 2, r, s)
+        gx, gy = np.meshgrid(g, g)
+        gx, gy = gx.ravel(), gy.ravel()
+        keep = (np.hypot(gx, gy) < r - s / 2) & (gy < p.fill_level + slope * gx)
+        x, y = gx[keep], gy[keep]
+        if x.size == 0:
+            raise ConfigError("circle.fill_level", p.fill_level, "a level that leaves some fluid")
+        fluid = np.zeros(x.size, dtype=np.int32)
+        particles = Particles.create(x, y, rho0=cfg.fluids[0].rho0, fluid=fluid)
+        return InitialState(particles=particles, spacing=s, fluid_area=(x.size * s * s,))
 
+    def fluids_used(self, cfg) -> int:
+        return 1
 
-def fluids_used(cfg) -> int:
-    return 1
+    def box(self, cfg) -> tuple[float, float, float, float]:
+        """The hashing box: the bounding square of the disc."""
+        r = cfg.params.r_max
+        return (-r, r, -r, r)

@@ -14,8 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphlab.config import ConfigError, _spec
+from sphlab.spec import ConfigError, spec
+from sphlab.boundaries.open import Source
 from sphlab.particles import Particles
+from sphlab.scenarios.base import Scenario
 from sphlab.scenarios._lattice import InitialState, rectangle_lattice
 
 
@@ -23,27 +25,14 @@ from sphlab.scenarios._lattice import InitialState, rectangle_lattice
 class Params:
     """The ``jet`` section of a config."""
 
-    pool_depth: float = _spec(0.2, help="depth of the pool of fluid 0 (m); 0 = empty tank", ge=0)
-    x: float = _spec(0.2, help="nozzle centre x (m)")
-    y: float = _spec(0.5, help="nozzle centre y (m)")
-    width: float = _spec(0.06, help="nozzle width (m)", gt=0)
-    angle: float = _spec(-30.0, help="jet direction (degrees from +x; 90 = up: a fountain)")
-    speed: float = _spec(2.0, help="jet speed (m s-1)", gt=0)
-    rate: float = _spec(4000.0, help="emission rate (particles per second)", gt=0)
-    jet_fluid: int = _spec(0, help="fluid id of the jet", ge=0)
-
-    def _check_against(self, cfg, path: str) -> None:
-        d = cfg.domain
-        if not (d.xmin < self.x < d.xmax and d.ymin + self.pool_depth < self.y < d.ymax):
-            raise ConfigError(f"{path}.y" if d.xmin < self.x < d.xmax else f"{path}.x",
-                              self.y if d.xmin < self.x < d.xmax else self.x,
-                              "a nozzle inside the box and above the pool")
-        if self.jet_fluid >= len(cfg.fluids):
-            raise ConfigError(f"{path}.jet_fluid", self.jet_fluid,
-                              f"an index into `fluids` (below {len(cfg.fluids)})")
-        if cfg.particles.max_particles is None:
-            raise ConfigError("particles.max_particles", None,
-                              "a cap on the number of particles for a jet")
+    pool_depth: float = spec(0.2, help="depth of the pool of fluid 0 (m); 0 = empty tank", ge=0)
+    x: float = spec(0.2, help="nozzle centre x (m)")
+    y: float = spec(0.5, help="nozzle centre y (m)")
+    width: float = spec(0.06, help="nozzle width (m)", gt=0)
+    angle: float = spec(-30.0, help="jet direction (degrees from +x; 90 = up: a fountain)")
+    speed: float = spec(2.0, help="jet speed (m s-1)", gt=0)
+    rate: float = spec(4000.0, help="emission rate (particles per second)", gt=0)
+    jet_fluid: int = spec(0, help="fluid id of the jet", ge=0)
 
 
 def _spacing(cfg) -> float:
@@ -61,35 +50,52 @@ def row_gap(cfg, spacing: float) -> float:
     return p.speed * per_row / p.rate
 
 
-def make_initial_state(cfg) -> InitialState:
-    p, d = cfg.params, cfg.domain
-    s = _spacing(cfg)
-    gap = row_gap(cfg, s)
-    if gap < 0.5 * s:
-        per_row = max(1, round(p.width / s))
-        raise ConfigError("jet.rate", p.rate,
-                          f"at most {p.speed * per_row / (0.5 * s):.4g} particles/s: at this "
-                          f"speed and width the rows would be closer than half a spacing "
-                          f"({gap:.3g} m < {0.5 * s:.3g} m)")
-    xs, ys = np.zeros(0), np.zeros(0)
-    if p.pool_depth > 0:
-        xs, ys, s = rectangle_lattice(d.xmin, d.ymin, d.width, p.pool_depth, None, s)
-    particles = Particles.create(xs, ys, rho0=cfg.fluids[0].rho0, fluid=0)
-    return InitialState(particles=particles, spacing=s, fluid_area=(float(xs.size * s * s),)
-                        + tuple(0.0 for _ in cfg.fluids[1:]))
+class Jet(Scenario):
+    """Scenario ``jet`` (see the module docstring)."""
 
+    name = "jet"
+    Params = Params
 
-def make_sources(cfg, spacing: float):
-    from sphlab.boundaries.open import Source
+    def check(self, cfg) -> None:
+        p: Params = cfg.params
+        path = self.name
+        d = cfg.domain
+        if not (d.xmin < p.x < d.xmax and d.ymin + p.pool_depth < p.y < d.ymax):
+            raise ConfigError(f"{path}.y" if d.xmin < p.x < d.xmax else f"{path}.x",
+                              p.y if d.xmin < p.x < d.xmax else p.x,
+                              "a nozzle inside the box and above the pool")
+        if p.jet_fluid >= len(cfg.fluids):
+            raise ConfigError(f"{path}.jet_fluid", p.jet_fluid,
+                              f"an index into `fluids` (below {len(cfg.fluids)})")
+        if cfg.particles.max_particles is None:
+            raise ConfigError("particles.max_particles", None,
+                              "a cap on the number of particles for a jet")
 
-    p = cfg.params
-    ang = math.radians(p.angle)
-    tx, ty = -math.sin(ang), math.cos(ang)  # across the nozzle
-    half = 0.5 * p.width
-    return [Source(x0=p.x - half * tx, y0=p.y - half * ty, x1=p.x + half * tx,
-                   y1=p.y + half * ty, u=p.speed * math.cos(ang), v=p.speed * math.sin(ang),
-                   fluid=p.jet_fluid, spacing=spacing, row_gap=row_gap(cfg, spacing))]
+    def make_initial_state(self, cfg) -> InitialState:
+        p, d = cfg.params, cfg.domain
+        s = _spacing(cfg)
+        gap = row_gap(cfg, s)
+        if gap < 0.5 * s:
+            per_row = max(1, round(p.width / s))
+            raise ConfigError("jet.rate", p.rate,
+                              f"at most {p.speed * per_row / (0.5 * s):.4g} particles/s: at this "
+                              f"speed and width the rows would be closer than half a spacing "
+                              f"({gap:.3g} m < {0.5 * s:.3g} m)")
+        xs, ys = np.zeros(0), np.zeros(0)
+        if p.pool_depth > 0:
+            xs, ys, s = rectangle_lattice(d.xmin, d.ymin, d.width, p.pool_depth, None, s)
+        particles = Particles.create(xs, ys, rho0=cfg.fluids[0].rho0, fluid=0)
+        return InitialState(particles=particles, spacing=s, fluid_area=(float(xs.size * s * s),)
+                            + tuple(0.0 for _ in cfg.fluids[1:]))
 
+    def fluids_used(self, cfg) -> int:
+        return max(1, cfg.params.jet_fluid + 1)
 
-def fluids_used(cfg) -> int:
-    return max(1, cfg.params.jet_fluid + 1)
+    def make_sources(self, cfg, spacing: float):
+        p = cfg.params
+        ang = math.radians(p.angle)
+        tx, ty = -math.sin(ang), math.cos(ang)  # across the nozzle
+        half = 0.5 * p.width
+        return [Source(x0=p.x - half * tx, y0=p.y - half * ty, x1=p.x + half * tx,
+                       y1=p.y + half * ty, u=p.speed * math.cos(ang), v=p.speed * math.sin(ang),
+                       fluid=p.jet_fluid, spacing=spacing, row_gap=row_gap(cfg, spacing))]

@@ -5,8 +5,9 @@ Floor and ceiling reflect (seed Eq. 7-8); the upstream and downstream sides are 
 particle more than h beyond them and moving away is removed, and a source at x = xmin
 seeds a new row of particles (spacing as the initial lattice) each time the last row has
 moved one spacing, so the inflow is steady. N is capped by ``particles.max_particles``.
-Buffer zones of 3 h at both ends (sphlab.boundaries.open.apply_buffers): the inlet zone
-moves at U, the force is off in the outlet zone. The cylinder is made of tightly packed fixed particles (spacing ``fixed_spacing`` x the
+An inlet buffer zone of width 3 h (sphlab.boundaries.open.apply_buffers) moves at U, so
+the inflow is a piston rather than a free surface; there is no outlet zone (the force
+stays on up to the outflow, x_out = inf). The cylinder is made of tightly packed fixed particles (spacing ``fixed_spacing`` x the
 fluid spacing) that take part in the density and forces of the others but never move; a
 geometric disc obstacle of the same radius guarantees no fluid particle ends a step
 inside it. Set gravity to 0 for a horizontal tunnel. Runtime: 2,500 particles for 2 s
@@ -20,84 +21,88 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphlab.config import ConfigError, ObstacleConfig, _spec
+from sphlab.config import ObstacleConfig
+from sphlab.spec import ConfigError, spec
+from sphlab.boundaries.open import Source
 from sphlab.particles import Particles
+from sphlab.scenarios.base import Scenario
 from sphlab.scenarios._lattice import InitialState
 
-OPEN_SIDES = (True, True)
-BUFFER_WIDTH = 3.0  # buffer zones at the inlet and outlet, in units of h
-
-
-def buffers(cfg, h: float):
-    """(x_in, u_in, v_in, x_out): inflow zone x < x_in moves at (u_in, v_in); the force is
-    off for x > x_out."""
-    d = cfg.domain
-    return (d.xmin + BUFFER_WIDTH * h, cfg.params.inflow_speed, 0.0, math.inf)
+BUFFER_WIDTH = 3.0  # width of the inlet buffer zone, in units of h
 
 
 @dataclass(frozen=True, kw_only=True)
 class Params:
     """The ``tunnel`` section of a config."""
 
-    inflow_speed: float = _spec(1.0, help="inflow speed U (m s-1), along +x", gt=0)
-    cylinder_x: float = _spec(0.5, help="cylinder centre x (m)")
-    cylinder_y: float = _spec(0.25, help="cylinder centre y (m)")
-    cylinder_r: float = _spec(0.06, help="cylinder radius (m)", gt=0)
-    fixed_spacing: float = _spec(0.5, help="spacing of the cylinder's fixed particles, as a "
+    inflow_speed: float = spec(1.0, help="inflow speed U (m s-1), along +x", gt=0)
+    cylinder_x: float = spec(0.5, help="cylinder centre x (m)")
+    cylinder_y: float = spec(0.25, help="cylinder centre y (m)")
+    cylinder_r: float = spec(0.06, help="cylinder radius (m)", gt=0)
+    fixed_spacing: float = spec(0.5, help="spacing of the cylinder's fixed particles, as a "
                                  "fraction of the fluid spacing", gt=0.2, le=1)
 
-    def _check_against(self, cfg, path: str) -> None:
+
+class Tunnel(Scenario):
+    """Scenario ``tunnel`` (see the module docstring)."""
+
+    name = "tunnel"
+    Params = Params
+    open_sides = (True, True)
+
+    def check(self, cfg) -> None:
+        p: Params = cfg.params
+        path = self.name
         d = cfg.domain
-        r = self.cylinder_r
-        if not (d.xmin + r < self.cylinder_x < d.xmax - r):
-            raise ConfigError(f"{path}.cylinder_x", self.cylinder_x,
+        r = p.cylinder_r
+        if not (d.xmin + r < p.cylinder_x < d.xmax - r):
+            raise ConfigError(f"{path}.cylinder_x", p.cylinder_x,
                               f"a centre keeping the cylinder inside ({d.xmin}, {d.xmax})")
-        if not (d.ymin + r < self.cylinder_y < d.ymax - r):
-            raise ConfigError(f"{path}.cylinder_y", self.cylinder_y,
+        if not (d.ymin + r < p.cylinder_y < d.ymax - r):
+            raise ConfigError(f"{path}.cylinder_y", p.cylinder_y,
                               f"a centre keeping the cylinder inside ({d.ymin}, {d.ymax})")
 
+    def make_initial_state(self, cfg) -> InitialState:
+        p: Params = cfg.params
+        d = cfg.domain
+        area = d.width * d.height - math.pi * p.cylinder_r**2
+        s = cfg.particles.spacing or math.sqrt(area / cfg.particles.n_particles)
+        nx = max(1, round(d.width / s))
+        s = d.width / nx
+        ny = max(1, round(d.height / s))
+        gx, gy = np.meshgrid(d.xmin + (np.arange(nx) + 0.5) * s, d.ymin + (np.arange(ny) + 0.5) * s)
+        gx, gy = gx.ravel(), gy.ravel()
+        outside = np.hypot(gx - p.cylinder_x, gy - p.cylinder_y) >= p.cylinder_r + 0.5 * s
+        fx_, fy_ = gx[outside], gy[outside]
+        sf = p.fixed_spacing * s
+        c = np.arange(-p.cylinder_r + sf / 2, p.cylinder_r, sf)
+        cx, cy = np.meshgrid(c, c)
+        inside = np.hypot(cx, cy) <= p.cylinder_r - 0.5 * sf
+        cx, cy = p.cylinder_x + cx[inside], p.cylinder_y + cy[inside]
+        x = np.concatenate([fx_, cx])
+        y = np.concatenate([fy_, cy])
+        fixed = np.concatenate([np.zeros(fx_.size, bool), np.ones(cx.size, bool)])
+        u = np.where(fixed, 0.0, p.inflow_speed)
+        particles = Particles.create(x, y, u=u, rho0=cfg.fluids[0].rho0, fluid=0, fixed=fixed)
+        # seed mass of fluid 0 from the fluid lattice; fixed particles pack (1/fixed_spacing)^2
+        # tighter, so they get a fixed_spacing^2 share of that mass (same mass per area)
+        return InitialState(particles=particles, spacing=s, fluid_area=(float(fx_.size * s * s),),
+                            fixed_mass_factor=p.fixed_spacing**2)
 
-def obstacles(cfg) -> list[ObstacleConfig]:
-    p = cfg.params
-    return [ObstacleConfig(type="disc", x=p.cylinder_x, y=p.cylinder_y, r=p.cylinder_r)]
+    def fluids_used(self, cfg) -> int:
+        return 1
 
+    def obstacles(self, cfg) -> list[ObstacleConfig]:
+        p = cfg.params
+        return [ObstacleConfig(type="disc", x=p.cylinder_x, y=p.cylinder_y, r=p.cylinder_r)]
 
-def make_initial_state(cfg) -> InitialState:
-    p: Params = cfg.params
-    d = cfg.domain
-    area = d.width * d.height - math.pi * p.cylinder_r**2
-    s = cfg.particles.spacing or math.sqrt(area / cfg.particles.n_particles)
-    nx = max(1, round(d.width / s))
-    s = d.width / nx
-    ny = max(1, round(d.height / s))
-    gx, gy = np.meshgrid(d.xmin + (np.arange(nx) + 0.5) * s, d.ymin + (np.arange(ny) + 0.5) * s)
-    gx, gy = gx.ravel(), gy.ravel()
-    outside = np.hypot(gx - p.cylinder_x, gy - p.cylinder_y) >= p.cylinder_r + 0.5 * s
-    fx_, fy_ = gx[outside], gy[outside]
-    sf = p.fixed_spacing * s
-    c = np.arange(-p.cylinder_r + sf / 2, p.cylinder_r, sf)
-    cx, cy = np.meshgrid(c, c)
-    inside = np.hypot(cx, cy) <= p.cylinder_r - 0.5 * sf
-    cx, cy = p.cylinder_x + cx[inside], p.cylinder_y + cy[inside]
-    x = np.concatenate([fx_, cx])
-    y = np.concatenate([fy_, cy])
-    fixed = np.concatenate([np.zeros(fx_.size, bool), np.ones(cx.size, bool)])
-    u = np.where(fixed, 0.0, p.inflow_speed)
-    particles = Particles.create(x, y, u=u, rho0=cfg.fluids[0].rho0, fluid=0, fixed=fixed)
-    # seed mass of fluid 0 from the fluid lattice; fixed particles pack (1/fixed_spacing)^2
-    # tighter, so they get a fixed_spacing^2 share of that mass (same mass per area)
-    return InitialState(particles=particles, spacing=s, fluid_area=(float(fx_.size * s * s),),
-                        fixed_mass_factor=p.fixed_spacing**2)
+    def make_sources(self, cfg, spacing: float):
+        d = cfg.domain
+        u = cfg.params.inflow_speed
+        return [Source(x0=d.xmin, y0=d.ymin, x1=d.xmin, y1=d.ymax, u=u, v=0.0, fluid=0,
+                       spacing=spacing, row_gap=spacing)]
 
-
-def make_sources(cfg, spacing: float):
-    from sphlab.boundaries.open import Source
-
-    d = cfg.domain
-    u = cfg.params.inflow_speed
-    return [Source(x0=d.xmin, y0=d.ymin, x1=d.xmin, y1=d.ymax, u=u, v=0.0, fluid=0,
-                   spacing=spacing, row_gap=spacing)]
-
-
-def fluids_used(cfg) -> int:
-    return 1
+    def buffers(self, cfg, h: float):
+        """The inlet zone x < xmin + 3 h moves at (U, 0); no outlet zone (x_out = inf)."""
+        d = cfg.domain
+        return (d.xmin + BUFFER_WIDTH * h, cfg.params.inflow_speed, 0.0, math.inf)

@@ -1,0 +1,353 @@
+"""The run plan: every fact a run needs, resolved once from the config and its scenario.
+
+:func:`make_plan` asks the scenario for its initial state, boundary, obstacles, sources
+and buffers, sets the masses (the mass rule), h, dt and the number of steps, checks the
+derived quantities, and freezes the result in a :class:`RunPlan`. The time loop
+(:func:`sphlab.simulation.run`) reads only the plan; nothing asks the config or the
+scenario registry again. Each boundary variant comes with its own advance kernel
+(:attr:`RunPlan.advance`), chosen here, so the loop has no branches on the geometry.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sphlab.boundaries.circle import count_outside, reflect_circle
+from sphlab.boundaries.obstacles import (count_inside_moving, inside_mask, obstacle_arrays,
+                                         reflect_obstacles)
+from sphlab.boundaries.open import Source
+from sphlab.boundaries.walls import reflect_walls_sides
+from sphlab.config import ObstacleConfig, SimConfig
+from sphlab.grid import MAX_BINS, Grid, make_grid
+from sphlab.integrate import default_dt, semi_implicit_euler
+from sphlab.kernels import advance_in_box, count_violations
+from sphlab.neighbors import NeighborSearch
+from sphlab.particles import Particles
+from sphlab.physics import compute_density
+from sphlab.scenarios import InitialState, get_scenario
+from sphlab.spec import ConfigError
+
+
+@dataclass(frozen=True)
+class Forcing:
+    """g(t) = g_0 + A sin(2 pi f t), g_0 = gravity, or gravity_after once t >= switch_time
+    (m s-2)."""
+
+    gravity: tuple[float, float]
+    amplitude: tuple[float, float] = (0.0, 0.0)
+    frequency: float = 1.0
+    switch_time: float | None = None
+    gravity_after: tuple[float, float] = (0.0, -9.81)
+
+    @property
+    def time_dependent(self) -> bool:
+        return self.switch_time is not None or any(a != 0 for a in self.amplitude)
+
+    def at(self, t: float) -> tuple[float, float]:
+        g0 = self.gravity
+        if self.switch_time is not None and t >= self.switch_time:
+            g0 = self.gravity_after
+        phase = math.sin(2.0 * math.pi * self.frequency * t)
+        return (float(g0[0] + self.amplitude[0] * phase),
+                float(g0[1] + self.amplitude[1] * phase))
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """The domain's walls: the box (left/right sides possibly open) or a circle."""
+
+    kind: str  # "walls" or "circle"
+    xmin: float  # the hashing box (for a circle: its bounding square)
+    xmax: float
+    ymin: float
+    ymax: float
+    beta: float
+    r_max: float = 0.0  # circle radius (m), centred at (0, 0)
+    open_left: bool = False
+    open_right: bool = False
+
+    @property
+    def is_open(self) -> bool:
+        return self.open_left or self.open_right
+
+    @property
+    def box(self) -> tuple[float, float, float, float]:
+        return (self.xmin, self.xmax, self.ymin, self.ymax)
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """Obstacle geometry as the kernels take it (see :mod:`sphlab.boundaries.obstacles`)."""
+
+    configs: tuple[ObstacleConfig, ...]
+    discs: np.ndarray
+    verts: np.ndarray
+    offsets: np.ndarray
+    exposed: np.ndarray
+
+
+@dataclass(frozen=True)
+class Checks:
+    """When a run is declared unstable (see :mod:`sphlab.simulation`)."""
+
+    max_density_ratio: float
+    vmax2: float  # (h / dt)^2: faster particles would skip the neighbour search
+    energy: bool  # whether the total-energy check runs
+    energy_every: int
+    max_energy_growth: float
+    xref: float  # the box corner lowest in the potential (potential energy >= 0)
+    yref: float
+    energy_text: str  # the run record's ``energy_check``
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """A run, fully resolved (SI units). ``particles`` is the initial state (a run works on
+    a copy); ``sources`` are templates whose counters start at zero (likewise copied)."""
+
+    cfg: SimConfig  # for the run record only; the loop does not read it
+    particles: Particles
+    spacing: float
+    h: float
+    dt: float
+    n_steps: int
+    save_every: int
+    kappa: float
+    mu: float
+    boundary: Boundary
+    grid: Grid
+    obstacles: Obstacles | None
+    sources: tuple[Source, ...]
+    buffers: tuple[float, float, float, float] | None
+    forcing: Forcing
+    checks: Checks
+    fluid_area: tuple[float, ...]
+    mass_scale: tuple[float, ...]
+    mass_of_fluid: np.ndarray  # per fluid (kg m-1): the mass of an emitted particle
+    rho0_of_fluid: np.ndarray
+    n_initial: int
+    checkpoint_every: float | None
+    advance: Callable = field(repr=False)  # (x, y, u, v, fx, fy, rho, fixed) -> (nan, out, fast)
+
+    @property
+    def n_capacity(self) -> int:
+        return len(self.particles)
+
+    def new_sources(self) -> list[Source]:
+        return [copy.deepcopy(src) for src in self.sources]
+
+
+def resolve_h(cfg: SimConfig, spacing: float) -> float:
+    """h from the config: absolute, or h_factor times the initial spacing."""
+    return cfg.particles.h if cfg.particles.h is not None else cfg.particles.h_factor * spacing
+
+
+def make_plan(cfg: SimConfig) -> RunPlan:
+    """Resolve ``cfg`` into a :class:`RunPlan` (raises ConfigError for derived quantities
+    out of range: h, bins, t_end, the particle cap)."""
+    scenario = get_scenario(cfg.scenario)
+    xmin, xmax, ymin, ymax = scenario.box(cfg)
+    boundary = Boundary(kind=scenario.boundary, xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax,
+                        beta=cfg.walls.beta,
+                        r_max=cfg.params.r_max if scenario.boundary == "circle" else 0.0,
+                        open_left=scenario.open_sides[0], open_right=scenario.open_sides[1])
+    obstacle_cfgs = tuple(cfg.obstacles) + tuple(scenario.obstacles(cfg))
+    obstacles = None
+    if obstacle_cfgs:
+        obstacles = Obstacles(obstacle_cfgs, *obstacle_arrays(obstacle_cfgs, boundary.box))
+    state = scenario.make_initial_state(cfg)
+    sources = tuple(scenario.make_sources(cfg, state.spacing))
+    if obstacles is not None:  # no fluid starts inside an obstacle (fixed particles may)
+        state = _drop_inside_obstacles(state, len(cfg.fluids), obstacles)
+        if not (~state.particles.fixed).any() and not sources:
+            raise ConfigError("obstacles", [o.type for o in obstacle_cfgs],
+                              "obstacles that leave some fluid outside them: every fluid "
+                              "particle of the initial state starts inside one")
+    p = state.particles
+    h = resolve_h(cfg, state.spacing)
+    if not h > state.spacing:
+        raise ConfigError("particles.h", h, f"a smoothing length > the initial spacing "
+                          f"{state.spacing:.6g} m (else the lattice has no neighbours)")
+    grid = make_grid(xmin, xmax, ymin, ymax, h)
+    if grid.n_bins > MAX_BINS:
+        raise ConfigError("domain", [xmin, xmax, ymin, ymax],
+                          f"at most {MAX_BINS:.0e} bins of size h = {h:.4g} m (got "
+                          f"{grid.n_bins:.3g}; about 170 bytes of tables each): a smaller "
+                          "domain or a coarser resolution")
+    rho0_f = np.array([f.rho0 for f in cfg.fluids])
+    mass_of_fluid, scale = _set_masses(p, state, cfg, h, boundary.box, rho0_f)
+    ph = cfg.physics
+    if cfg.time.dt is not None:
+        dt = cfg.time.dt
+    else:
+        dt = default_dt(h, ph.kappa, ph.mu, min(f.rho0 for f in cfg.fluids),
+                        math.hypot(*ph.gravity), ymax - ymin, cfg.time.cfl)
+    if cfg.time.t_end < dt * (1 - 1e-9):
+        raise ConfigError("time.t_end", cfg.time.t_end,
+                          f"at least one time step, dt = {dt:.6g} s")
+    n_steps = math.ceil(cfg.time.t_end / dt - 1e-9)
+    n0 = len(p)
+    if sources:
+        cap = cfg.particles.max_particles or int(1.5 * n0)
+        if cap < n0:
+            raise ConfigError("particles.max_particles", cap,
+                              f">= the {n0} particles of the initial state")
+        p = _with_empty_slots(p, cap - n0, sources, rho0_f, mass_of_fluid)
+    f = cfg.forcing
+    forcing = Forcing(gravity=tuple(ph.gravity), amplitude=tuple(f.shake_amplitude),
+                      frequency=f.shake_frequency, switch_time=f.switch_time,
+                      gravity_after=tuple(f.gravity_after))
+    checks = _checks(cfg, forcing, boundary, bool(sources), h, dt)
+    return RunPlan(
+        cfg=cfg, particles=p, spacing=state.spacing, h=h, dt=dt, n_steps=n_steps,
+        save_every=cfg.time.save_every, kappa=ph.kappa, mu=ph.mu, boundary=boundary,
+        grid=grid, obstacles=obstacles, sources=sources, buffers=scenario.buffers(cfg, h),
+        forcing=forcing, checks=checks, fluid_area=tuple(state.fluid_area),
+        mass_scale=tuple(scale), mass_of_fluid=mass_of_fluid, rho0_of_fluid=rho0_f,
+        n_initial=n0, checkpoint_every=cfg.time.checkpoint_every,
+        advance=_advance_kernel(boundary, obstacles, dt))
+
+
+def _checks(cfg, forcing, boundary, has_sources, h, dt) -> Checks:
+    gx, gy = forcing.gravity
+    growth = cfg.stability.max_energy_growth
+    if forcing.time_dependent:
+        text = "off (time-dependent forcing)"
+    elif has_sources or boundary.is_open:
+        text = "off (sources or open boundaries)"
+    elif growth is None:
+        text = "off"
+    else:
+        text = f"on (max growth {growth:g}, every {cfg.stability.energy_every} steps)"
+    return Checks(
+        max_density_ratio=cfg.stability.max_density_ratio, vmax2=(h / dt) ** 2,
+        energy=text.startswith("on"), energy_every=cfg.stability.energy_every,
+        max_energy_growth=growth if growth is not None else math.inf,
+        xref=boundary.xmin if gx <= 0 else boundary.xmax,
+        yref=boundary.ymin if gy <= 0 else boundary.ymax, energy_text=text)
+
+
+def _advance_kernel(b: Boundary, obstacles: Obstacles | None, dt: float) -> Callable:
+    """Seed Eq. 5-6, the boundary's reflection (Eq. 7-8, the circle, obstacles) and the
+    per-particle checks, as one callable (x, y, u, v, fx, fy, rho, fixed) ->
+    (n_nonfinite, n_outside, n_too_fast), chosen for this geometry."""
+    xmin, xmax, ymin, ymax, beta = b.xmin, b.xmax, b.ymin, b.ymax, b.beta
+    lo = -math.inf if b.open_left else xmin
+    hi = math.inf if b.open_right else xmax
+    circle = b.kind == "circle"
+    if not circle and obstacles is None:
+        def advance_box(x, y, u, v, fx, fy, rho, fixed, vmax2):
+            return advance_in_box(x, y, u, v, fx, fy, rho, fixed, dt, xmin, xmax, ymin, ymax,
+                                  beta, b.open_left, b.open_right, vmax2)
+        return advance_box
+
+    scale = max(xmax - xmin, ymax - ymin)
+
+    def advance_general(x, y, u, v, fx, fy, rho, fixed, vmax2):
+        semi_implicit_euler(x, y, u, v, fx, fy, rho, fixed, dt)
+        if circle:
+            reflect_circle(x, y, u, v, fixed, b.r_max, beta)
+        else:
+            reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta, b.open_left,
+                                b.open_right)
+        if obstacles is not None:
+            o = obstacles
+            reflect_obstacles(x, y, u, v, fixed, o.discs, o.verts, o.offsets, o.exposed, beta,
+                              scale)
+            if not circle:  # a reflection off an obstacle may cross a wall
+                reflect_walls_sides(x, y, u, v, fixed, xmin, xmax, ymin, ymax, beta,
+                                    b.open_left, b.open_right)
+        n_nan, n_out, n_fast = count_violations(x, y, u, v, lo, hi, ymin, ymax, vmax2)
+        if circle and not n_nan:
+            n_out += count_outside(x, y, b.r_max)
+        if obstacles is not None and not n_nan:
+            n_out += count_inside_moving(x, y, fixed, obstacles.discs, obstacles.verts,
+                                         obstacles.offsets)
+        return n_nan, n_out, n_fast
+
+    return advance_general
+
+
+def _set_masses(p: Particles, state: InitialState, cfg, h, box, rho0_f):
+    """Seed masses m = rho0 A / N per fluid (fixed particles: times fixed_mass_factor),
+    then, with the ``normalize`` rule, per-fluid factors so that the mean initial density
+    of each fluid is its rho0. Returns (mass of one particle of each fluid, factors)."""
+    n_fluids = len(cfg.fluids)
+    counts = np.bincount(p.fluid[~p.fixed], minlength=n_fluids)
+    cell = state.spacing**2  # a fluid with no initial particles: m = rho0 A / N = rho0 s^2
+    seed_mass = np.array([r * a / c if c > 0 else r * cell
+                          for r, a, c in zip(rho0_f, state.fluid_area, counts)])
+    factor = np.where(p.fixed, state.fixed_mass_factor, 1.0)
+    p.mass[:] = seed_mass[p.fluid] * factor
+    scale = np.ones(n_fluids)
+    if cfg.particles.mass == "normalize" and len(p):
+        scale = _normalizing_scale(p, cfg, h, counts, box)
+        p.mass[:] = (seed_mass * scale)[p.fluid] * factor
+    return seed_mass * scale, scale
+
+
+def _normalizing_scale(p: Particles, cfg, h: float, counts, box) -> np.ndarray:
+    """Per-fluid mass factors c_f so the mean initial density of each fluid is its rho0.
+
+    rho is linear in the masses, rho_k = sum_g c_g A_{k g}, so the factors solve the
+    F x F system mean_{k in f}(sum_g c_g A_{k g}) = rho0_f.
+    """
+    search = NeighborSearch(make_grid(*box, h), h, len(p))
+    order = search.sort(p.x, p.y)
+    if search.n_finite != len(p):
+        raise ValueError(f"the initial state of {cfg.scenario!r} has non-finite positions")
+    offsets, ids = search.build(p.x[order], p.y[order])
+    x, y, fluid, mass = p.x[order], p.y[order], p.fluid[order], p.mass[order]
+    moving = ~p.fixed[order]
+    n_fluids = len(cfg.fluids)
+    present = [f for f in range(n_fluids) if counts[f] > 0]
+    a = np.zeros((len(present), len(present)))
+    rho = np.empty(len(p))
+    for col, g in enumerate(present):
+        m = np.where(fluid == g, mass, 0.0)
+        compute_density(x, y, m, h, offsets, ids, rho)
+        for row, f in enumerate(present):
+            a[row, col] = rho[(fluid == f) & moving].mean()
+    target = np.array([cfg.fluids[f].rho0 for f in present])
+    sol = np.linalg.solve(a, target)
+    scale = np.ones(n_fluids)
+    scale[present] = sol
+    return scale
+
+
+def _with_empty_slots(p: Particles, n_extra: int, sources, rho0_f, mass_of_fluid):
+    """Append n_extra empty slots (NaN positions, active = 0), shared among the sources'
+    fluids; a slot keeps its fluid for the whole run."""
+    fluids = np.array([src.fluid for src in sources])
+    slot_fluid = fluids[np.arange(n_extra) % fluids.size].astype(np.int32)
+    nan = np.full(n_extra, np.nan)
+    extra = Particles.create(nan, nan, u=nan, v=nan, rho0=rho0_f[slot_fluid],
+                             fluid=slot_fluid, mass=mass_of_fluid[slot_fluid])
+    extra.active[:] = 0
+    merged = Particles(**{name: np.concatenate([getattr(p, name), getattr(extra, name)])
+                          for name in p.__dataclass_fields__})
+    merged.id[:] = np.arange(len(merged))
+    return merged
+
+
+def _drop_inside_obstacles(state: InitialState, n_fluids: int, obstacles: Obstacles
+                           ) -> InitialState:
+    """The initial state without the fluid particles that start inside an obstacle (the
+    fluid areas shrink in proportion)."""
+    p = state.particles
+    inside = np.zeros(len(p), dtype=np.bool_)
+    inside_mask(p.x, p.y, obstacles.discs, obstacles.verts, obstacles.offsets, inside)
+    keep = ~inside | p.fixed
+    before = np.bincount(p.fluid[~p.fixed], minlength=n_fluids)
+    after = np.bincount(p.fluid[keep & ~p.fixed], minlength=n_fluids)
+    area = tuple(a * (k / b) if b else 0.0
+                 for a, k, b in zip(state.fluid_area, after, before))
+    kept = Particles.create(p.x[keep], p.y[keep], u=p.u[keep], v=p.v[keep],
+                            rho0=p.rho0[keep], fluid=p.fluid[keep], fixed=p.fixed[keep])
+    return InitialState(particles=kept, spacing=state.spacing, fluid_area=area,
+                        fixed_mass_factor=state.fixed_mass_factor)

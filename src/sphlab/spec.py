@@ -1,0 +1,219 @@
+"""Config machinery shared by the core sections and the scenarios' own sections.
+
+A config section is a frozen keyword-only dataclass whose fields are made with
+:func:`spec` (a default, a help text and validation rules). :func:`build` validates a
+plain mapping (parsed YAML) against such a class, field by field, and raises
+:class:`ConfigError` naming the key path, the value and what was expected. Values in
+messages are shown truncated (:func:`show`), so a huge or deeply nested value never
+makes a huge message.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import field
+from typing import Any
+
+#: longest rendering of a value in an error message (characters)
+MAX_SHOWN = 120
+
+
+def show(value: Any, limit: int = MAX_SHOWN) -> str:
+    """repr(value), cut to ``limit`` characters (containers are walked only that far)."""
+    text = _bounded_repr(value, limit + 1)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _bounded_repr(value: Any, budget: int) -> str:
+    if isinstance(value, list | tuple):
+        open_, close = ("[", "]") if isinstance(value, list) else ("(", ")")
+        parts, used = [], 1
+        for item in value:
+            if used > budget:
+                parts.append("...")
+                break
+            r = _bounded_repr(item, budget - used)
+            parts.append(r)
+            used += len(r) + 2
+        return open_ + ", ".join(parts) + close
+    if isinstance(value, dict):
+        parts, used = [], 1
+        for key, item in value.items():
+            if used > budget:
+                parts.append("...")
+                break
+            r = f"{_bounded_repr(key, budget - used)}: {_bounded_repr(item, budget - used)}"
+            parts.append(r)
+            used += len(r) + 2
+        return "{" + ", ".join(parts) + "}"
+    if isinstance(value, str) and len(value) > budget:
+        return repr(value[:budget]) + "..."
+    return repr(value)
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong type or out of range.
+
+    The message always has the form ``<key.path>: got <value>; expected <what>``.
+    """
+
+    def __init__(self, path: str, value: Any, expected: str):
+        self.path = path
+        self.value = value
+        self.expected = expected
+        super().__init__(f"{path}: got {show(value)}; expected {expected}")
+
+
+def spec(default: Any = dataclasses.MISSING, *, help: str, **rules: Any) -> Any:
+    """A dataclass field with a help text and validation rules (gt, ge, lt, le, choices)."""
+    meta = {"help": help, **rules}
+    if isinstance(default, list | dict | tuple) or dataclasses.is_dataclass(default):
+        value = default
+        return field(default_factory=lambda: value, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def public_keys(cls: type) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+
+
+def _join(path: str, key: str | int) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+def build(cls: type, data: Any, path: str) -> Any:
+    """Validate ``data`` against dataclass ``cls`` field by field."""
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(path or "<config>", data, f"a mapping with keys {sorted(public_keys(cls))}")
+    hints = typing.get_type_hints(cls)
+    known = public_keys(cls)
+    for key in data:
+        if key not in known:
+            raise ConfigError(_join(path, str(key)), data[key], f"one of {sorted(known)}")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("internal") or f.name not in data:
+            continue
+        kpath = _join(path, f.name)
+        kwargs[f.name] = _coerce(hints[f.name], data[f.name], kpath, f.metadata)
+    obj = cls(**kwargs)
+    check = getattr(obj, "_check", None)
+    if check is not None:
+        check(path)
+    return obj
+
+
+def _coerce(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _coerce(inner, value, path, meta)
+    if dataclasses.is_dataclass(tp):
+        return build(tp, value, path)
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(path, value, f"a list ({_describe(tp)})")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v, _join(path, i), {}) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(path, value, f"a list of {len(args)} numbers")
+        return tuple(_coerce(a, v, _join(path, i), {}) for i, (a, v) in enumerate(zip(args, value)))
+    if tp is float:
+        if isinstance(value, str):
+            value = _yaml11_float(value)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(path, value, f"a number{_range_text(meta)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(path, value, f"a finite number{_range_text(meta)}")
+    elif tp is int:
+        if isinstance(value, str):
+            number = _yaml11_float(value)
+            value = number if isinstance(number, float) else value
+        if isinstance(value, bool) or not (
+            isinstance(value, int) or (isinstance(value, float) and value.is_integer())
+        ):
+            raise ConfigError(path, value, f"a whole number{_range_text(meta)}")
+        value = int(value)
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(path, value, "a string" + _choice_text(meta))
+    elif tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(path, value, "true or false")
+    _check_rules(value, path, meta)
+    return value
+
+
+def _yaml11_float(text: str) -> Any:
+    """YAML 1.1 reads ``1e-4`` (no dot) as a string; accept it as the number it means."""
+    try:
+        return float(text) if text.strip().lower().lstrip("+-") not in ("nan", "inf",
+                                                                        "infinity") else text
+    except ValueError:
+        return text
+
+
+def _check_rules(value: Any, path: str, meta: Mapping[str, Any]) -> None:
+    ops = {
+        "gt": lambda v, b: v > b,
+        "ge": lambda v, b: v >= b,
+        "lt": lambda v, b: v < b,
+        "le": lambda v, b: v <= b,
+    }
+    for rule, test in ops.items():
+        if rule in meta and not test(value, meta[rule]):
+            raise ConfigError(path, value, f"a number{_range_text(meta)}")
+    if "choices" in meta and value not in meta["choices"]:
+        raise ConfigError(path, value, f"one of {list(meta['choices'])}")
+
+
+def _range_text(meta: Mapping[str, Any]) -> str:
+    words = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
+    parts = [f"{words[k]} {meta[k]}" for k in words if k in meta]
+    return (" " + " and ".join(parts)) if parts else ""
+
+
+def _choice_text(meta: Mapping[str, Any]) -> str:
+    return f" (one of {list(meta['choices'])})" if "choices" in meta else ""
+
+
+def _describe(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def to_plain(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj):
+        return {
+            f.name: to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+        }
+    if isinstance(obj, tuple | list):
+        return [to_plain(v) for v in obj]
+    return obj
+
+
+def describe_keys(cls: type, prefix: str = "") -> list[tuple[str, Any, str]]:
+    """(dotted key, default, help) for every key of a config section, recursively."""
+    rows = []
+    defaults = cls()
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("internal"):
+            continue
+        key = _join(prefix, f.name)
+        value = getattr(defaults, f.name)
+        if dataclasses.is_dataclass(value):
+            rows.extend(describe_keys(type(value), key))
+        else:
+            rows.append((key, to_plain(value), f.metadata.get("help", "")))
+    return rows
