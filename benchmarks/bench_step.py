@@ -22,12 +22,14 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numba
 import numpy as np
 
 import sphlab
-from sphlab.simulation import run, setup
+from sphlab.plan import make_plan
+from sphlab.simulation import initial_state, run
 
 sys.path.insert(0, str(Path(__file__).parent))
 import baseline  # noqa: E402
@@ -37,19 +39,24 @@ def _cfg(n, extra=()):
     return sphlab.load_config(None, [f"particles.n_particles={n}", *extra])
 
 
-def sphlab_rate(cfg, s, n_steps, threads):
-    numba.set_num_threads(threads)
-    t_end = n_steps * s.dt
-    cfg_run = sphlab.SimConfig.from_dict({**cfg.to_dict(), "time": {
-        **cfg.to_dict()["time"], "t_end": t_end, "dt": s.dt}})
-    st = setup(cfg_run)
+def _from(cfg, s, **time_keys):
+    """(plan, state) of cfg with time keys replaced, starting from the warmed state s."""
+    plan = make_plan(sphlab.config_from_dict({**cfg.to_dict(), "time": {
+        **cfg.to_dict()["time"], "dt": s.dt, **time_keys}}))
+    st = initial_state(plan)
     for name in ("x", "y", "u", "v"):  # start from the warmed-up state
         getattr(st.particles, name)[:] = getattr(s.particles, name)
+    return plan, st
+
+
+def sphlab_rate(cfg, s, n_steps, threads):
+    numba.set_num_threads(threads)
+    plan, st = _from(cfg, s, t_end=n_steps * s.dt)
     t0 = time.perf_counter()
-    res = run(cfg_run, None, setup_=st)
+    res = run(plan, None, state=st)
     el = time.perf_counter() - t0
     assert res.status == "ok", res.reason
-    return len(st.particles) * st.n_steps / el
+    return len(st.particles) * plan.n_steps / el
 
 
 def baseline_rate(cfg, s, n_steps):
@@ -69,13 +76,9 @@ def check_agreement(cfg, s):
     bx = baseline.step(p.x.copy(), p.y.copy(), p.u.copy(), p.v.copy(), p.mass, p.rho0, s.h,
                        cfg.physics.kappa, cfg.physics.mu, cfg.physics.gravity, cfg.walls.beta,
                        s.dt, (0.0, 1.0, 0.0, 1.0))
-    cfg1 = sphlab.SimConfig.from_dict({**cfg.to_dict(), "time": {
-        **cfg.to_dict()["time"], "t_end": s.dt, "dt": s.dt, "save_every": 1}})
-    st = setup(cfg1)
-    for name in ("x", "y", "u", "v"):
-        getattr(st.particles, name)[:] = getattr(p, name)
-    run(cfg1, None, setup_=st)
-    q = st.particles
+    plan, st = _from(cfg, s, t_end=s.dt, save_every=1)
+    run(plan, None, state=st)
+    q = st.particles.in_id_order()
     err = max(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
               for a, b in ((q.x, bx[0]), (q.y, bx[1]), (q.u, bx[2]), (q.v, bx[3])))
     return err
@@ -85,13 +88,15 @@ def warmed_state(n, warm_time):
     """The dam break of about n particles run to t = warm_time (s), past the lattice
     start-up: a moving, disordered fluid, as in most of a real run."""
     cfg = _cfg(n)
-    s = setup(cfg)
-    warm_steps = max(1, round(warm_time / s.dt))
-    cfg_w = sphlab.SimConfig.from_dict({**cfg.to_dict(), "time": {
-        **cfg.to_dict()["time"], "t_end": warm_steps * s.dt, "dt": s.dt}})
-    sw = setup(cfg_w)
-    run(cfg_w, None, setup_=sw)
-    return cfg_w, sw
+    dt = make_plan(cfg).dt
+    warm_steps = max(1, round(warm_time / dt))
+    cfg_w = sphlab.config_from_dict({**cfg.to_dict(), "time": {
+        **cfg.to_dict()["time"], "t_end": warm_steps * dt, "dt": dt}})
+    plan = make_plan(cfg_w)
+    state = initial_state(plan)
+    run(plan, None, state=state)
+    return cfg_w, SimpleNamespace(particles=state.particles.in_id_order(), h=plan.h,
+                                  dt=plan.dt)
 
 
 def peak_memory_mb(n, n_steps, out_dir):

@@ -69,3 +69,13 @@ def step(x, y, u, v, m, rho0, h, kappa, mu, g, beta, dt, box, fixed=None):
     y1 = np.where(moving, yr, y1)
     v1 = np.where(moving, vr, v1)
     return x1, y1, u1, v1, rho
+
+
+def brute_force_neighbors(x, y, h: float) -> list[np.ndarray]:
+    """Reference: for each k, the sorted ids j != k with ||x_k - x_j|| < h (all pairs)."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    r2 = (x[:, None] - x[None, :]) ** 2 + (y[:, None] - y[None, :]) ** 2
+    close = r2 < h * h
+    np.fill_diagonal(close, False)
+    return [np.flatnonzero(row) for row in close]

@@ -2,7 +2,9 @@ import numpy as np
 import pytest
 
 from sphlab.grid import make_grid
-from sphlab.neighbors import NeighborSearch, brute_force_neighbors, find_neighbors
+from reference import brute_force_neighbors
+
+from sphlab.neighbors import NeighborSearch, find_neighbors
 
 
 def _as_lists(offsets, ids):

@@ -3,7 +3,9 @@ import pytest
 import reference
 
 import sphlab
-from sphlab.boundaries.obstacles import count_inside, obstacle_arrays, reflect_obstacles
+from support import count_inside
+
+from sphlab.boundaries.obstacles import obstacle_arrays, reflect_obstacles
 from sphlab.plan import make_plan
 from sphlab.simulation import run
 

@@ -4,6 +4,8 @@ import pytest
 import sphlab
 from sphlab.load import apply_override
 from sphlab.spec import ConfigError
+from support import particles_from_structured
+
 from sphlab.particles import VARIABLES, Particles
 
 
@@ -13,7 +15,7 @@ def test_structured_array_round_trip():
     arr = p.as_structured()
     assert arr.dtype.names == tuple(VARIABLES)
     assert arr["u"].tolist() == [1, 2, 3] and arr["fixed"].tolist() == [False, True, False]
-    q = Particles.from_structured(arr)
+    q = particles_from_structured(arr)
     for name in VARIABLES:
         assert np.array_equal(getattr(q, name), getattr(p, name))
 

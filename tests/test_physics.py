@@ -4,7 +4,9 @@ import reference
 
 from sphlab.grid import make_grid
 from sphlab.neighbors import NeighborSearch, find_neighbors
-from sphlab.physics import compute_density, compute_forces
+from support import compute_forces
+
+from sphlab.physics import compute_density
 
 
 def _density(x, y, m, h, box=(0, 1, 0, 1)):
@@ -160,3 +162,32 @@ def test_particle_factors_and_the_density_check():
         bad[where] = np.nan
         assert particle_factors(m, bad, rho0, 2.0, vol, dev) == 1
     assert particle_factors(m[:0], rho[:0], rho0[:0], 1.0, vol[:0], dev[:0]) == 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_every_copy_of_eq2_agrees(seed):
+    """Eq. 2 is written three times: compute_density over lists, the plain search pass and
+    the 8-candidate LLVM block of the search (sphlab.simd). All three give the same bits,
+    and agree with the all-pairs reference to round-off."""
+    from sphlab.grid import make_grid
+    from sphlab.neighbors import NeighborSearch
+
+    rng = np.random.default_rng(seed)
+    h, n = 0.07, 700
+    x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+    m = rng.uniform(0.5, 2.0, n)
+    results = []
+    for compress in (False, True):  # the plain appends, the vector block
+        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
+        order = search.sort(x, y).copy()
+        xs, ys, ms = x[order], y[order], m[order]
+        rho = np.empty(n)
+        offsets, ids = search.build(xs, ys, ms, rho)
+        lists = np.empty(n)
+        compute_density(xs, ys, ms, h, offsets, ids, lists)
+        back = np.empty(n)
+        back[order] = rho
+        results.append(back)
+        assert np.array_equal(rho, lists)
+    assert np.array_equal(results[0], results[1])
+    assert np.allclose(results[0], reference.density(x, y, m, h), rtol=1e-13, atol=0)

@@ -354,13 +354,3 @@ def find_neighbors(x, y, grid: Grid, h: float,
         k = order[p]
         ids[offsets[k]: offsets[k + 1]] = order[s_ids[s_off[p]: s_off[p + 1]]]
     return offsets, ids
-
-
-def brute_force_neighbors(x, y, h: float) -> list[np.ndarray]:
-    """Reference: for each k, the sorted ids j != k with ||x_k - x_j|| < h (all pairs)."""
-    x = np.asarray(x, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    r2 = (x[:, None] - x[None, :]) ** 2 + (y[:, None] - y[None, :]) ** 2
-    close = r2 < h * h
-    np.fill_diagonal(close, False)
-    return [np.flatnonzero(row) for row in close]

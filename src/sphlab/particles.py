@@ -88,10 +88,6 @@ class Particles:
             out[name] = getattr(self, name)
         return out
 
-    @classmethod
-    def from_structured(cls, arr: np.ndarray) -> Particles:
-        return cls(**{name: np.ascontiguousarray(arr[name]) for name in VARIABLES})
-
     def in_id_order(self) -> Particles:
         """A copy with particle k at index id[k] (the run record's order)."""
         inv = np.empty_like(self.id)

@@ -122,14 +122,3 @@ def pair_forces(x, y, u, v, vol, dev, rho, fixed, h, kappa, mu, gx, gy, offsets,
                 sy += w * (-c_v * (vk - v[j]))
         fx[k] = rho[k] * gx + c0 * sx
         fy[k] = rho[k] * gy + c0 * sy
-
-
-def compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gx, gy, offsets, ids,
-                   fx, fy):
-    """Seed Eq. 3-4 (:func:`pair_forces`) from masses and densities: writes fx, fy (N,).
-    The run loop calls :func:`particle_factors` (which it also uses for the density
-    check) and :func:`pair_forces` itself, with buffers it keeps."""
-    vol = np.empty(x.shape[0])
-    dev = np.empty(x.shape[0])
-    particle_factors(mass, rho, rho0, np.inf, vol, dev)
-    pair_forces(x, y, u, v, vol, dev, rho, fixed, h, kappa, mu, gx, gy, offsets, ids, fx, fy)

@@ -134,6 +134,9 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
             raise checkpoint.CheckpointError(f"{ckpt}: its partial record {partial} is gone")
         with _critical(stop):
             writer = RunWriter.reopen(path, partial, state.n_frames)
+            now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+            writer.set_attrs({"history": f"{writer.ds.getncattr('history')}\n{now} resumed "
+                              f"at step {state.step} by {command or ' '.join(sys.argv)}"})
     else:
         state = initial_state(plan)
         with _critical(stop):

@@ -161,12 +161,6 @@ def reflect_obstacles(x, y, u, v, fixed, discs, verts, offsets, exposed, beta, s
                                               exposed, beta, scale)
 
 
-def count_inside(x, y, discs, verts, offsets):
-    """Number of particles inside some obstacle."""
-    return count_inside_moving(x, y, np.zeros(x.shape[0], dtype=np.bool_), discs, verts,
-                               offsets)
-
-
 @njit(parallel=True, cache=True)
 def count_inside_moving(x, y, fixed, discs, verts, offsets):
     """Number of moving (not fixed) particles inside some obstacle."""

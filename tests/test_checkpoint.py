@@ -1,0 +1,209 @@
+"""Checkpoints: a run stopped at any step and resumed gives the uninterrupted record, frame
+for frame and bit for bit; a finished run extended equals a longer run; corrupt or foreign
+checkpoints are refused."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import netCDF4
+import numpy as np
+import pytest
+
+import sphlab
+from sphlab.checkpoint import CheckpointError, sibling
+from sphlab.runner import Stopped, extend, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+FRAME_VARS = ("time", "step", "g_x", "g_y", "n_active", "mass_in", "mass_out", "active", "x",
+              "y", "u", "v", "rho")
+CASES = {
+    "dam_break": ("dam_break.yaml", ["particles.n_particles=300", "time.t_end=0.15",
+                                     "time.save_every=4"]),
+    "tunnel": ("tunnel.yaml", ["particles.n_particles=400", "particles.max_particles=700",
+                               "time.t_end=0.15", "time.save_every=4"]),
+    "two_fluids": ("dam_break.yaml", [
+        "particles.n_particles=300", "fluids=[{name: light, rho0: 1000}, {name: heavy, rho0: "
+        "2000}]", "dam_break.layout=top_bottom", "time.t_end=0.15", "time.save_every=4"]),
+}
+
+
+class StopAt:
+    """A stop flag that turns true at the top of the k-th step it is asked about."""
+
+    def __init__(self, k: int, signum: int = signal.SIGTERM):
+        self.k, self.calls, self.signum_when = k, 0, signum
+        self.signum = 0
+
+    def __call__(self) -> bool:
+        self.calls += 1
+        if self.calls > self.k:
+            self.signum = self.signum_when
+        return bool(self.signum)
+
+
+def _cfg(case, extra=()):
+    name, sets = CASES[case]
+    return sphlab.load_config(str(ROOT / "config" / "scenarios" / name), [*sets, *extra])
+
+
+def _frames(path):
+    with netCDF4.Dataset(path) as ds:
+        return {v: np.array(ds[v][:]) for v in FRAME_VARS}, dict(ds.__dict__)
+
+
+def _assert_same_frames(a, b):
+    fa, _ = _frames(a)
+    fb, _ = _frames(b)
+    for v in FRAME_VARS:
+        assert fa[v].shape == fb[v].shape, v
+        assert np.array_equal(fa[v], fb[v], equal_nan=True), v
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_stopped_and_resumed_equals_uninterrupted(case, tmp_path):
+    full = tmp_path / "full.nc"
+    simulate(_cfg(case), full)
+    n_steps = int(_frames(full)[1]["n_steps"])
+    rng = np.random.default_rng(abs(hash(case)) % 2**32)
+    out = tmp_path / "run.nc"
+    cfg = _cfg(case, ["time.checkpoint_every=1e-9"])  # a checkpoint at every step, too
+    stops = sorted(rng.choice(np.arange(1, n_steps), size=2, replace=False))
+    resume = False
+    for k in stops:  # stopped twice, at random steps, then run to the end
+        with pytest.raises(Stopped) as info:
+            simulate(cfg, out, stop=StopAt(int(k) - (stops[0] if resume else 0)),
+                     resume=resume)
+        assert info.value.checkpoint == sibling(out, ".checkpoint")
+        assert not out.exists() and sibling(out, ".partial").exists()
+        resume = True
+    result = simulate(cfg, out, resume=True)
+    assert result.status == "ok"
+    assert not sibling(out, ".checkpoint").exists() and not sibling(out, ".partial").exists()
+    _assert_same_frames(full, out)
+    assert "resumed at step" in _frames(out)[1]["history"]
+
+
+def test_sigint_or_no_checkpointing_leaves_nothing(tmp_path):
+    out = tmp_path / "run.nc"
+    with pytest.raises(Stopped) as info:  # SIGINT: the user aborts, nothing is kept
+        simulate(_cfg("dam_break", ["time.checkpoint_every=60"]), out,
+                 stop=StopAt(5, signal.SIGINT))
+    assert info.value.checkpoint is None
+    with pytest.raises(Stopped):  # SIGTERM without time.checkpoint_every
+        simulate(_cfg("dam_break"), out, stop=StopAt(5))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_resume_without_checkpoint_starts_afresh(tmp_path):
+    out, full = tmp_path / "run.nc", tmp_path / "full.nc"
+    simulate(_cfg("dam_break"), full)
+    simulate(_cfg("dam_break"), out, resume=True)
+    _assert_same_frames(full, out)
+
+
+def _stopped(tmp_path, extra=()):
+    out = tmp_path / "run.nc"
+    with pytest.raises(Stopped):
+        simulate(_cfg("dam_break", ["time.checkpoint_every=60", *extra]), out, stop=StopAt(7))
+    return out
+
+
+def test_foreign_checkpoint_refused(tmp_path):
+    out = _stopped(tmp_path)
+    with pytest.raises(CheckpointError, match="another config"):
+        simulate(_cfg("dam_break", ["time.checkpoint_every=60", "physics.kappa=150"]), out,
+                 resume=True)
+    # the checkpoint interval itself may change
+    simulate(_cfg("dam_break", ["time.checkpoint_every=5"]), out, resume=True)
+    assert out.exists()
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "no_partial"])
+def test_corrupt_checkpoint_refused(tmp_path, damage):
+    out = _stopped(tmp_path)
+    ckpt = sibling(out, ".checkpoint")
+    if damage == "garbage":
+        ckpt.write_bytes(b"not a checkpoint at all")
+    elif damage == "truncated":
+        ckpt.write_bytes(ckpt.read_bytes()[:200])
+    else:
+        sibling(out, ".partial").unlink()
+    with pytest.raises(CheckpointError):
+        simulate(_cfg("dam_break", ["time.checkpoint_every=60"]), out, resume=True)
+    assert not out.exists()
+
+
+def test_cli_resume_refuses_a_corrupt_checkpoint(tmp_path):
+    out = _stopped(tmp_path)
+    sibling(out, ".checkpoint").write_bytes(b"\x00" * 64)
+    name, sets = CASES["dam_break"]
+    proc = subprocess.run([sys.executable, "-m", "sphlab", "run",
+                           str(ROOT / "config" / "scenarios" / name), "-o", str(out),
+                           "--resume", "--quiet", *sum((["--set", s] for s in sets), []),
+                           "--set", "time.checkpoint_every=60"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "cannot resume" in proc.stderr and "checkpoint" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("case", ["dam_break", "tunnel"])
+def test_extend_equals_a_longer_run(case, tmp_path):
+    """Every frame of the longer run is in the extended record, bit for bit; the extended
+    record also keeps the short run's final frame."""
+    short, long_ = tmp_path / "short.nc", tmp_path / "long.nc"
+    simulate(_cfg(case), short)
+    simulate(_cfg(case, ["time.t_end=0.3"]), long_)
+    extended = tmp_path / "extended.nc"
+    extend(short, ["time.t_end=0.3"], extended)
+    fe, ae = _frames(extended)
+    fl, _ = _frames(long_)
+    keep = np.isin(fe["step"], fl["step"])
+    assert keep.sum() == fl["step"].size and (~keep).sum() <= 1
+    for v in FRAME_VARS:
+        got = fe[v][..., keep] if fe[v].ndim == 2 else fe[v][keep]
+        assert np.array_equal(got, fl[v], equal_nan=True), v
+    assert ae["t_end"] == 0.3 and ae["status"] == "ok" and "extended" in ae["history"]
+
+
+def test_extend_refuses_other_changes(tmp_path):
+    short = tmp_path / "short.nc"
+    simulate(_cfg("dam_break"), short)
+    before = short.read_bytes()
+    with pytest.raises(sphlab.ConfigError, match="physics.kappa"):
+        extend(short, ["time.t_end=0.3", "physics.kappa=200"])
+    with pytest.raises(sphlab.ConfigError, match="time.t_end"):
+        extend(short, ["time.t_end=0.1"])
+    assert short.read_bytes() == before
+
+
+def test_sigterm_keeps_checkpoint_then_resume_cli(tmp_path):
+    """The command as a batch system uses it: SIGTERM mid-run -> exit 143, no run.nc, a
+    checkpoint; the same command with --resume finishes with the uninterrupted frames."""
+    name, sets = CASES["dam_break"]
+    sets = [*sets, "time.t_end=1.0", "time.checkpoint_every=60"]
+    args = [sys.executable, "-m", "sphlab", "run", str(ROOT / "config" / "scenarios" / name),
+            "--quiet", *sum((["--set", s] for s in sets), [])]
+    full = tmp_path / "full.nc"
+    subprocess.run([*args, "-o", str(full)], check=True, timeout=300)
+    out = tmp_path / "run.nc"
+    proc = subprocess.Popen([*args, "-o", str(out)], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    partial = sibling(out, ".partial")
+    while not partial.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the signal arrived")
+    assert proc.returncode == 143, err
+    assert not out.exists() and sibling(out, ".checkpoint").exists()
+    done = subprocess.run([*args, "-o", str(out), "--resume"], timeout=300)
+    assert done.returncode == 0
+    _assert_same_frames(full, out)
+    assert sorted(os.listdir(tmp_path)) == ["full.nc", "run.nc"]
