@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from sphlab.particles import STATE_FIELDS, Particles
+from sphlab.paths import sibling
 from sphlab.plan import RunPlan
 from sphlab.simulation import RunState
 
@@ -38,12 +39,6 @@ RESUMABLE_CHANGES = ("time.checkpoint_every",)
 
 class CheckpointError(ValueError):
     """A checkpoint or record that cannot be resumed from (corrupt, foreign, mismatched)."""
-
-
-def sibling(path: str | os.PathLike, suffix: str) -> Path:
-    """``path`` with ``suffix`` appended to its name."""
-    path = Path(path)
-    return path.with_name(path.name + suffix)
 
 
 def _comparable_config(cfg_dict: dict) -> dict:
@@ -83,7 +78,7 @@ def save(path: str | os.PathLike, plan: RunPlan, state: RunState) -> Path:
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
              **{name: getattr(state.particles, name) for name in STATE_FIELDS})
-    tmp = sibling(path, ".tmp")
+    tmp = sibling(path, ".tmp", hidden=True)
     with open(tmp, "wb") as fh:
         fh.write(buf.getvalue())
         fh.flush()

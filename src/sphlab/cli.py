@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -36,6 +37,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--threads", type=int, default=None,
                    help="numba threads (default: NUMBA_NUM_THREADS or all cores)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument("--max-steps", type=_positive_int, default=None, metavar="N",
+                   help="refuse runs of more steps (default 10,000,000)")
+    r.add_argument("--max-memory-gb", type=_positive_float, default=None, metavar="GB",
+                   help="refuse runs estimated to need more memory (default 80%% of RAM)")
+    r.add_argument("--max-output-gb", type=_positive_float, default=None, metavar="GB",
+                   help="refuse runs whose record would be larger (default 50 GB)")
     i = sub.add_parser("info", help="summarize a run record")
     i.add_argument("file")
     sn = sub.add_parser("snapshot", help="plot particles at chosen times (PNG or PDF)")
@@ -50,10 +57,64 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected a whole number > 0") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected a whole number > 0")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected a number > 0") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"got {text!r}; expected a finite number > 0")
+    return value
+
+
+def _limits(args):
+    from dataclasses import replace
+
+    from sphlab.limits import Limits
+
+    limits = Limits()
+    if args.max_steps is not None:
+        limits = replace(limits, max_steps=args.max_steps)
+    if args.max_memory_gb is not None:
+        limits = replace(limits, max_memory=args.max_memory_gb * 1e9)
+    if args.max_output_gb is not None:
+        limits = replace(limits, max_output=args.max_output_gb * 1e9)
+    return limits
+
+
+def _write_failure(out: str, exc: BaseException) -> str:
+    """Why writing ``out`` failed, in words (a full disk is named as such)."""
+    import errno
+    import shutil
+
+    parent = Path(out).parent if str(Path(out).parent) else Path(".")
+    try:
+        free = shutil.disk_usage(parent).free
+    except OSError:
+        free = None
+    if getattr(exc, "errno", None) == errno.ENOSPC or (free is not None and free < 2**20):
+        return f"the disk holding {str(parent)!r} is full ({free} bytes free)"
+    if getattr(exc, "errno", None) == errno.EROFS:
+        return f"{str(parent)!r} is on a read-only file system"
+    return str(exc) or type(exc).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
     from sphlab.signals import Interrupted, StopFlag
 
     args = _parser().parse_args(argv)
+    if args.command != "run" and hasattr(signal, "SIGPIPE"):
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # a closed pipe ends output quietly
     flag = StopFlag(raise_first=args.command != "run")
     commands = {"info": _info, "scenarios": _scenarios, "keys": _keys, "snapshot": _snapshot}
     try:
@@ -71,16 +132,20 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args, flag) -> int:
     from sphlab.spec import ConfigError
 
-    if args.extend is None and not args.output:
+    if args.extend is None and args.output is None:
         print("sphlab: run: -o/--output is required (except with --extend)", file=sys.stderr)
         return EXIT_USAGE
     if args.extend is not None and (args.config or args.resume):
         print("sphlab: run: --extend takes the record's own config; give no CONFIG and no "
               "--resume", file=sys.stderr)
         return EXIT_USAGE
-    out = args.output if args.output else args.extend
-    if os.path.isdir(out):
-        print(f"sphlab: --output {out!r} is a directory; expected a file path", file=sys.stderr)
+    from sphlab.paths import OutputPathError, check_output
+
+    out = args.output if args.output is not None else args.extend
+    try:
+        check_output(out, [args.config] if args.extend is None else [])
+    except OutputPathError as exc:
+        print(f"sphlab: {exc}", file=sys.stderr)
         return EXIT_USAGE
     if args.threads is not None:
         import numba
@@ -100,13 +165,13 @@ def _run(args, flag) -> int:
     try:
         if args.extend is not None:
             result = extend(args.extend, args.overrides, out, progress=progress,
-                            command=command, stop=flag)
+                            command=command, stop=flag, limits=_limits(args))
         else:
             cfg = load_config(args.config, args.overrides)
             if flag():
                 return 128 + flag.signum
             result = simulate(cfg, out, progress=progress, command=command, stop=flag,
-                              resume=args.resume)
+                              resume=args.resume, limits=_limits(args))
     except ConfigError as exc:
         print(f"sphlab: config error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -118,8 +183,9 @@ def _run(args, flag) -> int:
                 if exc.checkpoint else "; no output written")
         print(f"sphlab: {_SIGNAL_WORDS.get(exc.signum, 'stopped')}{kept}", file=sys.stderr)
         return 128 + exc.signum
-    except OSError as exc:
-        print(f"sphlab: cannot write {out!r}: {exc}", file=sys.stderr)
+    except (OSError, RuntimeError) as exc:  # netCDF reports a full disk as a RuntimeError
+        print(f"sphlab: cannot write {out!r}: {_write_failure(out, exc)}; nothing written",
+              file=sys.stderr)
         return EXIT_ERROR
     finally:
         if bar is not None:
@@ -154,17 +220,50 @@ def _progress(args):
     return progress, bar
 
 
+#: what every sphlab run record has, checked before a command reads it
+_RECORD_VARIABLES = ("x", "y", "u", "v", "rho", "fluid", "time")
+_RECORD_NUMBERS = ("dt", "h", "spacing", "n_steps", "save_every", "kappa", "mu", "beta")
+
+
+def _record_problem(path: str) -> str:
+    """Why ``path`` is not a readable sphlab run record ('' if it is one)."""
+    import netCDF4
+    import numpy as np
+
+    try:
+        with netCDF4.Dataset(path) as ds:
+            missing = [v for v in _RECORD_VARIABLES if v not in ds.variables]
+            if missing:
+                return f"it lacks the variables {missing}"
+            attrs = ds.__dict__
+            for key in _RECORD_NUMBERS:
+                value = np.atleast_1d(attrs.get(key, None))
+                if key not in attrs or value.dtype.kind not in "iuf" or value.size != 1:
+                    return f"its attribute {key!r} is missing or not a number"
+            domain = np.atleast_1d(attrs.get("domain", None))
+            if domain.dtype.kind not in "iuf" or domain.size != 4:
+                return "its attribute 'domain' is not four numbers"
+    except (OSError, RuntimeError, ValueError, KeyError, TypeError) as exc:
+        return str(exc) or type(exc).__name__
+    return ""
+
+
 def _info(args) -> int:
     from sphlab.io import summarize
 
     if not os.path.isfile(args.file):
         print(f"sphlab: info: no such file {args.file!r}", file=sys.stderr)
         return EXIT_USAGE
-    try:
-        print(summarize(args.file))
-    except (OSError, KeyError, ValueError) as exc:
-        print(f"sphlab: info: {args.file!r} is not a sphlab run record ({exc})", file=sys.stderr)
+    problem = _record_problem(args.file)
+    if problem:
+        print(f"sphlab: info: {args.file!r} is not a sphlab run record ({problem})",
+              file=sys.stderr)
         return EXIT_ERROR
+    text = summarize(args.file)
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:  # `sphlab info run.nc | head -c1`: the reader left, as with cat
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return EXIT_OK
 
 
@@ -184,17 +283,21 @@ def _snapshot(args) -> int:
         print(f"sphlab: snapshot: --times: got {bad[0]}; expected finite times >= 0 (s)",
               file=sys.stderr)
         return EXIT_USAGE
+    from sphlab.paths import OutputPathError, check_output
+
     try:
-        ds_ctx = open_run(args.file)
-    except (OSError, ValueError, KeyError) as exc:
-        print(f"sphlab: snapshot: {args.file!r} is not a sphlab run record ({exc})",
+        check_output(args.output, [args.file])
+    except OutputPathError as exc:
+        print(f"sphlab: snapshot: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    problem = _record_problem(args.file)
+    if problem:
+        print(f"sphlab: snapshot: {args.file!r} is not a sphlab run record ({problem})",
               file=sys.stderr)
         return EXIT_ERROR
-    with ds_ctx as ds:
-        missing = sorted({"x", "y", "u", "v", "fluid", "time"} - set(ds.variables))
-        if missing or "domain" not in ds.attrs:
-            print(f"sphlab: snapshot: {args.file!r} is not a sphlab run record (it lacks "
-                  f"{missing or ['the domain attribute']})", file=sys.stderr)
+    with open_run(args.file) as ds:
+        if not ds.sizes.get("time"):
+            print(f"sphlab: snapshot: {args.file!r} has no saved frames", file=sys.stderr)
             return EXIT_ERROR
         t_last = float(ds["time"].values[-1]) if ds.sizes.get("time") else 0.0
         for t in args.times:
@@ -202,8 +305,13 @@ def _snapshot(args) -> int:
                 print(f"sphlab: snapshot: t = {t:g} s is after the last saved frame "
                       f"(t = {t_last:g} s); that frame is shown", file=sys.stderr)
         # written next to the target, then renamed: never a half-written figure
-        write_atomically(args.output, lambda tmp: plot_snapshots(
-            ds, args.times, tmp, color_by=args.color_by), suffix=Path(args.output).suffix)
+        try:
+            write_atomically(args.output, lambda tmp: plot_snapshots(
+                ds, args.times, tmp, color_by=args.color_by), suffix=Path(args.output).suffix)
+        except OSError as exc:
+            print(f"sphlab: snapshot: cannot write {args.output!r}: "
+                  f"{_write_failure(args.output, exc)}", file=sys.stderr)
+            return EXIT_ERROR
     return EXIT_OK
 
 

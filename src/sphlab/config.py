@@ -13,6 +13,7 @@ scalars and arrays before the first step.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,6 +44,10 @@ class DomainConfig:
             raise ConfigError(f"{path}.xmax", self.xmax, f"a number > xmin = {self.xmin}")
         if not self.ymax > self.ymin:
             raise ConfigError(f"{path}.ymax", self.ymax, f"a number > ymin = {self.ymin}")
+        for key, size in (("xmax", self.xmax - self.xmin), ("ymax", self.ymax - self.ymin)):
+            if not math.isfinite(size * size):  # the area and squared distances must be finite
+                raise ConfigError(f"{path}.{key}", getattr(self, key),
+                                  "a box whose side (and its square) is a finite number")
 
     @property
     def width(self) -> float:
@@ -71,6 +76,12 @@ class PhysicsConfig:
         (0.0, -9.81), help="external acceleration g_ext = (gx, gy) (m s-2)"
     )
 
+    def _check(self, path: str) -> None:
+        g = math.hypot(*self.gravity)
+        if not math.isfinite(g * g):
+            raise ConfigError(f"{path}.gravity", list(self.gravity),
+                              "an acceleration whose magnitude (and its square) is finite")
+
 
 @dataclass(frozen=True, kw_only=True)
 class WallConfig:
@@ -84,8 +95,8 @@ class ParticleConfig:
     """Resolution, smoothing length and mass rule."""
 
     n_particles: int | None = spec(
-        2500, help="target number of fluid particles (sets the spacing); or give spacing", gt=0
-    )
+        2500, help="target number of fluid particles (sets the spacing); or give spacing", gt=0,
+        lt=2**32)
     spacing: float | None = spec(
         None, help="initial lattice spacing (m); overrides n_particles when given", gt=0
     )
@@ -96,7 +107,7 @@ class ParticleConfig:
     )
     max_particles: int | None = spec(
         None, help="cap on N for scenarios with sources (jet, tunnel); null = 1.5 x the "
-        "initial count (tunnel) / required (jet)", gt=0)
+        "initial count (tunnel) / required (jet)", gt=0, lt=2**32)
     mass: str = spec(
         "normalize",
         help="mass rule: 'normalize' (mean initial density of each fluid = rho0) or "
@@ -120,7 +131,8 @@ class TimeConfig:
     cfl: float = spec(
         0.25, help="safety factor C of the default dt (used when dt is null)", gt=0, le=1
     )
-    save_every: int = spec(50, help="steps between saved frames (1 = every step)", ge=1)
+    save_every: int = spec(50, help="steps between saved frames (1 = every step)", ge=1,
+                           lt=2**31)
     checkpoint_every: float | None = spec(
         None, help="wall-clock seconds between restart checkpoints (and one on SIGTERM) "
         "for `sphlab run --resume`; null = no checkpoints", gt=0)
@@ -141,7 +153,7 @@ class StabilityConfig:
     )
     energy_every: int = spec(
         10, help="steps between energy checks (the total energy costs a logarithm per "
-        "particle); the other checks run every step", ge=1
+        "particle); the other checks run every step", ge=1, lt=2**31
     )
 
 

@@ -28,6 +28,7 @@ import numpy as np
 import xarray as xr
 
 from sphlab.particles import VARIABLES
+from sphlab.paths import temp_prefix
 
 TIME_UNITS = "seconds since 2000-01-01 00:00:00"
 FRAME_VARIABLES = ("x", "y", "u", "v", "rho")
@@ -52,7 +53,7 @@ class RunWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if partial is None:  # a fresh temporary name next to the target
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
+            fd, tmp = tempfile.mkstemp(prefix=temp_prefix(self.path), suffix=".tmp",
                                        dir=self.path.parent)
             os.close(fd)
         else:  # a known name, so that a checkpoint can find the frames again
@@ -236,7 +237,8 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], None],
     is left behind. Parent directories are made; the file gets the ordinary mode."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path, 12 + len(suffix)), suffix=suffix,
+                               dir=path.parent)
     os.close(fd)
     tmp = Path(tmp)
     try:

@@ -18,14 +18,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sphlab.boundaries.circle import count_outside, reflect_circle
-from sphlab.boundaries.obstacles import (count_inside_moving, inside_mask, obstacle_arrays,
-                                         reflect_obstacles)
+from sphlab.boundaries.obstacles import (
+    count_inside_moving,
+    inside_mask,
+    obstacle_arrays,
+    reflect_obstacles,
+)
 from sphlab.boundaries.open import Source
 from sphlab.boundaries.walls import reflect_walls_sides
 from sphlab.config import ObstacleConfig, SimConfig
 from sphlab.grid import MAX_BINS, Grid, make_grid
 from sphlab.integrate import default_dt, semi_implicit_euler
 from sphlab.kernels import advance_in_box, count_violations
+from sphlab.limits import Limits
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import Particles
 from sphlab.physics import compute_density
@@ -147,11 +152,17 @@ def resolve_h(cfg: SimConfig, spacing: float) -> float:
     return cfg.particles.h if cfg.particles.h is not None else cfg.particles.h_factor * spacing
 
 
-def make_plan(cfg: SimConfig) -> RunPlan:
-    """Resolve ``cfg`` into a :class:`RunPlan` (raises ConfigError for derived quantities
-    out of range: h, bins, t_end, the particle cap)."""
+def make_plan(cfg: SimConfig, limits: Limits | None = None,
+              output: str | None = None) -> RunPlan:
+    """Resolve ``cfg`` into a :class:`RunPlan`.
+
+    Raises ConfigError for derived quantities out of range (h, bins, masses, dt, t_end,
+    the particle cap) and for runs beyond ``limits`` (particles before the initial state
+    is built, then steps, memory and the size of the record at ``output``)."""
+    limits = limits or Limits()
     scenario = get_scenario(cfg.scenario)
     xmin, xmax, ymin, ymax = scenario.box(cfg)
+    limits.check_particles(*_particle_estimate(cfg, (xmax - xmin) * (ymax - ymin)))
     boundary = Boundary(kind=scenario.boundary, xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax,
                         beta=cfg.walls.beta,
                         r_max=cfg.params.r_max if scenario.boundary == "circle" else 0.0,
@@ -180,24 +191,32 @@ def make_plan(cfg: SimConfig) -> RunPlan:
                           f"{grid.n_bins:.3g}; about 170 bytes of tables each): a smaller "
                           "domain or a coarser resolution")
     rho0_f = np.array([f.rho0 for f in cfg.fluids])
-    mass_of_fluid, scale = _set_masses(p, state, cfg, h, boundary.box, rho0_f)
-    ph = cfg.physics
-    if cfg.time.dt is not None:
-        dt = cfg.time.dt
-    else:
-        dt = default_dt(h, ph.kappa, ph.mu, min(f.rho0 for f in cfg.fluids),
-                        math.hypot(*ph.gravity), ymax - ymin, cfg.time.cfl)
+    with np.errstate(over="ignore", invalid="ignore"):  # refused just below if not finite
+        mass_of_fluid, scale = _set_masses(p, state, cfg, h, boundary.box, rho0_f)
+    if not (np.all(np.isfinite(p.mass)) and np.all(np.isfinite(scale))):
+        raise ConfigError("fluids", [f.rho0 for f in cfg.fluids], "rest densities whose "
+                          "particle masses are finite numbers")
+    dt, dt_origin = _time_step(cfg, h, ymax - ymin)
     if cfg.time.t_end < dt * (1 - 1e-9):
         raise ConfigError("time.t_end", cfg.time.t_end,
                           f"at least one time step, dt = {dt:.6g} s")
-    n_steps = math.ceil(cfg.time.t_end / dt - 1e-9)
+    steps = cfg.time.t_end / dt - 1e-9
+    n_steps = math.ceil(steps) if steps < 2**62 else 2**62
     n0 = len(p)
+    cap = n0
     if sources:
         cap = cfg.particles.max_particles or int(1.5 * n0)
         if cap < n0:
             raise ConfigError("particles.max_particles", cap,
                               f">= the {n0} particles of the initial state")
+    limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
+                     save_every=cfg.time.save_every, output=output,
+                     steps_key="time.dt" if cfg.time.dt is not None else "time.t_end",
+                     steps_value=cfg.time.dt if cfg.time.dt is not None else cfg.time.t_end,
+                     dt_origin=dt_origin)
+    if sources:
         p = _with_empty_slots(p, cap - n0, sources, rho0_f, mass_of_fluid)
+    ph = cfg.physics
     f = cfg.forcing
     forcing = Forcing(gravity=tuple(ph.gravity), amplitude=tuple(f.shake_amplitude),
                       frequency=f.shake_frequency, switch_time=f.switch_time,
@@ -211,6 +230,40 @@ def make_plan(cfg: SimConfig) -> RunPlan:
         mass_scale=tuple(scale), mass_of_fluid=mass_of_fluid, rho0_of_fluid=rho0_f,
         n_initial=n0, checkpoint_every=cfg.time.checkpoint_every,
         advance=_advance_kernel(boundary, obstacles, dt))
+
+
+def _particle_estimate(cfg: SimConfig, box_area: float) -> tuple[float, str]:
+    """(an upper estimate of N, the key that sets it), before the initial state exists."""
+    pc = cfg.particles
+    if pc.spacing is not None:
+        n, key = box_area / pc.spacing**2, "particles.spacing"
+    else:
+        n, key = float(pc.n_particles), "particles.n_particles"
+    if pc.max_particles is not None and pc.max_particles > n:
+        n, key = float(pc.max_particles), "particles.max_particles"
+    return n, key
+
+
+def _time_step(cfg: SimConfig, h: float, height: float) -> tuple[float, str]:
+    """(dt, where it comes from); ConfigError if it is not a positive finite number."""
+    ph = cfg.physics
+    if cfg.time.dt is not None:
+        return cfg.time.dt, "time.dt"
+    g = math.hypot(*ph.gravity)
+    dt = default_dt(h, ph.kappa, ph.mu, min(f.rho0 for f in cfg.fluids), g, height,
+                    cfg.time.cfl)
+    # which bound of the default rule is the smallest (for messages)
+    c = math.sqrt(ph.kappa)
+    bounds = {"physics.kappa": h / (c + math.sqrt(2.0 * g * height)),
+              "physics.mu": (min(f.rho0 for f in cfg.fluids) * h * h / (10.0 * ph.mu)
+                             if ph.mu > 0 else math.inf),
+              "physics.gravity": math.sqrt(h / g) if g > 0 else math.inf}
+    origin = min(bounds, key=bounds.get)
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ConfigError(origin, getattr(ph, origin.split(".")[1]),
+                          f"a value giving a positive default time step (got dt = {dt!r} s "
+                          f"with h = {h:.4g} m)")
+    return dt, f"the default rule (limited by {origin}, h = {h:.3g} m)"
 
 
 def _checks(cfg, forcing, boundary, has_sources, h, dt) -> Checks:

@@ -20,7 +20,9 @@ from pathlib import Path
 from sphlab import __version__, checkpoint
 from sphlab.config import SimConfig
 from sphlab.io import RunWriter, file_mode, open_run
+from sphlab.limits import Limits
 from sphlab.load import config_from_dict
+from sphlab.paths import sibling, temp_prefix
 from sphlab.plan import RunPlan, make_plan
 from sphlab.simulation import RunResult, RunState, initial_state, run
 from sphlab.spec import ConfigError, to_plain
@@ -112,21 +114,35 @@ def _critical(stop):
     return section() if section is not None else contextlib.nullcontext()
 
 
+@contextlib.contextmanager
+def _cleanup(stop):
+    """Removing what a failed run wrote: a signal waits until it is done (and the
+    exception already on its way out is the one that propagates)."""
+    try:
+        with _critical(stop):
+            yield
+    except BaseException as exc:  # noqa: BLE001 - a deferred signal; the first error wins
+        if exc.__class__.__name__ != "Interrupted":
+            raise
+
+
 def simulate(cfg: SimConfig, path: str | os.PathLike,
              progress: Callable[[int, int], None] | None = None,
-             command: str | None = None, *, stop=None, resume: bool = False) -> RunResult:
+             command: str | None = None, *, stop=None, resume: bool = False,
+             limits: Limits | None = None) -> RunResult:
     """Run ``cfg`` and write its run record to ``path`` (atomically).
 
     An unstable run is still written, with ``status = "unstable"``; the result says so.
     ``stop()`` (e.g. a :class:`sphlab.signals.StopFlag`) is asked between steps; a stopped
     run raises :class:`Stopped`, keeping a checkpoint when ``time.checkpoint_every`` is set
     and the signal was SIGTERM or SIGHUP. ``resume`` continues from that checkpoint when
-    there is one (and starts afresh when there is none).
+    there is one (and starts afresh when there is none). ``limits`` bound the work
+    (:class:`sphlab.limits.Limits`; the defaults when None).
     """
-    plan = make_plan(cfg)
     path = Path(path)
-    ckpt = checkpoint.sibling(path, checkpoint.CHECKPOINT_SUFFIX)
-    partial = checkpoint.sibling(path, checkpoint.PARTIAL_SUFFIX)
+    plan = make_plan(cfg, limits, output=path)
+    ckpt = sibling(path, checkpoint.CHECKPOINT_SUFFIX)
+    partial = sibling(path, checkpoint.PARTIAL_SUFFIX)
     keep = plan.checkpoint_every is not None
     if resume and ckpt.exists():
         state = checkpoint.load(ckpt, plan)
@@ -155,12 +171,14 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
 def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (),
            out: str | os.PathLike | None = None,
            progress: Callable[[int, int], None] | None = None,
-           command: str | None = None, *, stop=None) -> RunResult:
+           command: str | None = None, *, stop=None,
+           limits: Limits | None = None) -> RunResult:
     """Continue the finished run ``record`` under its own config with ``overrides`` (only
     ``time.t_end`` and ``time.checkpoint_every`` may change), into ``out`` (default: the
     record itself, replaced atomically). Every earlier frame is kept."""
-    from sphlab.load import apply_override
     import yaml
+
+    from sphlab.load import apply_override
 
     record = Path(record)
     with open_run(record) as ds:
@@ -176,13 +194,13 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
         if not cfg.time.t_end > float(ds.attrs["t_end"]):
             raise ConfigError("time.t_end", cfg.time.t_end,
                               f"a time after the record's t_end = {ds.attrs['t_end']} s")
-        plan = make_plan(cfg)
+        plan = make_plan(cfg, limits, output=out if out is not None else record)
         if plan.dt != float(ds.attrs["dt"]):
             raise ConfigError("time.t_end", cfg.time.t_end, "the record's dt")
         state = checkpoint.state_from_record(ds.load(), plan)
         state.step = int(ds.attrs["n_steps"])
     out = Path(out) if out is not None else record
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(out), suffix=".tmp", dir=out.parent)
     os.close(fd)
     try:
         shutil.copyfile(record, tmp)
@@ -243,9 +261,10 @@ def _drive(plan: RunPlan, writer: RunWriter, state: RunState, progress, stop,
             writer.close()
     except BaseException as exc:
         if not (isinstance(exc, Stopped) and exc.checkpoint is not None):
-            writer.abort()
-            if ckpt is not None:
-                ckpt.unlink(missing_ok=True)
+            with _cleanup(stop):
+                writer.abort()
+                if ckpt is not None:
+                    ckpt.unlink(missing_ok=True)
         raise
     if ckpt is not None:
         ckpt.unlink(missing_ok=True)

@@ -5,8 +5,10 @@ The first signal only sets the flag (commands without such a loop use
 ``raise_first``: every signal raises, outside critical sections). A second one, outside a critical section (the
 writing of a frame or of the file), raises :class:`Interrupted` at once, for a run that
 is stuck before its loop (compiling, planning); inside a critical section it is
-remembered and raised when the section ends. Either way the command stops with
-128 + the number of the first signal and removes what it had begun to write.
+remembered and raised when the section ends. Clean-up (removing a partial file) is a
+critical section too, and after the command returns further signals are ignored. Either
+way the command stops with 128 + the number of the first signal and removes what it had
+begun to write.
 """
 
 from __future__ import annotations
@@ -73,5 +75,6 @@ class StopFlag:
             yield self
         finally:
             for sig, old in self._previous.items():
-                signal.signal(sig, old)
+                # once stopping, later signals are ignored while the process exits
+                signal.signal(sig, signal.SIG_IGN if self.signum else old)
             self._previous.clear()

@@ -17,10 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphlab.spec import ConfigError, spec
 from sphlab.particles import Particles
-from sphlab.scenarios.base import Scenario
 from sphlab.scenarios._lattice import InitialState, rectangle_lattice
+from sphlab.scenarios.base import Scenario
+from sphlab.spec import ConfigError, spec
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphlab.config import ObstacleConfig
-from sphlab.spec import ConfigError, spec
 from sphlab.boundaries.open import Source
+from sphlab.config import ObstacleConfig
 from sphlab.particles import Particles
-from sphlab.scenarios.base import Scenario
 from sphlab.scenarios._lattice import InitialState
+from sphlab.scenarios.base import Scenario
+from sphlab.spec import ConfigError, spec
 
 BUFFER_WIDTH = 3.0  # width of the inlet buffer zone, in units of h
 

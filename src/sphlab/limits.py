@@ -1,0 +1,110 @@
+"""Bounds on the work a run may ask for, checked before anything large is allocated.
+
+A config can ask for effectively endless work (``time.t_end = 1e12``), a memory bomb
+(``particles.n_particles = 1e20``) or a disk bomb (millions of frames). :class:`Limits`
+holds the bounds; :mod:`sphlab.plan` checks the particle count before it builds the
+initial state, then the step count, memory and output size once they are known. Each
+refusal is a ConfigError naming the key that made the run large, the estimate and how to
+raise the limit (``sphlab run --max-steps / --max-memory-gb / --max-output-gb``).
+
+The estimates are measured on this code (peak resident memory of ``sphlab run``: about
+230 MB of interpreter, numba and libraries plus 1.4 kB per particle at N = 100k-400k; a
+record stores 41 bytes per particle and frame, uncompressed).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from sphlab.spec import ConfigError
+
+BASE_MEMORY = 250e6  # bytes: interpreter, numba, numpy, netCDF
+BYTES_PER_PARTICLE = 1500.0  # particle arrays, search buffers, scratch, frame copy
+BYTES_PER_BIN = 170.0  # bin tables of the neighbour search
+RECORD_BYTES_PER_PARTICLE_FRAME = 41.0  # x, y, u, v, rho (f8) + active (i1)
+RECORD_BYTES_PER_PARTICLE = 25.0  # mass, rho0, fluid, fixed, ids
+
+
+def physical_memory() -> float:
+    """Bytes of RAM of this machine (inf where the OS does not say)."""
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return math.inf
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Upper bounds for one run. The defaults: 1e7 steps, 80 % of this machine's RAM, a
+    record of 50 GB; a record must also fit the free disk space."""
+
+    max_steps: int = 10_000_000
+    max_memory: float = 0.8 * physical_memory()
+    max_output: float = 50e9
+    check_disk: bool = True
+
+    def check_particles(self, n: float, key: str) -> None:
+        """Refuse a particle count whose memory alone would pass ``max_memory``."""
+        need = BASE_MEMORY + BYTES_PER_PARTICLE * n
+        if not need <= self.max_memory:
+            raise ConfigError(key, n, f"a run that fits in memory: about {_gb(need)} for "
+                              f"{n:.3g} particles, above the limit {_gb(self.max_memory)} "
+                              "(raise it with --max-memory-gb)")
+
+    def check_run(self, *, n_steps: int, n_capacity: int, n_bins: int, save_every: int,
+                  steps_key: str, steps_value, dt_origin: str = "",
+                  output: str | os.PathLike | None = None) -> None:
+        """Refuse too many steps, too much memory or too large a record."""
+        if n_steps > self.max_steps:
+            raise ConfigError(steps_key, steps_value,
+                              f"a run of at most {self.max_steps:,} steps (this one needs "
+                              f"{n_steps:.4g}, with dt from {dt_origin}; raise the limit "
+                              "with --max-steps)")
+        need = BASE_MEMORY + BYTES_PER_PARTICLE * n_capacity + BYTES_PER_BIN * n_bins
+        if need > self.max_memory:
+            raise ConfigError("particles.n_particles", n_capacity,
+                              f"a run that fits in memory: about {_gb(need)} for "
+                              f"{n_capacity} particles and {n_bins} bins, above the limit "
+                              f"{_gb(self.max_memory)} (raise it with --max-memory-gb)")
+        size = output_bytes(n_steps, save_every, n_capacity)
+        if size > self.max_output:
+            raise ConfigError("time.save_every", save_every,
+                              f"a record of at most {_gb(self.max_output)} (this one: about "
+                              f"{_gb(size)} for {n_frames(n_steps, save_every):,} frames of "
+                              f"{n_capacity} particles; save less often, or raise the limit "
+                              "with --max-output-gb)")
+        if output is not None and self.check_disk:
+            free = _free_bytes(Path(output))
+            if size > free:
+                raise ConfigError("time.save_every", save_every,
+                                  f"a record that fits on the disk: about {_gb(size)} "
+                                  f"(uncompressed), {_gb(free)} free where {output} goes")
+
+
+def n_frames(n_steps: int, save_every: int) -> int:
+    """Frames a finished run saves: every save_every-th step and the last one."""
+    return n_steps // save_every + 1 + (n_steps % save_every != 0)
+
+
+def output_bytes(n_steps: int, save_every: int, n_capacity: int) -> float:
+    """Size of a finished record (bytes, before compression)."""
+    return (RECORD_BYTES_PER_PARTICLE_FRAME * n_frames(n_steps, save_every) * n_capacity
+            + RECORD_BYTES_PER_PARTICLE * n_capacity + 64e3)
+
+
+def _free_bytes(path: Path) -> float:
+    probe = path.parent if str(path.parent) else Path(".")
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:
+        return float(shutil.disk_usage(probe).free)
+    except OSError:
+        return math.inf
+
+
+def _gb(nbytes: float) -> str:
+    return f"{nbytes / 1e9:.3g} GB" if math.isfinite(nbytes) else "unlimited"

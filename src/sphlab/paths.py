@@ -1,0 +1,95 @@
+"""Output paths: what a command may write, and the names of the files it writes beside it.
+
+An output must be a path to a regular file (or to nothing yet): an existing directory,
+device, FIFO or socket is refused, as is a path ending in a slash, an empty path, and a
+path that is one of the command's own inputs (the same file, through any link). Files
+written beside an output (the temporary file, a checkpoint, a partial record) keep their
+names within the file system's limit of 255 bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import stat
+from collections.abc import Iterable
+from pathlib import Path
+
+NAME_MAX = 255
+
+
+class OutputPathError(ValueError):
+    """An output path that must not be written (the message names it and says why)."""
+
+
+def _kind(mode: int) -> str:
+    for test, word in ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return word
+    return "not a regular file"
+
+
+def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (),
+                 option: str = "-o/--output") -> Path:
+    """The output ``path`` as a Path, or OutputPathError saying why it must not be written."""
+    text = os.fspath(path)
+    if not text.strip():
+        raise OutputPathError(f"{option}: got an empty path; expected a file path")
+    if text.endswith(("/", os.sep)):
+        raise OutputPathError(f"{option}: got {text!r}, a directory path; expected a file path")
+    p = Path(text)
+    if len(os.fsencode(p.name)) > NAME_MAX:
+        raise OutputPathError(f"{option}: the file name is {len(os.fsencode(p.name))} bytes; "
+                              f"expected at most {NAME_MAX}")
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise OutputPathError(f"{option}: cannot use {text!r} ({exc.strerror})") from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise OutputPathError(f"{option}: {text!r} is {_kind(st.st_mode)}; expected a regular "
+                              "file path (it is left untouched)")
+    for inp in inputs:
+        if inp is None:
+            continue
+        try:
+            same = st is not None and os.path.samefile(p, inp)
+        except OSError:
+            same = False
+        if same or os.path.abspath(p) == os.path.abspath(inp):
+            raise OutputPathError(f"{option}: {text!r} is one of the command's inputs; "
+                                  "expected a different file")
+    parent = p.parent if str(p.parent) else Path(".")
+    probe = parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise OutputPathError(f"{option}: {str(probe)!r} is not a directory")
+    if probe.exists() and not os.access(probe, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{option}: cannot write in {str(probe)!r} (permission denied "
+                              "or a read-only file system)")
+    return p
+
+
+def sibling(path: str | os.PathLike, suffix: str, hidden: bool = False) -> Path:
+    """A file next to ``path``, named after it with ``suffix`` (and a leading dot when
+    ``hidden``), shortened with a hash of the name where it would pass 255 bytes."""
+    path = Path(path)
+    lead = "." if hidden else ""
+    name = f"{lead}{path.name}{suffix}"
+    if len(os.fsencode(name)) > NAME_MAX:
+        digest = hashlib.sha1(os.fsencode(path.name)).hexdigest()[:16]
+        room = NAME_MAX - len(lead) - len(suffix) - len(digest) - 1
+        stem = os.fsencode(path.name)[:room].decode("utf-8", "ignore")
+        name = f"{lead}{stem}-{digest}{suffix}"
+    return path.with_name(name)
+
+
+def temp_prefix(path: str | os.PathLike, room: int = 16) -> str:
+    """A prefix for a hidden temporary file next to ``path`` (``room`` bytes left for the
+    random part and the suffix that tempfile adds)."""
+    base = sibling(path, "." + "x" * room, hidden=True).name
+    return base[: len(base) - room]

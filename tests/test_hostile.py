@@ -1,0 +1,295 @@
+"""Hostile input and faults: each case exits with the promised code and one clear line
+naming the key or the file, prints no traceback, leaves no file behind, overwrites
+nothing and ends within its time bound.
+
+The corpus runs the CLI in a subprocess (as a user would, so a hang is caught by the
+timeout and a traceback is seen as printed); the signal trials send SIGINT and SIGTERM at
+random times during frequent frame writes, singly and twice in a row.
+"""
+
+import os
+import random
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = str(ROOT / "config" / "scenarios" / "dam_break.yaml")
+TINY = ["--set", "particles.n_particles=120", "--set", "time.t_end=0.02"]
+
+
+def sphlab(*args, cwd, timeout=60, input_=None):
+    return subprocess.run([sys.executable, "-m", "sphlab", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout, input=input_)
+
+
+def snapshot_tree(folder: Path) -> dict:
+    """name -> (kind, size, mtime_ns, content hash of small files) of everything inside."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        st = os.lstat(p)
+        data = p.read_bytes() if stat.S_ISREG(st.st_mode) and st.st_size < 2**20 else b""
+        out[str(p.relative_to(folder))] = (stat.S_IFMT(st.st_mode), st.st_size, hash(data))
+    return out
+
+
+def check_refused(proc, code, *words):
+    assert proc.returncode == code, (proc.returncode, proc.stderr)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert len(lines[0]) < 600, "the message shows values truncated"
+
+
+@pytest.fixture
+def scratch(tmp_path):
+    (tmp_path / "cfg.yaml").write_text(Path(CONFIG).read_text())
+    (tmp_path / "existing.nc").write_bytes(b"precious")
+    return tmp_path
+
+
+# (id, extra args, exit code, words the one-line message must contain)
+RUN_CASES = [
+    ("output-is-config", ["-o", "cfg.yaml"], 2, ["-o/--output", "inputs"]),
+    ("output-empty", ["-o", ""], 2, ["empty path"]),
+    ("output-trailing-slash", ["-o", "newdir/"], 2, ["directory path"]),
+    ("output-is-directory", ["-o", "adir"], 2, ["a directory"]),
+    ("output-is-fifo", ["-o", "fifo"], 2, ["a FIFO"]),
+    ("output-is-device", ["-o", "null"], 2, ["device"]),
+    ("output-name-too-long", ["-o", "n" * 256 + ".nc"], 2, ["259 bytes", "255"]),
+    ("t_end-huge", ["-o", "o.nc", "--set", "time.t_end=1e12"], 2, ["time.t_end", "--max-steps"]),
+    ("dt-tiny", ["-o", "o.nc", "--set", "time.dt=1e-12"], 2, ["time.dt", "--max-steps"]),
+    ("micrometre-domain", ["-o", "o.nc", "--set", "domain.xmax=1e-6", "--set",
+                           "domain.ymax=1e-6", "--set", "dam_break.width=5e-7", "--set",
+                           "dam_break.height=5e-7"], 2, ["steps", "--max-steps"]),
+    ("kappa-1e308", ["-o", "o.nc", "--set", "physics.kappa=1e308"], 2, ["physics.kappa"]),
+    ("save_every-1e23", ["-o", "o.nc", "--set", "time.save_every=1e23"], 2,
+     ["time.save_every"]),
+    ("energy_every-1e23", ["-o", "o.nc", "--set", "stability.energy_every=1e23"], 2,
+     ["stability.energy_every"]),
+    ("gravity-1e308", ["-o", "o.nc", "--set", "physics.gravity=[1e308,1e308]"], 2,
+     ["physics.gravity"]),
+    ("domain-1e308", ["-o", "o.nc", "--set", "domain.xmin=-1e308", "--set",
+                      "domain.xmax=1e308"], 2, ["domain.xmax"]),
+    ("n_particles-1e9", ["-o", "o.nc", "--set", "particles.n_particles=1e9"], 2,
+     ["particles.n_particles", "--max-memory-gb"]),
+    ("n_particles-1e20", ["-o", "o.nc", "--set", "particles.n_particles=1e20"], 2,
+     ["particles.n_particles"]),
+    ("spacing-tiny", ["-o", "o.nc", "--set", "particles.spacing=1e-7"], 2,
+     ["particles.spacing"]),
+    ("masses-overflow", ["-o", "o.nc", "--set", "fluids.0.rho0=1e308", "--set",
+                         "domain.xmax=100", "--set", "domain.ymax=100", "--set",
+                         "dam_break.width=50", "--set", "dam_break.height=80", "--set",
+                         "particles.n_particles=100"], 2, ["fluids", "finite"]),
+    ("unicode-digit-index", ["-o", "o.nc", "--set", "fluids.\u00b2.rho0=3"], 2, ["fluids"]),
+    ("arabic-digit-index", ["-o", "o.nc", "--set", "fluids.\u0661.rho0=3"], 2, ["fluids"]),
+    ("record-too-large", ["-o", "o.nc", "--set", "time.save_every=1", "--set",
+                          "time.t_end=5", "--max-output-gb", "0.001"], 2,
+     ["time.save_every", "--max-output-gb"]),
+    ("memory-limit", ["-o", "o.nc", "--max-memory-gb", "0.01"], 2, ["--max-memory-gb"]),
+    ("steps-limit", ["-o", "o.nc", "--max-steps", "3"], 2, ["--max-steps"]),
+    ("bad-limit", ["-o", "o.nc", "--max-steps", "0"], 2, ["--max-steps"]),
+    ("bad-threads", ["-o", "o.nc", "--threads", "0"], 2, ["--threads"]),
+]
+
+
+@pytest.mark.parametrize("case", RUN_CASES, ids=[c[0] for c in RUN_CASES])
+def test_run_refuses(case, scratch):
+    _, extra, code, words = case
+    (scratch / "adir").mkdir()
+    os.mkfifo(scratch / "fifo")
+    os.mknod(scratch / "null", 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+    before = snapshot_tree(scratch)
+    t0 = time.perf_counter()
+    proc = sphlab("run", "cfg.yaml", *extra, cwd=scratch, timeout=120)
+    assert time.perf_counter() - t0 < 120
+    if case[0] == "bad-limit":  # argparse's own usage message: two lines, exit 2
+        assert proc.returncode == 2 and "--max-steps" in proc.stderr
+        assert "Traceback" not in proc.stderr
+    else:
+        check_refused(proc, code, *words)
+    assert snapshot_tree(scratch) == before, "nothing written, nothing overwritten"
+
+
+CONFIG_FILES = [
+    ("not-utf8", b"scenario: dam_break\nphysics:\n  kappa: 1\xff0\n", ["cfg.yaml", "UTF-8"]),
+    ("billion-laughs", (
+        b"a: &a [x, x, x, x, x, x, x, x, x, x]\n"
+        + b"".join(f"{c}: &{c} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n"
+                   .encode() for p, c in zip("abcdefgh", "bcdefghi"))
+        + b"physics:\n  kappa: *i\n"), ["expanding"]),
+    ("kappa-nested-alias", (
+        b"physics:\n  kappa: [&a [1, 2, 3, 4, 5, 6, 7, 8], *a, *a, *a, *a]\n"),
+     ["physics.kappa"]),
+    ("not-yaml", b"physics: [unclosed\n", ["cfg.yaml", "valid YAML"]),
+    ("top-level-list", b"- 1\n- 2\n", ["mapping"]),
+    ("unknown-key", b"physics:\n  kapa: 3\n", ["physics.kapa"]),
+    ("huge-polygon-value", ("obstacles:\n  - {type: polygon, points: ["
+                            + ", ".join(f"[{i}, {i % 7}]" for i in range(3000))
+                            + "]}\n").encode(), ["obstacles[0]", "..."]),
+]
+
+
+@pytest.mark.parametrize("case", CONFIG_FILES, ids=[c[0] for c in CONFIG_FILES])
+def test_hostile_config_files(case, scratch):
+    _, content, words = case
+    (scratch / "cfg.yaml").write_bytes(content)
+    before = snapshot_tree(scratch)
+    proc = sphlab("run", "cfg.yaml", "-o", "o.nc", cwd=scratch, timeout=60)
+    check_refused(proc, 2, *words)
+    assert snapshot_tree(scratch) == before
+
+
+def test_polygon_of_20000_vertices_validates_fast(scratch):
+    """The simplicity test of a 20,000-vertex polygon (hashed segment test) stays fast."""
+    import math
+
+    n = 20000
+    pts = [[0.5 + 0.2 * math.cos(2 * math.pi * i / n), 0.5 + 0.2 * math.sin(2 * math.pi * i / n)]
+           for i in range(n)]
+    from sphlab.geometry import polygon_defect
+
+    t0 = time.perf_counter()
+    assert polygon_defect(pts) == ""
+    pts[n // 2] = pts[n // 2 + 3]  # a vertex moved onto another: the polygon touches itself
+    assert polygon_defect(pts) != ""
+    assert time.perf_counter() - t0 < 30  # all pairs took > 60 s
+
+
+INFO_SNAPSHOT = [
+    ("info-no-dt", ["info", "nodt.nc"], 1, ["nodt.nc", "dt"]),
+    ("info-not-netcdf", ["info", "existing.nc"], 1, ["existing.nc", "not a sphlab run record"]),
+    ("info-missing", ["info", "nothere.nc"], 2, ["nothere.nc"]),
+    ("snapshot-zero-frames", ["snapshot", "zero.nc", "-o", "fig.png"], 1, ["no saved frames"]),
+    ("snapshot-bad-domain", ["snapshot", "baddomain.nc", "-o", "fig.png"], 1, ["domain"]),
+    ("snapshot-onto-dir", ["snapshot", "run.nc", "-o", "adir.png"], 2, ["a directory"]),
+    ("snapshot-onto-input", ["snapshot", "rec.png", "-o", "rec.png"], 2, ["inputs"]),
+]
+
+
+@pytest.fixture(scope="module")
+def records(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("records")
+    proc = sphlab("run", CONFIG, "-o", "run.nc", "--quiet", *TINY, cwd=folder, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    import netCDF4
+
+    for name, change in (("nodt.nc", "nodt"), ("zero.nc", "zero"), ("baddomain.nc", "dom")):
+        with netCDF4.Dataset(folder / "run.nc") as src, \
+                netCDF4.Dataset(folder / name, "w") as dst:
+            dst.setncatts({k: v for k, v in src.__dict__.items()
+                           if not (change == "nodt" and k == "dt")})
+            if change == "dom":
+                dst.setncattr("domain", "left, right")
+            for dim, d in src.dimensions.items():
+                dst.createDimension(dim, None if d.isunlimited() else len(d))
+            for vname, var in src.variables.items():
+                out = dst.createVariable(vname, var.dtype, var.dimensions)
+                out.setncatts(var.__dict__)
+                if change != "zero" or "time" not in var.dimensions:
+                    out[:] = var[:]
+    return folder
+
+
+@pytest.mark.parametrize("case", INFO_SNAPSHOT, ids=[c[0] for c in INFO_SNAPSHOT])
+def test_info_and_snapshot_refuse(case, records, tmp_path):
+    _, args, code, words = case
+    for p in records.iterdir():
+        (tmp_path / p.name).write_bytes(p.read_bytes())
+    (tmp_path / "existing.nc").write_bytes(b"precious")
+    (tmp_path / "rec.png").write_bytes((records / "run.nc").read_bytes())
+    (tmp_path / "adir.png").mkdir()
+    before = snapshot_tree(tmp_path)
+    proc = sphlab(*args, cwd=tmp_path)
+    check_refused(proc, code, *words)
+    assert snapshot_tree(tmp_path) == before
+
+
+def test_info_into_a_closed_pipe(records):
+    proc = subprocess.run(f"{sys.executable} -m sphlab info run.nc | head -c1", shell=True,
+                          cwd=records, capture_output=True, text=True, timeout=60)
+    assert proc.stdout == records.joinpath("run.nc").name[0]
+    assert proc.stderr == ""
+
+
+def test_full_disk_is_named(tmp_path):
+    """A record that does not fit a tiny file system: exit 1, 'full', nothing left."""
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    ok = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(mnt)],
+                        capture_output=True)
+    if ok.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here")
+    try:
+        proc = sphlab("run", CONFIG, "-o", str(mnt / "o.nc"), "--quiet", "--set",
+                      "particles.n_particles=900", "--set", "time.t_end=0.3", "--set",
+                      "time.save_every=1", cwd=tmp_path, timeout=300)
+        # refused up front (the estimate passes the free space) or stopped when full
+        assert proc.returncode in (1, 2), proc.stderr
+        assert "Traceback" not in proc.stderr
+        assert "full" in proc.stderr or "fits on the disk" in proc.stderr
+        assert list(mnt.iterdir()) == []
+        proc = sphlab("run", CONFIG, "-o", str(mnt / "o.nc"), "--quiet", "--set",
+                      "particles.n_particles=900", "--set", "time.t_end=0.3", "--set",
+                      "time.save_every=1", "--max-output-gb", "1", cwd=tmp_path, timeout=300)
+        assert proc.returncode in (1, 2) and "Traceback" not in proc.stderr
+        assert list(mnt.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(mnt)], check=False)
+
+
+def test_legal_long_file_name_is_written(tmp_path):
+    name = "r" * 251 + ".nc"  # 254 bytes: legal; its temporary name must be legal too
+    proc = sphlab("run", CONFIG, "-o", name, "--quiet", *TINY, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(os.listdir(tmp_path)) == [name]
+
+
+def _trial(folder: Path, sig: int, double: bool, rng: random.Random) -> tuple[int, list]:
+    out = folder / "run.nc"
+    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", CONFIG, "-o", str(out),
+                             "--threads", "1", "--quiet", "--set", "particles.n_particles=200",
+                             "--set", "time.save_every=1", "--set", "time.t_end=2"],
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not any(p.name.endswith(".tmp") for p in folder.iterdir()):
+        assert time.time() < deadline and proc.poll() is None, "the run never started"
+        time.sleep(0.02)
+    time.sleep(rng.uniform(0.0, 1.0))  # somewhere among the frame writes
+    proc.send_signal(sig)
+    if double:
+        time.sleep(0.005)
+        proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert "Traceback" not in err, err
+    return proc.returncode, sorted(os.listdir(folder))
+
+
+@pytest.mark.slow
+def test_signals_always_stop_the_run(tmp_path):
+    """24 trials: SIGINT and SIGTERM, single and double, at random times during frame
+    writes. Every one exits 128 + the signal and leaves nothing."""
+    rng = random.Random(12)
+    results = []
+    for i in range(24):
+        sig = (signal.SIGINT, signal.SIGTERM)[i % 2]
+        double = (i // 2) % 2 == 1
+        folder = tmp_path / f"t{i}"
+        folder.mkdir()
+        code, left = _trial(folder, sig, double, rng)
+        results.append((sig, double, code, left))
+    bad = [r for r in results if r[2] != 128 + r[0] or r[3]]
+    assert not bad, bad
+
+
+@pytest.mark.slow
+def test_sighup_stops_the_run(tmp_path):
+    code, left = _trial(tmp_path, signal.SIGHUP, False, random.Random(3))
+    assert code == 128 + signal.SIGHUP and left == []
