@@ -1,9 +1,14 @@
-"""Command line: ``sphlab run | info | snapshot | scenarios | keys``.
+"""Command line: sphlab run | info | snapshot | export | scenarios | keys.
 
-Exit codes of ``sphlab run``: 0 the run finished with status ok; 3 the run became
+Exit codes of sphlab run: 0 the run finished with status ok; 3 the run became
 unstable (the file is written, with status = unstable); 2 bad config or usage (nothing
 written); 1 any other error (nothing written); 130 interrupted (Ctrl-C) and 143
 terminated (SIGTERM), nothing written.
+
+Start-up: this module imports only the standard library at the top; every command
+imports what it needs (numba, netCDF4, xarray, matplotlib) inside its own function, so
+``sphlab --help``, ``keys``, ``scenarios`` and ``info`` never load numba or xarray.
+The help texts are plain text (no markup), as argparse prints them verbatim.
 """
 
 from __future__ import annotations
@@ -21,8 +26,15 @@ EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="sphlab", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
+    from sphlab import __version__
+
+    ap = argparse.ArgumentParser(
+        prog="sphlab", description="2D SPH simulations with CF netCDF run records.",
+        epilog="Exit codes of run: 0 ok; 3 the run became unstable (file written, status = "
+               "unstable); 2 bad config or usage; 1 other error; 130 interrupted; 143 "
+               "terminated. Nothing is written on 1, 2, 130 or 143.")
+    ap.add_argument("--version", action="version", version=f"sphlab {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     r = sub.add_parser("run", help="run a simulation and write its netCDF run record")
     r.add_argument("config", nargs="?", help="YAML config (default: built-in defaults)")
     r.add_argument("-o", "--output", required=True, help="output netCDF file (run.nc)")
@@ -39,6 +51,13 @@ def _parser() -> argparse.ArgumentParser:
     sn.add_argument("--times", type=float, nargs="+", default=[0.0, 0.25, 0.5, 1.0],
                     help="times (s); the nearest saved frames are shown")
     sn.add_argument("--color-by", choices=("fluid", "speed"), default="speed")
+    ex = sub.add_parser("export", help="write a run record as VTK files for ParaView/VisIt",
+                        description="Write one .vtu file per saved frame and a .pvd time "
+                                    "series (open the .pvd in ParaView or VisIt).")
+    ex.add_argument("file", help="run record (run.nc)")
+    ex.add_argument("-o", "--output", required=True,
+                    help="output directory (made if missing; existing files of the same "
+                         "names are replaced)")
     sub.add_parser("scenarios", help="list the scenarios")
     k = sub.add_parser("keys", help="list every config key with its default and meaning")
     k.add_argument("--scenario", default="dam_break")
@@ -61,8 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return {"run": _run, "info": _info, "scenarios": _scenarios, "keys": _keys,
-                "snapshot": _snapshot}[
-            args.command](args)
+                "snapshot": _snapshot, "export": _export}[args.command](args)
     except KeyboardInterrupt:
         print("sphlab: interrupted; no output written", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -186,6 +204,24 @@ def _snapshot(args) -> int:
         # written next to the target, then renamed: never a half-written figure
         write_atomically(args.output, lambda tmp: plot_snapshots(
             ds, args.times, tmp, color_by=args.color_by), suffix=Path(args.output).suffix)
+    return EXIT_OK
+
+
+def _export(args) -> int:
+    from sphlab.export import ExportError, export_vtk
+
+    if not os.path.isfile(args.file):
+        print(f"sphlab: export: no such file {args.file!r}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        pvd = export_vtk(args.file, args.output)
+    except ExportError as exc:
+        print(f"sphlab: export: {exc}", file=sys.stderr)
+        return EXIT_USAGE if exc.usage else EXIT_ERROR
+    except OSError as exc:
+        print(f"sphlab: export: cannot write {args.output!r}: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    print(f"sphlab: wrote {pvd} (open it in ParaView or VisIt)", file=sys.stderr)
     return EXIT_OK
 
 

@@ -21,13 +21,15 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import netCDF4
 import numpy as np
-import xarray as xr
 
 from sphlab.particles import VARIABLES
+
+if TYPE_CHECKING:  # xarray is imported where it is used: writing a run needs only netCDF4
+    import xarray as xr
 
 TIME_UNITS = "seconds since 2000-01-01 00:00:00"
 FRAME_VARIABLES = ("x", "y", "u", "v", "rho")
@@ -208,22 +210,30 @@ def write_csv(table, path: str | os.PathLike) -> Path:
 
 def open_run(path: str | os.PathLike, *, decode_times: bool = False) -> xr.Dataset:
     """Open a run record with xarray; time stays in seconds since the epoch by default."""
+    import xarray as xr
+
     return xr.open_dataset(path, decode_times=decode_times)
 
 
 def summarize(path: str | os.PathLike) -> str:
-    """A human-readable summary of a run record (used by ``sphlab info``)."""
-    with open_run(path) as ds:
-        a = ds.attrs
-        t = ds["time"].values
+    """A human-readable summary of a run record (used by ``sphlab info``).
+
+    Read with netCDF4 directly (not xarray), so that ``sphlab info`` starts fast; only
+    the attributes, the time axis and the last frame's densities are read.
+    """
+    with netCDF4.Dataset(path, "r") as ds:
+        ds.set_auto_mask(False)
+        a = {k: ds.getncattr(k) for k in ds.ncattrs()}
+        t = ds["time"][:]
+        n_frames = ds.dimensions["time"].size
         lines = [
             f"{path}",
             f"  scenario      {a.get('scenario')}  ({a.get('title', '')})",
             f"  status        {a.get('status')}"
             + (f" at step {a.get('unstable_step')}: {a.get('unstable_reason')}"
                if a.get("status") != "ok" else ""),
-            f"  particles     {ds.sizes['particle']}  fluids {a.get('fluid_names')}",
-            f"  frames        {ds.sizes['time']}  t = {t[0]:.4g} .. {t[-1]:.4g} s"
+            f"  particles     {ds.dimensions['particle'].size}  fluids {a.get('fluid_names')}",
+            f"  frames        {n_frames}  t = {t[0]:.4g} .. {t[-1]:.4g} s"
             if t.size else "  frames        0",
             f"  steps         {a.get('n_steps')} x dt = {a.get('dt'):.4g} s,"
             f" save_every {a.get('save_every')}",
@@ -232,9 +242,13 @@ def summarize(path: str | os.PathLike) -> str:
             f"  gravity       {[float(v) for v in np.atleast_1d(a.get('g'))]} m s-2",
             f"  domain        {[float(v) for v in np.atleast_1d(a.get('domain'))]} m",
             f"  mass rule     {a.get('mass_rule')}",
-            f"  sphlab        {a.get('sphlab_version')}",
+            f"  sphlab        {a.get('sphlab_version')}"
+            + (f" (commit {a['git_commit']})" if a.get("git_commit", "none") != "none"
+               else ""),
         ]
-        if ds.sizes["time"]:
-            rho = ds["rho"].isel(time=-1).values / ds["rho0"].values
-            lines.append(f"  last frame    rho/rho0 in [{rho.min():.4g}, {rho.max():.4g}]")
+        if n_frames:
+            rho = ds["rho"][:, n_frames - 1] / ds["rho0"][:]
+            rho = rho[np.isfinite(rho)]  # inactive slots (sources, open sides) are NaN
+            if rho.size:
+                lines.append(f"  last frame    rho/rho0 in [{rho.min():.4g}, {rho.max():.4g}]")
     return "\n".join(lines)
