@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from sphlab import __version__
+from sphlab import __version__, provenance
 from sphlab.config import SimConfig
 from sphlab.io import RunWriter
 from sphlab.config import _to_plain as _plain
@@ -75,6 +75,7 @@ def run_attributes(cfg: SimConfig, s: RunSetup, command: str | None = None) -> d
     }
     for key, value in cfg.to_dict()[cfg.scenario].items():
         attrs[f"{cfg.scenario}_{key}"] = value
+    attrs.update(provenance.run_provenance())  # versions, git commit, CPU, threads, date
     return attrs
 
 

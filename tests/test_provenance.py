@@ -1,0 +1,140 @@
+"""sphlab.provenance: versions, git commit, CPU, threads and date in every run record."""
+
+import datetime as dt
+import os
+import re
+import shutil
+import subprocess
+import sys
+from importlib.metadata import version
+from pathlib import Path
+
+import pytest
+
+import sphlab
+from sphlab import provenance
+
+ROOT = Path(__file__).resolve().parents[1]
+HAVE_GIT = shutil.which("git") is not None
+
+
+def _git(repo, *args):
+    env = dict(os.environ, GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@example.org",
+               GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.org")
+    return subprocess.run(["git", *args], cwd=repo, check=True, capture_output=True,
+                          text=True, env=env).stdout.strip()
+
+
+def test_versions_come_from_package_metadata():
+    attrs = provenance.run_provenance()
+    assert attrs["sphlab_version"] == sphlab.__version__ == version("sphlab")
+    for name in ("numpy", "numba", "llvmlite", "xarray", "netCDF4"):
+        assert attrs[f"{name}_version"] == version(name)
+    assert attrs["python_version"] == ".".join(map(str, sys.version_info[:3]))
+    assert all(isinstance(v, str | int) for v in attrs.values())
+    assert not any("host" in key for key in attrs)
+
+
+def test_cpu_threads_and_date():
+    import netCDF4
+    import numba
+
+    attrs = provenance.run_provenance()
+    assert attrs["cpu_model"] and attrs["cpu_model"] != "unknown"
+    if Path("/proc/cpuinfo").exists():
+        text = Path("/proc/cpuinfo").read_text()
+        assert " ".join(attrs["cpu_model"].split()[:2]) in " ".join(text.split())
+    assert 1 <= attrs["cpu_count"] <= (os.cpu_count() or 1)
+    assert attrs["numba_threads"] == numba.get_num_threads()
+    assert attrs["netcdf_c_version"] == netCDF4.__netcdf4libversion__
+    when = dt.datetime.strptime(attrs["date_created"], "%Y-%m-%dT%H:%M:%SZ")
+    now = dt.datetime.now(dt.UTC).replace(tzinfo=None)
+    assert abs((now - when).total_seconds()) < 60
+
+
+def test_numba_threads_follows_set_num_threads():
+    import numba
+
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        assert provenance.run_provenance()["numba_threads"] == 1
+    finally:
+        numba.set_num_threads(before)
+
+
+@pytest.mark.skipif(not HAVE_GIT, reason="git is not installed")
+def test_git_commit_clean_dirty_untracked_and_outside(tmp_path):
+    repo = tmp_path / "repo"
+    (repo / "pkg").mkdir(parents=True)
+    src = repo / "pkg" / "__init__.py"
+    src.write_text("x = 1\n")
+    _git(repo, "init", "-q")
+    _git(repo, "add", ".")
+    _git(repo, "commit", "-qm", "first")
+    head = _git(repo, "rev-parse", "HEAD")
+    assert re.fullmatch(r"[0-9a-f]{40}", head)
+    assert provenance.git_commit(src) == head
+    (repo / "notes.txt").write_text("untracked files do not make it dirty\n")
+    assert provenance.git_commit(src) == head
+    src.write_text("x = 2\n")
+    assert provenance.git_commit(src) == head + "-dirty"
+    # a file the checkout does not track (an installed copy inside a repository)
+    other = repo / "venv" / "__init__.py"
+    other.parent.mkdir()
+    other.write_text("")
+    assert provenance.git_commit(other) is None
+    outside = tmp_path / "plain" / "__init__.py"
+    outside.parent.mkdir()
+    outside.write_text("")
+    assert provenance.git_commit(outside) is None
+
+
+def test_git_missing_gives_none(tmp_path, monkeypatch):
+    monkeypatch.setenv("PATH", str(tmp_path))  # no git on PATH
+    assert provenance.git_commit() is None
+    assert provenance.run_provenance()["git_commit"] == "none"
+
+
+@pytest.mark.skipif(not HAVE_GIT, reason="git is not installed")
+def test_git_commit_of_this_checkout():
+    if subprocess.run(["git", "ls-files", "--error-unmatch", "src/sphlab/__init__.py"],
+                      cwd=ROOT, capture_output=True).returncode != 0:
+        pytest.skip("sphlab's source is not a git checkout here")
+    if Path(sphlab.__file__).resolve().parent != (ROOT / "src" / "sphlab").resolve():
+        pytest.skip("the sphlab imported is not this checkout's")
+    head = _git(ROOT, "rev-parse", "HEAD")
+    dirty = bool(_git(ROOT, "status", "--porcelain", "--untracked-files=no"))
+    assert provenance.git_commit() == head + ("-dirty" if dirty else "")
+
+
+def test_run_record_carries_provenance(tmp_path):
+    import netCDF4
+
+    out = tmp_path / "run.nc"
+    sphlab.simulate(sphlab.load_config(None, ["particles.n_particles=100",
+                                              "time.t_end=0.005"]), out)
+    with netCDF4.Dataset(out) as ds:
+        attrs = {k: ds.getncattr(k) for k in ds.ncattrs()}
+    expected = provenance.run_provenance()
+    for key in expected:
+        assert key in attrs, key
+    for key in ("sphlab_version", "git_commit", "numba_version", "llvmlite_version",
+                "numpy_version", "xarray_version", "netCDF4_version", "cpu_model"):
+        assert attrs[key] == expected[key], key
+    assert int(attrs["numba_threads"]) >= 1
+
+
+def test_citation_and_license_agree_with_pyproject():
+    import tomllib
+
+    import yaml
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    cff = yaml.safe_load((ROOT / "CITATION.cff").read_text())
+    assert cff["cff-version"] == "1.2.0"
+    assert cff["version"] == project["version"]  # one version, kept in step by this test
+    assert cff["license"] == project["license"] == "MIT"
+    assert cff["title"] and cff["message"] and cff["authors"]
+    text = (ROOT / "LICENSE").read_text()
+    assert text.startswith("MIT License") and "Copyright (c) 2026 sphlab developers" in text
