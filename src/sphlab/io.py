@@ -5,10 +5,29 @@ Layout (CF "trajectory" feature type, particle dimension before time):
   coords    particle(particle) id, cf_role = trajectory_id
             time(time) seconds since 2000-01-01 00:00:00 (t = step dt)
             step(time) step number
-  data      x, y (m), u, v (m s-1), rho (kg m-3) on (particle, time)
-            mass, rho0, fluid, fixed on (particle)
-  globals   every parameter, the resolved config as YAML (``config``), sphlab version,
-            status (``ok`` / ``unstable``), unstable_step, unstable_reason, CF attributes.
+  data      x, y (m), u, v (m s-1), rho (kg m-3), active on (particle, time)
+            mass, rho0, fluid (flag_values / flag_meanings from the fluid names), fixed
+            on (particle)
+  globals   every parameter, the resolved config as YAML (``config``), provenance
+            (versions, git commit, CPU, threads, date), status (``ok`` / ``unstable``),
+            unstable_step, unstable_reason, CF attributes.
+
+Storage: every variable is compressed losslessly with zlib (level 1) after the HDF5
+byte shuffle (:data:`COMPRESSION`); the values read back are bit for bit those written.
+zlib is the one filter every netCDF-4/HDF5 reader has (ParaView, VisIt, ncview,
+MATLAB); zstd or blosc would need plugins there. Level 1: on the default dam break
+(2,560 particles, 73 frames) levels 1-9 all give 6.3 MB (7.7 MB uncompressed), while
+writing costs more with each level. The (particle, time) variables are chunked by frame,
+(N, 1), so a frame is one chunk: every writer call fills a whole chunk (no partial
+chunks in the cache), and readers that go frame by frame (snapshot, movie, export) read
+exactly one chunk per variable. Chunks of 8 or 32 frames were no smaller (within 2 %)
+and made reading one frame slower; reading one particle's trajectory touches every
+chunk either way, which for these sizes (up to ~100 MB) costs well under a second.
+
+Time: CF requires a time coordinate's units to be "<unit> since <reference>" (a bare "s"
+or "seconds" fails compliance-checker's CF 1.11 checks), and xarray decodes every units
+string containing "since" into datetimes. So a plain ``xr.open_dataset`` shows
+2000-01-01 00:00:00 + t; :func:`open_run` (or ``decode_times=False``) keeps t in seconds.
 
 Frames are written as they are made (memory stays bounded); the file is built under a
 temporary name next to the target and renamed only when complete, so an interrupted run
@@ -23,6 +42,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import re
+import unicodedata
+
 import netCDF4
 import numpy as np
 
@@ -34,6 +56,31 @@ if TYPE_CHECKING:  # xarray is imported where it is used: writing a run needs on
 TIME_UNITS = "seconds since 2000-01-01 00:00:00"
 FRAME_VARIABLES = ("x", "y", "u", "v", "rho")
 STATIC_VARIABLES = ("mass", "rho0", "fluid", "fixed")
+#: netCDF4 createVariable arguments of every variable: lossless zlib after the byte shuffle
+COMPRESSION = {"compression": "zlib", "complevel": 1, "shuffle": True}
+TIME_COMMENT = ("seconds since the start of the run (the reference date is arbitrary); "
+                "sphlab.open_run or xarray.open_dataset(..., decode_times=False) keep "
+                "the values in seconds")
+
+
+def flag_meanings(names) -> str:
+    """CF ``flag_meanings`` for the fluid ids 0, 1, ...: one word per fluid name.
+
+    CF allows letters, digits and ``_ - . + @`` in a word: accents are dropped, other
+    characters become ``_``; an empty word becomes ``fluid_<id>``; a word repeated after that gets
+    ``_<id>`` appended (until it is new), so that every meaning is distinct.
+    """
+    words: list[str] = []
+    for i, name in enumerate(names):
+        ascii_name = unicodedata.normalize("NFKD", str(name).strip()).encode(
+            "ascii", "ignore").decode("ascii")  # accents dropped: "héavy" -> "heavy"
+        word = re.sub(r"[^A-Za-z0-9_\-.+@]", "_", ascii_name)
+        if not word.strip("_"):
+            word = f"fluid_{i}"
+        while word in words:
+            word = f"{word}_{i}"
+        words.append(word)
+    return " ".join(words)
 
 
 def file_mode() -> int:
@@ -47,6 +94,10 @@ class RunWriter:
     """Stream frames of one run into ``path`` (atomically, on :meth:`close`).
 
     Use as a context manager: an exception inside the block deletes the partial file.
+
+    The fluid names for ``fluid``'s ``flag_meanings`` come from ``attrs["fluid_names"]``
+    (comma-separated, as config validation guarantees no commas in a name); without
+    that attribute the fluids are named ``fluid_0``, ``fluid_1``, ...
     """
 
     def __init__(self, path: str | os.PathLike, particles, attrs: dict[str, Any]):
@@ -70,19 +121,20 @@ class RunWriter:
         ds.setncatts(_clean_attrs(attrs))
         ds.createDimension("particle", n)
         ds.createDimension("time", None)
-        pid = ds.createVariable("particle", "i4", ("particle",))
+        pid = ds.createVariable("particle", "i4", ("particle",), **COMPRESSION)
         pid.setncatts({"long_name": "particle id", "cf_role": "trajectory_id"})
         pid[:] = np.arange(n, dtype=np.int32)
-        t = ds.createVariable("time", "f8", ("time",))
+        t = ds.createVariable("time", "f8", ("time",), **COMPRESSION)
         t.setncatts({
             "units": TIME_UNITS, "standard_name": "time", "long_name": "simulated time",
             "calendar": "proleptic_gregorian", "axis": "T", "units_metadata": "leap_seconds: none",
+            "comment": TIME_COMMENT,
         })
-        st = ds.createVariable("step", "i8", ("time",))
+        st = ds.createVariable("step", "i8", ("time",), **COMPRESSION)
         st.setncatts({"long_name": "time step number", "units": "1"})
-        gxv = ds.createVariable("g_x", "f8", ("time",), fill_value=False)
+        gxv = ds.createVariable("g_x", "f8", ("time",), fill_value=False, **COMPRESSION)
         gxv.setncatts({"units": "m s-2", "long_name": "external acceleration along x at t"})
-        gyv = ds.createVariable("g_y", "f8", ("time",), fill_value=False)
+        gyv = ds.createVariable("g_y", "f8", ("time",), fill_value=False, **COMPRESSION)
         gyv.setncatts({"units": "m s-2", "long_name": "external acceleration along y at t"})
         self._g = (gxv, gyv)
         self._series = {}
@@ -90,7 +142,7 @@ class RunWriter:
                 ("n_active", "i8", "1", "number of particles (active slots)"),
                 ("mass_in", "f8", "kg m-1", "mass emitted by sources since t = 0"),
                 ("mass_out", "f8", "kg m-1", "mass removed at open boundaries since t = 0")):
-            var = ds.createVariable(name, dtype, ("time",), fill_value=False)
+            var = ds.createVariable(name, dtype, ("time",), fill_value=False, **COMPRESSION)
             var.setncatts({"units": units, "long_name": long_name})
             self._series[name] = var
         chunk = (max(1, n), 1)
@@ -98,7 +150,7 @@ class RunWriter:
         # the trajectory record rather than as separate time series features
         self._coords = "time step g_x g_y n_active mass_in mass_out particle"
         act = ds.createVariable("active", "i1", ("particle", "time"), chunksizes=chunk,
-                                fill_value=False)
+                                fill_value=False, **COMPRESSION)
         act.setncatts({"units": "1", "long_name": "1 if the slot holds a particle, else 0 "
                        "(x, y, u, v, rho are NaN then)", "coordinates": self._coords})
         self._active = act
@@ -106,7 +158,7 @@ class RunWriter:
         for name in FRAME_VARIABLES:
             dtype, units, long_name, std = VARIABLES[name]
             var = ds.createVariable(name, dtype, ("particle", "time"), chunksizes=chunk,
-                                    fill_value=False)
+                                    fill_value=False, **COMPRESSION)
             meta = {"units": units, "long_name": long_name, "coordinates": self._coords}
             if std:
                 meta["standard_name"] = std
@@ -114,8 +166,15 @@ class RunWriter:
             self._frame_vars[name] = var
         for name in STATIC_VARIABLES:
             dtype, units, long_name, _ = VARIABLES[name]
-            var = ds.createVariable(name, dtype, ("particle",), fill_value=False)
+            var = ds.createVariable(name, dtype, ("particle",), fill_value=False,
+                                    **COMPRESSION)
             var.setncatts({"units": units, "long_name": long_name})
+            if name == "fluid":
+                names = [f for f in str(attrs.get("fluid_names", "")).split(",") if f]
+                n_fluids = max(len(names), int(particles.fluid.max(initial=-1)) + 1, 1)
+                names += [f"fluid_{i}" for i in range(len(names), n_fluids)]
+                var.setncatts({"flag_values": np.arange(n_fluids, dtype=dtype),
+                               "flag_meanings": flag_meanings(names)})
             var[:] = getattr(particles, name).astype(dtype)
         self._t, self._step = t, st
         self.n_frames = 0
