@@ -1,0 +1,153 @@
+"""sphlab export: .vtu per frame + .pvd, read back with meshio and compared with the record."""
+
+import os
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import meshio
+import netCDF4
+import numpy as np
+import pytest
+
+import sphlab
+from sphlab.cli import main
+from sphlab.export import ExportError, export_vtk
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def dam_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("dam") / "dam.nc"
+    sphlab.simulate(sphlab.load_config(None, [
+        "particles.n_particles=300", "time.t_end=0.05", "time.save_every=10",
+        "dam_break.layout=top_bottom",
+        "fluids=[{name: light, rho0: 1000}, {name: heavy, rho0: 2000}]"]), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def jet_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("jet") / "jet.nc"
+    cfg = sphlab.load_config(str(ROOT / "config" / "scenarios" / "jet.yaml"), [
+        "particles.n_particles=300", "particles.max_particles=450", "jet.rate=250",
+        "time.t_end=0.2", "time.save_every=40"])
+    sphlab.simulate(cfg, path)
+    return path
+
+
+def _bits_equal(a, b) -> bool:
+    a, b = np.ascontiguousarray(a), np.ascontiguousarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(
+        a.view(np.uint8), b.view(np.uint8))
+
+
+def _check_export(run: Path, out: Path) -> int:
+    pvd = export_vtk(run, out)
+    assert pvd == out / f"{run.stem}.pvd"
+    entries = ET.parse(pvd).getroot().find("Collection").findall("DataSet")
+    with netCDF4.Dataset(run) as ds:
+        ds.set_auto_mask(False)
+        n_frames = ds.dimensions["time"].size
+        assert len(entries) == n_frames
+        frame_vars = [k for k, v in ds.variables.items()
+                      if v.dimensions == ("particle", "time") and k not in "xyuv"]
+        static_vars = [k for k, v in ds.variables.items() if v.dimensions == ("particle",)]
+        assert {"rho", "active"} <= set(frame_vars)
+        assert {"particle", "mass", "rho0", "fluid", "fixed"} <= set(static_vars)
+        for i, entry in enumerate(entries):
+            assert float(entry.get("timestep")) == ds["time"][i]
+            mesh = meshio.read(out / entry.get("file"))
+            x, y = ds["x"][:, i], ds["y"][:, i]
+            assert _bits_equal(mesh.points, np.column_stack([x, y, np.zeros_like(x)]))
+            u, v = ds["u"][:, i], ds["v"][:, i]
+            assert _bits_equal(mesh.point_data["velocity"],
+                               np.column_stack([u, v, np.zeros_like(u)]))
+            for name in frame_vars:
+                assert _bits_equal(mesh.point_data[name], ds[name][:, i]), name
+            for name in static_vars:
+                assert _bits_equal(mesh.point_data[name], ds[name][:]), name
+            expected = {"velocity", *frame_vars, *static_vars}
+            assert set(mesh.point_data) == expected
+            assert mesh.field_data["TimeValue"][0] == ds["time"][i]
+            assert mesh.field_data["step"][0] == ds["step"][i]
+            assert mesh.cells[0].type == "vertex"
+            assert mesh.cells[0].data.ravel().tolist() == list(range(len(x)))
+    return n_frames
+
+
+def test_every_value_matches_the_record(dam_run, tmp_path):
+    n_frames = _check_export(dam_run, tmp_path / "vtk")
+    assert n_frames >= 3
+    with netCDF4.Dataset(dam_run) as ds:
+        assert set(np.unique(ds["fluid"][:])) == {0, 1}  # two fluids exported
+    names = sorted(p.name for p in (tmp_path / "vtk").iterdir())
+    assert names == sorted([f"dam_{i:04d}.vtu" for i in range(n_frames)] + ["dam.pvd"])
+
+
+def test_source_run_with_inactive_slots(jet_run, tmp_path):
+    with netCDF4.Dataset(jet_run) as ds:
+        active = ds["active"][:]
+        assert (active == 0).any() and (active == 1).any()  # slots fill up as the jet runs
+        assert np.isnan(ds["x"][:][active == 0]).all()
+    _check_export(jet_run, tmp_path / "vtk")
+
+
+def test_cli_export_and_a_second_export_replaces_the_first(dam_run, tmp_path, capsys):
+    out = tmp_path / "deep" / "vtk"
+    assert main(["export", str(dam_run), "-o", str(out)]) == 0
+    assert "dam.pvd" in capsys.readouterr().err
+    stale = out / "dam_0999.vtu"  # a frame of an earlier, longer export of this run
+    stale.write_text("old")
+    (out / "notes.txt").write_text("the user's own file")
+    assert main(["export", str(dam_run), "-o", str(out)]) == 0
+    assert not stale.exists() and (out / "notes.txt").exists()
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp dir left
+    assert oct((out / "dam.pvd").stat().st_mode & 0o777) != oct(0o600)
+
+
+def test_output_that_is_a_file_is_refused(dam_run, tmp_path, capsys):
+    target = tmp_path / "taken"
+    target.write_text("keep me")
+    assert main(["export", str(dam_run), "-o", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert "taken" in err and "not a directory" in err and len(err.strip().splitlines()) == 1
+    assert target.read_text() == "keep me"
+    with pytest.raises(ExportError):
+        export_vtk(dam_run, target)
+
+
+def test_bad_inputs(tmp_path, capsys):
+    assert main(["export", str(tmp_path / "none.nc"), "-o", str(tmp_path / "o")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    junk = tmp_path / "junk.nc"
+    junk.write_text("not netCDF")
+    assert main(["export", str(junk), "-o", str(tmp_path / "o")]) == 1
+    assert "junk.nc" in capsys.readouterr().err
+    other = tmp_path / "other.nc"
+    with netCDF4.Dataset(other, "w") as ds:
+        ds.createDimension("n", 3)
+        ds.createVariable("a", "f8", ("n",))[:] = [1, 2, 3]
+    assert main(["export", str(other), "-o", str(tmp_path / "o")]) == 1
+    assert "not a sphlab run record" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_interrupted_export_leaves_no_partial_file(dam_run, tmp_path, monkeypatch):
+
+    out = tmp_path / "vtk"
+    calls = {"n": 0}
+    real = meshio.vtu.write
+
+    def flaky(path, mesh, **kw):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            real(path, mesh, **kw)
+            Path(path).write_bytes(Path(path).read_bytes()[:100])  # a torn file...
+            raise KeyboardInterrupt  # ...then Ctrl-C
+        real(path, mesh, **kw)
+
+    monkeypatch.setattr(meshio.vtu, "write", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        export_vtk(dam_run, out)
+    assert out.is_dir() and list(out.iterdir()) == []  # nothing moved in, temp dir gone
