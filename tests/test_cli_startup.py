@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 import sphlab
-from sphlab.cli import _parser, main
+from sphlab.cli import main
 
 SUBCOMMANDS = ("run", "info", "snapshot", "export", "scenarios", "keys")
 

@@ -1,6 +1,5 @@
 """sphlab export: .vtu per frame + .pvd, read back with meshio and compared with the record."""
 
-import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 

@@ -6,6 +6,8 @@ Public API::
     cfg = sphlab.load_config("config/scenarios/dam_break.yaml", ["physics.kappa=300"])
     result = sphlab.simulate(cfg, "run.nc")
     ds = sphlab.open_run("run.nc")
+    sphlab.export_vtk("run.nc", "vtk/")       # ParaView / VisIt
+    sphlab.run_provenance()                  # versions, commit, CPU, threads, date
 
 Names are imported on first use (PEP 562), so ``import sphlab`` and the CLI start without
 loading numba, xarray or matplotlib until a command needs them.
@@ -27,6 +29,11 @@ _PUBLIC = {
     "SimConfig": "sphlab.config",
     "load_config": "sphlab.config",
     "analysis": "sphlab.analysis",
+    "export_vtk": "sphlab.export",
+    "markdown_to_pdf": "sphlab.pdf",
+    "pdf": "sphlab.pdf",
+    "provenance": "sphlab.provenance",
+    "run_provenance": "sphlab.provenance",
     "movie": "sphlab.movie",
     "plotting": "sphlab.plotting",
     "report": "sphlab.report",

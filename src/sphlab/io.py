@@ -37,13 +37,12 @@ never leaves a truncated file behind.
 from __future__ import annotations
 
 import os
+import re
 import tempfile
+import unicodedata
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
-
-import re
-import unicodedata
 
 import netCDF4
 import numpy as np
