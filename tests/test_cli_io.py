@@ -135,7 +135,7 @@ def test_sigterm_leaves_no_file(tmp_path):
     out = tmp_path / "term.nc"
     proc = subprocess.Popen(
         [sys.executable, "-m", "sphlab", "run", CONFIG, "-o", str(out), "--quiet",
-         "--threads", "1", "--set", "particles.n_particles=400", "--set", "time.t_end=1e4"],
+         "--threads", "1", "--set", "particles.n_particles=400", "--set", "time.t_end=100"],
         stderr=subprocess.PIPE, text=True)
     try:
         for _ in range(600):  # until the temporary record exists (the run is under way)

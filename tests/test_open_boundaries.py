@@ -87,7 +87,7 @@ def test_source_rows_hand_computed():
     """A nozzle from (0, 0.2) to (0, 0.4) at spacing 0.05 has 4 row points at the cell
     centres; at 2 m s-1 with rows 0.05 apart, a step of 0.06 s (0.12 m) makes two rows,
     0.07 m and 0.02 m from the nozzle (the leftover 0.02 m carries over to the next steps)."""
-    from sphlab.boundaries.open import Source
+    from sphlab.boundaries.sources import Source
 
     src = Source(x0=0.0, y0=0.2, x1=0.0, y1=0.4, u=2.0, v=0.0, fluid=0, spacing=0.05,
                  row_gap=0.05)
@@ -98,7 +98,7 @@ def test_source_rows_hand_computed():
 
 
 def test_emit_fills_free_slots_of_its_fluid_and_counts_what_it_skips():
-    from sphlab.boundaries.open import Source, emit
+    from sphlab.boundaries.sources import Source, emit
     from sphlab.particles import Particles
 
     nan = np.full(6, np.nan)

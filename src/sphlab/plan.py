@@ -24,7 +24,7 @@ from sphlab.boundaries.obstacles import (
     obstacle_arrays,
     reflect_obstacles,
 )
-from sphlab.boundaries.open import Source
+from sphlab.boundaries.sources import Source
 from sphlab.boundaries.walls import reflect_walls_sides
 from sphlab.config import ObstacleConfig, SimConfig
 from sphlab.grid import MAX_BINS, Grid, make_grid

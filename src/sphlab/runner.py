@@ -17,7 +17,7 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-from sphlab import __version__, checkpoint
+from sphlab import __version__, checkpoint, provenance
 from sphlab.config import SimConfig
 from sphlab.io import RunWriter, file_mode, open_run
 from sphlab.limits import Limits
@@ -86,6 +86,7 @@ def run_attributes(plan: RunPlan, command: str | None = None) -> dict:
     }
     for key, value in cfg.to_dict()[cfg.scenario].items():
         attrs[f"{cfg.scenario}_{key}"] = value
+    attrs.update(provenance.run_provenance())  # versions, git commit, CPU, threads, date
     return attrs
 
 

@@ -35,7 +35,8 @@ from typing import Protocol
 
 import numpy as np
 
-from sphlab.boundaries.open import Source, apply_buffers, emit, remove_outflow
+from sphlab.boundaries.open import apply_buffers, remove_outflow
+from sphlab.boundaries.sources import Source, emit
 from sphlab.kernels import permute_state, total_energy
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import STATE_FIELDS, Particles

@@ -65,7 +65,7 @@ class Scenario:
         return ()
 
     def make_sources(self, cfg, spacing: float) -> tuple:
-        """Sources (:class:`~sphlab.boundaries.open.Source`, fresh objects) that seed
+        """Sources (:class:`~sphlab.boundaries.sources.Source`, fresh objects) that seed
         particles during the run; with any, the particle arrays get empty slots up to
         ``particles.max_particles``."""
         return ()

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphlab.boundaries.open import Source
+from sphlab.boundaries.sources import Source
 from sphlab.config import ObstacleConfig
 from sphlab.particles import Particles
 from sphlab.scenarios._lattice import InitialState
