@@ -1,12 +1,16 @@
-# The quick study (CI): the same rules on tiny runs. Sets every key of config.yaml.
+# The quick study (CI): the same sweeps as config/studies/default.yaml on tiny runs.
+# Its `sweeps:` replace the default study's; the other keys override config/config.yaml.
 results: results
-threads_per_run: 1
+threads:
+  particles_per_thread: 10000
+  max: null
 experiment:
   surge: data/martin_moyce_1952_surge_table2.csv
   height: data/martin_moyce_1952_height_table6.csv
   gate_shift_T: 0.175
 sweeps:
   kappa_mu:
+    kind: stability
     config: config/scenarios/dam_break.yaml
     set:
       particles.n_particles: 300
@@ -16,8 +20,10 @@ sweeps:
     grid:
       kappa: {key: physics.kappa, values: [100.0, 100000.0]}
       mu: {key: physics.mu, values: [0.1, 1000.0]}
+    options: {kappa_slice_mu: 0.1, mu_slice_kappa: 100.0}
     movie: []
   beta:
+    kind: walls
     config: config/scenarios/dam_break.yaml
     set:
       particles.n_particles: 300
@@ -26,7 +32,9 @@ sweeps:
     grid:
       beta: {key: walls.beta, values: [0.25, 0.75]}
     movie: [beta~0.75]
+    snapshots: {point: beta~0.75, times: [0.0, 0.1, 0.2, 0.4]}
   mixing:
+    kind: mixing
     config: config/scenarios/dam_break.yaml
     set:
       particles.n_particles: 300
@@ -36,10 +44,11 @@ sweeps:
       time.t_end: 0.3
       time.save_every: 50
     grid:
-      layout: {key: dam_break.layout, values: [top_bottom, side_by_side]}
-      rho_heavy: {key: fluids.1.rho0, values: [2000.0]}
+      layout: {key: dam_break.layout, values: [top_bottom, side_by_side], label: ""}
+      rho_heavy: {key: fluids.1.rho0, values: [2000.0], label: heavy rho0}
     movie: all
   resolution:
+    kind: validation
     config: config/scenarios/dam_break.yaml
     set:
       domain: {xmin: 0.0, xmax: 1.0, ymin: 0.0, ymax: 0.4}
@@ -51,8 +60,8 @@ sweeps:
     grid:
       n: {key: particles.n_particles, values: [200, 500]}
     movie: []
-    validation: true
   circle:                        # sloshing in a circular domain of radius R_max at (0, 0)
+    kind: circle
     config: config/scenarios/circle.yaml
     set:
       particles.n_particles: 300
@@ -62,16 +71,17 @@ sweeps:
       beta: {key: walls.beta, values: [0.75, 1.0]}
     movie: all
   showcase:                      # heavy balloon thrown into a shaken tank with obstacles
+    kind: showcase
     config: config/scenarios/showcase.yaml
     set:
       particles.n_particles: 300
       time.t_end: 0.3
       time.save_every: 50
     grid:
-      shake: {key: forcing.shake_amplitude.0, values: [0.0, 3.0]}
+      shake: {key: forcing.shake_amplitude.0, values: [0.0, 3.0], label: shake A, unit: m/s2}
     movie: all
-
   jet:                           # a jet fed by a source into a tank, N capped
+    kind: open
     config: config/scenarios/jet.yaml
     set:
       particles.n_particles: 200
@@ -83,6 +93,7 @@ sweeps:
       angle: {key: jet.angle, values: [-20.0, 80.0]}
     movie: all
   tunnel:                        # open-boundary water tunnel past a fixed cylinder
+    kind: open
     config: config/scenarios/tunnel.yaml
     set:
       particles.n_particles: 400
@@ -93,11 +104,6 @@ sweeps:
       inflow: {key: tunnel.inflow_speed, values: [1.0]}
     movie: all
 
-figures:
-  snapshot_run: beta/beta~0.75
-  snapshot_times: [0.0, 0.1, 0.2, 0.4]
-  kappa_slice_mu: 0.1
-  mu_slice_kappa: 100.0
 movies:
   fps: 10
   max_frames: 20

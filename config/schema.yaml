@@ -1,38 +1,72 @@
 $schema: "https://json-schema.org/draft/2020-12/schema"
-description: The sphlab study configuration (config/config.yaml, config/quick.yaml).
+description: >-
+  The sphlab study configuration (config/config.yaml with the sweeps of the `study` file,
+  or of a --configfile). Every section has a default; `sweeps` replaces the study file's.
+  Each sweep point is further resolved with sphlab's own config loader at DAG time.
 type: object
 additionalProperties: false
-required: [results, threads_per_run, experiment, sweeps, figures, movies]
+required: [sweeps]
 properties:
+  study:
+    type: string
+    default: config/studies/default.yaml
+    description: YAML file whose `sweeps:` are the study when no --configfile gives `sweeps:`
   results:
     type: string
+    default: results
     description: folder for every output (runs, analysis, figures, movies, report)
-  threads_per_run:
-    type: integer
-    minimum: 1
-    description: numba threads per simulation job
+  threads:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: numba threads of a simulation, ceil(N / particles_per_thread), capped by --cores
+    properties:
+      particles_per_thread:
+        type: integer
+        minimum: 1
+        default: 10000
+        description: particles per numba thread (N from particles.max_particles or n_particles)
+      max:
+        type: [integer, "null"]
+        minimum: 1
+        default: null
+        description: at most this many threads per run (null - only --cores caps it)
   experiment:
     type: object
     additionalProperties: false
-    required: [surge, height, gate_shift_T]
-    description: Martin & Moyce (1952) validation data
+    default: {}
+    description: Martin & Moyce (1952) validation data (used by sweeps of kind validation)
     properties:
-      surge: {type: string, description: "CSV of Table 2 (T, Z)"}
-      height: {type: string, description: "CSV of Table 6 (tau, H)"}
-      gate_shift_T: {type: number, minimum: 0, description: "gate delay in units of T"}
+      surge: {type: string, default: data/martin_moyce_1952_surge_table2.csv, description: "CSV of Table 2 (T, Z)"}
+      height: {type: string, default: data/martin_moyce_1952_height_table6.csv, description: "CSV of Table 6 (tau, H)"}
+      gate_shift_T: {type: number, minimum: 0, default: 0.175, description: "gate delay in units of T"}
+  movies:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: movie settings
+    properties:
+      fps: {type: integer, minimum: 1, maximum: 60, default: 20, description: "frames per second"}
+      max_frames: {type: integer, minimum: 2, default: 120, description: "at most this many frames per movie"}
   sweeps:
     type: object
     description: named sweeps; each expands to one run per grid point
-    required: [kappa_mu, beta, mixing, resolution, circle, showcase, jet, tunnel]
+    minProperties: 1
     propertyNames: {pattern: "^[a-z][a-z0-9_]*$"}
     additionalProperties:
       type: object
       additionalProperties: false
-      required: [config, set, grid, movie]
+      required: [config, grid]
       properties:
+        kind:
+          type: string
+          default: generic
+          enum: [validation, stability, walls, mixing, circle, showcase, open, generic]
+          description: what the sweep is (sphlab.study.KINDS) - its figures and report section
         config: {type: string, description: "scenario config file for `sphlab run`"}
         set:
           type: object
+          default: {}
           description: fixed overrides, dotted keys as for `sphlab run --set`
         grid:
           type: object
@@ -50,31 +84,27 @@ properties:
                 minItems: 1
                 description: literal values of the parameter
                 items: {type: [number, string]}
+              label: {type: string, description: "legend text of the parameter (default its name; empty - the value alone)"}
+              unit: {type: string, description: "unit shown after the value in legends"}
+        options:
+          type: object
+          default: {}
+          description: options of the sweep's kind (stability - kappa_slice_mu, mu_slice_kappa; generic - metric)
+        snapshots:
+          type: object
+          additionalProperties: false
+          required: [point, times]
+          description: snapshots of one run of the sweep (a figure `snapshots`)
+          properties:
+            point: {type: string, description: "the point, e.g. beta~0.75"}
+            times:
+              type: array
+              minItems: 1
+              items: {type: number, minimum: 0}
+              description: times (s) of the snapshots
         movie:
           description: grid points that get a movie ("all", or a list of paths like beta~0.75)
+          default: []
           oneOf:
             - {type: string, enum: [all]}
             - {type: array, items: {type: string}}
-        validation:
-          type: boolean
-          description: compare these runs with the Martin & Moyce data
-  figures:
-    type: object
-    additionalProperties: false
-    required: [snapshot_run, snapshot_times, kappa_slice_mu, mu_slice_kappa]
-    properties:
-      snapshot_run: {type: string, pattern: "^[a-z][a-z0-9_]*/.+$", description: "sweep/point of the run in the dam-break snapshots"}
-      snapshot_times:
-        type: array
-        minItems: 1
-        items: {type: number, minimum: 0}
-        description: times (s) of the dam-break snapshots
-      kappa_slice_mu: {type: number, description: "mu of the energy-by-kappa figure"}
-      mu_slice_kappa: {type: number, description: "kappa of the energy-by-mu figure"}
-  movies:
-    type: object
-    additionalProperties: false
-    required: [fps, max_frames]
-    properties:
-      fps: {type: integer, minimum: 1, maximum: 60, description: "frames per second"}
-      max_frames: {type: integer, minimum: 2, description: "at most this many frames per movie"}

@@ -28,6 +28,8 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from sphlab.study import parse_point
+
 G_STANDARD = 9.81
 
 
@@ -304,40 +306,45 @@ def read_experiment(path) -> pd.DataFrame:
     return pd.read_csv(path, comment="#")
 
 
-def parse_point(point: str) -> dict:
-    """{name: value} of a Paramspace path like ``kappa~100.0/mu~0.1`` (numbers as float)."""
-    out = {}
-    for part in point.split("/"):
-        name, value = part.split("~", 1)
-        try:
-            out[name] = float(value)
-        except ValueError:
-            out[name] = value
-    return out
-
-
 def sweep_dataset(analyses: list[xr.Dataset], keys: list[tuple], dims: list[str]
                   ) -> xr.Dataset:
     """Stack per-run analyses into one Dataset with the swept parameters as dimensions
-    (e.g. kinetic energy on (kappa, mu, time)). Runs that stopped early are padded with
-    NaN on the union of the saved times; ``status`` holds each run's status."""
+    (e.g. kinetic energy on (kappa, mu, frame)).
+
+    Each run keeps its own frames: the dimension ``frame`` counts a run's saved frames and
+    ``time`` (s) is a coordinate on (swept dims..., frame). A run is padded with NaN only
+    after its last frame (the outer join is over frame numbers, where a run really has no
+    frame), so a stable run's curve has no gaps from other runs' failure times, and runs
+    with different time steps (a resolution series) share one Dataset. Every variable
+    keeps its units and long name; ``status`` and ``fail_step`` hold each run's outcome.
+    """
     pieces = []
     for an in analyses:
         piece = an.drop_vars([v for v in an.data_vars if "fluid" in an[v].dims])
         piece = piece.drop_dims([d for d in ("fluid",) if d in piece.dims])
-        pieces.append(piece.drop_vars([c for c in ("step",) if c in piece.coords]))
-    times = np.unique(np.round(np.concatenate([p["time"].values for p in pieces]), 9))
-    pieces = [p.assign_coords(time=np.round(p["time"].values, 9)).reindex(time=times)
-              for p in pieces]
+        piece = piece.drop_vars([c for c in ("step",) if c in piece.coords])
+        n_frames = piece.sizes["time"]
+        piece = piece.assign_coords(frame=("time", np.arange(n_frames)))
+        piece = piece.swap_dims({"time": "frame"}).reset_coords("time")
+        pieces.append(piece)
+    attrs = {name: dict(pieces[0][name].attrs) for name in pieces[0].variables}
     index = pd.MultiIndex.from_tuples(keys, names=dims)
-    stacked = xr.concat(pieces, dim="run", coords="minimal", compat="override",
-                        join="outer", combine_attrs="drop")
+    stacked = xr.concat(pieces, dim="run", data_vars="all", coords="minimal",
+                        compat="override", join="outer", combine_attrs="drop_conflicts")
+    for name, a in attrs.items():
+        if name in stacked.variables:
+            stacked[name].attrs = a
     stacked["status"] = ("run", np.array([p.attrs.get("status", "") for p in pieces], dtype=str))
+    stacked["status"].attrs = {"long_name": "run status (ok or unstable)"}
     stacked["fail_step"] = ("run", np.array(
         [int(p.attrs.get("unstable_step", -1)) for p in pieces], dtype=np.int64))
+    stacked["fail_step"].attrs = {"units": "1",
+                                  "long_name": "step at which the run became unstable (-1: ok)"}
     stacked = stacked.assign_coords(
         xr.Coordinates.from_pandas_multiindex(index, "run")).unstack("run")
+    stacked = stacked.set_coords("time")
     stacked["time"].attrs = {"units": "s", "long_name": "simulated time"}
+    stacked["frame"].attrs = {"units": "1", "long_name": "saved frame of the run"}
     stacked.attrs = {"title": "sphlab sweep", "swept_dims": ",".join(dims)}
     return stacked
 
@@ -348,7 +355,7 @@ def sweep_outputs(paths: list[str], points: list[str], dims: list[str], sweep: s
     for path, point in zip(paths, points):
         with xr.open_dataset(path, decode_times=False) as an:
             an = an.load()
-        values = parse_point(point)
+        values = parse_point(point, typed=True)
         rows.append({"sweep": sweep, "point": point, **values, **run_summary(an)})
         analyses.append(an)
         keys.append(tuple(values[d] for d in dims))
@@ -371,7 +378,7 @@ def validate_against_experiment(paths, points, surge_csv, height_csv, shift_T: f
         with xr.open_dataset(path, decode_times=False) as an:
             an = an.load()
         a = float(an.attrs["dam_break_width"])
-        row = {"point": point, **parse_point(point), "N": int(an.attrs["N"]),
+        row = {"point": point, **parse_point(point, typed=True), "N": int(an.attrs["N"]),
                "status": an.attrs["status"], "a": a, "kappa": float(an.attrs["kappa"]),
                "mu": float(an.attrs["mu"]), "beta": float(an.attrs["beta"])}
         for label, shift in (("raw", 0.0), ("shifted", shift_T)):

@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
-from sphlab.io import file_mode
-from sphlab.plotting import OKABE_ITO, draw_boundary
+from sphlab.io import write_atomically
+from sphlab.plotting import draw_boundary, scatter_frame
 
 
-def _frames(ds: xr.Dataset, max_frames: int, color_by: str, size_px=(640, 480)):
+def _frames(ds: xr.Dataset, max_frames: int, color_by: str, size_px=(640, 480),
+            title: str | None = None):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -25,8 +25,6 @@ def _frames(ds: xr.Dataset, max_frames: int, color_by: str, size_px=(640, 480)):
     dpi = 80
     fig = plt.figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
     ax = fig.add_axes([0.1, 0.1, 0.85, 0.82])
-    fluid = ds["fluid"].values
-    colors = np.array([OKABE_ITO[f % len(OKABE_ITO)] for f in fluid])
     size = max(0.5, 6000.0 / max(ds.sizes["particle"], 1))
     vmax = None
     if color_by == "speed":
@@ -34,13 +32,7 @@ def _frames(ds: xr.Dataset, max_frames: int, color_by: str, size_px=(640, 480)):
         vmax = float(np.nanpercentile(speed, 99.5)) or 1.0
     for i in idx:
         ax.clear()
-        x = ds["x"].isel(time=i).values
-        y = ds["y"].isel(time=i).values
-        if color_by == "speed":
-            sp = np.hypot(ds["u"].isel(time=i).values, ds["v"].isel(time=i).values)
-            ax.scatter(x, y, s=size, c=sp, cmap="cividis", vmin=0, vmax=vmax, linewidths=0)
-        else:
-            ax.scatter(x, y, s=size, c=colors, linewidths=0)
+        scatter_frame(ax, ds, i, color_by=color_by, size=size, vmax=vmax)
         draw_boundary(ax, ds.attrs, lw=2)
         pad = 0.02 * (xmax - xmin)
         ax.set_xlim(xmin - pad, xmax + pad)
@@ -48,7 +40,7 @@ def _frames(ds: xr.Dataset, max_frames: int, color_by: str, size_px=(640, 480)):
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        ax.set_title(f"{ds.attrs.get('scenario', '')}  t = {float(ds['time'][i]):.3f} s"
+        ax.set_title(f"{title or ds.attrs.get('scenario', '')}  t = {float(ds['time'][i]):.3f} s"
                      + ("  (colour: speed)" if color_by == "speed" else "  (colour: fluid)"))
         fig.canvas.draw()
         yield np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
@@ -56,35 +48,30 @@ def _frames(ds: xr.Dataset, max_frames: int, color_by: str, size_px=(640, 480)):
 
 
 def write_movie(ds: xr.Dataset, mp4: str | os.PathLike, gif: str | os.PathLike,
-                fps: int = 20, max_frames: int = 120, color_by: str | None = None) -> int:
+                fps: int = 20, max_frames: int = 120, color_by: str | None = None,
+                title: str | None = None) -> int:
     """Render the run to an MP4 and a half-size GIF preview (every 2nd frame); atomic.
 
     color_by: 'fluid' or 'speed' (default: fluid when there are several fluids).
-    Returns the number of frames.
+    title: the text before the time in each frame's title (default: the scenario; the
+    workflow gives sweep and point). Returns the number of frames.
     """
     import imageio.v3 as iio
 
     if color_by is None:
         color_by = "fluid" if len(np.unique(ds["fluid"].values)) > 1 else "speed"
-    frames = list(_frames(ds, max_frames, color_by))
+    frames = list(_frames(ds, max_frames, color_by, title=title))
     out = []
     for target, data, kw in (
         (Path(mp4), frames, {}),
         (Path(gif), [f[::2, ::2] for f in frames[::2]], {"duration": 2000 / fps, "loop": 0}),
     ):
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix,
-                                   dir=target.parent)
-        os.close(fd)
-        os.chmod(tmp, file_mode())
-        try:
-            if target.suffix == ".mp4":
-                _write_mp4(tmp, data, fps)
-            else:
-                iio.imwrite(tmp, np.stack(data), extension=".gif", **kw)
-            os.replace(tmp, target)
-        finally:
-            Path(tmp).unlink(missing_ok=True)
+        if target.suffix == ".mp4":
+            write_atomically(target, lambda tmp, data=data: _write_mp4(tmp, data, fps),
+                             suffix=".mp4")
+        else:
+            write_atomically(target, lambda tmp, data=data, kw=kw: iio.imwrite(
+                tmp, np.stack(data), extension=".gif", **kw), suffix=".gif")
         out.append(target)
     return len(frames)
 

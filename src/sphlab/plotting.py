@@ -14,6 +14,33 @@ OKABE_ITO = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "
              "#000000")
 
 
+def fluid_color(f: int) -> str:
+    """The colour of fluid id ``f`` (the palette repeats after eight fluids)."""
+    return OKABE_ITO[int(f) % len(OKABE_ITO)]
+
+
+def scatter_frame(ax, ds: xr.Dataset, i: int, *, color_by: str = "fluid", size: float = 1.0,
+                  vmax: float | None = None, names: list[str] | None = None):
+    """Scatter the particles of frame ``i``: by fluid (one colour and, with ``names``, one
+    legend label per fluid id) or by speed |v| (m s-1, cividis from 0 to ``vmax``).
+    Returns the speed scatter (for a colour bar) or None. The one frame-drawing code of
+    the snapshots, snapshot grids and movies."""
+    x = ds["x"].isel(time=i).values
+    y = ds["y"].isel(time=i).values
+    if color_by == "speed":
+        speed = np.hypot(ds["u"].isel(time=i).values, ds["v"].isel(time=i).values)
+        return ax.scatter(x, y, s=size, c=speed, cmap="cividis", vmin=0, vmax=vmax,
+                          linewidths=0)
+    fluid = ds["fluid"].values
+    for f in np.unique(fluid):
+        sel = fluid == f
+        kw = {}
+        if names is not None:
+            kw["label"] = names[f] if f < len(names) and names[f] else f"fluid {f}"
+        ax.scatter(x[sel], y[sel], s=size, color=fluid_color(f), linewidths=0, **kw)
+    return None
+
+
 def draw_boundary(ax, attrs, lw=1.5) -> None:
     """Draw the run's boundary: the box walls, or the circle of a circular domain."""
     import matplotlib.patches as mpatches
@@ -64,20 +91,8 @@ def plot_snapshots(ds: xr.Dataset, times, path: str | os.PathLike | None = None,
     fluid = ds["fluid"].values
     names = str(ds.attrs.get("fluid_names", "")).split(",")
     size = max(0.3, 4000.0 / max(ds.sizes["particle"], 1))
-    mappable = None
     for ax, i in zip(axes[0], idx):
-        x = ds["x"].isel(time=i).values
-        y = ds["y"].isel(time=i).values
-        if color_by == "speed":
-            speed = np.hypot(ds["u"].isel(time=i).values, ds["v"].isel(time=i).values)
-            mappable = ax.scatter(x, y, s=size, c=speed, cmap="cividis", linewidths=0,
-                                  vmin=0)
-        else:
-            for f in np.unique(fluid):
-                sel = fluid == f
-                label = names[f] if f < len(names) and names[f] else f"fluid {f}"
-                ax.scatter(x[sel], y[sel], s=size, color=OKABE_ITO[f % len(OKABE_ITO)],
-                           linewidths=0, label=label)
+        mappable = scatter_frame(ax, ds, i, color_by=color_by, size=size, names=names)
         draw_boundary(ax, ds.attrs)
         ax.set_xlim(xmin - 0.02 * (xmax - xmin), xmax + 0.02 * (xmax - xmin))
         ax.set_ylim(ymin - 0.02 * (ymax - ymin), ymax + 0.02 * (ymax - ymin))
@@ -132,8 +147,10 @@ def _sweep_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str, variable
         text = f"{label} = {val:g}{unit}" + (" (unstable)" if status != "ok" else "")
         style = "-" if status == "ok" else ":"
         for ax, name in zip(axes, variables):
-            series = one[name].dropna("time")  # the sweep's time axis is the union of runs'
-            (ax.semilogy if log else ax.plot)(series["time"], series, style, color=color,
+            # each run's own frames (sweep.nc pads a run with NaN after its last frame)
+            values, times = one[name].values, one["time"].values
+            ok = np.isfinite(values) & np.isfinite(times)
+            (ax.semilogy if log else ax.plot)(times[ok], values[ok], style, color=color,
                                                label=text)
     for ax, ylabel in zip(axes, ylabels):
         ax.set_xlabel("t (s)")
@@ -247,7 +264,6 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
     for r, (ds, lab) in enumerate(zip(runs, labels)):
         xmin, xmax, ymin, ymax = (float(v) for v in np.atleast_1d(ds.attrs["domain"]))
         t = ds["time"].values
-        fluid = ds["fluid"].values
         size = max(0.3, 3000.0 / ds.sizes["particle"])
         for c, tt in enumerate(times):
             ax = axes[r][c]
@@ -257,17 +273,8 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
                 # the run stopped before this time: say so instead of repeating its last frame
                 ax.text(0.5, 0.5, f"run ended at t = {t[-1]:.3g} s\n({ds.attrs.get('status', '')})",
                         ha="center", va="center", transform=ax.transAxes, fontsize=7)
-            elif color_by == "speed":
-                x = ds["x"].isel(time=i).values
-                y = ds["y"].isel(time=i).values
-                sp = np.hypot(ds["u"].isel(time=i).values, ds["v"].isel(time=i).values)
-                ax.scatter(x, y, s=size, c=sp, cmap="cividis", vmin=0, linewidths=0)
             else:
-                x = ds["x"].isel(time=i).values
-                y = ds["y"].isel(time=i).values
-                for f in np.unique(fluid):
-                    sel = fluid == f
-                    ax.scatter(x[sel], y[sel], s=size, linewidths=0, color=OKABE_ITO[f])
+                scatter_frame(ax, ds, i, color_by=color_by, size=size)
             draw_boundary(ax, ds.attrs, lw=1.0)
             ax.set_xlim(xmin, xmax)
             ax.set_ylim(ymin, ymax)
@@ -364,4 +371,164 @@ def validation_errors(points, labels_by_point: dict):
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=6)
+    return fig
+
+
+# ----------------------------------------------------------------------------- figures of a sweep
+# One function per figure of sphlab.study.KINDS: each takes a sphlab.study.SweepData (only
+# the inputs its Figure.needs are loaded) and returns a Figure. Labels come from the
+# sweep's grid (sphlab.study.point_label), so no function knows a sweep's name.
+
+
+def _name_of(data, key: str) -> str:
+    return next(n for n, g in data.spec["grid"].items() if g["key"] == key)
+
+
+def _slice(data, option: str, dim: str) -> float:
+    value = data.options.get(option)
+    if value is None:
+        vals = sorted(float(v) for v in data.sweep[dim].values)
+        value = vals[len(vals) // 2]
+    return value
+
+
+def fig_stability_map(data):
+    t = data.summary
+    return stability_map(t, h=float(t["h"].iloc[0]), dt=float(t["dt"].iloc[0]))
+
+
+def fig_energy_by_kappa(data):
+    k, m = _name_of(data, "physics.kappa"), _name_of(data, "physics.mu")
+    return energy_curves(data.sweep, k, {m: _slice(data, "kappa_slice_mu", m)}, k)
+
+
+def fig_energy_by_mu(data):
+    k, m = _name_of(data, "physics.kappa"), _name_of(data, "physics.mu")
+    return energy_curves(data.sweep, m, {k: _slice(data, "mu_slice_kappa", k)}, m)
+
+
+def fig_compressibility_by_kappa(data):
+    k, m = _name_of(data, "physics.kappa"), _name_of(data, "physics.mu")
+    return compressibility_curves(data.sweep, k, {m: _slice(data, "kappa_slice_mu", m)}, k)
+
+
+def fig_energy_by_beta(data):
+    b = _name_of(data, "walls.beta")
+    return energy_curves(data.sweep, b, {}, b)
+
+
+def fig_wall_losses(data):
+    return wall_losses(data.summary)
+
+
+def _end_time(runs) -> float:
+    return max(float(r["time"].values[-1]) for r in runs)
+
+
+def fig_mixing_index(data):
+    return mixing_curves(data.analyses, data.labels)
+
+
+def fig_mixing_com(data):
+    return com_curves(data.analyses, data.labels)
+
+
+def fig_mixing_snapshots(data):
+    t_end = _end_time(data.runs)
+    return snapshot_grid(data.runs, data.labels, [0.0, t_end / 4, t_end / 2, t_end])
+
+
+def fig_circle_snapshots(data):
+    t_end = _end_time(data.runs)
+    return snapshot_grid(data.runs, data.labels, [0.0, t_end / 6, t_end / 3, t_end],
+                         color_by="speed")
+
+
+def fig_circle_energy(data):
+    return circle_curves(data.analyses, data.labels)
+
+
+def fig_showcase_snapshots(data):
+    t_end = _end_time(data.runs)
+    return snapshot_grid(data.runs, data.labels, [0.0, t_end / 4, t_end / 2, t_end])
+
+
+def fig_open_snapshots(data):
+    t_end = _end_time(data.runs)
+    return snapshot_grid(data.runs, data.labels, [0.0, t_end / 3, t_end], color_by="speed")
+
+
+def fig_open_population(data):
+    return population_curves(data.runs, data.labels)
+
+
+def _validation_labels(data):
+    return [f"N = {int(an.attrs['N'])}" for an in data.analyses]
+
+
+def fig_validation_front(data):
+    return validation_curves(data.analyses, _validation_labels(data), data.experiment["surge"],
+                             data.settings["gate_shift_T"], "front")
+
+
+def fig_validation_height(data):
+    return validation_curves(data.analyses, _validation_labels(data),
+                             data.experiment["height"], data.settings["gate_shift_T"], "height")
+
+
+def fig_validation_error(data):
+    return validation_errors(data.validation, dict(zip(data.points, _validation_labels(data))))
+
+
+def fig_snapshots(data):
+    return plot_snapshots(data.snapshot_run, data.spec["snapshots"]["times"], color_by="speed")
+
+
+def fig_metric(data):
+    """The chosen metric of every run: against the parameter (one swept parameter), or a
+    heat map over the two (unstable runs crossed out)."""
+    plt = _plt()
+    metric = data.options["metric"]
+    t = data.summary
+    dims = list(data.spec["grid"])
+    bad = (t["status"] != "ok").to_numpy()
+    if len(dims) == 1:
+        (d,) = dims
+        fig, ax = plt.subplots(figsize=(5.6, 3.8), constrained_layout=True)
+        values = t[d].to_numpy()
+        numeric = np.issubdtype(values.dtype, np.number)
+        x = values if numeric else np.arange(values.size)
+        ax.plot(x, t[metric], "o-", color=OKABE_ITO[0], label="ok")
+        if bad.any():
+            ax.plot(x[bad], t[metric].to_numpy()[bad], "X", ms=10, color=OKABE_ITO[3],
+                    label="unstable (value where it stopped)")
+        if not numeric:
+            ax.set_xticks(x, [str(v) for v in values])
+        ax.set_xlabel(f"{d} ({data.spec['grid'][d]['key']})")
+        ax.set_ylabel(metric)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        return fig
+    d0, d1 = dims
+    v0 = list(dict.fromkeys(t[d0].tolist()))
+    v1 = list(dict.fromkeys(t[d1].tolist()))
+    grid = np.full((len(v1), len(v0)), np.nan)
+    for (_, row), is_bad in zip(t.iterrows(), bad):
+        grid[v1.index(row[d1]), v0.index(row[d0])] = row[metric]
+    fig, ax = plt.subplots(figsize=(1.3 * len(v0) + 3.0, 0.9 * len(v1) + 2.0),
+                           constrained_layout=True)
+    im = ax.imshow(grid, origin="lower", cmap="cividis", aspect="auto")
+    fig.colorbar(im, ax=ax, label=metric)
+    for (_, row), is_bad in zip(t.iterrows(), bad):
+        i, j = v1.index(row[d1]), v0.index(row[d0])
+        text = f"{row[metric]:.3g}" if np.isfinite(row[metric]) else "n/a"
+        ax.text(j, i, text + ("\nunstable" if is_bad else ""), ha="center", va="center",
+                fontsize=7, color="w" if not is_bad else OKABE_ITO[3])
+        if is_bad:
+            ax.plot(j, i, "x", ms=28, mew=1.5, color=OKABE_ITO[3])
+    ax.set_xticks(range(len(v0)), [f"{v:g}" if isinstance(v, float) else str(v) for v in v0])
+    ax.set_yticks(range(len(v1)), [f"{v:g}" if isinstance(v, float) else str(v) for v in v1])
+    ax.set_xlabel(f"{d0} ({data.spec['grid'][d0]['key']})")
+    ax.set_ylabel(f"{d1} ({data.spec['grid'][d1]['key']})")
+    ax.set_title(f"{data.name}: {metric}; x = unstable", fontsize=9)
     return fig

@@ -4,6 +4,11 @@ Every number in the report comes from the CSV tables the analysis rules wrote; t
 template (``report/template.md``) holds the prose that does not depend on the data and
 ``$placeholders`` for everything that does. Sentences that state a finding are built here
 from the numbers, so they change when the data change.
+
+The report has one section per sweep, in the order of the kinds in
+:data:`sphlab.study.KINDS` (then as in the config): the section template of a kind is
+``report/sections/<kind>.md`` and its numbers come from ``SECTIONS[kind]``, a function of
+the sweep's tables. Two sweeps of one kind get two sections.
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ import numpy as np
 import pandas as pd
 
 from sphlab.analysis import predicted_kappa_limit, predicted_mu_limit
+from sphlab.io import write_atomically
+from sphlab.study import KINDS, SNAPSHOTS, options_of, ordered_sweeps, parse_point, point_label
 
 
 def _fmt(x, digits=3):
@@ -219,14 +226,15 @@ def _validation_text(val: pd.DataFrame) -> dict:
             "resolutions": ", ".join(str(int(n)) for n in t["N"])}
 
 
-def _com_changes(mixing_analyses: dict) -> pd.DataFrame | None:
+def _com_changes(mixing_analyses: dict, layout_name: str, rho_name: str
+                 ) -> pd.DataFrame | None:
     rows = []
     for point, an in mixing_analyses.items():
-        values = dict(part.split("~", 1) for part in point.split("/"))
+        values = parse_point(point)
         com = an["com_y"]
         start = com.isel(time=0)
         end = com.isel(time=-1)
-        row = {"layout": values.get("layout"), "rho_heavy": float(values.get("rho_heavy")),
+        row = {"layout": values.get(layout_name), "rho_heavy": float(values.get(rho_name)),
                "mixing_start": float(an["mixing"].values[0])}
         if com.sizes.get("fluid", 0) >= 2:
             row["heavy_com_change"] = float(end.sel(fluid=1) - start.sel(fluid=1))
@@ -252,16 +260,15 @@ def _circle_text(ct: pd.DataFrame | None) -> dict:
                                                         "max_radius": "max radius (m)"}))}
 
 
-def _open_text(summary: pd.DataFrame) -> dict:
-    if "sweep" not in summary:
-        return {"open_sentences": "No such runs."}
-    rows = summary[summary["sweep"].isin(["jet", "tunnel", "showcase"])]
+def _open_text(rows: pd.DataFrame, fluxes: bool) -> dict:
+    """One clause per run: status, particle counts, and with ``fluxes`` (open sides) the
+    mass fluxes over the second half of the run."""
     parts = []
     for _, r in rows.iterrows():
         text = f"{r['sweep']} {r['point']}: {r['status']}"
         if pd.notna(r.get("n_active_max")):
             text += (f", {int(r['n_active_min'])} to {int(r['n_active_max'])} particles")
-        if r["sweep"] == "tunnel" and pd.notna(r.get("mass_in_rate")):
+        if fluxes and pd.notna(r.get("mass_in_rate")):
             text += (f", mass flux in {_fmt(r['mass_in_rate'])} and out "
                      f"{_fmt(r['mass_out_rate'])} kg m-1 s-1 over the second half "
                      f"(out/in = {_fmt(r['mass_out_rate'] / r['mass_in_rate'])})")
@@ -269,40 +276,158 @@ def _open_text(summary: pd.DataFrame) -> dict:
     return {"open_sentences": ("; ".join(parts) + ".") if parts else "No such runs."}
 
 
-def build_report(template: str | Path, out: str | Path, *, summary_csv, kappa_mu_csv,
-                 beta_csv, mixing_csv, validation_csv, mixing_analyses: dict,
-                 settings: dict, circle_csv=None) -> Path:
-    """Fill ``template`` and write ``out`` (Markdown). Figures are cited relative to out."""
-    summary = pd.read_csv(summary_csv)
-    km = pd.read_csv(kappa_mu_csv)
-    bt = pd.read_csv(beta_csv)
-    mx = pd.read_csv(mixing_csv)
-    val = pd.read_csv(validation_csv)
-    com = _com_changes(mixing_analyses)
+def _key_name(spec, key: str) -> str:
+    """The grid name of the parameter that sweeps config ``key``."""
+    return next(n for n, g in spec["grid"].items() if g["key"] == key)
+
+
+def _middle(values) -> float:
+    vals = sorted(float(v) for v in values)
+    return vals[len(vals) // 2]
+
+
+def _section_validation(sw: dict) -> dict:
+    return _validation_text(pd.read_csv(sw["validation"]))
+
+
+def _section_stability(sw: dict) -> dict:
+    km = pd.read_csv(sw["summary"])
+    spec, opts = sw["spec"], options_of(sw["spec"])
+    mu_name, kappa_name = _key_name(spec, "physics.mu"), _key_name(spec, "physics.kappa")
+    mu_slice = opts["kappa_slice_mu"]
+    kappa_slice = opts["mu_slice_kappa"]
+    mu_slice = _middle(spec["grid"][mu_name]["values"]) if mu_slice is None else mu_slice
+    kappa_slice = (_middle(spec["grid"][kappa_name]["values"]) if kappa_slice is None
+                   else kappa_slice)
+    return {**_stability_text(km), **_behaviour_text(km, mu_slice, kappa_slice)}
+
+
+def _section_walls(sw: dict) -> dict:
+    return _beta_text(pd.read_csv(sw["summary"]))
+
+
+def _section_mixing(sw: dict) -> dict:
+    spec = sw["spec"]
+    layout = _key_name(spec, "dam_break.layout")
+    rho = _key_name(spec, "fluids.1.rho0")
+    mx = pd.read_csv(sw["summary"]).rename(columns={layout: "layout", rho: "rho_heavy"})
+    com = _com_changes(sw["analyses"], layout, rho)
     if com is not None:
         mx = mx.merge(com[["layout", "rho_heavy", "mixing_start"]], on=["layout", "rho_heavy"],
                       how="left")
         com = com.drop(columns=["mixing_start"])
+    return _mixing_text(mx, com)
+
+
+def _section_circle(sw: dict) -> dict:
+    return _circle_text(pd.read_csv(sw["summary"]))
+
+
+# what a reader needs to know of a scenario to read its section (prose, not numbers)
+SCENARIO_NOTES = {
+    "balloon": "The showcase throws a heavy balloon into a tank of light fluid over a disc "
+               "and a wedge, without and with sideways shaking.",
+    "jet": "The jet seeds particles from a nozzle into a tank up to a cap on N.",
+    "tunnel": "The tunnel feeds a channel through an inflow buffer (3 h, moving at the "
+              "inflow speed), removes particles more than h past the open ends, and has a "
+              "cylinder of fixed particles (plus a geometric disc so that no fluid particle "
+              "ends a step inside). Without gravity or a background pressure the seed's "
+              "equation of state puts the fluid behind the cylinder in tension, so the "
+              "tunnel's wake thins out: read the tunnel as a demonstration of the open "
+              "boundaries and the varying population, not as a validated cylinder flow.",
+}
+# scenarios with open sides, where mass leaves the domain
+OPEN_SIDES = ("tunnel",)
+
+
+def _note(sw: dict) -> str:
+    return SCENARIO_NOTES.get(sw.get("scenario", ""), f"Scenario `{sw.get('scenario', '')}`.")
+
+
+def _section_showcase(sw: dict) -> dict:
+    return {**_open_text(pd.read_csv(sw["summary"]), fluxes=False), "scenario_note": _note(sw)}
+
+
+def _section_open(sw: dict) -> dict:
+    fluxes = sw.get("scenario") in OPEN_SIDES  # mass fluxes out mean something there only
+    return {**_open_text(pd.read_csv(sw["summary"]), fluxes=fluxes), "scenario_note": _note(sw)}
+
+
+def _section_generic(sw: dict) -> dict:
+    table = pd.read_csv(sw["summary"])
+    metric = options_of(sw["spec"])["metric"]
+    dims = list(sw["spec"]["grid"])
+    cols = [*dims, "status", "fail_kind", "t_end", "energy_ratio_end", "front_speed",
+            "max_compression", "mixing_end"]
+    if metric not in cols:
+        cols.append(metric)
+    t = table[[c for c in cols if c in table.columns]]
+    n_bad = int((table["status"] != "ok").sum())
+    text = f"{len(table) - n_bad} of the {len(table)} runs ran to the end, {n_bad} became unstable."
+    ok = table[(table["status"] == "ok") & table[metric].notna()]
+    if len(ok):
+        lo, hi = ok.loc[ok[metric].idxmin()], ok.loc[ok[metric].idxmax()]
+        text += (f" Among the stable runs `{metric}` ranges from {_fmt(lo[metric])} (at "
+                 f"{point_label(lo['point'], sw['spec']['grid'])}) to {_fmt(hi[metric])} (at "
+                 f"{point_label(hi['point'], sw['spec']['grid'])}).")
+    grid = "; ".join(f"{n} = `{g['key']}` in {_values(g['values'])}"
+                     for n, g in sw["spec"]["grid"].items())
+    return {"generic_sentences": text, "table_generic": _md_table(t), "metric": metric,
+            "grid_text": grid}
+
+
+SECTIONS = {"validation": _section_validation, "stability": _section_stability,
+            "walls": _section_walls, "mixing": _section_mixing, "circle": _section_circle,
+            "showcase": _section_showcase, "open": _section_open, "generic": _section_generic}
+assert set(SECTIONS) == set(KINDS), "every kind of sphlab.study.KINDS has a report section"
+
+
+def _h_factor_text(summary: pd.DataFrame) -> str:
+    if not {"h", "spacing"} <= set(summary.columns):
+        return "n/a"
+    factors = sorted({round(float(h) / float(s), 6) for h, s in
+                      zip(summary["h"], summary["spacing"]) if pd.notna(h) and pd.notna(s)})
+    return " or ".join(_fmt(f) for f in factors) or "n/a"
+
+
+def build_report(template: str | Path, out: str | Path, *, summary_csv, sweeps: list[dict],
+                 settings: dict, sections_dir: str | Path | None = None) -> Path:
+    """Fill ``template`` and write ``out`` (Markdown) atomically.
+
+    ``sweeps``: one dict per sweep with ``name``, ``spec`` (its config entry), ``summary``
+    (its summary.csv), and as its kind needs ``analyses`` ({point: Dataset}) and
+    ``validation`` (validation.csv); optional ``scenario`` and ``open_sides``. Sections
+    come from ``sections_dir`` (default: ``sections/`` next to the template). Figures are
+    cited relative to ``out`` through ``settings["figdir"]``.
+    """
+    template = Path(template)
+    sections_dir = Path(sections_dir) if sections_dir else template.parent / "sections"
+    summary = pd.read_csv(summary_csv)
+    figdir = settings.get("figdir", "../figures")
     ctx = {
         "n_runs": str(len(summary)),
         "n_unstable": str(int((summary["status"] != "ok").sum())),
+        "h_factor": _h_factor_text(summary),
         "gate_shift": _fmt(settings.get("gate_shift_T", float("nan"))),
-        "figdir": settings.get("figdir", "../figures"),
+        "figdir": figdir,
     }
-    ctx.update(_stability_text(km))
-    ctx.update(_behaviour_text(km, settings["kappa_slice_mu"], settings["mu_slice_kappa"]))
-    ctx.update(_beta_text(bt))
-    ctx.update(_mixing_text(mx, com))
-    ctx.update(_validation_text(val))
-    ctx.update(_circle_text(pd.read_csv(circle_csv) if circle_csv else None))
-    ctx.update(_open_text(summary))
-    text = string.Template(Path(template).read_text()).substitute(ctx)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".md.tmp")
-    tmp.write_text(text)
-    tmp.replace(out)
-    return out
+    by_name = {sw["name"]: sw for sw in sweeps}
+    sections = []
+    for name in ordered_sweeps({n: sw["spec"] for n, sw in by_name.items()}):
+        sw = by_name[name]
+        kind = sw["spec"].get("kind", "generic")
+        local = {**ctx, "sweep": name, "scenario": sw.get("scenario", ""),
+                 "n_points": str(len(pd.read_csv(sw["summary"]))),
+                 **SECTIONS[kind](sw)}
+        text = string.Template((sections_dir / f"{kind}.md").read_text()).substitute(local)
+        snap = sw["spec"].get("snapshots")
+        if snap:
+            text += (f"\n![{name}: {point_label(snap['point'], sw['spec']['grid'])}]"
+                     f"({figdir}/{name}/{SNAPSHOTS.name}.png)\n")
+        sections.append(text.strip("\n"))
+    ctx["sections"] = "\n\n".join(sections)
+    text = string.Template(template.read_text()).substitute(ctx)
+    return write_atomically(out, lambda tmp: tmp.write_text(text), suffix=".md.tmp")
 
 
 def cited_figures(report_md: str | Path) -> list[str]:

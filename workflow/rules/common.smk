@@ -1,47 +1,58 @@
-import json
 import shlex
 import sys
 
-import pandas as pd
-from snakemake.utils import Paramspace
+from snakemake.exceptions import WorkflowError
+
+from sphlab.study import (
+    KINDS,
+    StudyError,
+    check_study,
+    figure_names,
+    figure_of,
+    figures_of,
+    kind_of,
+    points as sweep_points,
+    run_overrides,
+    run_threads,
+)
 
 RESULTS = config["results"]
 SWEEPS = config["sweeps"]
 
+# Every point of every sweep resolved with sphlab's config loader before the DAG is built:
+# a bad key, type or range fails `snakemake -n` here, naming sweep, point, key and value.
+try:
+    RESOLVED = check_study(SWEEPS)
+except StudyError as err:
+    raise WorkflowError(f"bad study: {err}") from None
 
-def _grid_frame(sweep):
-    grid = SWEEPS[sweep]["grid"]
-    names = list(grid)
-    index = pd.MultiIndex.from_product([grid[n]["values"] for n in names], names=names)
-    return index.to_frame(index=False)
-
-
-PARAMSPACES = {name: Paramspace(_grid_frame(name)) for name in SWEEPS}
+POINTS = {name: sweep_points(spec) for name, spec in SWEEPS.items()}
 
 
 wildcard_constraints:
     sweep="|".join(SWEEPS),
     point="[a-z][a-z0-9_]*~[^/]+(/[a-z][a-z0-9_]*~[^/]+)*",
-    fmt="png|pdf",
+    figure="|".join(figure_names()),
 
 
 def points(sweep):
     """The Paramspace paths of a sweep, e.g. kappa~100.0/mu~0.1."""
-    return list(PARAMSPACES[sweep].instance_patterns)
+    return POINTS[sweep]
 
 
-def parse_point(point):
-    """{name: value-string} of a Paramspace path."""
-    return dict(part.split("~", 1) for part in point.split("/"))
-
-
-def run_overrides(wildcards):
+def set_arguments(wildcards):
     """`--set key=value` arguments of one run: the sweep's fixed set, then its grid point."""
-    sweep = SWEEPS[wildcards.sweep]
-    values = parse_point(wildcards.point)
-    sets = [f"{k}={json.dumps(v)}" for k, v in sweep["set"].items()]
-    sets += [f"{sweep['grid'][n]['key']}={v}" for n, v in values.items()]
+    sets = run_overrides(SWEEPS[wildcards.sweep], wildcards.point)
     return " ".join(f"--set {shlex.quote(s)}" for s in sets)
+
+
+def simulate_threads(wildcards):
+    """ceil(N / threads.particles_per_thread) numba threads, N from the resolved config;
+    Snakemake caps it by --cores (and threads.max caps it on a cluster)."""
+    n = RESOLVED[wildcards.sweep][wildcards.point].n_estimate
+    return run_threads(
+        n, config["threads"]["particles_per_thread"], config["threads"].get("max")
+    )
 
 
 def run_files(sweep):
@@ -53,48 +64,80 @@ def analysis_files(sweep):
 
 
 def movie_points(sweep):
-    chosen = SWEEPS[sweep]["movie"]
+    chosen = SWEEPS[sweep].get("movie", [])
     return points(sweep) if chosen == "all" else list(chosen)
 
 
-def validation_sweeps():
-    return [s for s in SWEEPS if SWEEPS[s].get("validation", False)]
+def sweeps_with_table(table):
+    """The sweeps whose kind writes an extra table (e.g. validation)."""
+    return [s for s in SWEEPS if table in kind_of(SWEEPS[s]).tables]
 
 
-FIGURES = [
-    "dam_break_snapshots",
-    "energy_by_kappa",
-    "energy_by_mu",
-    "energy_by_beta",
-    "wall_losses",
-    "compressibility_by_kappa",
-    "stability_map",
-    "mixing_index",
-    "mixing_com",
-    "mixing_snapshots",
-    "validation_front",
-    "validation_height",
-    "validation_error",
-    "circle_snapshots",
-    "circle_energy",
-    "showcase_snapshots",
-    "open_snapshots",
-    "open_population",
-]
+def figure_inputs(wildcards):
+    """The files one figure reads, by the `needs` of its sphlab.study.Figure."""
+    spec = SWEEPS[wildcards.sweep]
+    needs = figure_of(spec, wildcards.figure).needs
+    base = f"{RESULTS}/analysis/{wildcards.sweep}"
+    files = {}
+    if "sweep" in needs:
+        files["sweep"] = f"{base}/sweep.nc"
+    if "summary" in needs:
+        files["summary"] = f"{base}/summary.csv"
+    if "analyses" in needs:
+        files["analyses"] = analysis_files(wildcards.sweep)
+    if "runs" in needs:
+        files["runs"] = run_files(wildcards.sweep)
+    if "validation" in needs:
+        files["validation"] = f"{base}/validation_points.csv"
+    if "experiment" in needs:
+        files["surge"] = config["experiment"]["surge"]
+        files["height"] = config["experiment"]["height"]
+    if "snapshot_run" in needs:
+        files["snapshot_run"] = (
+            f"{RESULTS}/runs/{wildcards.sweep}/{spec['snapshots']['point']}.nc"
+        )
+    return files
+
+
+def figure_files(sweep, exts=("png", "pdf")):
+    return expand(
+        f"{RESULTS}/figures/{sweep}/{{f}}.{{ext}}",
+        f=[f.name for f in figures_of(SWEEPS[sweep])],
+        ext=exts,
+    )
+
+
+def report_sweeps():
+    """What the report section of each sweep reads (paths, spec, scenario)."""
+    out = []
+    for s, spec in SWEEPS.items():
+        needs = kind_of(spec).report_needs
+        entry = {
+            "name": s,
+            "spec": spec,
+            "scenario": next(iter(RESOLVED[s].values())).scenario,
+            "summary": f"{RESULTS}/analysis/{s}/summary.csv",
+        }
+        if "analyses" in needs:
+            entry["analyses"] = dict(zip(points(s), analysis_files(s)))
+        if "validation" in needs:
+            entry["validation"] = f"{RESULTS}/analysis/{s}/validation.csv"
+        out.append(entry)
+    return out
 
 
 def study_outputs():
     out = [f"{RESULTS}/analysis/summary.csv", f"{RESULTS}/report/report.md"]
-    out += expand(f"{RESULTS}/figures/{{f}}.{{fmt}}", f=FIGURES, fmt=["png", "pdf"])
     for sweep in SWEEPS:
         out.append(f"{RESULTS}/analysis/{sweep}/sweep.nc")
+        out += figure_files(sweep)
         out += expand(
             f"{RESULTS}/movies/{sweep}/{{p}}.{{ext}}",
             p=movie_points(sweep),
             ext=["mp4", "gif"],
         )
-        if SWEEPS[sweep].get("validation", False):
-            out += expand(
-                f"{RESULTS}/figures/validation_error/{sweep}/{{p}}.png", p=points(sweep)
-            )
+    for sweep in sweeps_with_table("validation"):
+        out += expand(
+            f"{RESULTS}/figures/{sweep}/validation_error/{{p}}.png", p=points(sweep)
+        )
     return out

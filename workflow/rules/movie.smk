@@ -7,6 +7,8 @@ rule movie:
             f"{RESULTS}/movies/{{sweep}}/{{point}}.mp4",
             caption="../report/movie.rst",
             category="Movies",
+            subcategory="{sweep}",
+            labels={"sweep": "{sweep}", "point": "{point}"},
         ),
         gif=f"{RESULTS}/movies/{{sweep}}/{{point}}.gif",
     log:
@@ -19,5 +21,6 @@ rule movie:
     params:
         fps=config["movies"]["fps"],
         max_frames=config["movies"]["max_frames"],
+        title=lambda w: f"{w.sweep} {w.point}",
     script:
         "../scripts/movie.py"

@@ -1,15 +1,17 @@
 rule report:
-    """The written report (Markdown; PDF too where pandoc and LaTeX are installed)."""
+    """The written report (Markdown; PDF too where pandoc and LaTeX are installed): one
+    section per sweep, from its kind's template in report/sections/."""
     input:
         template="report/template.md",
+        sections=expand(
+            "report/sections/{kind}.md",
+            kind=sorted({kind_of(spec).name for spec in SWEEPS.values()}),
+        ),
         summary=f"{RESULTS}/analysis/summary.csv",
-        kappa_mu=f"{RESULTS}/analysis/kappa_mu/summary.csv",
-        beta=f"{RESULTS}/analysis/beta/summary.csv",
-        mixing=f"{RESULTS}/analysis/mixing/summary.csv",
-        circle=f"{RESULTS}/analysis/circle/summary.csv",
-        mixing_analyses=analysis_files("mixing"),
-        validation=lambda w: f"{RESULTS}/analysis/{validation_sweeps()[0]}/validation.csv",
-        figures=expand(f"{RESULTS}/figures/{{f}}.png", f=FIGURES),
+        tables=expand(f"{RESULTS}/analysis/{{s}}/summary.csv", s=list(SWEEPS)),
+        analyses=[p for sw in report_sweeps() for p in sw.get("analyses", {}).values()],
+        validation=[sw["validation"] for sw in report_sweeps() if "validation" in sw],
+        figures=[f for s in SWEEPS for f in figure_files(s, exts=("png",))],
     output:
         md=report(
             f"{RESULTS}/report/report.md",
@@ -24,11 +26,9 @@ rule report:
         mem_mb=1000,
         runtime=5,
     params:
-        points=points("mixing"),
+        sweeps=report_sweeps(),
         settings={
             "gate_shift_T": config["experiment"]["gate_shift_T"],
-            "kappa_slice_mu": config["figures"]["kappa_slice_mu"],
-            "mu_slice_kappa": config["figures"]["mu_slice_kappa"],
             "figdir": "../figures",
         },
     script:

@@ -19,7 +19,8 @@ rule warm_numba_cache:
 
 rule simulate:
     """One run of the sweep: `sphlab run` with the sweep's overrides. An unstable run
-    (exit code 3) is data: the file is written with status = unstable."""
+    (exit code 3) is data: the file is written with status = unstable. Threads grow with
+    the run's N (simulate_threads), so the largest runs use every core."""
     input:
         config=lambda w: SWEEPS[w.sweep]["config"],
         warm=ancient(f"{RESULTS}/.numba_cache_warm.nc"),
@@ -29,12 +30,12 @@ rule simulate:
         f"{RESULTS}/logs/simulate/{{sweep}}/{{point}}.log",
     conda:
         "../envs/sphlab.yaml"
-    threads: config["threads_per_run"]
+    threads: simulate_threads
     resources:
         mem_mb=2000,
         runtime=60,
     params:
-        sets=run_overrides,
+        sets=set_arguments,
         python=sys.executable,
     shell:
         "NUMBA_NUM_THREADS={threads} {params.python} -m sphlab run {input.config}"

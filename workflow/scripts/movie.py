@@ -1,4 +1,4 @@
-"""movie rule: MP4 + GIF preview of one run."""
+"""movie rule: MP4 + GIF preview of one run, titled by sweep and point."""
 
 import sys
 from pathlib import Path
@@ -10,9 +10,8 @@ import sphlab  # noqa: E402
 
 sm = snakemake  # noqa: F821
 redirect(sm)
-P = sphlab.plotting
 
 with sphlab.open_run(sm.input[0]) as ds:
     n = sphlab.movie.write_movie(ds.load(), sm.output.mp4, sm.output.gif, fps=sm.params.fps,
-                                 max_frames=sm.params.max_frames)
+                                 max_frames=sm.params.max_frames, title=sm.params.title)
 print(f"{n} frames")

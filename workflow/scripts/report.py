@@ -14,15 +14,19 @@ import sphlab  # noqa: E402
 
 sm = snakemake  # noqa: F821
 redirect(sm)
-mixing = {}
-for point, path in zip(sm.params.points, sm.input.mixing_analyses):
-    with xr.open_dataset(path, decode_times=False) as an:
-        mixing[point] = an.load()
-out = sphlab.report.build_report(
-    sm.input.template, sm.output.md, summary_csv=sm.input.summary,
-    kappa_mu_csv=sm.input.kappa_mu, beta_csv=sm.input.beta, mixing_csv=sm.input.mixing,
-    circle_csv=sm.input.circle,
-    validation_csv=sm.input.validation, mixing_analyses=mixing, settings=sm.params.settings)
+sweeps = []
+for entry in sm.params.sweeps:
+    entry = dict(entry)
+    if "analyses" in entry:
+        loaded = {}
+        for point, path in entry["analyses"].items():
+            with xr.open_dataset(path, decode_times=False) as an:
+                loaded[point] = an.load()
+        entry["analyses"] = loaded
+    sweeps.append(entry)
+out = sphlab.report.build_report(sm.input.template, sm.output.md, summary_csv=sm.input.summary,
+                                 sweeps=sweeps, settings=sm.params.settings,
+                                 sections_dir=Path(sm.input.template).parent / "sections")
 print(f"wrote {out}")
 if shutil.which("pandoc") and shutil.which("pdflatex"):
     pdf = Path(sm.output.md).with_suffix(".pdf")

@@ -1,0 +1,422 @@
+"""Sweeps as data: the kinds of sweep a study may hold, Paramspace points, and the
+resolution of every point with sphlab's own config loader.
+
+A study is a mapping ``{sweep name: spec}`` (the ``sweeps`` section of a workflow config).
+A spec names a scenario config, fixed overrides (``set``), a grid of literal values and a
+``kind``; the kind decides which figures the sweep gets and which report section it
+fills. :data:`KINDS` is the one table the workflow, the figure script and the report read:
+a new kind is one :class:`Kind` entry plus its figure functions (``sphlab.plotting``) and
+its report section (``sphlab.report``).
+
+:func:`check_study` resolves every point of every sweep with :func:`sphlab.load_config`
+(the scenario file, then ``set``, then the grid value, exactly as ``sphlab run --set``
+gets them) and checks what each kind needs, so that a bad study fails before the first
+job with a message naming the sweep, the point, the key, the value and what was expected.
+
+This module imports only the config layer at import time (no numba, xarray or
+matplotlib): the workflow calls it while Snakemake builds the DAG.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+SEP = "~"  # Paramspace's separator between a parameter's name and its value
+
+# ------------------------------------------------------------------------ points
+
+
+def parse_point(point: str, typed: bool = False) -> dict[str, Any]:
+    """``{name: value}`` of a Paramspace path such as ``kappa~100.0/mu~0.1``.
+
+    Values are the strings of the path; with ``typed=True`` numbers become floats (the
+    form the sweep tables use). A part without ``~`` is a ValueError naming it.
+    """
+    out: dict[str, Any] = {}
+    for part in point.split("/"):
+        if SEP not in part:
+            raise ValueError(f"point {point!r}: part {part!r} is not name{SEP}value")
+        name, value = part.split(SEP, 1)
+        if typed:
+            try:
+                value = float(value)
+            except ValueError:
+                pass
+        out[name] = value
+    return out
+
+
+def param_label(name: str, value: Any, grid_entry: Mapping[str, Any] | None = None) -> str:
+    """``name = value [unit]`` for figure legends; a grid entry may set ``label`` (an
+    empty label shows the value alone) and ``unit``."""
+    entry = grid_entry or {}
+    label = entry.get("label", name)
+    unit = entry.get("unit")
+    text = f"{label} = {value}" if label else f"{value}"
+    return f"{text} {unit}" if unit else text
+
+
+def point_label(point: str, grid: Mapping[str, Any]) -> str:
+    """The legend label of a point: its parameters' labels joined by commas."""
+    return ", ".join(param_label(n, v, grid.get(n)) for n, v in parse_point(point).items())
+
+
+def run_overrides(spec: Mapping[str, Any], point: str) -> list[str]:
+    """The ``key=value`` overrides of one run: the sweep's ``set``, then its grid point.
+
+    The one definition used by the simulate rule (as ``--set`` arguments) and by the
+    DAG-time check, so what is checked is what runs.
+    """
+    sets = [f"{k}={json.dumps(v)}" for k, v in (spec.get("set") or {}).items()]
+    grid = spec["grid"]
+    for name, value in parse_point(point).items():
+        sets.append(f"{grid[name]['key']}={value}")
+    return sets
+
+
+def points(spec: Mapping[str, Any]) -> list[str]:
+    """The Paramspace paths of a sweep (grid order, last parameter fastest).
+
+    snakemake.utils.Paramspace makes them (the workflow's paths), so this needs snakemake.
+    """
+    from snakemake.utils import Paramspace
+
+    return list(Paramspace(grid_frame(spec)).instance_patterns)
+
+
+def grid_frame(spec: Mapping[str, Any]):
+    """The grid as a DataFrame, one row per point (the Cartesian product)."""
+    import pandas as pd
+
+    grid = spec["grid"]
+    names = list(grid)
+    index = pd.MultiIndex.from_product([grid[n]["values"] for n in names], names=names)
+    return index.to_frame(index=False)
+
+
+# ------------------------------------------------------------------------ kinds
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One figure a kind draws per sweep: ``figures/<sweep>/<name>.png|pdf``.
+
+    ``draw`` names the function in :mod:`sphlab.plotting` that takes a
+    :class:`SweepData` and returns a matplotlib Figure; ``needs`` the inputs it reads:
+    ``sweep`` (sweep.nc), ``summary`` (the sweep's summary.csv), ``analyses`` (per-run
+    time series), ``runs`` (run records), ``validation`` (validation_points.csv),
+    ``experiment`` (the Martin & Moyce tables).
+    """
+
+    name: str
+    draw: str
+    needs: tuple[str, ...]
+    caption: str
+
+
+@dataclass(frozen=True)
+class Kind:
+    """What a kind of sweep is: its figures, its report section, what it requires.
+
+    ``grid_keys``: config keys the grid must sweep (e.g. ``walls.beta``);
+    ``scenarios``: the scenarios it applies to (None: any); ``max_dims``: at most this
+    many swept parameters; ``options``: the kind's options with their defaults
+    (``options:`` of a sweep); ``report_needs``: inputs of its report section besides
+    the sweep table (``analyses``, ``validation``); ``tables``: extra per-sweep outputs
+    (``validation`` -> validation.csv and validation_points.csv).
+    """
+
+    name: str
+    doc: str
+    figures: tuple[Figure, ...]
+    grid_keys: tuple[str, ...] = ()
+    scenarios: tuple[str, ...] | None = None
+    max_dims: int | None = None
+    min_fluids: int = 1
+    options: Mapping[str, Any] = field(default_factory=dict)
+    report_needs: tuple[str, ...] = ()
+    tables: tuple[str, ...] = ()
+
+
+_CURVES = ("Kinetic and total energy against time, one curve per value of the swept "
+           "parameter (the other at its slice value); dotted curves are runs that became "
+           "unstable (they stop at the failing step).")
+
+KINDS: dict[str, Kind] = {k.name: k for k in (
+    Kind("validation", "dam-break front and residual height against Martin & Moyce (1952)",
+         (Figure("validation_front", "fig_validation_front", ("analyses", "experiment"),
+                 "Dam-break front Z = x_f/a against T = t sqrt(2g/a), raw and with the "
+                 "simulation delayed by the gate shift, against Martin & Moyce (1952) "
+                 "Table 2."),
+          Figure("validation_height", "fig_validation_height", ("analyses", "experiment"),
+                 "Residual height H = h/2a against tau = t sqrt(g/a), raw and shifted, "
+                 "against Martin & Moyce (1952) Table 6."),
+          Figure("validation_error", "fig_validation_error", ("analyses", "validation"),
+                 "Differences Z_sim - Z_exp and H_sim - H_exp at the experimental points, "
+                 "raw and gate-shifted.")),
+         scenarios=("dam_break",), report_needs=("validation",), tables=("validation",)),
+    Kind("stability", "behaviour and stability over kappa x mu at a fixed dt",
+         (Figure("stability_map", "fig_stability_map", ("summary",),
+                 "Status of every run over kappa x mu at a fixed dt, with the failing time "
+                 "of the unstable runs; dashed: the sound-speed limit c dt / h = 1 (c = "
+                 "sqrt(kappa)); dotted: the viscous limit 10 mu dt / (rho0 h^2) = 1."),
+          Figure("energy_by_kappa", "fig_energy_by_kappa", ("sweep",), _CURVES),
+          Figure("energy_by_mu", "fig_energy_by_mu", ("sweep",), _CURVES),
+          Figure("compressibility_by_kappa", "fig_compressibility_by_kappa", ("sweep",),
+                 "Maximum and mean |rho/rho0 - 1| against time by kappa at the mu slice.")),
+         grid_keys=("physics.kappa", "physics.mu"), max_dims=2,
+         options={"kappa_slice_mu": None, "mu_slice_kappa": None}),
+    Kind("walls", "energy lost at the walls against the damping beta",
+         (Figure("energy_by_beta", "fig_energy_by_beta", ("sweep",), _CURVES),
+          Figure("wall_losses", "fig_wall_losses", ("summary",),
+                 "Fraction of the initial energy lost by the end of the run against the "
+                 "wall damping beta.")),
+         grid_keys=("walls.beta",), max_dims=1),
+    Kind("mixing", "two fluids of different rest density: mixing, centres of mass",
+         (Figure("mixing_index", "fig_mixing_index", ("analyses",),
+                 "Entropy mixing index against time."),
+          Figure("mixing_com", "fig_mixing_com", ("analyses",),
+                 "Centre-of-mass height of each fluid against time."),
+          Figure("mixing_snapshots", "fig_mixing_snapshots", ("runs",),
+                 "Snapshots coloured by fluid (blue: light, orange: heavy).")),
+         grid_keys=("dam_break.layout", "fluids.1.rho0"), scenarios=("dam_break",),
+         max_dims=2, min_fluids=2, report_needs=("analyses",)),
+    Kind("circle", "sloshing in a circular domain",
+         (Figure("circle_snapshots", "fig_circle_snapshots", ("runs",),
+                 "Sloshing inside a circular domain of radius R_max centred at (0, 0): "
+                 "particles coloured by speed with the circular wall (the dotted square is "
+                 "the hashing box)."),
+          Figure("circle_energy", "fig_circle_energy", ("analyses",),
+                 "Total energy and the largest distance from the centre against time.")),
+         scenarios=("circle",)),
+    Kind("showcase", "snapshots coloured by fluid, obstacles drawn",
+         (Figure("showcase_snapshots", "fig_showcase_snapshots", ("runs",),
+                 "Snapshots of every run coloured by fluid, with the obstacles drawn."),)),
+    Kind("open", "sources and open boundaries: population and mass fluxes",
+         (Figure("open_snapshots", "fig_open_snapshots", ("runs",),
+                 "Snapshots coloured by speed of the runs with sources or open sides."),
+          Figure("open_population", "fig_open_population", ("runs",),
+                 "Number of particles, and the cumulative mass emitted and removed, "
+                 "against time.")),
+         scenarios=("jet", "tunnel")),
+    Kind("generic", "any scenario, one or two swept parameters: a metric table and map",
+         (Figure("metric", "fig_metric", ("summary",),
+                 "The chosen metric of every run over the swept parameters (a line for one "
+                 "parameter, a heat map for two); unstable runs are marked."),),
+         max_dims=2, options={"metric": "energy_ratio_end"}),
+)}
+
+# every sweep may ask for snapshots of one of its runs (``snapshots: {point, times}``)
+SNAPSHOTS = Figure("snapshots", "fig_snapshots", ("snapshot_run",),
+                   "Snapshots of one run, particles coloured by speed, walls drawn.")
+
+# scalar columns of a sweep table (sphlab.analysis.run_summary) a generic metric may be
+METRICS = ("energy_ratio_end", "front_speed", "max_compression", "mixing_end", "t_end",
+           "max_radius", "n_active_max", "mass_in_rate", "mass_out_rate")
+
+
+def kind_of(spec: Mapping[str, Any]) -> Kind:
+    return KINDS[spec.get("kind", "generic")]
+
+
+def figures_of(spec: Mapping[str, Any]) -> list[Figure]:
+    """The figures of one sweep: its kind's, plus snapshots if it asks for them."""
+    out = list(kind_of(spec).figures)
+    if spec.get("snapshots"):
+        out.append(SNAPSHOTS)
+    return out
+
+
+def figure_of(spec: Mapping[str, Any], name: str) -> Figure:
+    for fig in figures_of(spec):
+        if fig.name == name:
+            return fig
+    raise KeyError(f"kind {kind_of(spec).name!r} has no figure {name!r}")
+
+
+def figure_names() -> list[str]:
+    """Every figure name of every kind (for the workflow's wildcard constraint)."""
+    names = {f.name for k in KINDS.values() for f in k.figures} | {SNAPSHOTS.name}
+    return sorted(names)
+
+
+def options_of(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """The kind's options with the sweep's own values over the defaults."""
+    return {**kind_of(spec).options, **(spec.get("options") or {})}
+
+
+# ------------------------------------------------------------------------ checking
+
+
+class StudyError(ValueError):
+    """A sweep of the study cannot run: names the sweep, the point, the key, the value
+    and what was expected (``sweeps.<sweep>, point <point>: <key>: got <v>; expected <e>``).
+    """
+
+    def __init__(self, sweep: str, point: str | None, key: str, value: Any, expected: str):
+        self.sweep, self.point, self.key = sweep, point, key
+        self.value, self.expected = value, expected
+        where = f"sweeps.{sweep}" + (f", point {point}" if point else "")
+        super().__init__(f"{where}: {key}: got {value!r}; expected {expected}")
+
+
+@dataclass(frozen=True)
+class ResolvedPoint:
+    """What the workflow needs to know of one run before it runs."""
+
+    sweep: str
+    point: str
+    scenario: str
+    n_estimate: int  # particles (the capacity for scenarios with sources)
+
+
+def estimated_particles(cfg) -> int:
+    """N of a run before it runs: ``particles.max_particles`` when set (the capacity of a
+    scenario with sources), else ``particles.n_particles`` (the target count)."""
+    p = cfg.particles
+    return int(p.max_particles if p.max_particles else p.n_particles)
+
+
+def run_threads(n: int, particles_per_thread: int, max_threads: int | None = None) -> int:
+    """Threads of a run of ``n`` particles: ceil(n / particles_per_thread), at least 1,
+    at most ``max_threads`` (Snakemake caps it by --cores as well)."""
+    t = max(1, math.ceil(n / particles_per_thread))
+    return min(t, max_threads) if max_threads else t
+
+
+def resolve_point(sweep: str, spec: Mapping[str, Any], point: str):
+    """The SimConfig of one point, or a StudyError naming sweep, point and key."""
+    from sphlab.config import ConfigError, load_config
+
+    try:
+        return load_config(spec["config"], run_overrides(spec, point))
+    except ConfigError as err:
+        key = err.path
+        grid = {g["key"]: n for n, g in spec["grid"].items()}
+        source = (f" (grid parameter {grid[key]!r})" if key in grid
+                  else " (set)" if key in (spec.get("set") or {}) else "")
+        raise StudyError(sweep, point, key + source, err.value, err.expected) from None
+    except OSError as err:
+        raise StudyError(sweep, None, "config", spec["config"],
+                         f"a readable scenario config ({err.strerror})") from None
+
+
+def check_sweep(sweep: str, spec: Mapping[str, Any]) -> dict[str, ResolvedPoint]:
+    """Resolve every point of one sweep and check what its kind needs."""
+    name = spec.get("kind", "generic")
+    if name not in KINDS:
+        raise StudyError(sweep, None, "kind", name, f"one of {sorted(KINDS)}")
+    kind = KINDS[name]
+    grid = spec["grid"]
+    keys = [g["key"] for g in grid.values()]
+    for key in kind.grid_keys:
+        if key not in keys:
+            raise StudyError(sweep, None, "grid", keys,
+                             f"a grid over {' and '.join(kind.grid_keys)} (kind {name})")
+    if kind.max_dims is not None and len(grid) > kind.max_dims:
+        raise StudyError(sweep, None, "grid", list(grid),
+                         f"at most {kind.max_dims} swept parameter(s) (kind {name})")
+    unknown = set(spec.get("options") or {}) - set(kind.options)
+    if unknown:
+        raise StudyError(sweep, None, "options", sorted(unknown),
+                         f"options of kind {name}: {sorted(kind.options) or 'none'}")
+    opts = options_of(spec)
+    if "metric" in opts and opts["metric"] not in METRICS:
+        raise StudyError(sweep, None, "options.metric", opts["metric"],
+                         f"one of {list(METRICS)}")
+    pts = points(spec)
+    movie = spec.get("movie", [])
+    for p in [] if movie == "all" else movie:
+        if p not in pts:
+            raise StudyError(sweep, None, "movie", p, f"a point of the sweep: {pts}")
+    snap = spec.get("snapshots")
+    if snap and snap["point"] not in pts:
+        raise StudyError(sweep, None, "snapshots.point", snap["point"],
+                         f"a point of the sweep: {pts}")
+    out = {}
+    for p in pts:
+        cfg = resolve_point(sweep, spec, p)
+        if kind.scenarios is not None and cfg.scenario not in kind.scenarios:
+            raise StudyError(sweep, p, "scenario", cfg.scenario,
+                             f"one of {list(kind.scenarios)} (kind {name})")
+        if len(cfg.fluids) < kind.min_fluids:
+            raise StudyError(sweep, p, "fluids", [f.name for f in cfg.fluids],
+                             f"at least {kind.min_fluids} fluids (kind {name})")
+        out[p] = ResolvedPoint(sweep, p, cfg.scenario, estimated_particles(cfg))
+    return out
+
+
+def check_study(sweeps: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, ResolvedPoint]]:
+    """Check every sweep (in order); the first bad point raises a StudyError."""
+    if not sweeps:
+        raise StudyError("(none)", None, "sweeps", dict(sweeps or {}), "at least one sweep")
+    return {name: check_sweep(name, spec) for name, spec in sweeps.items()}
+
+
+def ordered_sweeps(sweeps: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Sweep names in report order: by kind (the order of KINDS), then as in the config."""
+    order = {k: i for i, k in enumerate(KINDS)}
+    return sorted(sweeps, key=lambda s: order[sweeps[s].get("kind", "generic")])
+
+
+# ------------------------------------------------------------------------ data for figures
+
+
+@dataclass
+class SweepData:
+    """What a figure or report section of one sweep reads, loaded from the workflow's
+    files by :func:`load_sweep_data`; only the inputs a figure needs are filled."""
+
+    name: str
+    spec: Mapping[str, Any]
+    points: list[str]
+    labels: list[str]
+    options: dict[str, Any]
+    settings: dict[str, Any] = field(default_factory=dict)
+    sweep: Any = None        # xarray Dataset of sweep.nc
+    summary: Any = None      # pandas DataFrame of summary.csv
+    analyses: list = field(default_factory=list)
+    runs: list = field(default_factory=list)
+    validation: Any = None   # DataFrame of validation_points.csv
+    experiment: dict = field(default_factory=dict)
+    snapshot_run: Any = None
+
+
+def load_sweep_data(name: str, spec: Mapping[str, Any], inputs: Mapping[str, Any],
+                    settings: Mapping[str, Any] | None = None) -> SweepData:
+    """Load the files named in ``inputs`` (keys as in :attr:`Figure.needs`)."""
+    import pandas as pd
+    import xarray as xr
+
+    from sphlab.io import open_run
+
+    pts = points(spec)
+    data = SweepData(name, spec, pts, [point_label(p, spec["grid"]) for p in pts],
+                     options_of(spec), dict(settings or {}))
+
+    def _nc(path):
+        with xr.open_dataset(path, decode_times=False) as ds:
+            return ds.load()
+
+    if "sweep" in inputs:
+        data.sweep = _nc(inputs["sweep"])
+    if "summary" in inputs:
+        data.summary = pd.read_csv(inputs["summary"])
+    if "analyses" in inputs:
+        data.analyses = [_nc(p) for p in inputs["analyses"]]
+    if "runs" in inputs:
+        data.runs = [open_run(p).load() for p in inputs["runs"]]
+    if "validation" in inputs:
+        data.validation = pd.read_csv(inputs["validation"])
+    if "surge" in inputs:
+        from sphlab.analysis import read_experiment
+
+        data.experiment = {"surge": read_experiment(inputs["surge"]),
+                           "height": read_experiment(inputs["height"])}
+    if "snapshot_run" in inputs:
+        data.snapshot_run = open_run(inputs["snapshot_run"]).load()
+    return data
