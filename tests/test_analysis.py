@@ -148,11 +148,36 @@ def test_sweep_dataset_dims_and_padding():
             runs.append(A.analyse_run(ds))
             keys.append((kappa, mu))
     sw = A.sweep_dataset(runs, keys, ["kappa", "mu"])
-    assert sw["kinetic"].dims == ("time", "kappa", "mu") or set(sw["kinetic"].dims) == {
-        "time", "kappa", "mu"}
-    assert sw.sizes == {"time": 5, "kappa": 2, "mu": 2}
+    assert set(sw["kinetic"].dims) == {"frame", "kappa", "mu"}
+    assert sw.sizes == {"frame": 5, "kappa": 2, "mu": 2}
     assert np.isnan(sw["total"].sel(kappa=100.0, mu=1.0).values[-1])
+    assert np.isnan(sw["time"].sel(kappa=100.0, mu=1.0).values[-1])
     assert str(sw["status"].sel(kappa=100.0, mu=1.0).values) == "unstable"
+
+
+def test_sweep_dataset_keeps_units_and_has_no_gaps_from_other_runs():
+    """An unstable run's last frame falls between the saved frames of the others (its
+    failing step): the stable runs' curves must not get NaN there, and every variable
+    keeps its units and long name."""
+    runs, keys = [], []
+    for beta, times in ((0.0, [0.0, 0.1, 0.2, 0.3]), (1.0, [0.0, 0.1, 0.137])):
+        ds = _record(np.full((2, len(times)), 0.5), np.full((2, len(times)), 0.5),
+                     times=times, beta=beta)
+        if len(times) == 3:
+            ds.attrs.update(status="unstable", unstable_step=137)
+        runs.append(A.analyse_run(ds))
+        keys.append((beta,))
+    sw = A.sweep_dataset(runs, keys, ["beta"])
+    stable = sw.sel(beta=0.0)
+    assert np.isfinite(stable["kinetic"].values).all()
+    assert np.allclose(stable["time"].values, [0.0, 0.1, 0.2, 0.3])
+    unstable = sw.sel(beta=1.0)
+    assert np.allclose(unstable["time"].values[:3], [0.0, 0.1, 0.137])
+    assert np.isnan(unstable["kinetic"].values[3])  # padded only after its last frame
+    for name in ("kinetic", "total", "max_compression", "mixing", "front"):
+        assert sw[name].attrs["units"] == runs[0][name].attrs["units"], name
+        assert sw[name].attrs["long_name"] == runs[0][name].attrs["long_name"], name
+    assert sw["time"].attrs["units"] == "s"
 
 
 def test_predicted_kappa_limit():
@@ -160,16 +185,22 @@ def test_predicted_kappa_limit():
     assert A.predicted_mu_limit(0.02, 1e-4) == pytest.approx(1000 * 4e-4 / 1e-3)
 
 
-def test_parse_point():
-    assert A.parse_point("layout~top_bottom/rho_heavy~2000.0") == {
+def test_parse_point_is_the_study_parser():
+    from sphlab import study
+
+    assert A.parse_point is study.parse_point
+    assert A.parse_point("layout~top_bottom/rho_heavy~2000.0", typed=True) == {
         "layout": "top_bottom", "rho_heavy": 2000.0}
 
 
 def test_report_numbers_come_from_the_tables(tmp_path):
-    """build_report fills every placeholder from the CSVs (change a number, it changes)."""
+    """build_report fills every placeholder from the CSVs (change a number, it changes),
+    one section per sweep from its kind's template."""
     from sphlab import report
 
     km = pd.DataFrame({"kappa": [10.0, 10.0, 1e5, 1e5], "mu": [0.1, 1.0, 0.1, 1.0],
+                       "point": ["kappa~10.0/mu~0.1", "kappa~10.0/mu~1.0",
+                                 "kappa~100000.0/mu~0.1", "kappa~100000.0/mu~1.0"],
                        "status": ["ok", "ok", "unstable", "unstable"],
                        "fail_kind": ["", "", "cfl", "cfl"], "fail_step": [-1, -1, 40, 50],
                        "h": 0.0164, "dt": 1e-4, "front_speed": [2.1, 1.9, np.nan, np.nan],
@@ -188,18 +219,40 @@ def test_report_numbers_come_from_the_tables(tmp_path):
         paths[name] = tmp_path / f"{name}.csv"
         df.to_csv(paths[name], index=False)
     tpl = tmp_path / "t.md"
-    tpl.write_text("$validation_sentences\n$stability_sentences\n$beta_sentences\n"
-                   "$mixing_sentences\n![f]($figdir/x.png)\n")
+    tpl.write_text("$n_runs runs\n$sections\n")
+    sections = tmp_path / "sections"
+    sections.mkdir()
+    (sections / "validation.md").write_text("$validation_sentences\n![f]($figdir/$sweep/x.png)\n")
+    (sections / "stability.md").write_text("$stability_sentences\n")
+    (sections / "walls.md").write_text("$beta_sentences\n")
+    (sections / "mixing.md").write_text("$mixing_sentences\n")
+    grid_km = {"kappa": {"key": "physics.kappa", "values": [10.0, 1e5]},
+               "mu": {"key": "physics.mu", "values": [0.1, 1.0]}}
+    sweeps = [
+        {"name": "km", "spec": {"kind": "stability", "grid": grid_km,
+                                "options": {"kappa_slice_mu": 0.1, "mu_slice_kappa": 10.0}},
+         "summary": paths["km"]},
+        {"name": "bt", "spec": {"kind": "walls",
+                                "grid": {"beta": {"key": "walls.beta", "values": [0.0, 1.0]}}},
+         "summary": paths["bt"]},
+        {"name": "mx", "spec": {"kind": "mixing", "grid": {
+            "layout": {"key": "dam_break.layout", "values": ["top_bottom"]},
+            "rho_heavy": {"key": "fluids.1.rho0", "values": [2000.0]}}},
+         "summary": paths["mx"], "analyses": {}},
+        {"name": "val", "spec": {"kind": "validation", "grid": {
+            "n": {"key": "particles.n_particles", "values": [2000]}}},
+         "summary": paths["val"], "validation": paths["val"]},
+    ]
     out = report.build_report(tpl, tmp_path / "r.md", summary_csv=paths["summary"],
-                              kappa_mu_csv=paths["km"], beta_csv=paths["bt"],
-                              mixing_csv=paths["mx"], validation_csv=paths["val"],
-                              mixing_analyses={}, settings={"kappa_slice_mu": 0.1,
-                                                            "mu_slice_kappa": 10.0,
-                                                            "figdir": "figs"})
+                              sweeps=sweeps, settings={"figdir": "figs"},
+                              sections_dir=sections)
     text = out.read_text()
     assert "0.0812" in text and "is met for the front and met for the height" in text
     assert "2 of the 4 runs" in text and "Reason `cfl`: 2 runs, at kappa in {1e+05}" in text
     assert "Beyond the sound-speed limit c dt / h = 1 (kappa > 2.69e+04): 2 of 2 runs" in text
     assert "0.7" in text and "0.23" in text  # energy lost at beta = 0 and beta = 1
     assert "index 0.321" in text
-    assert report.cited_figures(out) == ["figs/x.png"]
+    assert report.cited_figures(out) == ["figs/val/x.png"]
+    assert text.startswith("6 runs")
+    # sections in the order of the kinds: validation first, then stability, walls, mixing
+    assert text.index("0.0812") < text.index("2 of the 4 runs") < text.index("index 0.321")

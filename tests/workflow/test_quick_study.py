@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import xarray as xr
 import yaml
@@ -63,18 +64,29 @@ def test_analysis_tables_and_sweep_datasets(quick_study):
     assert set(summary["sweep"]) == set(_quick_config()["sweeps"])
     with xr.open_dataset(quick_study / "analysis" / "kappa_mu" / "sweep.nc",
                          decode_times=False) as sw:
-        assert {"kappa", "mu", "time"} <= set(sw["kinetic"].dims)
+        assert {"kappa", "mu", "frame"} <= set(sw["kinetic"].dims)
         assert sw.sizes["kappa"] == 2 and sw.sizes["mu"] == 2
+        assert sw["kinetic"].attrs["units"] == "J m-1" and sw["time"].attrs["units"] == "s"
+        ok = sw["status"] == "ok"
+        # a run that finished has a value at every one of its frames: no gaps from the
+        # failure times of the unstable runs
+        for k in sw["kappa"].values:
+            for m in sw["mu"].values:
+                one = sw.sel(kappa=k, mu=m)
+                if bool(ok.sel(kappa=k, mu=m)):
+                    n = int(np.isfinite(one["time"]).sum())
+                    assert np.isfinite(one["kinetic"].values[:n]).all()
+        assert (~ok).any() and ok.any()
     val = pd.read_csv(quick_study / "analysis" / "resolution" / "validation.csv")
     assert {"rms_Z_raw", "rms_Z_shifted", "rms_H_raw", "rms_H_shifted"} <= set(val.columns)
 
 
 def test_figures_movies_and_report(quick_study):
     figs = quick_study / "figures"
-    for name in ("dam_break_snapshots", "stability_map", "energy_by_kappa", "energy_by_beta",
-                 "mixing_index", "validation_front", "validation_error"):
-        for ext in ("png", "pdf"):
-            assert (figs / f"{name}.{ext}").stat().st_size > 1000
+    for sweep, spec in _quick_config()["sweeps"].items():
+        for fig in sphlab.study.figures_of(spec):
+            for ext in ("png", "pdf"):
+                assert (figs / sweep / f"{fig.name}.{ext}").stat().st_size > 1000
     expected = 0
     for spec in _quick_config()["sweeps"].values():
         n_points = 1
@@ -89,15 +101,20 @@ def test_figures_movies_and_report(quick_study):
     assert len(cited) >= 10
     for rel in cited:
         assert (report.parent / rel).exists(), rel
-    # every study figure is cited by the report
-    for png in figs.glob("*.png"):
-        assert any(c.endswith(png.name) for c in cited), png.name
+    # every study figure is cited by the report, each under its own sweep
+    for png in figs.glob("*/*.png"):
+        rel = f"{png.parent.name}/{png.name}"
+        assert any(c.endswith(rel) for c in cited), rel
+    # one section per sweep
+    text = report.read_text()
+    for sweep in _quick_config()["sweeps"]:
+        assert f"(sweep `{sweep}`)" in text, sweep
     assert "$" not in report.read_text().replace("$^", "")
 
 
 @pytest.mark.parametrize(
     "patch, key",
-    [("threads_per_run: 0\n", "threads_per_run"),
+    [("threads: {particles_per_thread: 0}\n", "particles_per_thread"),
      ("movies: {fps: 20, max_frames: 120, speed: 3}\n", "speed"),
      ("experiment: {surge: a.csv, height: b.csv, gate_shift_T: -1}\n", "gate_shift_T")],
 )

@@ -1,0 +1,192 @@
+"""sphlab.study: points, labels, the kinds registry, DAG-time checks, threads; the one
+frame-scatter helper."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+import yaml
+
+from sphlab import study
+
+ROOT = Path(__file__).resolve().parents[1]
+DAM = str(ROOT / "config" / "scenarios" / "dam_break.yaml")
+
+
+def _sweep(set_=None, grid=None, **extra):
+    return {"config": DAM, "set": {"particles.n_particles": 100, "time.t_end": 0.01,
+                                   **(set_ or {})},
+            "grid": grid or {"beta": {"key": "walls.beta", "values": [0.25, 0.75]}},
+            **extra}
+
+
+def test_parse_point_strings_and_typed():
+    assert study.parse_point("kappa~100.0/mu~0.1") == {"kappa": "100.0", "mu": "0.1"}
+    assert study.parse_point("layout~top_bottom/rho~2000.0", typed=True) == {
+        "layout": "top_bottom", "rho": 2000.0}
+    assert study.parse_point("angle~-20.0", typed=True) == {"angle": -20.0}
+    with pytest.raises(ValueError, match="kappa100"):
+        study.parse_point("kappa100/mu~0.1")
+
+
+def test_points_and_overrides_match_the_grid():
+    spec = _sweep(grid={"a": {"key": "physics.kappa", "values": [10.0, 100.0]},
+                        "b": {"key": "physics.mu", "values": [0.1, 1.0, 10.0]}})
+    pts = study.points(spec)
+    assert len(pts) == 6 and pts[0] == "a~10.0/b~0.1" and pts[-1] == "a~100.0/b~10.0"
+    sets = study.run_overrides(spec, "a~100.0/b~1.0")
+    assert sets[-2:] == ["physics.kappa=100.0", "physics.mu=1.0"]
+    assert "particles.n_particles=100" in sets
+
+
+def test_labels_from_the_grid():
+    grid = {"layout": {"key": "dam_break.layout", "values": ["x"], "label": ""},
+            "rho": {"key": "fluids.1.rho0", "values": [1.0], "label": "heavy rho0"},
+            "shake": {"key": "k", "values": [0.0], "label": "shake A", "unit": "m/s2"}}
+    assert study.point_label("layout~top_bottom/rho~2000.0", grid) == \
+        "top_bottom, heavy rho0 = 2000.0"
+    assert study.point_label("shake~3.0", grid) == "shake A = 3.0 m/s2"
+    assert study.point_label("beta~0.75", {}) == "beta = 0.75"
+
+
+@pytest.mark.parametrize("where", ["set", "grid"])
+@pytest.mark.parametrize("key, value, expected", [
+    ("walls.betta", 0.5, "one of"),          # misspelt key
+    ("walls.beta", "high", "a number"),      # wrong type
+    ("walls.beta", 1.5, "<= 1"),             # out of range
+])
+def test_bad_point_names_sweep_point_key_value_expected(where, key, value, expected):
+    if where == "set":
+        spec = _sweep(set_={key: value},
+                      grid={"kappa": {"key": "physics.kappa", "values": [10.0, 100.0]}})
+    else:
+        spec = _sweep(grid={"b": {"key": key, "values": [0.5, value]}})
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"ok": _sweep(), "broken": spec})
+    err = info.value
+    assert err.sweep == "broken" and key in err.key and err.value == value
+    msg = str(err)
+    assert msg.startswith("sweeps.broken, point ") and key in msg and repr(value) in msg
+    assert expected in msg
+    if where == "grid":
+        assert "grid parameter 'b'" in msg and err.point == f"b~{value}"
+    else:
+        assert "(set)" in msg and err.point == "kappa~10.0"  # the first point fails
+
+
+def test_kind_requirements_are_checked():
+    with pytest.raises(study.StudyError, match="physics.kappa and physics.mu"):
+        study.check_study({"s": _sweep(kind="stability")})
+    with pytest.raises(study.StudyError, match="kind.*'nope'|'nope'"):
+        study.check_study({"s": _sweep(kind="nope")})
+    with pytest.raises(study.StudyError, match="one of \\['circle'\\]"):
+        study.check_study({"s": _sweep(kind="circle")})
+    three = {n: {"key": k, "values": [1.0]} for n, k in
+             (("a", "physics.kappa"), ("b", "physics.mu"), ("c", "walls.beta"))}
+    with pytest.raises(study.StudyError, match="at most 2 swept"):
+        study.check_study({"s": _sweep(grid=three)})
+    with pytest.raises(study.StudyError, match="movie: got 'beta~0.5'"):
+        study.check_study({"s": _sweep(movie=["beta~0.5"])})
+    with pytest.raises(study.StudyError, match="options.metric"):
+        study.check_study({"s": _sweep(options={"metric": "speed"})})
+    with pytest.raises(study.StudyError, match="snapshots.point"):
+        study.check_study({"s": _sweep(snapshots={"point": "beta~1.0", "times": [0.0]})})
+
+
+def test_mixing_needs_two_fluids():
+    grid = {"layout": {"key": "dam_break.layout", "values": ["top_bottom"]},
+            "rho": {"key": "fluids.1.rho0", "values": [1000.0]}}
+    with pytest.raises(study.StudyError, match="fluids.1: got '1'; expected an index"):
+        study.check_study({"m": _sweep(kind="mixing", grid=grid)})
+    two = {"fluids": [{"name": "a", "rho0": 1000.0}, {"name": "b", "rho0": 1000.0}]}
+    resolved = study.check_study({"m": _sweep(kind="mixing", grid=grid, set_=two)})
+    assert list(resolved["m"]) == ["layout~top_bottom/rho~1000.0"]
+
+
+def test_resolved_points_and_threads():
+    resolved = study.check_study({"s": _sweep(set_={"particles.max_particles": 4000})})
+    assert [r.n_estimate for r in resolved["s"].values()] == [4000, 4000]
+    resolved = study.check_study({"s": _sweep()})
+    assert {r.n_estimate for r in resolved["s"].values()} == {100}
+    assert study.run_threads(2500, 10000) == 1
+    assert study.run_threads(10000, 10000) == 1
+    assert study.run_threads(10001, 10000) == 2
+    assert study.run_threads(32000, 10000) == 4
+    assert study.run_threads(32000, 10000, max_threads=2) == 2
+
+
+def test_default_and_quick_studies_check_clean():
+    for path in ("config/studies/default.yaml", "config/quick.yaml"):
+        sweeps = yaml.safe_load((ROOT / path).read_text())["sweeps"]
+        for spec in sweeps.values():
+            spec["config"] = str(ROOT / spec["config"])
+        resolved = study.check_study(sweeps)
+        assert set(resolved) == set(sweeps)
+
+
+def test_the_schema_lists_exactly_the_kinds_and_every_kind_has_a_section():
+    from sphlab import report
+
+    schema = yaml.safe_load((ROOT / "config" / "schema.yaml").read_text())
+    kinds = schema["properties"]["sweeps"]["additionalProperties"]["properties"]["kind"]
+    assert kinds["enum"] == list(study.KINDS)
+    assert set(report.SECTIONS) == set(study.KINDS)
+    for kind in study.KINDS:
+        assert (ROOT / "report" / "sections" / f"{kind}.md").exists(), kind
+
+
+def test_every_figure_of_every_kind_has_a_plotting_function():
+    from sphlab import plotting
+
+    for kind in study.KINDS.values():
+        for fig in (*kind.figures, study.SNAPSHOTS):
+            assert callable(getattr(plotting, fig.draw)), fig.draw
+
+
+def _frames(n_fluids):
+    n = 3 * n_fluids
+    fluid = np.repeat(np.arange(n_fluids), 3)
+    pos = np.random.default_rng(1).random((n, 2))
+    return xr.Dataset(
+        {"x": (("particle", "time"), pos[:, :1]), "y": (("particle", "time"), pos[:, 1:]),
+         "u": (("particle", "time"), np.ones((n, 1))),
+         "v": (("particle", "time"), np.zeros((n, 1))), "fluid": ("particle", fluid)},
+        coords={"time": [0.0]})
+
+
+def test_scatter_frame_more_than_eight_fluids():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sphlab import plotting
+
+    fig, ax = plt.subplots()
+    plotting.scatter_frame(ax, _frames(10), 0, color_by="fluid", names=[])
+    cols = [tuple(c.get_facecolor()[0]) for c in ax.collections]
+    assert len(cols) == 10
+    assert cols[8] == cols[0] and cols[9] == cols[1]  # the palette repeats
+    assert len(set(cols[:8])) == 8
+    assert [c.get_label() for c in ax.collections][9] == "fluid 9"
+    fig.clf()
+    ax = fig.add_subplot()
+    sc = plotting.scatter_frame(ax, _frames(2), 0, color_by="speed", vmax=2.0)
+    assert np.allclose(sc.get_array(), 1.0) and sc.get_clim() == (0.0, 2.0)
+    plt.close(fig)
+
+
+def test_snapshot_grid_and_movie_draw_ten_fluids(tmp_path):
+    """The grid and the movie go through scatter_frame: ten fluids do not fail."""
+    from sphlab import movie, plotting
+
+    ds = _frames(10)
+    ds = ds.assign_coords(time=[0.0]).assign(
+        rho=(("particle", "time"), np.ones((30, 1))))
+    ds.attrs.update(domain=np.array([0.0, 1.0, 0.0, 1.0]), scenario="test")
+    fig = plotting.snapshot_grid([ds], ["ten"], [0.0])
+    plotting.save(fig, [tmp_path / "g.png"])
+    assert (tmp_path / "g.png").stat().st_size > 1000
+    frames = list(movie._frames(ds, 2, "fluid", title="s p"))
+    assert len(frames) == 1 and frames[0].ndim == 3
