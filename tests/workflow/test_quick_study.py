@@ -12,6 +12,7 @@ import xarray as xr
 import yaml
 
 import sphlab
+from sphlab import study as S
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -84,7 +85,7 @@ def test_analysis_tables_and_sweep_datasets(quick_study):
 def test_figures_movies_and_report(quick_study):
     figs = quick_study / "figures"
     for sweep, spec in _quick_config()["sweeps"].items():
-        for fig in sphlab.study.figures_of(spec):
+        for fig in S.figures_of(spec):
             for ext in ("png", "pdf"):
                 assert (figs / sweep / f"{fig.name}.{ext}").stat().st_size > 1000
     expected = 0

@@ -10,5 +10,3 @@ default-resources:
   slurm_account: ""              # set to your account if the cluster needs one
   mem_mb: 2000
   runtime: 60                    # minutes
-set-threads:
-  simulate: 1

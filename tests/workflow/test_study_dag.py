@@ -1,0 +1,143 @@
+"""A study is data: a user's sweeps replace the default, bad points fail at `snakemake -n`
+naming sweep, point, key and value, and the README's own study runs end to end."""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import xarray as xr
+import yaml
+
+import sphlab
+from sphlab import study as S
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _snakemake():
+    exe = shutil.which("snakemake") or str(Path(sys.executable).parent / "snakemake")
+    if not os.path.exists(exe):
+        pytest.fail("snakemake is not installed (it is in the [workflow] extra)")
+    return exe
+
+
+def _dry_run(configfile, results):
+    proc = subprocess.run([_snakemake(), "-n", "--configfile", str(configfile), "--config",
+                           f"results={results}", "--nolock"], cwd=ROOT, capture_output=True,
+                          text=True)
+    return proc.returncode, proc.stdout + proc.stderr
+
+
+def _job_counts(text):
+    """{rule: count} from the 'Job stats' table of a dry run."""
+    table = text.split("Job stats:")[1].split("total")[0]
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\w+)\s+(\d+)$", table, re.M)}
+
+
+def _readme_study():
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Your own study")[1].split("\n## ")[0]
+    return yaml.safe_load(section.split("```yaml")[1].split("```")[0])
+
+
+def _expected_jobs(sweeps):
+    """The jobs a study needs, from its own spec: nothing of any other sweep."""
+    n_runs = n_movies = n_figs = 0
+    for spec in sweeps.values():
+        pts = S.points(spec)
+        n_runs += len(pts)
+        movie = spec.get("movie", [])
+        n_movies += len(pts) if movie == "all" else len(movie)
+        n_figs += len(S.figures_of(spec))
+    return {"simulate": n_runs, "analyse_run": n_runs, "movie": n_movies, "figure": n_figs,
+            "sweep_table": len(sweeps), "study_summary": 1, "report": 1, "all": 1,
+            "warm_numba_cache": 1}
+
+
+@pytest.mark.parametrize("which", ["one_sweep", "readme"])
+def test_a_study_runs_only_its_own_jobs(tmp_path, which):
+    if which == "one_sweep":  # the default study's beta sweep alone
+        default = yaml.safe_load((ROOT / "config/studies/default.yaml").read_text())
+        sweeps = {"beta": default["sweeps"]["beta"]}
+        doc = {"sweeps": sweeps}
+    else:
+        doc = _readme_study()
+        sweeps = doc["sweeps"]
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    code, text = _dry_run(path, tmp_path / "results")
+    assert code == 0, text[-3000:]
+    counts = _job_counts(text)
+    assert counts == _expected_jobs(sweeps)
+    assert "kappa_mu" not in text and "resolution" not in text
+
+
+def test_default_study_plans_every_sweep(tmp_path):
+    code, text = _dry_run(ROOT / "config/studies/default.yaml", tmp_path / "results")
+    assert code == 0, text[-3000:]
+    sweeps = yaml.safe_load((ROOT / "config/studies/default.yaml").read_text())["sweeps"]
+    expected = _expected_jobs(sweeps)
+    expected.update(validation=1, fig_validation_error_run=3)
+    assert _job_counts(text) == expected
+    assert expected["simulate"] == 56
+
+
+@pytest.mark.parametrize("where", ["set", "grid"])
+@pytest.mark.parametrize("key, value, expected", [
+    ("physics.kapa", 3.0, "expected one of"),
+    ("physics.kappa", "stiff", "expected a number"),
+    ("physics.kappa", -5.0, "expected a number > 0"),
+])
+def test_bad_point_fails_at_dry_run_naming_it(tmp_path, where, key, value, expected):
+    spec = {"config": "config/scenarios/dam_break.yaml",
+            "set": {"particles.n_particles": 100},
+            "grid": {"beta": {"key": "walls.beta", "values": [0.5, 1.0]}}}
+    if where == "set":
+        spec["set"][key] = value
+        point = "beta~0.5"
+    else:
+        spec["grid"]["k"] = {"key": key, "values": [value, 10.0]}  # first point bad
+        point = f"beta~0.5/k~{value}"
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump({"sweeps": {"mine": spec}}))
+    results = tmp_path / "results"
+    code, text = _dry_run(path, results)
+    assert code != 0
+    assert f"sweeps.mine, point {point}: {key}" in text, text[-2000:]
+    assert repr(value) in text and expected in text
+    assert not results.exists()  # nothing ran
+
+
+def test_readme_study_end_to_end(tmp_path):
+    """The README's 'Your own study' config, as printed there, on its tiny runs."""
+    study = _readme_study()
+    path = tmp_path / "my_study.yaml"
+    path.write_text(yaml.safe_dump(study))
+    results = tmp_path / "results"
+    proc = subprocess.run([_snakemake(), "-j2", "--configfile", str(path), "--config",
+                           f"results={results}", "--nolock", "--quiet", "all"], cwd=ROOT,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    (name, spec), = study["sweeps"].items()
+    dims = list(spec["grid"])
+    with xr.open_dataset(results / "analysis" / name / "sweep.nc", decode_times=False) as sw:
+        assert set(sw["total"].dims) == {*dims, "frame"}
+        for d in dims:
+            assert sw.sizes[d] == len(spec["grid"][d]["values"])
+        assert sw["total"].attrs["units"] == "J m-1"
+    fig = results / "figures" / name / "metric.png"
+    assert fig.stat().st_size > 5000
+    report = (results / "report" / "report.md").read_text()
+    assert f"## Sweep `{name}`" in report
+    assert f"../figures/{name}/metric.png" in report
+    for p in S.points(spec):  # the table has every run
+        assert "| " + " | ".join(
+            f"{float(v):.3g}" for v in S.parse_point(p).values()) in report
+    movies = sorted((results / "movies" / name).rglob("*.mp4"))
+    assert len(movies) == len(spec["movie"])
+    assert all(m.stat().st_size > 1000 for m in movies)
+    assert not (results / "runs" / "kappa_mu").exists()
