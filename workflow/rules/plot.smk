@@ -37,7 +37,11 @@ rule fig_validation_error_run:
             caption="../report/validation_error_run.rst",
             category="Figures",
             subcategory="{sweep}",
-            labels={"sweep": "{sweep}", "figure": "validation_error", "point": "{point}"},
+            labels={
+                "sweep": "{sweep}",
+                "figure": "validation_error",
+                "point": "{point}",
+            },
         ),
     log:
         f"{RESULTS}/logs/figures/{{sweep}}/validation_error/{{point}}.log",
