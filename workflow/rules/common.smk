@@ -4,7 +4,6 @@ import sys
 from snakemake.exceptions import WorkflowError
 
 from sphlab.study import (
-    KINDS,
     StudyError,
     check_study,
     figure_names,
