@@ -167,7 +167,8 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
           Figure("energy_by_kappa", "fig_energy_by_kappa", ("sweep",), _CURVES),
           Figure("energy_by_mu", "fig_energy_by_mu", ("sweep",), _CURVES),
           Figure("compressibility_by_kappa", "fig_compressibility_by_kappa", ("sweep",),
-                 "Maximum and mean |rho/rho0 - 1| against time by kappa at the mu slice.")),
+                 "Maximum and mean compressibility abs(rho/rho0 - 1) against time by kappa at the "
+                 "mu slice.")),
          grid_keys=("physics.kappa", "physics.mu"), max_dims=2,
          options={"kappa_slice_mu": None, "mu_slice_kappa": None}),
     Kind("walls", "energy lost at the walls against the damping beta",
