@@ -22,6 +22,11 @@ threads:
   particles_per_thread: 10000
   max: null
 
+# wall seconds between restart checkpoints of each simulation (and one on SIGTERM, e.g. a
+# SLURM time limit): run with --retries N (the SLURM profile sets it) and a killed job
+# resumes from results/runs/<sweep>/<point>.nc.checkpoint, bit for bit
+checkpoint_every: 600
+
 # Martin & Moyce (1952) tables for the dam-break validation (see data/README.md)
 experiment:
   surge: data/martin_moyce_1952_surge_table2.csv   # Table 2: Z = x_f / a against T = t sqrt(2g/a)

@@ -31,6 +31,11 @@ properties:
         minimum: 1
         default: null
         description: at most this many threads per run (null - only --cores caps it)
+  checkpoint_every:
+    type: number
+    exclusiveMinimum: 0
+    default: 600
+    description: wall seconds between restart checkpoints of a simulation (and one on SIGTERM); a retried job resumes from its checkpoint
   experiment:
     type: object
     additionalProperties: false

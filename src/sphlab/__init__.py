@@ -49,6 +49,7 @@ _PUBLIC = {
     "Particles": "sphlab.particles",
     "simulate": "sphlab.runner",
     "scenario_names": "sphlab.scenarios",
+    "study": "sphlab.study",
     "RunResult": "sphlab.simulation",
     "run": "sphlab.simulation",
 }

@@ -263,7 +263,7 @@ class SimConfig:
     params: Any = field(default=None, metadata={"help": "scenario section", "internal": True})
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved config as plain data (round-trips through from_dict)."""
+        """The resolved config as plain data (round-trips through sphlab.config_from_dict)."""
         out = to_plain(self)
         out.pop("params")
         out[self.scenario] = to_plain(self.params)

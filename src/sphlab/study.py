@@ -291,7 +291,8 @@ def run_threads(n: int, particles_per_thread: int, max_threads: int | None = Non
 
 def resolve_point(sweep: str, spec: Mapping[str, Any], point: str):
     """The SimConfig of one point, or a StudyError naming sweep, point and key."""
-    from sphlab.config import ConfigError, load_config
+    from sphlab.load import load_config
+    from sphlab.spec import ConfigError
 
     try:
         return load_config(spec["config"], run_overrides(spec, point))

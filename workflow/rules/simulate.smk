@@ -20,7 +20,8 @@ rule warm_numba_cache:
 rule simulate:
     """One run of the sweep: `sphlab run` with the sweep's overrides. An unstable run
     (exit code 3) is data: the file is written with status = unstable. Threads grow with
-    the run's N (simulate_threads), so the largest runs use every core."""
+    the run's N (simulate_threads), so the largest runs use every core. A run killed by
+    SIGTERM keeps a checkpoint; the retried job resumes from it (--resume)."""
     input:
         config=lambda w: SWEEPS[w.sweep]["config"],
         warm=ancient(f"{RESULTS}/.numba_cache_warm.nc"),
@@ -37,7 +38,9 @@ rule simulate:
     params:
         sets=set_arguments,
         python=sys.executable,
+        checkpoint=config["checkpoint_every"],
     shell:
         "NUMBA_NUM_THREADS={threads} {params.python} -m sphlab run {input.config}"
-        " -o {output} {params.sets} --threads {threads} > {log} 2>&1"
+        " -o {output} {params.sets} --set time.checkpoint_every={params.checkpoint}"
+        " --resume --threads {threads} > {log} 2>&1"
         " || test $? -eq 3"

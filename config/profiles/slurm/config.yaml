@@ -4,6 +4,7 @@ executor: slurm
 jobs: 100
 latency-wait: 60
 rerun-incomplete: true
+retries: 2                      # a job killed at its time limit resumes from its checkpoint
 printshellcmds: true
 default-resources:
   slurm_partition: "compute"     # set to your cluster's partition
