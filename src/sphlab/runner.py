@@ -150,7 +150,12 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
         if not partial.exists():
             raise checkpoint.CheckpointError(f"{ckpt}: its partial record {partial} is gone")
         with _critical(stop):
-            writer = RunWriter.reopen(path, partial, state.n_frames)
+            try:
+                writer = RunWriter.reopen(path, partial, state.n_frames)
+            except (OSError, RuntimeError, ValueError, KeyError) as exc:
+                raise checkpoint.CheckpointError(
+                    f"{partial}: the partial record does not open ({exc}); remove it and "
+                    f"{ckpt.name} to start afresh") from None
             now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
             writer.set_attrs({"history": f"{writer.ds.getncattr('history')}\n{now} resumed "
                               f"at step {state.step} by {command or ' '.join(sys.argv)}"})
