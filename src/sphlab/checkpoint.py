@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from sphlab.particles import STATE_FIELDS, Particles
+from sphlab.io import write_atomically
 from sphlab.paths import sibling
 from sphlab.plan import RunPlan
 from sphlab.simulation import RunState
@@ -78,12 +79,14 @@ def save(path: str | os.PathLike, plan: RunPlan, state: RunState) -> Path:
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
              **{name: getattr(state.particles, name) for name in STATE_FIELDS})
-    tmp = sibling(path, ".tmp", hidden=True)
-    with open(tmp, "wb") as fh:
-        fh.write(buf.getvalue())
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as fh:
+            fh.write(buf.getvalue())
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    write_atomically(path, write)
     return path
 
 

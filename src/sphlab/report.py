@@ -23,7 +23,8 @@ import pandas as pd
 
 from sphlab.analysis import predicted_kappa_limit, predicted_mu_limit
 from sphlab.io import write_atomically
-from sphlab.study import KINDS, SNAPSHOTS, options_of, ordered_sweeps, parse_point, point_label
+from sphlab.study import (KINDS, SNAPSHOTS, options_of, ordered_sweeps, parse_point, point_label,
+                          points)
 
 
 def _fmt(x, digits=3):
@@ -404,9 +405,11 @@ def build_report(template: str | Path, out: str | Path, *, summary_csv, sweeps: 
     sections_dir = Path(sections_dir) if sections_dir else template.parent / "sections"
     summary = pd.read_csv(summary_csv)
     figdir = settings.get("figdir", "../figures")
+    n_bad = int((summary["status"] != "ok").sum())
     ctx = {
-        "n_runs": str(len(summary)),
-        "n_unstable": str(int((summary["status"] != "ok").sum())),
+        "n_runs": plural(len(summary), "run"),
+        "n_unstable": (f"{n_bad} of them unstable" if n_bad else "none of them unstable"),
+        "provenance": provenance_line(settings.get("provenance")),
         "h_factor": _h_factor_text(summary),
         "gate_shift": _fmt(settings.get("gate_shift_T", float("nan"))),
         "figdir": figdir,
@@ -424,10 +427,37 @@ def build_report(template: str | Path, out: str | Path, *, summary_csv, sweeps: 
         if snap:
             text += (f"\n![{name}: {point_label(snap['point'], sw['spec']['grid'])}]"
                      f"({figdir}/{name}/{SNAPSHOTS.name}.png)\n")
+        text += movie_links(name, sw["spec"], settings.get("moviedir", "../movies"))
         sections.append(text.strip("\n"))
     ctx["sections"] = "\n\n".join(sections)
     text = string.Template(template.read_text()).substitute(ctx)
     return write_atomically(out, lambda tmp: tmp.write_text(text), suffix=".md.tmp")
+
+
+def plural(n: int, word: str) -> str:
+    """'1 run', '2 runs'."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def provenance_line(prov: dict | None) -> str:
+    """Date, sphlab version and commit of the report, from sphlab.provenance."""
+    if not prov:
+        return ""
+    return (f"Made {prov.get('date_created', 'n/a')} by sphlab "
+            f"{prov.get('sphlab_version', 'n/a')} (commit {prov.get('git_commit', 'n/a')}"
+            f"; numpy {prov.get('numpy_version', 'n/a')}, numba "
+            f"{prov.get('numba_version', 'n/a')}; {prov.get('cpu_model', 'n/a')}).")
+
+
+def movie_links(sweep: str, spec: dict, moviedir: str) -> str:
+    """A line linking the sweep's movies (MP4), labelled by point; '' when it has none."""
+    chosen = spec.get("movie", [])
+    chosen = points(spec) if chosen == "all" else list(chosen)
+    if not chosen:
+        return ""
+    links = ", ".join(f"[{point_label(p, spec['grid'])}]({moviedir}/{sweep}/{p}.mp4)"
+                      for p in chosen)
+    return f"\n{'Movie' if len(chosen) == 1 else 'Movies'} of `{sweep}`: {links}.\n"
 
 
 def cited_figures(report_md: str | Path) -> list[str]:

@@ -1,6 +1,7 @@
 """The quick study end to end (config/quick.yaml), and config validation of the workflow."""
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -111,6 +112,19 @@ def test_figures_movies_and_report(quick_study):
     for sweep in _quick_config()["sweeps"]:
         assert f"(sweep `{sweep}`)" in text, sweep
     assert "$" not in report.read_text().replace("$^", "")
+    # header: date, version, commit; counts in words; movies linked from their sections
+    assert "Made 20" in text and f"sphlab {sphlab.__version__}" in text and "commit " in text
+    assert not re.search(r"\b1 runs\b", text)
+    for mp4 in movies:
+        assert f"../movies/{mp4.parent.name}/{mp4.name}" in text, mp4
+    # the PDF (pandoc -> Typst, from the package index): opens, has the pages and figures
+    import pypdf
+
+    pdf = pypdf.PdfReader(report.with_suffix(".pdf"))
+    assert len(pdf.pages) >= 5
+    images = sum(len(page.images) for page in pdf.pages)
+    assert images >= len(set(cited)), (images, len(set(cited)))
+    assert "sphlab study report" in pdf.pages[0].extract_text()
 
 
 @pytest.mark.parametrize(

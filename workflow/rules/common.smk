@@ -16,6 +16,21 @@ from sphlab.study import (
 )
 
 RESULTS = config["results"]
+
+
+def _pdf_engine_problem():
+    """None when the report's PDF can be made here, else why not (said once, at DAG time)."""
+    from sphlab.pdf import PdfEngineUnavailable, check_engines
+
+    try:
+        check_engines()
+    except PdfEngineUnavailable as exc:
+        print(f"sphlab: the report's PDF is skipped: {exc}", file=sys.stderr)
+        return str(exc)
+    return None
+
+
+PDF_ENGINE = _pdf_engine_problem()
 SWEEPS = config["sweeps"]
 
 # Every point of every sweep resolved with sphlab's config loader before the DAG is built:
@@ -127,6 +142,8 @@ def report_sweeps():
 
 def study_outputs():
     out = [f"{RESULTS}/analysis/summary.csv", f"{RESULTS}/report/report.md"]
+    if PDF_ENGINE is None:
+        out.append(f"{RESULTS}/report/report.pdf")
     for sweep in SWEEPS:
         out.append(f"{RESULTS}/analysis/{sweep}/sweep.nc")
         out += figure_files(sweep)

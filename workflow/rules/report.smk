@@ -1,6 +1,6 @@
 rule report:
-    """The written report (Markdown; PDF too where pandoc and LaTeX are installed): one
-    section per sweep, from its kind's template in report/sections/."""
+    """The written report (Markdown): one section per sweep, from its kind's template in
+    report/sections/."""
     input:
         template="report/template.md",
         sections=expand(
@@ -33,3 +33,27 @@ rule report:
         },
     script:
         "../scripts/report.py"
+
+
+rule report_pdf:
+    """The written report as a PDF (pandoc -> Typst -> typst, all from the package index;
+    in the study's targets only where those engines import, see PDF_ENGINE in common.smk).
+    """
+    input:
+        md=f"{RESULTS}/report/report.md",
+        figures=[f for s in SWEEPS for f in figure_files(s, exts=("png",))],
+    output:
+        report(
+            f"{RESULTS}/report/report.pdf",
+            caption="../report/report.rst",
+            category="Report",
+        ),
+    log:
+        f"{RESULTS}/logs/report_pdf.log",
+    conda:
+        "../envs/sphlab.yaml"
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    script:
+        "../scripts/report_pdf.py"

@@ -1,7 +1,5 @@
 """report rule: fill report/template.md from the analysis outputs; PDF where possible."""
 
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -24,16 +22,8 @@ for entry in sm.params.sweeps:
                 loaded[point] = an.load()
         entry["analyses"] = loaded
     sweeps.append(entry)
+settings = {**sm.params.settings, "provenance": sphlab.provenance.run_provenance()}
 out = sphlab.report.build_report(sm.input.template, sm.output.md, summary_csv=sm.input.summary,
-                                 sweeps=sweeps, settings=sm.params.settings,
+                                 sweeps=sweeps, settings=settings,
                                  sections_dir=Path(sm.input.template).parent / "sections")
 print(f"wrote {out}")
-if shutil.which("pandoc") and shutil.which("pdflatex"):
-    pdf = Path(sm.output.md).with_suffix(".pdf")
-    proc = subprocess.run(["pandoc", Path(sm.output.md).name, "-o", pdf.name,
-                           "--resource-path", "."], cwd=Path(sm.output.md).parent,
-                          capture_output=True, text=True)
-    print(proc.stdout, proc.stderr)
-    print("pdf:", "written" if proc.returncode == 0 else f"failed ({proc.returncode})")
-else:
-    print("pdf: skipped (pandoc and pdflatex are not both installed)")
