@@ -256,3 +256,31 @@ def test_report_numbers_come_from_the_tables(tmp_path):
     assert text.startswith("6 runs")
     # sections in the order of the kinds: validation first, then stability, walls, mixing
     assert text.index("0.0812") < text.index("2 of the 4 runs") < text.index("index 0.321")
+
+
+def test_snapshot_panels_share_one_speed_scale_with_a_colour_bar():
+    """Every speed panel of a snapshot grid uses the same colour limits (the 99.5th
+    percentile of the shown speeds), and the figure has one colour bar with units."""
+    from sphlab import plotting
+
+    rng = np.random.default_rng(1)
+    x, y = rng.uniform(0.1, 0.9, (2, 200, 3))
+    runs = [_record(x, y, u=rng.normal(0, scale, (200, 3)), v=rng.normal(0, scale, (200, 3)))
+            for scale in (1.0, 10.0)]  # one slow run, one fast run
+    times = [float(t) for t in runs[0]["time"].values[:2]]
+    fig = plotting.snapshot_grid(runs, ["slow", "fast"], times, color_by="speed")
+    limits = {c.get_clim() for ax in fig.axes for c in ax.collections
+              if c.get_array() is not None}
+    assert len(limits) == 1
+    vmax = plotting.shared_speed_limit(runs, times)
+    assert limits == {(0.0, vmax)}
+    bars = [ax for ax in fig.axes if ax.get_ylabel().startswith("speed")]
+    assert len(bars) == 1 and "m s" in bars[0].get_ylabel()
+
+
+def test_energy_axes_turn_logarithmic_when_values_span_decades():
+    from sphlab import plotting
+
+    assert plotting.spans_decades([1.0, 2.0, 5e5])
+    assert not plotting.spans_decades([1.0, 2.0, 50.0])
+    assert not plotting.spans_decades([np.nan, 0.0, -3.0, 4.0])

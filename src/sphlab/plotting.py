@@ -91,8 +91,10 @@ def plot_snapshots(ds: xr.Dataset, times, path: str | os.PathLike | None = None,
     fluid = ds["fluid"].values
     names = str(ds.attrs.get("fluid_names", "")).split(",")
     size = max(0.3, 4000.0 / max(ds.sizes["particle"], 1))
+    vmax = shared_speed_limit([ds], times) if color_by == "speed" else None
     for ax, i in zip(axes[0], idx):
-        mappable = scatter_frame(ax, ds, i, color_by=color_by, size=size, names=names)
+        mappable = scatter_frame(ax, ds, i, color_by=color_by, size=size, names=names,
+                                 vmax=vmax)
         draw_boundary(ax, ds.attrs)
         ax.set_xlim(xmin - 0.02 * (xmax - xmin), xmax + 0.02 * (xmax - xmin))
         ax.set_ylim(ymin - 0.02 * (ymax - ymin), ymax + 0.02 * (ymax - ymin))
@@ -155,6 +157,10 @@ def _sweep_curves(sweep: xr.Dataset, dim: str, fixed: dict, label: str, variable
     for ax, ylabel in zip(axes, ylabels):
         ax.set_xlabel("t (s)")
         ax.set_ylabel(ylabel)
+        if not log and spans_decades([y for line in ax.get_lines() for y in line.get_ydata()]):
+            ax.set_yscale("log")  # a blow-up beside stable runs: decades on a log axis
+            ylabel_text = ax.get_ylabel()
+            ax.set_ylabel(f"{ylabel_text} (log scale)")
         ax.grid(alpha=0.3, which="both")
     axes[-1].legend(fontsize=7)
     if fixed:
@@ -261,6 +267,8 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
     aspect = (ymax - ymin) / (xmax - xmin)
     fig, axes = plt.subplots(nrow, ncol, figsize=(2.2 * ncol, 2.2 * aspect * nrow + 0.6),
                              squeeze=False, constrained_layout=True)
+    vmax = shared_speed_limit(runs, times) if color_by == "speed" else None
+    mappable = None
     for r, (ds, lab) in enumerate(zip(runs, labels)):
         xmin, xmax, ymin, ymax = (float(v) for v in np.atleast_1d(ds.attrs["domain"]))
         t = ds["time"].values
@@ -274,7 +282,8 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
                 ax.text(0.5, 0.5, f"run ended at t = {t[-1]:.3g} s\n({ds.attrs.get('status', '')})",
                         ha="center", va="center", transform=ax.transAxes, fontsize=7)
             else:
-                scatter_frame(ax, ds, i, color_by=color_by, size=size)
+                mappable = scatter_frame(ax, ds, i, color_by=color_by, size=size,
+                                         vmax=vmax) or mappable
             draw_boundary(ax, ds.attrs, lw=1.0)
             ax.set_xlim(xmin, xmax)
             ax.set_ylim(ymin, ymax)
@@ -286,7 +295,49 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
                 ax.set_ylabel(f"{lab}\ny (m)", fontsize=7)
             if r == nrow - 1:
                 ax.set_xlabel("x (m)", fontsize=7)
+    if mappable is not None:  # one colour scale for every panel
+        bar = fig.colorbar(mappable, ax=axes, shrink=0.8, pad=0.01)
+        bar.set_label("speed |v| (m s$^{-1}$)", fontsize=8)
+        bar.ax.tick_params(labelsize=7)
+    elif color_by == "fluid":
+        _fluid_legend(fig, runs)
     return fig
+
+
+def shared_speed_limit(runs: list, times) -> float:
+    """The top of a speed colour scale shared by snapshot panels: the 99.5th percentile of
+    |v| over every particle of every shown frame (a few splashing particles would
+    otherwise wash out the rest), at least 1e-12 m s-1."""
+    speeds = []
+    for ds in runs:
+        t = ds["time"].values
+        for tt in times:
+            i = int(np.argmin(np.abs(t - tt)))
+            sp = np.hypot(ds["u"].isel(time=i).values, ds["v"].isel(time=i).values)
+            speeds.append(sp[np.isfinite(sp)])
+    allsp = np.concatenate(speeds) if speeds else np.zeros(1)
+    return max(float(np.percentile(allsp, 99.5)) if allsp.size else 0.0, 1e-12)
+
+
+def _fluid_legend(fig, runs) -> None:
+    """One legend of the fluids (names from the first run that has them)."""
+    import matplotlib.lines as mlines
+
+    names = str(runs[0].attrs.get("fluid_names", "")).split(",") if runs else []
+    ids = sorted({int(f) for ds in runs for f in np.unique(ds["fluid"].values)})
+    if len(ids) < 2:
+        return
+    handles = [mlines.Line2D([], [], ls="", marker="o", color=fluid_color(f),
+                             label=names[f] if f < len(names) and names[f] else f"fluid {f}")
+               for f in ids]
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=7)
+
+
+def spans_decades(values, decades: float = 2.0) -> bool:
+    """Whether the positive finite values span more than ``decades`` powers of ten."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v) & (v > 0)]
+    return v.size > 1 and float(np.log10(v.max() / v.min())) > decades
 
 
 def _time_axes(axes, ylabels):
