@@ -50,11 +50,11 @@ def _comparable_config(cfg_dict: dict) -> dict:
     return out
 
 
-def _counters(state: RunState) -> dict:
+def _counters(state: RunState, elapsed: float = 0.0) -> dict:
     return {
         "step": state.step, "n_frames": state.n_frames, "mass_in": state.mass_in,
         "mass_out": state.mass_out, "e0": None if math.isnan(state.e0) else state.e0,
-        "max_neighbors": state.max_neighbors, "wall_seconds": state.wall_seconds,
+        "max_neighbors": state.max_neighbors, "wall_seconds": state.wall_seconds + elapsed,
         "sources": [[src.travelled, src.n_emitted, src.n_skipped, src.mass_emitted]
                     for src in state.sources],
     }
@@ -71,11 +71,13 @@ def _apply_counters(state: RunState, c: dict) -> None:
         src.n_skipped, src.mass_emitted = int(skipped), float(mass)
 
 
-def save(path: str | os.PathLike, plan: RunPlan, state: RunState) -> Path:
-    """Write the checkpoint of ``state`` (taken at the top of ``state.step``) atomically."""
+def save(path: str | os.PathLike, plan: RunPlan, state: RunState,
+         elapsed: float = 0.0) -> Path:
+    """Write the checkpoint of ``state`` (taken at the top of ``state.step``; ``elapsed``
+    wall seconds since the state's ``wall_seconds`` were counted) atomically."""
     path = Path(path)
     meta = {"format": FORMAT, "config": _comparable_config(plan.cfg.to_dict()),
-            "n_capacity": plan.n_capacity, **_counters(state)}
+            "n_capacity": plan.n_capacity, **_counters(state, elapsed)}
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
              **{name: getattr(state.particles, name) for name in STATE_FIELDS})

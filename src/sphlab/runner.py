@@ -165,10 +165,10 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
             writer = RunWriter(path, plan.particles, run_attributes(
                 plan, command or " ".join(sys.argv)), partial=partial if keep else None)
 
-    def save_checkpoint(s: RunState) -> None:
+    def save_checkpoint(s: RunState, elapsed: float) -> None:
         with _critical(stop):
             writer.sync()
-            checkpoint.save(ckpt, plan, s)
+            checkpoint.save(ckpt, plan, s, elapsed)
 
     return _drive(plan, writer, state, progress, stop, save_checkpoint if keep else None,
                   ckpt if keep else None)
@@ -249,7 +249,7 @@ def _drive(plan: RunPlan, writer: RunWriter, state: RunState, progress, stop,
             signum = getattr(stop, "signum", 0)
             if ckpt is not None and signum in _KEEP_ON:
                 with _critical(stop):
-                    save_checkpoint(state)
+                    save_checkpoint(state, result.wall_seconds - state.wall_seconds)
                     writer.suspend()
                 raise Stopped(signum, ckpt)
             raise Stopped(signum, None)

@@ -87,13 +87,13 @@ def initial_state(plan: RunPlan) -> RunState:
 def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None = None,
         progress: Callable[[int, int], None] | None = None,
         stop: Callable[[], bool] | None = None,
-        checkpoint: Callable[[RunState], None] | None = None) -> RunResult:
+        checkpoint: Callable[[RunState, float], None] | None = None) -> RunResult:
     """Run ``plan`` from ``state`` (default: the initial state); frames go to ``sink``.
 
     progress(step, n_steps) is called about every 1 % of the run. ``stop()`` is asked at
     the top of every step; when true the run returns ``stopped`` there. ``checkpoint``
-    is called with the state at the top of a step every ``plan.checkpoint_every`` wall
-    seconds. ``state`` is advanced in place.
+    is called with the state at the top of a step and the wall seconds of this call so
+    far, every ``plan.checkpoint_every`` seconds. ``state`` is advanced in place.
     """
     t0 = _time.perf_counter()
     s = state if state is not None else initial_state(plan)
@@ -110,7 +110,7 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
                 if stop is not None and stop():
                     return _result(s, "stopped", step, "stopped by a signal", t0)
                 if checkpoint is not None and _time.perf_counter() >= next_checkpoint:
-                    checkpoint(_timed(s, t0))
+                    checkpoint(s, _time.perf_counter() - t0)
                     next_checkpoint = _next_checkpoint(plan, _time.perf_counter())
             _emit(plan, s, step)
         _reorder(p, search.sort(p.x, p.y), s.scratch)
@@ -197,14 +197,6 @@ def _violation_text(n_nan: int, n_out: int, n_fast: int) -> str:
 
 def _next_checkpoint(plan: RunPlan, now: float) -> float:
     return now + plan.checkpoint_every if plan.checkpoint_every else math.inf
-
-
-def _timed(s: RunState, t0: float) -> RunState:
-    """The state with the wall time of this part added (for a checkpoint)."""
-    s.wall_seconds, before = s.wall_seconds + (_time.perf_counter() - t0), s.wall_seconds
-    snapshot = RunState(**{**s.__dict__})
-    s.wall_seconds = before
-    return snapshot
 
 
 def _result(s: RunState, status: str, step: int, reason: str, t0: float) -> RunResult:
