@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from sphlab.io import read_experiment
 from sphlab.study import parse_point
 
 G_STANDARD = 9.81
@@ -299,11 +300,6 @@ def compare_with_experiment(T_sim, Z_sim, T_exp, Z_exp, shift: float = 0.0) -> d
     d = diff[inside]
     return {"rms": float(np.sqrt(np.mean(d**2))), "max_abs": float(np.max(np.abs(d))),
             "n": int(inside.sum()), "diff": diff}
-
-
-def read_experiment(path) -> pd.DataFrame:
-    """A Martin & Moyce table (CSV with # comment lines)."""
-    return pd.read_csv(path, comment="#")
 
 
 def sweep_dataset(analyses: list[xr.Dataset], keys: list[tuple], dims: list[str]

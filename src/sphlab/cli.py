@@ -23,7 +23,6 @@ from pathlib import Path
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNSTABLE = 0, 1, 2, 3
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
-_SIGNAL_WORDS = {1: "hung up (SIGHUP)", 2: "interrupted", 15: "terminated (SIGTERM)"}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -129,7 +128,7 @@ def _write_failure(out: str, exc: BaseException) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from sphlab.signals import Interrupted, StopFlag
+    from sphlab.signals import WORDS, Interrupted, StopFlag
 
     args = _parser().parse_args(argv)
     if args.command != "run" and hasattr(signal, "SIGPIPE"):
@@ -144,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
             return commands[args.command](args)
     except (Interrupted, KeyboardInterrupt) as exc:
         signum = getattr(exc, "signum", 2)
-        print(f"sphlab: {_SIGNAL_WORDS.get(signum, 'stopped')}; no output written",
+        print(f"sphlab: {WORDS.get(signum, 'stopped')}; no output written",
               file=sys.stderr)
         return 128 + signum
 
@@ -179,6 +178,7 @@ def _run(args, flag) -> int:
     from sphlab.checkpoint import CheckpointError
     from sphlab.load import load_config
     from sphlab.runner import Stopped, extend, simulate
+    from sphlab.signals import WORDS
 
     progress, bar = _progress(args)
     command = "sphlab " + " ".join(sys.argv[1:])
@@ -201,7 +201,7 @@ def _run(args, flag) -> int:
     except Stopped as exc:
         kept = (f"; checkpoint kept in {exc.checkpoint} (continue with --resume)"
                 if exc.checkpoint else "; no output written")
-        print(f"sphlab: {_SIGNAL_WORDS.get(exc.signum, 'stopped')}{kept}", file=sys.stderr)
+        print(f"sphlab: {WORDS.get(exc.signum, 'stopped')}{kept}", file=sys.stderr)
         return 128 + exc.signum
     except (OSError, RuntimeError) as exc:  # netCDF reports a full disk as a RuntimeError
         print(f"sphlab: cannot write {out!r}: {_write_failure(out, exc)}; nothing written",

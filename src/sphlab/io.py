@@ -366,3 +366,11 @@ def summarize(path: str | os.PathLike) -> str:
             if rho.size:
                 lines.append(f"  last frame    rho/rho0 in [{rho.min():.4g}, {rho.max():.4g}]")
     return "\n".join(lines)
+
+
+def read_experiment(path: str | os.PathLike):
+    """A table of experimental data (CSV with ``#`` comment lines, e.g. the Martin & Moyce
+    tables of data/) as a pandas DataFrame."""
+    import pandas as pd
+
+    return pd.read_csv(path, comment="#")

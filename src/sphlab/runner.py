@@ -152,6 +152,7 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
         with _critical(stop):
             try:
                 writer = RunWriter.reopen(path, partial, state.n_frames)
+                _register(stop, writer.tmp, ckpt)
             except (OSError, RuntimeError, ValueError, KeyError) as exc:
                 raise checkpoint.CheckpointError(
                     f"{partial}: the partial record does not open ({exc}); remove it and "
@@ -164,6 +165,7 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
         with _critical(stop):
             writer = RunWriter(path, plan.particles, run_attributes(
                 plan, command or " ".join(sys.argv)), partial=partial if keep else None)
+            _register(stop, writer.tmp, ckpt if keep else None)
 
     def save_checkpoint(s: RunState, elapsed: float) -> None:
         with _critical(stop):
@@ -172,6 +174,13 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
 
     return _drive(plan, writer, state, progress, stop, save_checkpoint if keep else None,
                   ckpt if keep else None)
+
+
+def _register(stop, *paths) -> None:
+    """Files a repeated signal removes when it ends the command at once."""
+    register = getattr(stop, "remove_on_abort", None)
+    if register is not None:
+        register(*(p for p in paths if p is not None))
 
 
 def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (),
@@ -208,6 +217,7 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
     out = Path(out) if out is not None else record
     fd, tmp = tempfile.mkstemp(prefix=temp_prefix(out), suffix=".tmp", dir=out.parent)
     os.close(fd)
+    _register(stop, tmp)
     try:
         shutil.copyfile(record, tmp)
         os.chmod(tmp, file_mode())

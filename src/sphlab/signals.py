@@ -1,27 +1,30 @@
 """Signals by flag: SIGINT, SIGTERM and SIGHUP set a flag that the time loop checks
 between steps, so that no library call (a netCDF write, say) can swallow them.
 
-The first signal only sets the flag (commands without such a loop use
-``raise_first``: every signal raises, outside critical sections). A second one, outside a critical section (the
-writing of a frame or of the file), raises :class:`Interrupted` at once, for a run that
-is stuck before its loop (compiling, planning); inside a critical section it is
-remembered and raised when the section ends. Clean-up (removing a partial file) is a
-critical section too, and after the command returns further signals are ignored. Either
-way the command stops with 128 + the number of the first signal and removes what it had
-begun to write.
+The first signal only sets the flag; the run stops at the top of its next step and
+removes (or, with checkpoints, keeps) what it wrote. A second signal means "stop now":
+outside a critical section (the writing of a frame or of the file) the command removes
+the files registered with :meth:`StopFlag.remove_on_abort` and exits at once, with no
+exception travelling through foreign code (a numba compilation, say); inside a critical
+section it does so when the section ends. Commands without a loop that checks the flag
+(``raise_first``) get :class:`Interrupted` raised at the first signal instead, outside
+critical sections. Either way the exit code is 128 + the number of the first signal.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 from contextlib import contextmanager
 
 HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+WORDS = {signal.SIGHUP: "hung up (SIGHUP)", signal.SIGINT: "interrupted",
+         signal.SIGTERM: "terminated (SIGTERM)"}
 
 
 class Interrupted(BaseException):
-    """Raised by a repeated signal outside a critical section (carries the first one)."""
+    """Raised at a signal in a command without a stepping loop (carries the signal)."""
 
     def __init__(self, signum: int):
         super().__init__(signal.Signals(signum).name)
@@ -37,9 +40,24 @@ class StopFlag:
         self._critical = 0
         self._deferred = False
         self._previous: dict[int, object] = {}
+        self._abort_paths: list[str] = []
 
     def __call__(self) -> bool:
         return self.signum != 0
+
+    def remove_on_abort(self, *paths) -> None:
+        """Files to remove if a repeated signal ends the command at once."""
+        self._abort_paths.extend(os.fspath(p) for p in paths)
+
+    def _stop_now(self) -> None:
+        for path in self._abort_paths:
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+        words = WORDS.get(self.signum, "stopped")
+        os.write(2, f"sphlab: {words} (twice); stopped at once, no output written\n".encode())
+        os._exit(128 + self.signum)
 
     def _handle(self, signum, frame) -> None:
         if not self.signum:
@@ -49,11 +67,13 @@ class StopFlag:
         if self._critical:
             self._deferred = True
             return
-        raise Interrupted(self.signum)
+        if self.raise_first:
+            raise Interrupted(self.signum)
+        self._stop_now()
 
     @contextmanager
     def critical(self):
-        """A section that a repeated signal must not break (it is raised after it)."""
+        """A section that a repeated signal must not break (it acts after it)."""
         self._critical += 1
         try:
             yield
@@ -61,7 +81,9 @@ class StopFlag:
             self._critical -= 1
             if not self._critical and self._deferred:
                 self._deferred = False
-                raise Interrupted(self.signum)
+                if self.raise_first:
+                    raise Interrupted(self.signum)
+                self._stop_now()
 
     @contextmanager
     def installed(self):

@@ -415,7 +415,7 @@ def load_sweep_data(name: str, spec: Mapping[str, Any], inputs: Mapping[str, Any
     if "validation" in inputs:
         data.validation = pd.read_csv(inputs["validation"])
     if "surge" in inputs:
-        from sphlab.analysis import read_experiment
+        from sphlab.io import read_experiment
 
         data.experiment = {"surge": read_experiment(inputs["surge"]),
                            "height": read_experiment(inputs["height"])}

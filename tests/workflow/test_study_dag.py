@@ -55,7 +55,18 @@ def _expected_jobs(sweeps):
         n_figs += len(S.figures_of(spec))
     return {"simulate": n_runs, "analyse_run": n_runs, "movie": n_movies, "figure": n_figs,
             "sweep_table": len(sweeps), "study_summary": 1, "report": 1, "all": 1,
-            "warm_numba_cache": 1}
+            "warm_numba_cache": 1, **({"report_pdf": 1} if _pdf_engine() else {})}
+
+
+def _pdf_engine() -> bool:
+    """Whether the report's PDF is a target here (pandoc and Typst import)."""
+    from sphlab.pdf import PdfEngineUnavailable, check_engines
+
+    try:
+        check_engines()
+    except PdfEngineUnavailable:
+        return False
+    return True
 
 
 @pytest.mark.parametrize("which", ["one_sweep", "readme"])
