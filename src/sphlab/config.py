@@ -68,12 +68,19 @@ class FluidConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class PhysicsConfig:
-    """Constants of the force law (seed Eq. 3-4)."""
+    """Constants of the force law (seed Eq. 3-4) and the density formulation."""
 
     kappa: float = spec(100.0, help="bulk modulus kappa of p = kappa (rho - rho0) (m2 s-2)", gt=0)
     mu: float = spec(0.1, help="viscosity mu of the pairwise viscous term (seed units)", ge=0)
     gravity: tuple[float, float] = spec(
         (0.0, -9.81), help="external acceleration g_ext = (gx, gy) (m s-2)"
+    )
+    density: str = spec(
+        "seed",
+        help="density formulation: 'seed' (Eq. 2, sum of the neighbours' masses) or "
+        "'number_density' (m_k times the kernel-weighted number density; Hu & Adams 2006: "
+        "for fluids of different rest density)",
+        choices=("seed", "number_density"),
     )
 
     def _check(self, path: str) -> None:

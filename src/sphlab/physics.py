@@ -1,4 +1,5 @@
-"""Density (seed Eq. 2) and forces (seed Eq. 3-4) as gather kernels on neighbour lists.
+"""Density (seed Eq. 2, or the number-density form) and forces (seed Eq. 3-4) as gather
+kernels on neighbour lists.
 
 Each particle sums over its own neighbour list, in the list's order, so there are no
 write races and the result is bit-identical for any number of threads.
@@ -57,6 +58,23 @@ def compute_density(x, y, mass, h, offsets, ids, rho):
             dy = yk - y[j]
             s += density_pair(mass[j], h2, dx * dx + dy * dy)
         rho[k] = c_self * mass[k] + c_pair * s
+
+
+@njit(parallel=True, cache=True)
+def scale_by_mass(mass, rho):
+    """The number-density formulation (Hu & Adams 2006, J. Comput. Phys. 213; Solenthaler &
+    Pajarola 2008) from the kernel number density:
+
+        rho_k = m_k [4 / (pi h^2) + 4 / (pi h^8) sum_j (h^2 - r_kj^2)^3] = m_k n_k
+
+    given n_k in ``rho`` (seed Eq. 2 summed with unit masses, e.g. by the neighbour search);
+    multiplies rho (N,) by mass (N,) in place (kg m-3). With equal masses it is seed Eq. 2
+    to round-off; across an interface of two fluids rho_k depends on the particle's own
+    mass only, not on its neighbours'.
+    """
+    for kk in prange(rho.shape[0]):
+        k = np.uint64(kk)
+        rho[k] = mass[k] * rho[k]
 
 
 @njit(parallel=True, cache=True)

@@ -5,7 +5,8 @@ and buffers, sets the masses (the mass rule), h, dt and the number of steps, che
 derived quantities, and freezes the result in a :class:`RunPlan`. The time loop
 (:func:`sphlab.simulation.run`) reads only the plan; nothing asks the config or the
 scenario registry again. Each boundary variant comes with its own advance kernel
-(:attr:`RunPlan.advance`), chosen here, so the loop has no branches on the geometry.
+(:attr:`RunPlan.advance`), chosen here, so the loop has no branches on the geometry; the
+density formulation (``physics.density``) likewise comes as :attr:`RunPlan.density`.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from sphlab.kernels import advance_in_box, count_violations
 from sphlab.limits import Limits
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import Particles
-from sphlab.physics import compute_density
+from sphlab.physics import compute_density, scale_by_mass
 from sphlab.scenarios import InitialState, get_scenario
 from sphlab.spec import ConfigError
 
@@ -138,6 +139,9 @@ class RunPlan:
     n_initial: int
     checkpoint_every: float | None
     advance: Callable = field(repr=False)  # (x, y, u, v, fx, fy, rho, fixed) -> (nan, out, fast)
+    # (search, x, y, mass, rho) -> (offsets, ids): the neighbour lists and rho^n
+    density: Callable = field(repr=False)
+    density_name: str = "seed"  # physics.density
 
     @property
     def n_capacity(self) -> int:
@@ -229,7 +233,35 @@ def make_plan(cfg: SimConfig, limits: Limits | None = None,
         forcing=forcing, checks=checks, fluid_area=tuple(state.fluid_area),
         mass_scale=tuple(scale), mass_of_fluid=mass_of_fluid, rho0_of_fluid=rho0_f,
         n_initial=n0, checkpoint_every=cfg.time.checkpoint_every,
-        advance=_advance_kernel(boundary, obstacles, dt))
+        advance=_advance_kernel(boundary, obstacles, dt),
+        density=density_step(ph.density, len(p)), density_name=ph.density)
+
+
+def density_step(name: str, n_capacity: int) -> Callable:
+    """The density step of the formulation ``name`` (``physics.density``), as one callable
+    (search, x, y, mass, rho) -> (offsets, ids) on arrays in bin order (at most
+    ``n_capacity`` long): the neighbour lists of :meth:`NeighborSearch.build` and rho^n of
+    the first ``search.n_finite`` particles, written to ``rho``.
+
+    ``seed``: seed Eq. 2, summed by the search itself (the loop as it always was, bit for
+    bit). ``number_density``: rho_k = m_k n_k (:func:`sphlab.physics.scale_by_mass`), the
+    number density n_k being Eq. 2 summed by the same search with unit masses; the same
+    neighbour lists, one extra pass over N.
+    """
+    if name == "seed":
+        def seed(search, x, y, mass, rho):
+            return search.build(x, y, mass, rho)
+        return seed
+    if name != "number_density":
+        raise ConfigError("physics.density", name, "'seed' or 'number_density'")
+    ones = np.ones(n_capacity)
+
+    def number_density(search, x, y, mass, rho):
+        lists = search.build(x, y, ones, rho)  # n_k in rho
+        n = search.n_finite
+        scale_by_mass(mass[:n], rho[:n])
+        return lists
+    return number_density
 
 
 def _particle_estimate(cfg: SimConfig, box_area: float) -> tuple[float, str]:
@@ -347,8 +379,10 @@ def _set_masses(p: Particles, state: InitialState, cfg, h, box, rho0_f):
 def _normalizing_scale(p: Particles, cfg, h: float, counts, box) -> np.ndarray:
     """Per-fluid mass factors c_f so the mean initial density of each fluid is its rho0.
 
-    rho is linear in the masses, rho_k = sum_g c_g A_{k g}, so the factors solve the
-    F x F system mean_{k in f}(sum_g c_g A_{k g}) = rho0_f.
+    Seed Eq. 2: rho is linear in the masses, rho_k = sum_g c_g A_{k g}, so the factors
+    solve the F x F system mean_{k in f}(sum_g c_g A_{k g}) = rho0_f.
+    Number density: rho_k = m_k n_k depends on the particle's own mass only, so in closed
+    form c_f = rho0_f / (m_f mean_{k in f} n_k), m_f the seed mass of fluid f.
     """
     search = NeighborSearch(make_grid(*box, h), h, len(p))
     order = search.sort(p.x, p.y)
@@ -359,6 +393,13 @@ def _normalizing_scale(p: Particles, cfg, h: float, counts, box) -> np.ndarray:
     moving = ~p.fixed[order]
     n_fluids = len(cfg.fluids)
     present = [f for f in range(n_fluids) if counts[f] > 0]
+    if cfg.physics.density == "number_density":
+        number = search.rho  # n_k: the search's Eq. 2 with unit masses
+        scale = np.ones(n_fluids)
+        for f in present:
+            sel = (fluid == f) & moving
+            scale[f] = cfg.fluids[f].rho0 / (mass[sel] * number[sel]).mean()
+        return scale
     a = np.zeros((len(present), len(present)))
     rho = np.empty(len(p))
     for col, g in enumerate(present):

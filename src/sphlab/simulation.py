@@ -2,7 +2,8 @@
 checks, progress, stopping between steps.
 
 One step (seed Eq. 1-8), for n = 0, 1, ...:
-  [sources emit] -> bins + neighbour lists of x^n -> rho^n (Eq. 2) -> [frame n saved: x^n,
+  [sources emit] -> bins + neighbour lists of x^n -> rho^n (Eq. 2, or its number-density
+  form: ``plan.density``) -> [frame n saved: x^n,
   v^n, rho^n] -> f^n (Eq. 3-4) -> v^{n+1}, x^{n+1} (Eq. 5-6) -> walls (Eq. 7-8) -> checks.
 So a saved frame holds a configuration and its own density, and frame n+1 follows from
 frame n by exactly one application of the equations when save_every = 1.
@@ -115,7 +116,7 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
             _emit(plan, s, step)
         _reorder(p, search.sort(p.x, p.y), s.scratch)
         n = search.n_finite  # slots with a (finite) particle come first
-        offsets, ids = search.build(p.x, p.y, p.mass, p.rho)  # + rho^n (Eq. 2)
+        offsets, ids = plan.density(search, p.x, p.y, p.mass, p.rho)  # + rho^n (Eq. 2)
         x, y, u, v = p.x[:n], p.y[:n], p.u[:n], p.v[:n]
         mass, rho, rho0, fixed = p.mass[:n], p.rho[:n], p.rho0[:n], p.fixed[:n]
         p.rho[n:] = np.nan
