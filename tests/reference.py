@@ -17,6 +17,21 @@ def density(x, y, m, h):
     return 4 * m / (np.pi * h**2) + 4 / (np.pi * h**8) * (w * m[None, :]).sum(axis=1)
 
 
+def number_density(x, y, m, h):
+    """The number-density form with all pairs: rho_k = m_k [4/(pi h^2) + 4/(pi h^8)
+    sum_{j != k, r < h} (h^2 - r^2)^3] (Hu & Adams 2006)."""
+    dx = x[:, None] - x[None, :]
+    dy = y[:, None] - y[None, :]
+    r2 = dx**2 + dy**2
+    near = r2 < h * h
+    np.fill_diagonal(near, False)
+    w = np.where(near, (h * h - r2) ** 3, 0.0)
+    return m * (4 / (np.pi * h**2) + 4 / (np.pi * h**8) * w.sum(axis=1))
+
+
+DENSITY = {"seed": density, "number_density": number_density}
+
+
 def forces(x, y, u, v, m, rho, rho0, h, kappa, mu, g, fixed=None):
     """Eq. 3-4 with all pairs; returns (fx, fy) force densities (0 on fixed particles)."""
     dx = x[:, None] - x[None, :]
@@ -53,9 +68,10 @@ def reflect(x, u, lo, hi, beta):
     return x, u
 
 
-def step(x, y, u, v, m, rho0, h, kappa, mu, g, beta, dt, box, fixed=None):
-    """One whole step: Eq. 2 -> Eq. 3-4 -> Eq. 5-6 -> Eq. 7-8. Returns (x, y, u, v, rho^n)."""
-    rho = density(x, y, m, h)
+def step(x, y, u, v, m, rho0, h, kappa, mu, g, beta, dt, box, fixed=None, formulation="seed"):
+    """One whole step: Eq. 2 (or its number-density form) -> Eq. 3-4 -> Eq. 5-6 -> Eq. 7-8.
+    Returns (x, y, u, v, rho^n)."""
+    rho = DENSITY[formulation](x, y, m, h)
     fx, fy = forces(x, y, u, v, m, rho, rho0, h, kappa, mu, g, fixed)
     moving = np.ones(x.size, bool) if fixed is None else ~fixed.astype(bool)
     u1 = np.where(moving, u + dt * fx / rho, u)
