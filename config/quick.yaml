@@ -38,15 +38,19 @@ sweeps:
     config: config/scenarios/dam_break.yaml
     set:
       particles.n_particles: 300
-      dam_break.width: 1.0
-      dam_break.height: 0.5
+      domain: {xmin: 0.0, xmax: 2.0, ymin: 0.0, ymax: 0.5}
+      dam_break.width: 2.0
+      dam_break.height: 0.25
+      physics.kappa: 1000.0
       fluids: [{name: light, rho0: 1000.0}, {name: heavy, rho0: 1000.0}]
       time.t_end: 0.3
       time.save_every: 50
     grid:
+      density: {key: physics.density, values: [seed, number_density], label: ""}
       layout: {key: dam_break.layout, values: [top_bottom, side_by_side], label: ""}
-      rho_heavy: {key: fluids.1.rho0, values: [2000.0], label: heavy rho0}
-    movie: all
+      rho_heavy: {key: fluids.1.rho0, values: [4000.0], label: heavy rho0}
+    options: {interface_ratio: 4.0}
+    movie: [density~number_density/layout~side_by_side/rho_heavy~4000.0]
   resolution:
     kind: validation
     config: config/scenarios/dam_break.yaml

@@ -38,20 +38,29 @@ sweeps:
     snapshots:                   # and snapshots
       point: beta~0.75
       times: [0.0, 0.2, 0.4, 0.8, 1.6]   # s
-  mixing:                        # two fluids: heavy over light (top_bottom), side by side
-    kind: mixing
+  mixing:                        # question (b): two fluids of different rest density
+    kind: mixing                 # density formulation x layout x rest-density ratio
     config: config/scenarios/dam_break.yaml
     set:
-      particles.n_particles: 2500
-      dam_break.width: 1.0
-      dam_break.height: 0.5
+      particles.n_particles: 4000  # spacing 0.011 m: 22 rows over the fill depth H
+      domain: {xmin: 0.0, xmax: 2.0, ymin: 0.0, ymax: 0.5}
+      dam_break.width: 2.0       # the fluid fills the tank's length (lock at x = 1 m)
+      dam_break.height: 0.25     # fill depth H (m), free surface above
+      physics.kappa: 1000.0      # c = 32 m/s >= 10 x the fastest current (Mach <= 0.1, as
+                                 # the validation sweep); at kappa = 100 the light layer under
+                                 # a heavy one collapses under either formulation (docs/two_fluids.md)
       fluids: [{name: light, rho0: 1000.0}, {name: heavy, rho0: 1000.0}]
-      time.t_end: 2.0
-      time.save_every: 50
+      time.t_end: 2.0            # the slowest lock-exchange front (1:1.5) nears the end wall
+      time.save_every: 100       # a frame every 0.0105 s
     grid:
+      density: {key: physics.density, values: [seed, number_density], label: ""}
       layout: {key: dam_break.layout, values: [top_bottom, side_by_side], label: ""}
-      rho_heavy: {key: fluids.1.rho0, values: [1000.0, 2000.0, 4000.0], label: heavy rho0}
-    movie: all
+      rho_heavy: {key: fluids.1.rho0, values: [1000.0, 1500.0, 2000.0, 4000.0, 10000.0],
+                  label: heavy rho0}
+    options:
+      interface_ratio: 4.0       # the density-field figure: first frames at this ratio
+    movie: [density~number_density/layout~side_by_side/rho_heavy~4000.0,
+            density~seed/layout~side_by_side/rho_heavy~4000.0]
   resolution:                    # validation: the n^2 = 2 column of Martin & Moyce, 3 resolutions
     kind: validation
     config: config/scenarios/dam_break.yaml

@@ -18,6 +18,25 @@ Definitions (also in the report):
   fluid fractions p_f, S_c = -sum_f p_f ln p_f / ln F (F = number of fluids); the index is
   the particle-weighted mean of S_c: 0 when every cell holds one fluid, 1 when every
   cell holds the fluids in equal parts.
+* **Two layers** (``dam_break`` with layout ``side_by_side`` or ``top_bottom``, filling the
+  tank's length; the heavy fluid is the one of larger rho0, fluid 1 on a tie). The fill
+  depth H is the height of the initial lattice (top row + half a spacing).
+* **Lock-exchange fronts** (``side_by_side``): the distance from the lock (the initial
+  boundary between the fluids) of the heavy current's nose along the floor (heavy
+  particles in the bottom quarter of H) and of the light current's nose along the top
+  (light particles in the top quarter of the initial fill), each the edge of the first
+  contiguous run of cells of width 2 spacings, starting behind the lock, that each hold at
+  least 2 of the current's particles (spray ahead of a gap does not count). The front speed
+  U is the least-squares slope of the distance over the frames where it lies between H
+  and L - H (L: lock to end wall), the constant-speed phase between the release and the
+  arrival at the wall (NaN with fewer than 4 frames there); Froude number
+  Fr = U / sqrt(g' H), g' = g (rho_heavy - rho_light) / rho_heavy.
+* **Mixing-zone width** (``top_bottom``, heavy over light: Rayleigh-Taylor): the tank is cut
+  into horizontal bands 2 spacings high; W(t) is the total height of the bands holding at
+  least 3 particles whose heavy fraction lies in [0.05, 0.95]. The growth coefficient
+  alpha is the least-squares slope, through the origin, of W against 2 A g t^2 (A =
+  (rho_heavy - rho_light) / (rho_heavy + rho_light), the Atwood number) over the frames
+  with 0 < W <= H / 2 (the self-similar law W = 2 alpha A g t^2 of the turbulent stage).
 """
 
 from __future__ import annotations
@@ -176,6 +195,140 @@ def centre_of_mass_height(ds: xr.Dataset) -> xr.DataArray:
     return out
 
 
+def centre_of_mass_x(ds: xr.Dataset) -> xr.DataArray:
+    """Horizontal position of the centre of mass of each fluid (m) on (fluid, time)."""
+    fluid = ds["fluid"]
+    ids = np.unique(fluid.values)
+    rows = []
+    for f in ids:
+        sel = (fluid == f) & (ds["fixed"] == 0)
+        m = ds["mass"].where(sel & np.isfinite(ds["x"]), 0.0)
+        rows.append((m * ds["x"]).sum("particle") / m.sum("particle"))
+    out = xr.concat(rows, dim=xr.DataArray(ids, dims="fluid", name="fluid"))
+    out.name = "com_x"
+    out.attrs = {"units": "m", "long_name": "centre-of-mass x of each fluid"}
+    return out
+
+
+def _two_layers(ds: xr.Dataset):
+    """(heavy fluid id, light fluid id, fill depth H (m)) of a two-fluid run, or None."""
+    rho0 = np.atleast_1d(ds.attrs.get("fluid_rho0", []))
+    if rho0.size != 2 or ds.attrs.get("dam_break_layout") not in ("side_by_side",
+                                                                    "top_bottom"):
+        return None
+    heavy = 0 if rho0[0] > rho0[1] else 1
+    ymin = _domain(ds)[2]
+    y0 = ds["y"].values[_moving(ds), 0]
+    fill = float(np.nanmax(y0) - ymin + 0.5 * float(ds.attrs["spacing"]))
+    return heavy, 1 - heavy, fill
+
+
+def _run_from(coord, lo, cell, n_cells, min_count=2):
+    """Edge (from lo) of the first contiguous run of cells with >= min_count points, or lo
+    when the first cell has fewer."""
+    edge = _first_run_edge(coord, lo, cell, min_count, n_cells)
+    return lo if np.isnan(edge) else edge
+
+
+def lock_exchange_fronts(ds: xr.Dataset) -> xr.Dataset:
+    """Distances from the lock of the heavy front along the floor and of the light front
+    along the top (m) against time (see the module docstring)."""
+    heavy, light, fill = _two_layers(ds)
+    xmin, xmax, ymin, _ = _domain(ds)
+    cell = 2.0 * float(ds.attrs["spacing"])
+    fluid = ds["fluid"].values
+    moving = _moving(ds)
+    x, y = ds["x"].values, ds["y"].values
+    x0 = x[moving, 0]
+    # the lock: midway between the two fluids' nearest initial columns
+    right = 1 if x0[fluid[moving] == 1].mean() > x0[fluid[moving] == 0].mean() else 0
+    lock = 0.5 * (x0[fluid[moving] == 1 - right].max() + x0[fluid[moving] == right].min())
+    heavy_sign = -1.0 if heavy == right else 1.0  # heavy on the right runs left (-x)
+    reach = {-1.0: lock - xmin, 1.0: xmax - lock}
+    out = {}
+    for name, f, sign, band in (("front_heavy", heavy, heavy_sign, (ymin, ymin + 0.25 * fill)),
+                                ("front_light", light, -heavy_sign,
+                                 (ymin + 0.75 * fill, math.inf))):
+        n_cells = max(1, math.ceil((reach[sign] + 2 * cell) / cell))
+        vals = np.full(ds.sizes["time"], np.nan)
+        for i in range(ds.sizes["time"]):
+            sel = (moving & (fluid == f) & (y[:, i] >= band[0]) & (y[:, i] < band[1])
+                   & np.isfinite(x[:, i]))
+            c = sign * (x[sel, i] - lock)  # distance travelled beyond the lock
+            vals[i] = max(_run_from(c, -2 * cell, cell, n_cells), 0.0)
+        out[name] = xr.DataArray(vals, coords={"time": ds["time"]}, dims="time", attrs={
+            "units": "m", "long_name": f"{name.split('_')[1]} current: front distance from "
+                                       "the lock"})
+    result = xr.Dataset(out)
+    result.attrs = {"lock_x": float(lock), "fill_depth": fill,
+                    "run_length_heavy": float(reach[heavy_sign]),
+                    "run_length_light": float(reach[-heavy_sign])}
+    return result
+
+
+def mixing_zone_width(ds: xr.Dataset) -> xr.DataArray:
+    """Rayleigh-Taylor mixing-zone width W(t) (m): see the module docstring."""
+    heavy, _, _ = _two_layers(ds)
+    _, _, ymin, ymax = _domain(ds)
+    band = 2.0 * float(ds.attrs["spacing"])
+    n_bands = max(1, math.ceil((ymax - ymin) / band))
+    fluid = ds["fluid"].values
+    moving = _moving(ds)
+    y = ds["y"].values
+    out = np.full(ds.sizes["time"], np.nan)
+    for i in range(ds.sizes["time"]):
+        ok = moving & np.isfinite(y[:, i])
+        b = np.clip(((y[ok, i] - ymin) / band).astype(np.int64), 0, n_bands - 1)
+        total = np.bincount(b, minlength=n_bands)
+        nh = np.bincount(b, weights=(fluid[ok] == heavy).astype(float), minlength=n_bands)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            c = nh / total
+        mixed = (total >= 3) & (c >= 0.05) & (c <= 0.95)
+        out[i] = band * mixed.sum()
+    return xr.DataArray(out, coords={"time": ds["time"]}, dims="time", name="mixing_zone",
+                        attrs={"units": "m", "long_name": "Rayleigh-Taylor mixing-zone width"})
+
+
+def two_layer_summary(an: xr.Dataset) -> dict:
+    """Scalars of a two-layer run: reduced gravity, Froude numbers of the lock-exchange
+    fronts or the Rayleigh-Taylor growth (NaN where they do not apply)."""
+    out = {k: float("nan") for k in ("fill_depth", "g_reduced", "atwood", "U_heavy",
+                                     "U_light", "froude_heavy", "froude_light", "n_fit_heavy",
+                                     "n_fit_light", "mixing_zone_max", "rt_alpha",
+                                     "t_zone_half", "rho_ratio")}
+    out["layout"] = ""
+    rho0 = np.atleast_1d(an.attrs.get("fluid_rho0", []))
+    if "fill_depth" not in an.attrs or rho0.size != 2:
+        return out
+    g = float(np.hypot(*np.atleast_1d(an.attrs["g"])))
+    rh, rl = float(rho0.max()), float(rho0.min())
+    fill = float(an.attrs["fill_depth"])
+    gp = g * (rh - rl) / rh
+    out.update(fill_depth=fill, g_reduced=gp, atwood=(rh - rl) / (rh + rl),
+               rho_ratio=rh / rl, layout=str(an.attrs.get("dam_break_layout", "")))
+    t = an["time"].values
+    if "front_heavy" in an:
+        for side in ("heavy", "light"):
+            d = an[f"front_{side}"].values
+            length = float(an.attrs[f"run_length_{side}"])
+            sel = np.isfinite(d) & (d >= fill) & (d <= length - fill)
+            out[f"n_fit_{side}"] = int(sel.sum())
+            if sel.sum() >= 4:
+                u = float(np.polyfit(t[sel], d[sel], 1)[0])
+                out[f"U_{side}"] = u
+                out[f"froude_{side}"] = u / math.sqrt(gp * fill) if gp > 0 else float("nan")
+    if "mixing_zone" in an:
+        w = an["mixing_zone"].values
+        out["mixing_zone_max"] = float(np.nanmax(w))
+        half = np.flatnonzero(w >= 0.5 * fill)
+        out["t_zone_half"] = float(t[half[0]]) if half.size else float("nan")
+        sel = np.isfinite(w) & (w > 0) & (w <= 0.5 * fill) & (t > 0)
+        if sel.sum() >= 3 and out["atwood"] > 0:
+            xx = 2 * out["atwood"] * g * t[sel] ** 2
+            out["rt_alpha"] = float(np.sum(xx * w[sel]) / np.sum(xx * xx))
+    return out
+
+
 def predicted_kappa_limit(h: float, dt: float, courant: float = 1.0) -> float:
     """kappa above which the sound speed sqrt(kappa) violates c dt / h <= courant."""
     return (courant * h / dt) ** 2
@@ -192,8 +345,20 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
     compressibility, mixing, centre-of-mass heights; parameters kept as attributes."""
     a = float(ds.attrs.get("dam_break_width", np.nan))
     g = float(np.hypot(*np.atleast_1d(ds.attrs["g"]))) or G_STANDARD
-    out = xr.merge([front_position(ds), column_height(ds), energies(ds), compressibility(ds),
-                    mixing_index(ds), centre_of_mass_height(ds)], compat="override")
+    parts = [front_position(ds), column_height(ds), energies(ds), compressibility(ds),
+             mixing_index(ds), centre_of_mass_height(ds)]
+    layers = _two_layers(ds)
+    extra_attrs = {}
+    if layers is not None:
+        parts.append(centre_of_mass_x(ds))
+        if ds.attrs["dam_break_layout"] == "side_by_side":
+            fronts = lock_exchange_fronts(ds)
+            extra_attrs = dict(fronts.attrs)
+            parts.append(fronts)
+        else:
+            parts.append(mixing_zone_width(ds))
+            extra_attrs = {"fill_depth": layers[2]}
+    out = xr.merge(parts, compat="override", combine_attrs="drop")
     t = out["time"]
     if np.isfinite(a):
         height0 = float(ds.attrs.get("dam_break_height", 2 * a))
@@ -217,10 +382,20 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
             "unstable_step", "unstable_reason", "fluid_names", "fluid_rho0", "domain", "g",
             "dam_break_width", "dam_break_height", "dam_break_layout", "save_every")
     out.attrs = {k: ds.attrs[k] for k in keep if k in ds.attrs}
+    out.attrs.update(extra_attrs)
+    out.attrs["density"] = _formulation(ds)
     out.attrs["title"] = "sphlab run analysis"
     out["time"].attrs = {"units": "s", "long_name": "simulated time"}
     out["time"].encoding = {}
     return out
+
+
+def _formulation(ds: xr.Dataset) -> str:
+    """physics.density of a run record (from its resolved config; 'seed' before it existed)."""
+    import yaml
+
+    cfg = yaml.safe_load(ds.attrs.get("config", "")) or {}
+    return str((cfg.get("physics") or {}).get("density", "seed"))
 
 
 def front_speed(an: xr.Dataset) -> float:
@@ -261,6 +436,8 @@ def run_summary(an: xr.Dataset) -> dict:
         "r_max": float(an.attrs.get("circle_r_max", np.nan)),
         **_flux_summary(an),
         "spacing": an.attrs.get("spacing"),
+        "density": an.attrs.get("density", "seed"),
+        **two_layer_summary(an),
     }
 
 

@@ -425,17 +425,217 @@ def _end_time(runs) -> float:
     return max(float(r["time"].values[-1]) for r in runs)
 
 
+def _case(ds) -> tuple[str, str, float]:
+    """(density formulation, layout, rest-density ratio heavy/light) of a run or analysis."""
+    dens = ds.attrs.get("density")
+    if dens is None:  # a run record: from its resolved config
+        import yaml
+
+        cfg = yaml.safe_load(ds.attrs.get("config", "")) or {}
+        dens = (cfg.get("physics") or {}).get("density", "seed")
+    rho0 = np.atleast_1d(ds.attrs.get("fluid_rho0", [1.0, 1.0])).astype(float)
+    return str(dens), str(ds.attrs.get("dam_break_layout", "")), float(rho0.max() / rho0.min())
+
+
+def _panels(items, layouts=None):
+    """{(layout, formulation): [(ratio, item), ...] sorted by ratio}, with the sorted
+    formulations and layouts (rows: layouts, columns: formulations)."""
+    groups: dict = {}
+    for it in items:
+        dens, layout, ratio = _case(it)
+        if layouts is not None and layout not in layouts:
+            continue
+        groups.setdefault((layout, dens), []).append((ratio, it))
+    forms = sorted({k[1] for k in groups}, key=lambda d: (d != "seed", d))
+    lays = sorted({k[0] for k in groups})
+    return {k: sorted(v, key=lambda e: e[0]) for k, v in groups.items()}, forms, lays
+
+
+_LAYOUT_NAME = {"top_bottom": "heavy over light (Rayleigh-Taylor)",
+                "side_by_side": "side by side (lock exchange)"}
+
+
+def _ratio_colors(items):
+    ratios = sorted({_case(it)[2] for it in items})
+    return {r: c for r, c in zip(ratios, _colors(len(ratios)))}
+
+
+def _grid_of_panels(items, draw, ylabel, layouts=None, sharey=True):
+    """Rows: layouts; columns: density formulations; draw(ax, ratio, item, color)."""
+    plt = _plt()
+    groups, forms, lays = _panels(items, layouts)
+    colors = _ratio_colors(items)
+    fig, axes = plt.subplots(max(1, len(lays)), max(1, len(forms)), squeeze=False,
+                             sharex=True, sharey=sharey, constrained_layout=True,
+                             figsize=(4.2 * max(1, len(forms)), 2.9 * max(1, len(lays))))
+    for r, lay in enumerate(lays):
+        for c, form in enumerate(forms):
+            ax = axes[r][c]
+            for ratio, it in groups.get((lay, form), []):
+                draw(ax, ratio, it, colors[ratio])
+            ax.set_title(f"{form}: {_LAYOUT_NAME.get(lay, lay)}", fontsize=8)
+            ax.grid(alpha=0.3)
+            ax.set_xlabel("t (s)")
+            ax.set_ylabel(ylabel)
+            ax.legend(fontsize=6)
+    return fig
+
+
+def _mark_end(ax, an, y, color):
+    """A cross at the last frame of a run that became unstable."""
+    if an.attrs.get("status", "ok") != "ok":
+        ax.plot(an["time"].values[-1], y, "x", color=color, ms=6)
+
+
 def fig_mixing_index(data):
-    return mixing_curves(data.analyses, data.labels)
+    def draw(ax, ratio, an, color):
+        ax.plot(an["time"], an["mixing"], color=color, label=f"1 : {ratio:g}")
+        _mark_end(ax, an, float(an["mixing"].values[-1]), color)
+        ax.set_ylim(0, 1)
+    return _grid_of_panels(data.analyses, draw, "entropy mixing index (1)")
 
 
 def fig_mixing_com(data):
-    return com_curves(data.analyses, data.labels)
+    def draw(ax, ratio, an, color):
+        _, layout, _ = _case(an)
+        var = "com_x" if layout == "side_by_side" and "com_x" in an else "com_y"
+        rho0 = np.atleast_1d(an.attrs["fluid_rho0"])
+        heavy = 0 if rho0[0] > rho0[1] else 1
+        for f, style in ((heavy, "-"), (1 - heavy, "--")):
+            ax.plot(an["time"], an[var].sel(fluid=f), style, color=color,
+                    label=f"1 : {ratio:g}" if f == heavy else None)
+        ax.set_ylabel("centre of mass: x (m), side by side; y (m), heavy over light",
+                      fontsize=7)
+    return _grid_of_panels(data.analyses, draw, "centre of mass (m)", sharey=False)
+
+
+def fig_mixing_fronts(data):
+    def draw(ax, ratio, an, color):
+        if "front_heavy" not in an:
+            return
+        ax.plot(an["time"], an["front_heavy"], "-", color=color, label=f"1 : {ratio:g}")
+        ax.plot(an["time"], an["front_light"], "--", color=color)
+        _mark_end(ax, an, float(an["front_heavy"].values[-1]), color)
+        fill = float(an.attrs["fill_depth"])
+        length = float(an.attrs["run_length_heavy"])
+        for yy in (fill, length - fill):  # the fit window of the constant-speed phase
+            ax.axhline(yy, color="0.5", lw=0.6, ls=":")
+    fig = _grid_of_panels(data.analyses, draw, "front distance from the lock (m)",
+                          layouts=("side_by_side",))
+    fig.suptitle("solid: heavy current along the floor; dashed: light current along the "
+                 "top; dotted: fit window", fontsize=8)
+    return fig
+
+
+def fig_mixing_froude(data):
+    plt = _plt()
+    t = data.summary
+    fig, axes = plt.subplots(1, 2, figsize=(8.4, 3.4), sharey=True, constrained_layout=True)
+    lock = t[t["layout"] == "side_by_side"]
+    forms = sorted(lock["density"].unique(), key=lambda d: (d != "seed", d))
+    markers = ("o", "s", "^", "D")
+    for ax, side in zip(axes, ("heavy", "light")):
+        for i, form in enumerate(forms):
+            g = lock[lock["density"] == form].sort_values("rho_ratio")
+            ax.plot(g["rho_ratio"], g[f"froude_{side}"], marker=markers[i % 4],
+                    color=OKABE_ITO[i], label=form)
+        ax.axhline(0.5, color="k", ls=":", lw=1, label="Benjamin (1968): 1/2")
+        ax.set_xscale("log")
+        ax.set_xlabel("rest-density ratio rho_heavy / rho_light (1)")
+        ax.set_title(f"{side} current", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("Froude number U / sqrt(g' H) (1)")
+    return fig
+
+
+def fig_mixing_zone(data):
+    def draw(ax, ratio, an, color):
+        if "mixing_zone" not in an:
+            return
+        ax.plot(an["time"], an["mixing_zone"], color=color, label=f"1 : {ratio:g}")
+        _mark_end(ax, an, float(an["mixing_zone"].values[-1]), color)
+    return _grid_of_panels(data.analyses, draw, "mixing-zone width W (m)",
+                           layouts=("top_bottom",))
+
+
+def fig_mixing_interface(data):
+    """rho/rho0 - 1 of the particles near the interface in the first saved frames of the
+    heavy-over-light case at ``options.interface_ratio``, one row per formulation."""
+    plt = _plt()
+    target = float(data.options.get("interface_ratio", 4.0))
+    runs = [ds for ds in data.runs if _case(ds)[1] == "top_bottom"]
+    if not runs:
+        runs = list(data.runs)
+    best = min({_case(ds)[2] for ds in runs}, key=lambda r: abs(r - target))
+    runs = sorted([ds for ds in runs if _case(ds)[2] == best],
+                  key=lambda ds: (_case(ds)[0] != "seed", _case(ds)[0]))
+    ncol = 3
+    fig, axes = plt.subplots(len(runs), ncol, squeeze=False, constrained_layout=True,
+                             figsize=(3.4 * ncol, 1.9 * len(runs) + 0.6))
+    lim = 0.0
+    frames = []
+    for ds in runs:
+        s = float(ds.attrs["spacing"])
+        y0 = ds["y"].isel(time=0).values
+        fluid = ds["fluid"].values
+        y_if = 0.5 * (y0[fluid == 0].max() + y0[fluid == 1].min())  # the initial interface
+        row = []
+        for i in range(min(ncol, ds.sizes["time"])):
+            x, y = ds["x"].isel(time=i).values, ds["y"].isel(time=i).values
+            dev = ds["rho"].isel(time=i).values / ds["rho0"].values - 1.0
+            near = np.abs(y - y_if) < 6 * s
+            row.append((i, x[near], y[near], dev[near], y_if, s))
+            if np.isfinite(dev[near]).any():
+                lim = max(lim, float(np.nanmax(np.abs(dev[near]))))
+        frames.append(row)
+    lim = lim or 1.0
+    sc = None
+    for r, (ds, row) in enumerate(zip(runs, frames)):
+        form = _case(ds)[0]
+        for c, (i, x, y, dev, y_if, s) in enumerate(row):
+            ax = axes[r][c]
+            sc = ax.scatter(x, y, c=dev, s=4, cmap="PuOr_r", vmin=-lim, vmax=lim,
+                            linewidths=0)
+            ax.axhline(y_if, color="k", lw=0.5, ls=":")
+            ax.set_ylim(y_if - 6 * s, y_if + 6 * s)
+            ax.set_title(f"{form}, t = {float(ds['time'].values[i]):.3f} s", fontsize=8)
+            ax.tick_params(labelsize=6)
+            ax.set_xlabel("x (m)", fontsize=7)
+            if c == 0:
+                ax.set_ylabel("y (m)", fontsize=7)
+    if sc is not None:
+        fig.colorbar(sc, ax=axes, shrink=0.8, label="rho / rho0 - 1 (1)")
+    fig.suptitle(f"heavy over light, 1 : {best:g}: density field at the interface "
+                 "(dotted: initial interface)", fontsize=9)
+    return fig
 
 
 def fig_mixing_snapshots(data):
-    t_end = _end_time(data.runs)
-    return snapshot_grid(data.runs, data.labels, [0.0, t_end / 4, t_end / 2, t_end])
+    """The last frame of every run: rows (formulation, layout), columns ratio."""
+    plt = _plt()
+    groups, forms, lays = _panels(data.runs)
+    rows = [(f, lay) for f in forms for lay in lays]
+    ncol = max(len(v) for v in groups.values())
+    ds0 = data.runs[0]
+    xmin, xmax, ymin, ymax = (float(v) for v in np.atleast_1d(ds0.attrs["domain"]))
+    aspect = (ymax - ymin) / (xmax - xmin)
+    fig, axes = plt.subplots(len(rows), ncol, squeeze=False, constrained_layout=True,
+                             figsize=(2.4 * ncol, 2.4 * aspect * len(rows) + 0.8))
+    for r, (form, lay) in enumerate(rows):
+        for c, (ratio, ds) in enumerate(groups.get((lay, form), [])):
+            ax = axes[r][c]
+            i = ds.sizes["time"] - 1
+            scatter_frame(ax, ds, i, size=max(0.2, 1500.0 / ds.sizes["particle"]))
+            draw_boundary(ax, ds.attrs, lw=0.8)
+            ax.set_xlim(xmin, xmax)
+            ax.set_ylim(ymin, ymax)
+            ax.set_aspect("equal")
+            ax.tick_params(labelsize=5)
+            status = ds.attrs.get("status", "")
+            ax.set_title(f"{form}, {lay}, 1 : {ratio:g}\nt = "
+                         f"{float(ds['time'].values[i]):.2f} s ({status})", fontsize=6)
+    return fig
 
 
 def fig_circle_snapshots(data):

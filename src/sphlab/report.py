@@ -153,49 +153,6 @@ def _beta_text(bt: pd.DataFrame) -> dict:
             "table_beta": _md_table(t.rename(columns={"energy_ratio_end": "E(t_end)/E(0)"}))}
 
 
-def _mixing_text(mx: pd.DataFrame, com: pd.DataFrame | None) -> dict:
-    cols = ["layout", "rho_heavy", "status", "mixing_start", "mixing_end", "t_end",
-            "max_compression"]
-    t = mx.copy()
-    t = t[[c for c in cols if c in t.columns]]
-    if com is not None:
-        t = t.merge(com, on=["layout", "rho_heavy"], how="left")
-    sentences = []
-    for layout, grp in t.groupby("layout"):
-        grp = grp.sort_values("rho_heavy")
-        t_max = float(mx["t_end"].max()) if "t_end" in mx else float("nan")
-        parts = [f"rho0 ratio {_fmt(r['rho_heavy'] / 1000.0)}: index {_fmt(r['mixing_end'])}"
-                 + (f" (at t = {_fmt(r['t_end'])} s, where the run stopped)"
-                    if "t_end" in r and r["t_end"] < 0.99 * t_max else "")
-                 + (f", heavy-fluid centre of mass moved by {_fmt(r['heavy_com_change'])} m"
-                    if "heavy_com_change" in r and pd.notna(r["heavy_com_change"]) else "")
-                 for _, r in grp.iterrows()]
-        sentences.append(f"{layout}: " + "; ".join(parts) + ".")
-    ratios = ", ".join(f"1000 / {r:.0f}" for r in sorted(mx["rho_heavy"].unique()))
-    bad = mx[mx["status"] != "ok"]
-    if len(bad):
-        sentences.append(
-            f"{len(bad)} of the {len(mx)} cases became unstable: "
-            + "; ".join(f"{r['layout']} at heavy rho0 = {r['rho_heavy']:.0f} ({r['fail_kind']}, "
-                        f"t = {_fmt(r['t_end'])} s, max |rho/rho0 - 1| = "
-                        f"{_fmt(r['max_compression'])})" for _, r in bad.iterrows())
-            + ". With the seed's pressure term a particle among neighbours of another fluid "
-              "gets a density (Eq. 2 sums their masses) far from its own rho0, so a sharp "
-              "density contrast drives spurious pressure at the interface.")
-        for layout, grp in bad.groupby("layout"):
-            if len(grp) >= 2:
-                g = grp.sort_values("rho_heavy")
-                dt_end = np.diff(g["t_end"].to_numpy())
-                trend = ("earlier" if np.all(dt_end < 0) else "later" if np.all(dt_end > 0)
-                         else "with no monotone trend")
-                sentences.append(f"In {layout} the failing cases fail {trend} as the density "
-                                 f"contrast grows (t = "
-                                 + ", ".join(f"{_fmt(t)} s" for t in g["t_end"]) + ").")
-    return {"mixing_sentences": " ".join(sentences), "table_mixing": _md_table(t),
-            "mixing_cases": f"layouts {', '.join(sorted(mx['layout'].unique()))}; rest "
-                            f"densities (light / heavy, kg m-3) {ratios}"}
-
-
 def _validation_text(val: pd.DataFrame) -> dict:
     cols = ["N", "status", "rms_Z_raw", "rms_Z_shifted", "rms_H_raw", "rms_H_shifted",
             "n_Z_raw", "n_H_raw"]
@@ -224,23 +181,6 @@ def _validation_text(val: pd.DataFrame) -> dict:
                                   f"{_fmt(finest['mu'])}, beta = {_fmt(finest['beta'])}")
             if "kappa" in finest else "n/a",
             "resolutions": ", ".join(str(int(n)) for n in t["N"])}
-
-
-def _com_changes(mixing_analyses: dict, layout_name: str, rho_name: str
-                 ) -> pd.DataFrame | None:
-    rows = []
-    for point, an in mixing_analyses.items():
-        values = parse_point(point)
-        com = an["com_y"]
-        start = com.isel(time=0)
-        end = com.isel(time=-1)
-        row = {"layout": values.get(layout_name), "rho_heavy": float(values.get(rho_name)),
-               "mixing_start": float(an["mixing"].values[0])}
-        if com.sizes.get("fluid", 0) >= 2:
-            row["heavy_com_change"] = float(end.sel(fluid=1) - start.sel(fluid=1))
-            row["light_com_change"] = float(end.sel(fluid=0) - start.sel(fluid=0))
-        rows.append(row)
-    return pd.DataFrame(rows) if rows else None
 
 
 def _circle_text(ct: pd.DataFrame | None) -> dict:
@@ -306,17 +246,135 @@ def _section_walls(sw: dict) -> dict:
     return _beta_text(pd.read_csv(sw["summary"]))
 
 
+BENJAMIN_FROUDE = 0.5  # Benjamin (1968): energy-conserving current filling half the depth
+
+
+def _form_order(forms) -> list[str]:
+    return sorted(set(forms), key=lambda d: (d != "seed", d))
+
+
+def _mixing_cases(mx: pd.DataFrame, analyses: dict) -> pd.DataFrame:
+    """The summary rows of a mixing sweep with, from the analyses, the failure reason and
+    the density deviation of the first frame."""
+    t = mx.copy()
+    reasons, dev0, heavy_dy, heavy_dx = [], [], [], []
+    for point in t["point"]:
+        an = analyses.get(point)
+        if an is None:
+            reasons.append("")
+            dev0.append(np.nan)
+            heavy_dy.append(np.nan)
+            heavy_dx.append(np.nan)
+            continue
+        reasons.append(str(an.attrs.get("unstable_reason", "")))
+        dev0.append(float(an["max_compression"].values[0]))
+        rho0 = np.atleast_1d(an.attrs.get("fluid_rho0", [1.0, 1.0]))
+        heavy = 0 if rho0[0] > rho0[1] else 1
+        com = an["com_y"].sel(fluid=heavy).values
+        heavy_dy.append(float(com[-1] - com[0]))
+        comx = an["com_x"].sel(fluid=heavy).values if "com_x" in an else [np.nan]
+        heavy_dx.append(float(comx[-1] - comx[0]))
+    return t.assign(reason=reasons, dev0=dev0, heavy_dy=heavy_dy, heavy_dx=heavy_dx)
+
+
+def _ratio_text(r) -> str:
+    return f"1:{_fmt(r)}"
+
+
+def _deviation(fr) -> str:
+    if not np.isfinite(fr):
+        return "n/a"
+    return f"{_fmt(fr)} ({100 * (fr - BENJAMIN_FROUDE) / BENJAMIN_FROUDE:+.0f} %)"
+
+
+def _mixing_text(t: pd.DataFrame, interface_ratio: float) -> dict:
+    forms = _form_order(t["density"])
+    n = len(t)
+    # outcomes per formulation
+    outcome = []
+    for form in forms:
+        g = t[t["density"] == form]
+        bad = g[g["status"] != "ok"]
+        outcome.append(f"`{form}`: {len(g) - len(bad)} of {len(g)} cases ran to the end")
+    sentences = ["; ".join(outcome) + "."]
+    bad = t[t["status"] != "ok"].sort_values(["density", "layout", "rho_ratio"])
+    diverged = ["| formulation | layout | ratio | t (s) | reason |", "|---|---|---|---|---|"]
+    for _, r in bad.iterrows():
+        diverged.append(f"| {r['density']} | {r['layout']} | {_ratio_text(r['rho_ratio'])} | "
+                        f"{_fmt(r['t_end'])} | {r['reason'] or r['fail_kind']} |")
+    diverged_table = "\n".join(diverged) if len(bad) else "None: every case ran to the end."
+    # the mechanism at t = 0
+    first = t[(t["layout"] == "top_bottom")]
+    mech = []
+    if len(first):
+        target = min(first["rho_ratio"].unique(), key=lambda r: abs(r - interface_ratio))
+        for form in forms:
+            row = first[(first["density"] == form) & (first["rho_ratio"] == target)]
+            if len(row):
+                mech.append(f"`{form}` {_fmt(row['dev0'].iloc[0])}")
+        neutral = first[first["rho_ratio"] == first["rho_ratio"].min()]
+        mech_text = (f"In the first frame (t = 0, the lattice at rest) of heavy over light at "
+                     f"{_ratio_text(target)}, the largest |rho/rho0 - 1| is "
+                     + " and ".join(mech)
+                     + f"; without contrast ({_ratio_text(neutral['rho_ratio'].iloc[0])}) it is "
+                     + " and ".join(f"`{f}` {_fmt(v)}" for f, v in
+                                    zip(neutral["density"], neutral["dev0"])) + ".")
+    else:
+        mech_text = ""
+    # lock exchange
+    lock = t[t["layout"] == "side_by_side"].sort_values("rho_ratio")
+    rows, trend = [], []
+    for form in forms:
+        g = lock[lock["density"] == form]
+        for _, r in g.iterrows():
+            rows.append({"formulation": form, "ratio": _ratio_text(r["rho_ratio"]),
+                         "status": r["status"], "t_end (s)": r["t_end"],
+                         "U_heavy (m/s)": r["U_heavy"], "U_light (m/s)": r["U_light"],
+                         "Fr_heavy (dev. from 1/2)": _deviation(r["froude_heavy"]),
+                         "Fr_light (dev. from 1/2)": _deviation(r["froude_light"]),
+                         "U_light/U_heavy": r["U_light"] / r["U_heavy"]
+                         if r["U_heavy"] else np.nan})
+        both = g[np.isfinite(g["froude_heavy"]) & np.isfinite(g["froude_light"])]
+        if len(both):
+            parts = [f"{_ratio_text(r['rho_ratio'])}: U_light/U_heavy = "
+                     f"{_fmt(r['U_light'] / r['U_heavy'])}" for _, r in both.iterrows()]
+            trend.append(f"`{form}`: " + ", ".join(parts))
+        else:
+            trend.append(f"`{form}`: no case with both fronts fitted")
+    fitted = lock[np.isfinite(lock["froude_heavy"]) | np.isfinite(lock["froude_light"])]
+    lock_text = (f"{len(fitted)} of the {len(lock)} lock-exchange cases have at least one front "
+                 f"fitted over the constant-speed phase. Speed ratios: " + "; ".join(trend)
+                 + ".")
+    # Rayleigh-Taylor
+    rt = t[t["layout"] == "top_bottom"].sort_values("rho_ratio")
+    rt_rows = []
+    for form in forms:
+        for _, r in rt[rt["density"] == form].iterrows():
+            rt_rows.append({"formulation": form, "ratio": _ratio_text(r["rho_ratio"]),
+                            "Atwood": r["atwood"], "status": r["status"],
+                            "t_end (s)": r["t_end"], "max W (m)": r["mixing_zone_max"],
+                            "t(W = H/2) (s)": r["t_zone_half"], "alpha": r["rt_alpha"],
+                            "mixing index at t_end": r["mixing_end"],
+                            "heavy centre of mass dy (m)": r["heavy_dy"]})
+    fill = float(t["fill_depth"].dropna().iloc[0]) if t["fill_depth"].notna().any() else np.nan
+    return {"mixing_sentences": " ".join(sentences), "mixing_diverged": diverged_table,
+            "mixing_mechanism": mech_text, "mixing_lock_text": lock_text,
+            "table_lock": _md_table(pd.DataFrame(rows)) if rows else "No lock-exchange cases.",
+            "table_rt": _md_table(pd.DataFrame(rt_rows)) if rt_rows else
+            "No Rayleigh-Taylor cases.",
+            "mixing_cases": f"{n} cases: formulations {', '.join(forms)}; layouts "
+                            f"{', '.join(sorted(t['layout'].unique()))}; rest-density ratios "
+                            f"{_values(t['rho_ratio'])}",
+            "fill_depth": _fmt(fill), "benjamin": _fmt(BENJAMIN_FROUDE),
+            "interface_ratio": _fmt(interface_ratio)}
+
+
 def _section_mixing(sw: dict) -> dict:
-    spec = sw["spec"]
-    layout = _key_name(spec, "dam_break.layout")
-    rho = _key_name(spec, "fluids.1.rho0")
-    mx = pd.read_csv(sw["summary"]).rename(columns={layout: "layout", rho: "rho_heavy"})
-    com = _com_changes(sw["analyses"], layout, rho)
-    if com is not None:
-        mx = mx.merge(com[["layout", "rho_heavy", "mixing_start"]], on=["layout", "rho_heavy"],
-                      how="left")
-        com = com.drop(columns=["mixing_start"])
-    return _mixing_text(mx, com)
+    mx = pd.read_csv(sw["summary"])
+    if "density" not in mx:
+        mx["density"] = "seed"
+    t = _mixing_cases(mx, sw.get("analyses") or {})
+    return _mixing_text(t, float(options_of(sw["spec"])["interface_ratio"]))
 
 
 def _section_circle(sw: dict) -> dict:

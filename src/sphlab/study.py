@@ -177,15 +177,34 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
                  "Fraction of the initial energy lost by the end of the run against the "
                  "wall damping beta.")),
          grid_keys=("walls.beta",), max_dims=1),
-    Kind("mixing", "two fluids of different rest density: mixing, centres of mass",
+    Kind("mixing", "two fluids of different rest density: mixing, centres of mass, "
+         "lock-exchange fronts, Rayleigh-Taylor mixing zone, by density formulation",
          (Figure("mixing_index", "fig_mixing_index", ("analyses",),
-                 "Entropy mixing index against time."),
+                 "Entropy mixing index against time, one panel per density formulation "
+                 "and layout, one curve per rest-density ratio."),
           Figure("mixing_com", "fig_mixing_com", ("analyses",),
-                 "Centre-of-mass height of each fluid against time."),
+                 "Centre-of-mass height of each fluid against time (solid: heavy, dashed: "
+                 "light), one panel per density formulation and layout."),
+          Figure("mixing_fronts", "fig_mixing_fronts", ("analyses",),
+                 "Lock exchange: front positions of the heavy current along the floor and "
+                 "of the light current along the top, distance from the lock against time, "
+                 "with the fitted constant-speed phase, per density formulation."),
+          Figure("mixing_froude", "fig_mixing_froude", ("summary",),
+                 "Lock exchange: Froude numbers U / sqrt(g' H) of the heavy and the light "
+                 "current against the rest-density ratio, per density formulation; dotted: "
+                 "Benjamin's energy-conserving 1/2 (Boussinesq limit)."),
+          Figure("mixing_zone", "fig_mixing_zone", ("analyses",),
+                 "Rayleigh-Taylor: width of the mixing zone against time, per density "
+                 "formulation, one curve per rest-density ratio."),
+          Figure("mixing_interface", "fig_mixing_interface", ("runs",),
+                 "Density field rho/rho0 near the interface in the first saved frames of a "
+                 "case at the chosen ratio, heavy over light, one row per density "
+                 "formulation."),
           Figure("mixing_snapshots", "fig_mixing_snapshots", ("runs",),
-                 "Snapshots coloured by fluid (blue: light, orange: heavy).")),
+                 "Last frame of every run coloured by fluid (blue: light, orange: heavy).")),
          grid_keys=("dam_break.layout", "fluids.1.rho0"), scenarios=("dam_break",),
-         max_dims=2, min_fluids=2, report_needs=("analyses",)),
+         max_dims=3, min_fluids=2, report_needs=("analyses",),
+         options={"interface_ratio": 4.0}),
     Kind("circle", "sloshing in a circular domain",
          (Figure("circle_snapshots", "fig_circle_snapshots", ("runs",),
                  "Sloshing inside a circular domain of radius R_max centred at (0, 0): "
