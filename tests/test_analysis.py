@@ -208,8 +208,16 @@ def test_report_numbers_come_from_the_tables(tmp_path):
                        "energy_ratio_end": [0.6, 0.4, 3.0, 3.0]})
     bt = pd.DataFrame({"beta": [0.0, 1.0], "status": ["ok", "ok"],
                        "energy_ratio_end": [0.3, 0.77]})
-    mx = pd.DataFrame({"layout": ["top_bottom"], "rho_heavy": [2000.0], "status": ["ok"],
-                       "mixing_end": [0.321]})
+    mx = pd.DataFrame({"point": ["density~seed/layout~top_bottom/rho_heavy~2000.0",
+                                 "density~seed/layout~side_by_side/rho_heavy~2000.0"],
+                       "density": ["seed", "seed"], "layout": ["top_bottom", "side_by_side"],
+                       "rho_ratio": [2.0, 2.0], "atwood": [1 / 3, 1 / 3],
+                       "status": ["ok", "unstable"], "fail_kind": ["", "energy"],
+                       "t_end": [2.0, 0.57], "mixing_end": [0.321, 0.1],
+                       "fill_depth": [0.25, 0.25], "mixing_zone_max": [0.0987, np.nan],
+                       "t_zone_half": [np.nan, np.nan], "rt_alpha": [0.0234, np.nan],
+                       "U_heavy": [np.nan, 0.4], "U_light": [np.nan, 0.5],
+                       "froude_heavy": [np.nan, 0.45], "froude_light": [np.nan, 0.6]})
     val = pd.DataFrame({"N": [2000], "status": ["ok"], "rms_Z_raw": [0.0812],
                         "rms_Z_shifted": [0.2], "rms_H_raw": [0.04], "rms_H_shifted": [0.06],
                         "n_Z_raw": [15], "n_H_raw": [17]})
@@ -225,7 +233,8 @@ def test_report_numbers_come_from_the_tables(tmp_path):
     (sections / "validation.md").write_text("$validation_sentences\n![f]($figdir/$sweep/x.png)\n")
     (sections / "stability.md").write_text("$stability_sentences\n")
     (sections / "walls.md").write_text("$beta_sentences\n")
-    (sections / "mixing.md").write_text("$mixing_sentences\n")
+    (sections / "mixing.md").write_text("$mixing_sentences\n$mixing_diverged\n$table_rt\n"
+                                        "$table_lock\n$mixing_lock_text\n")
     grid_km = {"kappa": {"key": "physics.kappa", "values": [10.0, 1e5]},
                "mu": {"key": "physics.mu", "values": [0.1, 1.0]}}
     sweeps = [
@@ -251,8 +260,12 @@ def test_report_numbers_come_from_the_tables(tmp_path):
     assert "2 of the 4 runs" in text and "Reason `cfl`: 2 runs, at kappa in {1e+05}" in text
     assert "Beyond the sound-speed limit c dt / h = 1 (kappa > 2.69e+04): 2 of 2 runs" in text
     assert "0.7" in text and "0.23" in text  # energy lost at beta = 0 and beta = 1
-    assert "index 0.321" in text
+    assert "`seed`: 1 of 2 cases ran to the end" in text
+    assert "| seed | side_by_side | 1:2 | 0.57 | energy |" in text  # diverged: time, reason
+    assert "0.321" in text and "0.0987" in text and "0.0234" in text  # Rayleigh-Taylor
+    assert "0.45 (-10 %)" in text and "0.6 (+20 %)" in text  # Froude vs Benjamin's 1/2
+    assert "U_light/U_heavy = 1.25" in text
     assert report.cited_figures(out) == ["figs/val/x.png"]
     assert text.startswith("6 runs")
     # sections in the order of the kinds: validation first, then stability, walls, mixing
-    assert text.index("0.0812") < text.index("2 of the 4 runs") < text.index("index 0.321")
+    assert text.index("0.0812") < text.index("2 of the 4 runs") < text.index("0.321")

@@ -354,11 +354,12 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
         if ds.attrs["dam_break_layout"] == "side_by_side":
             fronts = lock_exchange_fronts(ds)
             extra_attrs = dict(fronts.attrs)
+            fronts.attrs = {}
             parts.append(fronts)
         else:
             parts.append(mixing_zone_width(ds))
             extra_attrs = {"fill_depth": layers[2]}
-    out = xr.merge(parts, compat="override", combine_attrs="drop")
+    out = xr.merge(parts, compat="override")
     t = out["time"]
     if np.isfinite(a):
         height0 = float(ds.attrs.get("dam_break_height", 2 * a))

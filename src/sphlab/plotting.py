@@ -540,7 +540,14 @@ def fig_mixing_froude(data):
             ax.plot(g["rho_ratio"], g[f"froude_{side}"], marker=markers[i % 4],
                     color=OKABE_ITO[i], label=form)
         ax.axhline(0.5, color="k", ls=":", lw=1, label="Benjamin (1968): 1/2")
-        ax.set_xscale("log")
+        ratios = lock["rho_ratio"].to_numpy(dtype=float)
+        ratios = ratios[np.isfinite(ratios) & (ratios > 0)]
+        if ratios.size:  # the x range from the cases, so a log axis never lacks data
+            ax.set_xscale("log")
+            ax.set_xlim(0.8 * ratios.min(), 1.25 * ratios.max())
+        if not np.isfinite(lock[f"froude_{side}"].to_numpy(dtype=float)).any():
+            ax.text(0.5, 0.6, "no front fitted over a constant-speed phase",
+                    transform=ax.transAxes, ha="center", fontsize=7)
         ax.set_xlabel("rest-density ratio rho_heavy / rho_light (1)")
         ax.set_title(f"{side} current", fontsize=9)
         ax.grid(alpha=0.3)

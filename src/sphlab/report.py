@@ -373,6 +373,14 @@ def _section_mixing(sw: dict) -> dict:
     mx = pd.read_csv(sw["summary"])
     if "density" not in mx:
         mx["density"] = "seed"
+    for col in ("point", "fail_kind", "layout"):
+        if col not in mx:
+            mx[col] = ""
+    for col in ("t_end", "rho_ratio", "atwood", "fill_depth", "U_heavy", "U_light",
+                "froude_heavy", "froude_light", "mixing_zone_max", "t_zone_half", "rt_alpha",
+                "mixing_end"):
+        if col not in mx:
+            mx[col] = np.nan
     t = _mixing_cases(mx, sw.get("analyses") or {})
     return _mixing_text(t, float(options_of(sw["spec"])["interface_ratio"]))
 

@@ -83,7 +83,7 @@ def test_default_study_plans_every_sweep(tmp_path):
     expected = _expected_jobs(sweeps)
     expected.update(validation=1, fig_validation_error_run=3)
     assert _job_counts(text) == expected
-    assert expected["simulate"] == 56
+    assert expected["simulate"] == 70
 
 
 @pytest.mark.parametrize("where", ["set", "grid"])
