@@ -12,6 +12,12 @@ interleaved rounds and the best of each is kept, so a slow spell of the (shared,
 machine hits all of them alike. The baseline's first step is checked against sphlab's.
 Writes step_speed.csv, step_speed.md and step_speed.png; also measures the peak memory of
 a full `sphlab run` (frames streamed to disk) at the largest N.
+
+    python benchmarks/bench_step.py --density [--sizes 10000 40000] [--rounds 10]
+
+compares the two density formulations (``physics.density``: seed, number_density) instead:
+the same loop from the same warmed state, in interleaved rounds (the order alternating
+each round), best of each; writes density_speed.md with the CPU model.
 """
 
 from __future__ import annotations
@@ -112,6 +118,45 @@ def peak_memory_mb(n, n_steps, out_dir):
     return usage.ru_maxrss / 1024, size, os.waitstatus_to_exitcode(status)
 
 
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
+
+
+def density_comparison(args, out: Path) -> int:
+    """Step speed of physics.density = number_density against seed (see the docstring)."""
+    threads = numba.config.NUMBA_NUM_THREADS
+    forms = ("seed", "number_density")
+    lines = [f"# sphlab step speed by density formulation (dam break), {threads} numba threads",
+             "", f"CPU: {cpu_model()} ({os.cpu_count()} cores); sphlab {sphlab.__version__}; "
+             f"numba {numba.__version__}. Particle-steps per second (psps) from the state at "
+             f"t = {args.warm_time:g} s, {args.work:.3g} particle-steps per measurement, best "
+             f"of {args.rounds} interleaved rounds (order alternating), same process.", "",
+             "| N | seed (M psps) | number_density (M psps) | number_density / seed |",
+             "|---:|---:|---:|---:|"]
+    for n in args.sizes:
+        cfg, s = warmed_state(n, args.warm_time)
+        cfgs = {f: sphlab.config_from_dict({**cfg.to_dict(), "physics": {
+            **cfg.to_dict()["physics"], "density": f}}) for f in forms}
+        steps = max(20, int(args.work / len(s.particles)))
+        best = dict.fromkeys(forms, 0.0)
+        for r in range(args.rounds):
+            for f in (forms if r % 2 == 0 else forms[::-1]):
+                best[f] = max(best[f], sphlab_rate(cfgs[f], s, steps, threads))
+        ratio = best["number_density"] / best["seed"]
+        lines.append(f"| {len(s.particles)} | {best['seed'] / 1e6:.2f} | "
+                     f"{best['number_density'] / 1e6:.2f} | {ratio:.3f} |")
+        print(lines[-1], flush=True)
+    (out / "density_speed.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[2500, 10000, 40000, 160000])
@@ -122,9 +167,13 @@ def main(argv=None):
                     help="measure from the state at this time (s): the surge is under way")
     ap.add_argument("--rounds", type=int, default=10,
                     help="interleaved rounds (sphlab, sphlab 1 thread, baseline); best of each")
+    ap.add_argument("--density", action="store_true",
+                    help="compare physics.density = seed and number_density instead")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.density:
+        return density_comparison(args, out)
     threads = numba.config.NUMBA_NUM_THREADS
     rows = []
     for n in args.sizes:
