@@ -312,13 +312,16 @@ def _mixing_text(t: pd.DataFrame, interface_ratio: float) -> dict:
             row = first[(first["density"] == form) & (first["rho_ratio"] == target)]
             if len(row):
                 mech.append(f"`{form}` {_fmt(row['dev0'].iloc[0])}")
-        neutral = first[first["rho_ratio"] == first["rho_ratio"].min()]
+        neutral = first[first["rho_ratio"] == 1.0]
         mech_text = (f"In the first frame (t = 0, the lattice at rest) of heavy over light at "
                      f"{_ratio_text(target)}, the largest |rho/rho0 - 1| is "
-                     + " and ".join(mech)
-                     + f"; without contrast ({_ratio_text(neutral['rho_ratio'].iloc[0])}) it is "
-                     + " and ".join(f"`{f}` {_fmt(v)}" for f, v in
-                                    zip(neutral["density"], neutral["dev0"])) + ".")
+                     + " and ".join(mech))
+        if len(neutral) and target != 1.0:
+            mech_text += ("; without contrast (1:1) it is "
+                          + " and ".join(f"`{f}` {_fmt(v)}" for f, v in
+                                         zip(neutral["density"], neutral["dev0"])))
+        mech_text += (" (free surface and walls included: the deficit of a particle "
+                      "with fewer neighbours is part of both).")
     else:
         mech_text = ""
     # lock exchange
