@@ -128,6 +128,19 @@ def cpu_model() -> str:
     return "unknown"
 
 
+def _wall_and_cpu_rates(cfg, s, n_steps, threads):
+    """(wall, CPU) particle-steps per second of one measurement: on a machine shared with
+    other work the CPU time of the process is the steadier of the two."""
+    numba.set_num_threads(threads)
+    plan, st = _from(cfg, s, t_end=n_steps * s.dt)
+    w0, c0 = time.perf_counter(), time.process_time()
+    res = run(plan, None, state=st)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    assert res.status == "ok", res.reason
+    work = len(st.particles) * plan.n_steps
+    return work / wall, work / cpu
+
+
 def density_comparison(args, out: Path) -> int:
     """Step speed of physics.density = number_density against seed (see the docstring)."""
     threads = numba.config.NUMBA_NUM_THREADS
@@ -136,21 +149,28 @@ def density_comparison(args, out: Path) -> int:
              "", f"CPU: {cpu_model()} ({os.cpu_count()} cores); sphlab {sphlab.__version__}; "
              f"numba {numba.__version__}. Particle-steps per second (psps) from the state at "
              f"t = {args.warm_time:g} s, {args.work:.3g} particle-steps per measurement, best "
-             f"of {args.rounds} interleaved rounds (order alternating), same process.", "",
-             "| N | seed (M psps) | number_density (M psps) | number_density / seed |",
-             "|---:|---:|---:|---:|"]
+             f"of {args.rounds} interleaved rounds (order alternating), same process; per "
+             "wall second and per CPU second of the process (with other work on the machine "
+             "the CPU figure is the steadier; with one thread it is the step's own cost).",
+             "", "| N | seed (M psps, wall) | number_density (M psps, wall) | ratio (wall) | "
+             "seed (M psps, CPU) | number_density (M psps, CPU) | ratio (CPU) |",
+             "|---:|---:|---:|---:|---:|---:|---:|"]
     for n in args.sizes:
         cfg, s = warmed_state(n, args.warm_time)
         cfgs = {f: sphlab.config_from_dict({**cfg.to_dict(), "physics": {
             **cfg.to_dict()["physics"], "density": f}}) for f in forms}
         steps = max(20, int(args.work / len(s.particles)))
-        best = dict.fromkeys(forms, 0.0)
+        wall = dict.fromkeys(forms, 0.0)
+        cpu = dict.fromkeys(forms, 0.0)
         for r in range(args.rounds):
             for f in (forms if r % 2 == 0 else forms[::-1]):
-                best[f] = max(best[f], sphlab_rate(cfgs[f], s, steps, threads))
-        ratio = best["number_density"] / best["seed"]
-        lines.append(f"| {len(s.particles)} | {best['seed'] / 1e6:.2f} | "
-                     f"{best['number_density'] / 1e6:.2f} | {ratio:.3f} |")
+                w, c = _wall_and_cpu_rates(cfgs[f], s, steps, threads)
+                wall[f], cpu[f] = max(wall[f], w), max(cpu[f], c)
+        lines.append(f"| {len(s.particles)} | {wall['seed'] / 1e6:.2f} | "
+                     f"{wall['number_density'] / 1e6:.2f} | "
+                     f"{wall['number_density'] / wall['seed']:.3f} | {cpu['seed'] / 1e6:.2f} | "
+                     f"{cpu['number_density'] / 1e6:.2f} | "
+                     f"{cpu['number_density'] / cpu['seed']:.3f} |")
         print(lines[-1], flush=True)
     (out / "density_speed.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -23,7 +23,7 @@ import pandas as pd
 
 from sphlab.analysis import predicted_kappa_limit, predicted_mu_limit
 from sphlab.io import write_atomically
-from sphlab.study import KINDS, SNAPSHOTS, options_of, ordered_sweeps, parse_point, point_label
+from sphlab.study import KINDS, SNAPSHOTS, options_of, ordered_sweeps, point_label
 
 
 def _fmt(x, digits=3):
