@@ -167,6 +167,9 @@ def _run(args, flag) -> int:
     except OutputPathError as exc:
         print(f"sphlab: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    from sphlab.startup import skip_scipy_blas
+
+    skip_scipy_blas()  # start-up: numba's first cache load without scipy.linalg
     if args.threads is not None:
         import numba
 

@@ -1,24 +1,26 @@
 """Neighbour lists from the bins, in compressed form (offsets + ids).
 
 Particle j is a neighbour of k iff j != k and ||x_k - x_j|| < h (strict). Candidates
-are searched only in the bin of k and its adjacent bins (the adjacency table of
-:func:`sphlab.grid.adjacency_table`, computed once).
+are searched only in the bin of k and its adjacent bins.
 
 Because bins are numbered down each column (seed Eq. 1), the adjacent bins in one column
 are consecutive numbers, so after the counting sort their particles form one contiguous
-run: the neighbourhood of a bin is at most three runs, one per column (``column_runs``,
-computed once from the adjacency table).
+run: the neighbourhood of a bin is at most three runs, one per column, which the search
+computes from the bin number as it goes (no per-bin table: a sparse geometry with many
+empty bins costs only the counting sort's 8 bytes a bin; :func:`column_runs` gives the
+same runs as a table, for tests).
 
 The simulation keeps its particle arrays in bin order (:meth:`NeighborSearch.sort`
 returns the permutation; the caller applies it), so :meth:`NeighborSearch.build` scans
 contiguous memory, without branches on the distance test (in a moving fluid "is it a
 neighbour?" is a coin flip that a branch predictor gets wrong half the time; measured on
-a developed dam break, branch-free loops are 1.5x faster than loops with branches). On
-CPUs with AVX-512 (and numba's LLVM >= 19) each run is taken in blocks of eight
-consecutive candidates at once (:func:`sphlab.simd.search_block8`: masked contiguous
-loads, one vector compress of the hits; 1.5-1.6x faster than the other way there);
-elsewhere the three runs are joined end to end and taken in two loops, the distances and
-density terms (vectorised by LLVM, with gathers), then branch-free appends.
+a developed dam break, branch-free loops are 1.5x faster than loops with branches). Two
+ways to take the runs give the same lists bit for bit: blocks of eight consecutive
+candidates at once (:func:`sphlab.simd.search_block8`: masked contiguous loads, one vector
+compress of the hits; with AVX-512 1.5-3x faster than the other way), or the three runs
+joined end to end and taken in two loops, the distances and density terms (vectorised by
+LLVM, with gathers), then branch-free appends. Which one a CPU runs is measured once per
+CPU and cached (:func:`sphlab.calibrate.search_path`; override SPHLAB_SEARCH).
 Fixed chunks of particles append their lists to their own regions of one buffer, which
 are then joined (8 % faster than fixed-size rows per particle compacted afterwards).
 The neighbours of k are
@@ -37,12 +39,15 @@ from numba import njit, prange
 
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort
 from sphlab.physics import density_constants, density_pair
-from sphlab.simd import LANES, search_block8, target_has_fast_blocks
+from sphlab.calibrate import search_path
+from sphlab.simd import LANES, search_block8
 
 _CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer region)
 # The hot loops index with unsigned integers: numba then skips the wrap-around of
 # negative indices on every array access (measured: the search and the forces ~25 % faster).
 _U0 = np.uint64(0)
+_U1 = np.uint64(1)
+_U2 = np.uint64(2)
 
 
 def column_runs(adj: np.ndarray, n_adj: np.ndarray, ny: int) -> tuple[np.ndarray, np.ndarray]:
@@ -85,7 +90,7 @@ _ULANES = np.uint64(LANES)  # candidates per block of search_block8 (with compre
 
 
 @njit(parallel=True, cache=True)
-def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, chunk_end,
+def _collect_neighbors(x, y, h, bins, nx, ny, bin_start, region, gapped, chunk_end,
                        offsets, mass, rho, compress):
     """One pass over the candidates (arrays in bin order), in _CHUNKS fixed chunks of
     particles: chunk c writes its lists one after another into its own region
@@ -99,7 +104,7 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
     The candidates of k are its (up to) three column runs, in order; two ways to take
     them, which give the same lists and densities, bit for bit:
 
-    - compress=True (CPUs with AVX-512, :func:`sphlab.simd.target_has_fast_blocks`):
+    - compress=True (where it measured faster, :func:`sphlab.calibrate.search_path`):
       each run in blocks of eight consecutive candidates, each block at once with
       :func:`sphlab.simd.search_block8` (masked contiguous loads, the hits packed with
       one vector compress). Measured at N = 40k, one thread: 1.5-1.6x faster than the way
@@ -118,6 +123,9 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
     h2 = h * h
     c_self, c_pair = density_constants(h)
     n = x.shape[0]
+    unx = np.uint64(nx)
+    uny = np.uint64(ny)
+    inv_ny = 1.0 / ny
     most = 0
     for chunk in prange(_CHUNKS):
         hit_buf = np.empty(_BUF, dtype=np.uint32)
@@ -129,23 +137,36 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
         chunk_end[chunk] = np.int64(o)
         for kk in range(chunk * n // _CHUNKS, (chunk + 1) * n // _CHUNKS):
             k = np.uint64(kk)  # unsigned indices: no negative-index wrap-around per access
-            b = bins[k]
+            b = np.uint64(bins[k])
             xk = x[k]
             yk = y[k]
-            # the (up to) three runs: candidates a_r .. a_r + n_r - 1
-            nr = n_runs[b]
-            a0 = np.uint64(bin_start[runs[b, 0, 0]])
-            n0 = np.uint64(bin_start[runs[b, 0, 1] + 1]) - a0
+            # the (up to) three runs, one per column i - 1, i, i + 1 inside the box: bins
+            # (c, j - 1) .. (c, j + 1) clamped to the column, candidates a_r .. a_r + n_r - 1
+            col = np.uint64(np.float64(b) * inv_ny)  # b // ny without a 64-bit divide
+            if col * uny > b:  # (exact for b < 2**32 after one correction either way)
+                col -= _U1
+            elif (col + _U1) * uny <= b:
+                col += _U1
+            row = b - col * uny
+            lo = row - _U1 if row > _U0 else _U0
+            hi = row + _U1 if row + _U1 < uny else uny - _U1
+            c0 = col - _U1 if col > _U0 else _U0
+            nr = (col + _U1 if col + _U1 < unx else unx - _U1) - c0 + _U1
+            first = c0 * uny
+            a0 = np.uint64(bin_start[first + lo])
+            n0 = np.uint64(bin_start[first + hi + _U1]) - a0
             a1 = a0
             n1 = _U0
             a2 = a0
             n2 = _U0
-            if nr > 1:
-                a1 = np.uint64(bin_start[runs[b, 1, 0]])
-                n1 = np.uint64(bin_start[runs[b, 1, 1] + 1]) - a1
-            if nr > 2:
-                a2 = np.uint64(bin_start[runs[b, 2, 0]])
-                n2 = np.uint64(bin_start[runs[b, 2, 1] + 1]) - a2
+            if nr > _U1:
+                first += uny
+                a1 = np.uint64(bin_start[first + lo])
+                n1 = np.uint64(bin_start[first + hi + _U1]) - a1
+            if nr > _U2:
+                first += uny
+                a2 = np.uint64(bin_start[first + lo])
+                n2 = np.uint64(bin_start[first + hi + _U1]) - a2
             n_real = n0 + n1 + n2
             if o + n_real + (_ULANES if compress else _U0) > room:
                 chunk_end[chunk] = -1
@@ -153,7 +174,7 @@ def _collect_neighbors(x, y, h, bins, runs, n_runs, bin_start, region, gapped, c
             c = o
             s = 0.0
             if compress:
-                for r in range(nr):
+                for r in range(np.int64(nr)):
                     a = a0 if r == 0 else (a1 if r == 1 else a2)
                     m = n0 if r == 0 else (n1 if r == 1 else n2)
                     done = _U0
@@ -235,10 +256,10 @@ class NeighborSearch:
 
     Per step: ``order = sort(x, y)`` (bins by Eq. 1 + counting sort), the caller reorders
     its arrays with ``order``, then ``offsets, ids = build(x, y, mass, rho)`` on the
-    reordered arrays (with the density of Eq. 2 from the same pass). The adjacency table
-    and its column runs are built once, here. compress: take the candidates in blocks of
-    eight with the vector compress (see :func:`_collect_neighbors`); None (default) does
-    where it is fast (:func:`sphlab.simd.target_has_fast_blocks`). Results are the same,
+    reordered arrays (with the density of Eq. 2 from the same pass). compress: take the
+    candidates in blocks of eight with the vector compress (see
+    :func:`_collect_neighbors`); None (default): as measured for this CPU
+    (:func:`sphlab.calibrate.search_path`). Results are the same,
     bit for bit, either way (for finite masses: the plain way adds m_j x 0 for
     non-neighbours, NaN for an infinite mass).
     """
@@ -251,9 +272,7 @@ class NeighborSearch:
             raise ValueError(f"bins of {grid.dx} x {grid.dy} are smaller than h = {h}")
         self.grid = grid
         self.h = float(h)
-        self.compress = target_has_fast_blocks() if compress is None else bool(compress)
-        self.adj, self.n_adj = adjacency_table(grid)
-        self.runs, self.n_runs = column_runs(self.adj, self.n_adj, grid.ny)
+        self.compress = search_path() == "block" if compress is None else bool(compress)
         self.bins = np.empty(n, dtype=np.uint32)  # 0-based bins (uint32: less to move)
         self.bin_start = np.empty(grid.n_bins + 2, dtype=np.int64)  # + the 'nowhere' bin
         self.order = np.empty(n, dtype=np.int64)
@@ -270,6 +289,17 @@ class NeighborSearch:
         self.n_finite = n
         self._unit_mass = np.zeros(0)
         self.rho = np.zeros(0)  # the density of the last build without masses
+
+    @property
+    def runs(self) -> np.ndarray:
+        """The column runs of every bin (:func:`column_runs`): what the search computes
+        from a particle's bin as it goes, as a table (for tests; a run never builds it)."""
+        return column_runs(*adjacency_table(self.grid), self.grid.ny)[0]
+
+    @property
+    def n_runs(self) -> np.ndarray:
+        """The number of column runs of every bin (see :attr:`runs`)."""
+        return column_runs(*adjacency_table(self.grid), self.grid.ny)[1]
 
     def _set_regions(self, size: np.ndarray) -> None:
         """Chunk regions of the given sizes (entries); the buffer grows to hold them."""
@@ -312,7 +342,7 @@ class NeighborSearch:
             mass, rho = self._unit_mass, self.rho
         while True:
             self.max_count = _collect_neighbors(
-                x, y, self.h, self.sorted_bins[:n], self.runs, self.n_runs, self.bin_start,
+                x, y, self.h, self.sorted_bins[:n], self.grid.nx, self.grid.ny, self.bin_start,
                 self.region, self.gapped, self.chunk_end, self.offsets[: n + 1], mass[:n],
                 rho[:n], self.compress)
             full = self.chunk_end < 0

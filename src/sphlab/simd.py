@@ -20,7 +20,8 @@ blocks is 1.5-1.6x faster than the joined runs with gathers and plain appends, a
 much faster than the earlier search that compressed the joined runs; compiled for AVX2 only
 (NUMBA_CPU_FEATURES with every AVX-512 feature off: masked loads become ``vmaskmovpd``
 and LLVM expands the compress through memory) it is no faster than the plain appends
-(2.0 ms both). :func:`target_has_fast_blocks` tells the caller where to use it.
+(2.0 ms both). :func:`target_has_fast_blocks` tells from the feature flags where it should pay; the
+search itself chooses by measurement (:mod:`sphlab.calibrate`).
 
 No bounds are checked (it is meant for hot loops): x, y, mass must hold a + min(n, 8)
 entries, dst at least pos + 8. x, y, mass are 1-D C-contiguous float64; dst is a
