@@ -1,6 +1,7 @@
 """Particle-steps per second of the dam break: sphlab (numba) vs a vectorised baseline.
 
     python benchmarks/bench_step.py [--sizes 2500 10000 40000 160000] [--out benchmarks/results]
+        [--geometry unit_box martin_moyce] [--jitter-above 200000] [--baseline-max 200000]
 
 For each N (the dam break at the default h, N particles), in the same process and run:
 sphlab's step loop with all cores and with one thread, and the numpy/scipy (cKDTree)
@@ -10,14 +11,25 @@ while the particles still sit on their lattice, are faster for sphlab: its neigh
 tests are then predictable. Measuring there would flatter it.) The three are measured in
 interleaved rounds and the best of each is kept, so a slow spell of the (shared, noisy)
 machine hits all of them alike. The baseline's first step is checked against sphlab's.
-Writes step_speed.csv, step_speed.md and step_speed.png; also measures the peak memory of
-a full `sphlab run` (frames streamed to disk) at the largest N.
+
+Geometries (--geometry): ``unit_box``, the dam break of the unit box (a 0.5 m x 0.8 m
+column, about 1.5 bins per particle), and ``martin_moyce``, the study's validation case
+(domain 1 m x 0.4 m, a 0.1 m x 0.2 m column: about 12 bins per particle, most of them
+empty), so that a cost in the number of bins rather than in N shows.
+
+Sizes above --jitter-above start from the initial lattice with every particle moved by up
+to a quarter spacing (seeded) instead of the warmed-up state (warming 1M particles to
+t = 0.25 s would take most of an hour); above --baseline-max the baseline is skipped.
+Writes step_speed_<cpu>.csv/.md/.png (one set per CPU model, with the CPU model, flags
+and load average in the .md); also measures the peak memory of a full `sphlab run`
+(frames streamed to disk) at the largest N of each geometry.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 import time
@@ -27,6 +39,8 @@ from types import SimpleNamespace
 import numba
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
 import sphlab
 from sphlab.plan import make_plan
 from sphlab.simulation import initial_state, run
@@ -35,8 +49,20 @@ sys.path.insert(0, str(Path(__file__).parent))
 import baseline  # noqa: E402
 
 
+GEOMETRIES = {
+    "unit_box": [],
+    "martin_moyce": ["domain.xmax=1.0", "domain.ymax=0.4", "dam_break.width=0.1",
+                     "dam_break.height=0.2", "physics.kappa=1000.0"],
+}
+
+
 def _cfg(n, extra=()):
     return sphlab.load_config(None, [f"particles.n_particles={n}", *extra])
+
+
+def _box(cfg):
+    d = cfg.domain
+    return (d.xmin, d.xmax, d.ymin, d.ymax)
 
 
 def _from(cfg, s, **time_keys):
@@ -63,7 +89,7 @@ def baseline_rate(cfg, s, n_steps):
     p = s.particles
     x, y, u, v = p.x.copy(), p.y.copy(), p.u.copy(), p.v.copy()
     args = (p.mass, p.rho0, s.h, cfg.physics.kappa, cfg.physics.mu, cfg.physics.gravity,
-            cfg.walls.beta, s.dt, (0.0, 1.0, 0.0, 1.0))
+            cfg.walls.beta, s.dt, _box(cfg))
     t0 = time.perf_counter()
     for _ in range(n_steps):
         x, y, u, v, _rho = baseline.step(x, y, u, v, *args)
@@ -75,7 +101,7 @@ def check_agreement(cfg, s):
     p = s.particles
     bx = baseline.step(p.x.copy(), p.y.copy(), p.u.copy(), p.v.copy(), p.mass, p.rho0, s.h,
                        cfg.physics.kappa, cfg.physics.mu, cfg.physics.gravity, cfg.walls.beta,
-                       s.dt, (0.0, 1.0, 0.0, 1.0))
+                       s.dt, _box(cfg))
     plan, st = _from(cfg, s, t_end=s.dt, save_every=1)
     run(plan, None, state=st)
     q = st.particles.in_id_order()
@@ -84,27 +110,35 @@ def check_agreement(cfg, s):
     return err
 
 
-def warmed_state(n, warm_time):
+def warmed_state(n, warm_time, extra=(), jitter=False):
     """The dam break of about n particles run to t = warm_time (s), past the lattice
-    start-up: a moving, disordered fluid, as in most of a real run."""
-    cfg = _cfg(n)
-    dt = make_plan(cfg).dt
-    warm_steps = max(1, round(warm_time / dt))
+    start-up: a moving, disordered fluid, as in most of a real run. jitter: instead, the
+    initial lattice with each particle moved by up to a quarter spacing (one step run)."""
+    cfg = _cfg(n, extra)
+    plan0 = make_plan(cfg)
+    dt = plan0.dt
+    warm_steps = 1 if jitter else max(1, round(warm_time / dt))
     cfg_w = sphlab.config_from_dict({**cfg.to_dict(), "time": {
         **cfg.to_dict()["time"], "t_end": warm_steps * dt, "dt": dt}})
     plan = make_plan(cfg_w)
     state = initial_state(plan)
+    if jitter:
+        rng = np.random.default_rng(15)
+        p = state.particles
+        for name in ("x", "y"):
+            getattr(p, name)[:] += rng.uniform(-0.25, 0.25, len(p)) * plan.spacing
     run(plan, None, state=state)
     return cfg_w, SimpleNamespace(particles=state.particles.in_id_order(), h=plan.h,
                                   dt=plan.dt)
 
 
-def peak_memory_mb(n, n_steps, out_dir):
+def peak_memory_mb(n, n_steps, out_dir, extra=(), save_every=5):
     """Peak RSS (MB) of a `sphlab run` subprocess streaming frames to a file."""
     path = Path(out_dir) / "mem_run.nc"
     cmd = [sys.executable, "-m", "sphlab", "run", "-o", str(path), "--quiet",
            "--set", f"particles.n_particles={n}", "--set", f"time.t_end={n_steps}e-5",
-           "--set", "time.dt=1e-5", "--set", "time.save_every=5"]
+           "--set", "time.dt=1e-5", "--set", f"time.save_every={save_every}",
+           *[a for e in extra for a in ("--set", e)]]
     proc = subprocess.Popen(cmd)
     _, status, usage = os.wait4(proc.pid, 0)
     size = path.stat().st_size / 1e6 if path.exists() else float("nan")
@@ -112,63 +146,121 @@ def peak_memory_mb(n, n_steps, out_dir):
     return usage.ru_maxrss / 1024, size, os.waitstatus_to_exitcode(status)
 
 
+def machine() -> tuple[str, str, str]:
+    """(CPU model, its AVX2/AVX-512 flags, file-name slug)."""
+    from sphlab.calibrate import cpu_model
+
+    model = cpu_model()
+    flags = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    flags = " ".join(sorted(w for w in line.split(":", 1)[1].split()
+                                            if w.startswith(("avx2", "avx512f", "avx512vl",
+                                                             "fma"))))
+                    break
+    except OSError:
+        pass
+    slug = re.sub(r"[^A-Za-z0-9]+", "_", model).strip("_").lower()[:60]
+    return model, flags, slug
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[2500, 10000, 40000, 160000])
+    ap.add_argument("--geometry", nargs="+", choices=list(GEOMETRIES), default=["unit_box"])
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     ap.add_argument("--work", type=float, default=1.6e7,
                     help="particle-steps per sphlab measurement (more = steadier)")
     ap.add_argument("--warm-time", type=float, default=0.25,
                     help="measure from the state at this time (s): the surge is under way")
+    ap.add_argument("--jitter-above", type=int, default=200000,
+                    help="larger N start from a jittered lattice instead of a warmed state")
+    ap.add_argument("--baseline-max", type=int, default=200000,
+                    help="no baseline above this N (it needs minutes and GBs there)")
+    ap.add_argument("--mem-steps", type=int, default=100,
+                    help="steps of the peak-memory run at the largest N (0: none)")
     ap.add_argument("--rounds", type=int, default=10,
                     help="interleaved rounds (sphlab, sphlab 1 thread, baseline); best of each")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     threads = numba.config.NUMBA_NUM_THREADS
+    model, flags, slug = machine()
+    from sphlab.calibrate import search_path
+
+    path = search_path()
+    load0 = os.getloadavg()
     rows = []
-    for n in args.sizes:
-        cfg, s = warmed_state(n, args.warm_time)
-        n_actual = len(s.particles)
-        err = check_agreement(cfg, s)
-        steps = max(20, int(args.work / n_actual))
-        base_steps = max(3, int(args.work / 20 / n_actual))
-        fast = one = base = 0.0
-        for _ in range(args.rounds):  # interleaved, best of each: the machine's speed drifts
-            fast = max(fast, sphlab_rate(cfg, s, steps, threads))
-            one = max(one, sphlab_rate(cfg, s, steps, 1))
-            numba.set_num_threads(threads)
-            base = max(base, baseline_rate(cfg, s, base_steps))
-        rows.append((n_actual, s.h, fast, one, base, fast / base, err))
-        print(f"N={n_actual:7d} sphlab {threads} thr {fast / 1e6:7.2f} M/s, 1 thr "
-              f"{one / 1e6:6.2f} M/s, baseline {base / 1e6:6.3f} M/s, x{fast / base:5.1f}, "
-              f"max rel diff {err:.1e}", flush=True)
-    rows = np.array(rows)
-    ref = rows[rows[:, 0] >= 9000][0, 2] if np.any(rows[:, 0] >= 9000) else rows[0, 2]
-    mem_n = int(max(args.sizes))
-    mem_mb, file_mb, code = peak_memory_mb(mem_n, 200, out)
-    header = "N,h_m,sphlab_psps,sphlab_1thread_psps,baseline_psps,speedup,first_step_rel_diff"
-    np.savetxt(out / "step_speed.csv", rows, delimiter=",", header=header, comments="",
-               fmt=["%d", "%.6g", "%.4g", "%.4g", "%.4g", "%.3g", "%.2e"])
+    for geometry in args.geometry:
+        extra = GEOMETRIES[geometry]
+        for n in args.sizes:
+            jitter = n > args.jitter_above
+            cfg, s = warmed_state(n, args.warm_time, extra, jitter)
+            n_actual = len(s.particles)
+            plan = make_plan(cfg)
+            bins_per_particle = plan.grid.n_bins / n_actual if hasattr(plan, "grid") else \
+                float("nan")
+            with_base = n <= args.baseline_max
+            err = check_agreement(cfg, s) if with_base else float("nan")
+            steps = max(20, int(args.work / n_actual))
+            base_steps = max(3, int(args.work / 20 / n_actual))
+            fast = one = base = 0.0
+            for _ in range(args.rounds):  # interleaved, best of each: the speed drifts
+                fast = max(fast, sphlab_rate(cfg, s, steps, threads))
+                one = max(one, sphlab_rate(cfg, s, steps, 1))
+                numba.set_num_threads(threads)
+                if with_base:
+                    base = max(base, baseline_rate(cfg, s, base_steps))
+            base = base if with_base else float("nan")
+            rows.append((geometry, n_actual, s.h, bins_per_particle, fast, one, base,
+                         fast / base, err, "jittered lattice" if jitter else
+                         f"t = {args.warm_time:g} s"))
+            print(f"{geometry} N={n_actual:7d} bins/particle {bins_per_particle:5.1f} sphlab "
+                  f"{threads} thr {fast / 1e6:7.2f} M/s, 1 thr {one / 1e6:6.2f} M/s, baseline "
+                  f"{base / 1e6:6.3f} M/s, x{fast / base:5.1f}, max rel diff {err:.1e}",
+                  flush=True)
+    load1 = os.getloadavg()
+    mem = []
+    if args.mem_steps:
+        for geometry in args.geometry:
+            mem_n = int(max(args.sizes))
+            mem.append((geometry, mem_n, *peak_memory_mb(mem_n, args.mem_steps, out,
+                                                          GEOMETRIES[geometry],
+                                                          max(1, args.mem_steps // 4))))
+    ref = {}
+    for r in rows:  # time per particle-step relative to the first N >= 9000 of the geometry
+        if r[0] not in ref and r[1] >= 9000:
+            ref[r[0]] = r[4]
+    header = ("geometry,N,h_m,bins_per_particle,sphlab_psps,sphlab_1thread_psps,"
+              "baseline_psps,speedup,first_step_rel_diff,start")
+    csv = [header] + [f"{g},{n},{h:.6g},{b:.3g},{f:.4g},{o:.4g},{ba:.4g},{sp:.3g},{e:.2e},{st}"
+                      for g, n, h, b, f, o, ba, sp, e, st in rows]
+    (out / f"step_speed_{slug}.csv").write_text("\n".join(csv) + "\n")
     lines = [
         f"# sphlab step speed (dam break, default h = 1.3 x spacing), {threads} numba threads",
         "",
-        f"Machine: {os.cpu_count()} cores; sphlab {sphlab.__version__}; numba {numba.__version__}."
-        f" Particle-steps per second (psps) from the state at t = {args.warm_time:g} s,"
-        f" {args.work:.3g} particle-steps per measurement, best of {args.rounds} interleaved"
-        " rounds, same process.",
+        f"CPU: **{model}** ({flags}); {os.cpu_count()} cores; search path `{path}`"
+        f" (sphlab.calibrate); sphlab {sphlab.__version__}; numba {numba.__version__}; load"
+        f" average {load0[0]:.2f} before, {load1[0]:.2f} after."
+        f" Particle-steps per second (psps), {args.work:.3g} particle-steps per measurement,"
+        f" best of {args.rounds} interleaved rounds, same process.",
         "",
-        "| N | h (m) | sphlab, all threads (M psps) | sphlab, 1 thread (M psps) | "
-        "numpy/cKDTree baseline (M psps) | speed-up | time per particle-step vs N=10k |"
-        " first-step rel. diff |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| geometry | N | h (m) | bins per particle | start | sphlab, all threads (M psps) |"
+        " sphlab, 1 thread (M psps) | numpy/cKDTree baseline (M psps) | speed-up |"
+        " time per particle-step vs N~10k | first-step rel. diff |",
+        "|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for n, h, fast, one, base, sp, err in rows:
-        lines.append(f"| {int(n)} | {h:.4g} | {fast / 1e6:.2f} | {one / 1e6:.2f} | "
-                     f"{base / 1e6:.3f} | {sp:.1f} | {ref / fast:.2f} | {err:.1e} |")
-    lines += ["", f"Peak memory of `sphlab run` at N = {mem_n} (200 steps, a frame every 5 steps"
-              f" streamed to a {file_mb:.0f} MB file): {mem_mb:.0f} MB (exit code {code})."]
-    (out / "step_speed.md").write_text("\n".join(lines) + "\n")
+    for g, n, h, b, fast, one, base, sp, err, st in rows:
+        lines.append(f"| {g} | {int(n)} | {h:.4g} | {b:.1f} | {st} | {fast / 1e6:.2f} | "
+                     f"{one / 1e6:.2f} | {base / 1e6:.3f} | {sp:.1f} | "
+                     f"{ref.get(g, fast) / fast:.2f} | {err:.1e} |")
+    for g, mem_n, mem_mb, file_mb, code in mem:
+        lines += ["", f"Peak memory of `sphlab run` ({g}) at N = {mem_n} ({args.mem_steps} "
+                  f"steps, frames streamed to a {file_mb:.0f} MB file): {mem_mb:.0f} MB "
+                  f"(exit code {code})."]
+    (out / f"step_speed_{slug}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
     import matplotlib
@@ -176,17 +268,30 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
-    ax.loglog(rows[:, 0], rows[:, 2], "o-", color="#0072B2", label=f"sphlab ({threads} threads)")
-    ax.loglog(rows[:, 0], rows[:, 3], "s--", color="#56B4E9", label="sphlab (1 thread)")
-    ax.loglog(rows[:, 0], rows[:, 4], "^-", color="#D55E00", label="numpy + cKDTree baseline")
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4.0), dpi=120)
+    styles = {"unit_box": "-", "martin_moyce": "--"}
+    for g in args.geometry:
+        r = [row for row in rows if row[0] == g]
+        n = np.array([row[1] for row in r], float)
+        fast = np.array([row[4] for row in r])
+        ax.loglog(n, fast, "o" + styles[g], color="#0072B2", label=f"sphlab {threads} thr, {g}")
+        ax.loglog(n, [row[5] for row in r], "s" + styles[g], color="#56B4E9",
+                  label=f"sphlab 1 thr, {g}")
+        ax.loglog(n, [row[6] for row in r], "^" + styles[g], color="#D55E00",
+                  label=f"numpy + cKDTree, {g}")
+        bx.semilogx(n, 1e9 / fast, "o" + styles[g], color="#0072B2", label=g)
     ax.set_xlabel("number of particles N")
     ax.set_ylabel("particle-steps per second (s$^{-1}$)")
-    ax.set_title("Dam-break step speed")
+    ax.set_title(f"Dam-break step speed\n{model}", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=7)
+    bx.set_xlabel("number of particles N")
+    bx.set_ylabel(f"time per particle-step, {threads} threads (ns)")
+    bx.set_ylim(bottom=0)
+    bx.grid(True, which="both", alpha=0.3)
+    bx.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "step_speed.png")
+    fig.savefig(out / f"step_speed_{slug}.png")
     return 0
 
 

@@ -1,0 +1,77 @@
+"""Start-up of whole `sphlab` commands: this checkout against another, interleaved.
+
+    python benchmarks/bench_startup.py [--base /path/to/old/src] [--runs 7]
+
+Times (wall, whole process) a near-empty `sphlab run` (100 particles, t_end = 0.01 s,
+--quiet) and `import sphlab.cli`, with PYTHONPATH set to this checkout's src and, if
+given, to --base (e.g. a `git worktree add /tmp/base d092b14` checkout's src), in
+interleaved rounds; reports medians and minima of the wall time and of the CPU time
+(user + sys: on a busy machine a better estimate of the quiet wall time, since the command
+is nearly single-threaded), the CPU model and the load average. One untimed run of each
+first fills numba's cache (start-up "after the first run").
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN = ["-m", "sphlab", "run", "-o", "{out}", "--set", "particles.n_particles=100", "--set",
+       "time.t_end=0.01", "--quiet"]
+COMMANDS = {"near-empty run": RUN, "import sphlab.cli": ["-c", "import sphlab.cli"]}
+
+
+def wall(src: str, args: list[str], out: str) -> tuple[float, float]:
+    """(wall, CPU = user + sys) seconds of one whole command."""
+    env = {**os.environ, "PYTHONPATH": src}
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, *[a.format(out=out) for a in args]], env=env,
+                            stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
+    el = time.perf_counter() - t0
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise RuntimeError(f"{args} failed")
+    return el, usage.ru_utime + usage.ru_stime
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", default=None, help="src directory of the code to compare with")
+    ap.add_argument("--runs", type=int, default=7)
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(ROOT / "src"))
+    from sphlab.calibrate import cpu_model
+
+    srcs = {"this": str(ROOT / "src")}
+    if args.base:
+        srcs["base"] = args.base
+    times = {(s, c): [] for s in srcs for c in COMMANDS}
+    load0 = os.getloadavg()
+    with tempfile.TemporaryDirectory() as tmp:
+        out = str(Path(tmp) / "x.nc")
+        for s, src in srcs.items():  # fill the caches
+            wall(src, RUN, out)
+        for _ in range(args.runs):
+            for c, cmd in COMMANDS.items():
+                for s, src in srcs.items():
+                    times[s, c].append(wall(src, cmd, out))
+    load1 = os.getloadavg()
+    print(f"CPU: {cpu_model()}; load average before {load0[0]:.2f}, after {load1[0]:.2f}; "
+          f"{args.runs} interleaved runs")
+    for (s, c), t in times.items():
+        w = [a for a, _ in t]
+        cpu = [b for _, b in t]
+        print(f"{c:18s} {s:5s} wall median {statistics.median(w):6.3f} s min {min(w):6.3f} s;"
+              f" CPU median {statistics.median(cpu):6.3f} s min {min(cpu):6.3f} s ({srcs[s]})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
