@@ -60,14 +60,15 @@ import glob, json, os, sys
 import numpy as np
 from pysph.solver.utils import load
 out = sys.argv[1]
-files = sorted(glob.glob(os.path.join(out, "*.hdf5")) + glob.glob(os.path.join(out, "*.npz")),
-               key=lambda f: int(f.rsplit("_", 1)[1].split(".")[0]))
+files = [f for f in glob.glob(os.path.join(out, "dam_break_2d_*.*"))
+         if f.endswith((".hdf5", ".npz")) and f.rsplit("_", 1)[1].split(".")[0].isdigit()]
+files.sort(key=lambda f: int(f.rsplit("_", 1)[1].split(".")[0]))
 t, count, xs, ys = [], [], [], []
 for f in files:
     d = load(f)
     fl = d["arrays"]["fluid"]
     t.append(float(d["solver_data"]["t"])); count.append(int(d["solver_data"]["count"]))
-    xs.append(np.asarray(fl.x)); ys.append(np.asarray(fl.y))
+    xs.append(np.array(fl.x, copy=True)); ys.append(np.array(fl.y, copy=True))  # views die with d
 n_b = len(load(files[0])["arrays"]["boundary"].x)
 np.savez(sys.argv[2], t=np.array(t), count=np.array(count), x=np.array(xs), y=np.array(ys),
          n_boundary=n_b)
@@ -174,11 +175,13 @@ def main(argv=None):
                 n_steps = int(ds.n_steps)
             plans[n] = (n_steps, max(1, n_steps // 70))  # ~70 frames for the front curve
         best = {"pysph": math.inf, **{n: math.inf for n in args.sphlab_n}}
-        for _ in range(args.rounds):
+        for r in range(args.rounds):
             best["pysph"] = min(best["pysph"], run_pysph(venv, work))
             for n in args.sphlab_n:
                 best[n] = min(best[n], timed(sphlab_cmd(n, work / f"s{n}.nc", plans[n][1]),
                                              work, env))
+            print(f"round {r + 1}: best so far (s) {best}; load {os.getloadavg()}",
+                  flush=True)
         with open("/proc/loadavg") as f:
             load_after = f.read().split()[:3]
         d = pysph_fronts(venv, work)

@@ -54,6 +54,9 @@ GEOMETRIES = {
     "martin_moyce": ["domain.xmax=1.0", "domain.ymax=0.4", "dam_break.width=0.1",
                      "dam_break.height=0.2", "physics.kappa=1000.0"],
 }
+# the warm-up time of each geometry, times --warm-time: the 0.1 m column's surge is as far
+# along (T = t sqrt(2 g / a) = 0.7) after a fifth of the unit box's 0.25 s
+WARM_SCALE = {"unit_box": 1.0, "martin_moyce": 0.2}
 
 
 def _cfg(n, extra=()):
@@ -197,7 +200,8 @@ def main(argv=None):
         extra = GEOMETRIES[geometry]
         for n in args.sizes:
             jitter = n > args.jitter_above
-            cfg, s = warmed_state(n, args.warm_time, extra, jitter)
+            warm = args.warm_time * WARM_SCALE[geometry]
+            cfg, s = warmed_state(n, warm, extra, jitter)
             n_actual = len(s.particles)
             plan = make_plan(cfg)
             bins_per_particle = plan.grid.n_bins / n_actual if hasattr(plan, "grid") else \
@@ -215,8 +219,7 @@ def main(argv=None):
                     base = max(base, baseline_rate(cfg, s, base_steps))
             base = base if with_base else float("nan")
             rows.append((geometry, n_actual, s.h, bins_per_particle, fast, one, base,
-                         fast / base, err, "jittered lattice" if jitter else
-                         f"t = {args.warm_time:g} s"))
+                         fast / base, err, "jittered lattice" if jitter else f"t = {warm:g} s"))
             print(f"{geometry} N={n_actual:7d} bins/particle {bins_per_particle:5.1f} sphlab "
                   f"{threads} thr {fast / 1e6:7.2f} M/s, 1 thr {one / 1e6:6.2f} M/s, baseline "
                   f"{base / 1e6:6.3f} M/s, x{fast / base:5.1f}, max rel diff {err:.1e}",
