@@ -191,7 +191,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     threads = numba.config.NUMBA_NUM_THREADS
     model, flags, slug = machine()
-    from sphlab.calibrate import search_path
+    from sphlab.neighbors import search_path
 
     path = search_path()
     load0 = os.getloadavg()
@@ -245,7 +245,7 @@ def main(argv=None):
         f"# sphlab step speed (dam break, default h = 1.3 x spacing), {threads} numba threads",
         "",
         f"CPU: **{model}** ({flags}); {os.cpu_count()} cores; search path `{path}`"
-        f" (sphlab.calibrate); sphlab {sphlab.__version__}; numba {numba.__version__}; load"
+        f" (sphlab.neighbors.search_path); sphlab {sphlab.__version__}; numba {numba.__version__}; load"
         f" average {load0[0]:.2f} before, {load1[0]:.2f} after."
         f" Particle-steps per second (psps), {args.work:.3g} particle-steps per measurement,"
         f" best of {args.rounds} interleaved rounds, same process.",

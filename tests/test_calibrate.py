@@ -1,6 +1,6 @@
-"""The measured choice of search path: override, cache per CPU key, failure modes.
-
-Only the logic is tested here, never the speed (the machine is shared)."""
+"""Choices of code path by measurement: the override, the cache per CPU key, failure
+modes, and the search's use of it. Only the logic is tested, never the speed (the
+machine is shared)."""
 
 import json
 
@@ -8,110 +8,100 @@ import pytest
 
 from sphlab import calibrate
 
+ENV = "SPHLAB_TEST_CHOICE"
+CHOICES = ("fast", "slow")
+
 
 @pytest.fixture
-def fake(monkeypatch, tmp_path):
-    """calibrate with a fake measurement (counted) and its cache file in tmp_path."""
-    calls = []
-    answer = {"search": "plain"}
-
-    def measure():
-        calls.append(1)
-        return {"search": answer["search"], "block_s": 1.0, "plain_s": 2.0}
-
+def cache(monkeypatch, tmp_path):
+    """The cache file in tmp_path, an empty in-process memo, no override set."""
     path = tmp_path / "cache" / calibrate.FILE_NAME
-    monkeypatch.setattr(calibrate, "calibrate_search", measure)
     monkeypatch.setattr(calibrate, "cache_path", lambda: path)
-    monkeypatch.setattr(calibrate, "_blocks_compile", lambda: True)
     monkeypatch.setattr(calibrate, "_memo", {})
-    monkeypatch.delenv(calibrate.ENV, raising=False)
-    return calls, answer, path
+    monkeypatch.delenv(ENV, raising=False)
+    return path
 
 
-def test_measured_once_then_read_from_the_cache(fake, monkeypatch):
-    calls, answer, path = fake
-    answer["search"] = "block"
-    assert calibrate.search_path() == "block"
-    assert len(calls) == 1
-    entry = json.loads(path.read_text())[calibrate.cpu_key()]
-    assert entry["search"] == "block"
-    monkeypatch.setattr(calibrate, "_memo", {})  # a new process
-    answer["search"] = "plain"  # would be measured differently now: it is not measured
-    assert calibrate.search_path() == "block"
-    assert len(calls) == 1
+class Measure:
+    def __init__(self, choice="fast"):
+        self.choice, self.calls = choice, 0
+
+    def __call__(self):
+        self.calls += 1
+        return {"choice": self.choice, "fast_s": 1.0, "slow_s": 2.0}
 
 
-def test_a_new_cpu_key_is_measured_and_the_others_kept(fake, monkeypatch):
-    calls, answer, path = fake
-    assert calibrate.search_path() == "plain"
+def _choose(measure):
+    return calibrate.choose("thing", CHOICES, measure, ENV)
+
+
+def test_measured_once_then_read_from_the_cache(cache, monkeypatch):
+    m = Measure("slow")
+    assert _choose(m) == "slow" and m.calls == 1
+    assert _choose(m) == "slow" and m.calls == 1  # remembered in the process
+    entry = json.loads(cache.read_text())[calibrate.cpu_key()]["thing"]
+    assert entry == {"choice": "slow", "fast_s": 1.0, "slow_s": 2.0}
+    monkeypatch.setattr(calibrate, "_memo", {})  # a new process reads the file
+    m2 = Measure("fast")
+    assert _choose(m2) == "slow" and m2.calls == 0
+
+
+def test_other_cpus_and_other_choices_are_kept(cache, monkeypatch):
+    assert _choose(Measure("fast")) == "fast"
+    assert calibrate.choose("other", ("a", "b"), lambda: {"choice": "b"}, ENV) == "b"
     monkeypatch.setattr(calibrate, "cpu_key", lambda: "another CPU | numba 9")
-    answer["search"] = "block"
-    assert calibrate.search_path() == "block"
-    data = json.loads(path.read_text())
-    assert len(calls) == 2 and len(data) == 2
-    assert data["another CPU | numba 9"]["search"] == "block"
+    m = Measure("slow")
+    assert _choose(m) == "slow" and m.calls == 1
+    data = json.loads(cache.read_text())
+    assert len(data) == 2 and set(data["another CPU | numba 9"]) == {"thing"}
+    (mine,) = [k for k in data if k != "another CPU | numba 9"]
+    assert set(data[mine]) == {"thing", "other"}
 
 
-@pytest.mark.parametrize("content", ["{not json", "[1, 2]", '{"KEY": {"search": "fast"}}',
-                                     '{"KEY": 3}'])
-def test_a_broken_or_foreign_cache_is_measured_again(fake, content):
-    calls, _, path = fake
-    path.parent.mkdir(parents=True)
-    path.write_text(content.replace("KEY", calibrate.cpu_key()))
-    assert calibrate.search_path() == "plain"
-    assert len(calls) == 1
-    assert json.loads(path.read_text())[calibrate.cpu_key()]["search"] == "plain"
+@pytest.mark.parametrize("content", ["{not json", "[1, 2]", '{"KEY": 3}', '{"KEY": {"thing": 3}}',
+                                     '{"KEY": {"thing": {"choice": "x"}}}'])
+def test_a_broken_or_foreign_cache_is_measured_again(cache, content):
+    cache.parent.mkdir(parents=True)
+    cache.write_text(content.replace("KEY", calibrate.cpu_key()))
+    m = Measure("slow")
+    assert _choose(m) == "slow" and m.calls == 1
+    assert json.loads(cache.read_text())[calibrate.cpu_key()]["thing"]["choice"] == "slow"
 
 
-def test_an_unwritable_cache_is_not_an_error(fake, monkeypatch, tmp_path):
-    calls, _, _ = fake
+def test_an_unwritable_cache_is_not_an_error(cache, monkeypatch, tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
     monkeypatch.setattr(calibrate, "cache_path", lambda: blocker / calibrate.FILE_NAME)
-    assert calibrate.search_path() == "plain"
-    assert len(calls) == 1
+    m = Measure()
+    assert _choose(m) == "fast" and m.calls == 1
 
 
-@pytest.mark.parametrize("value, expected", [("plain", "plain"), ("block", "block"),
-                                             ("BLOCK", "block"), (" plain ", "plain")])
-def test_the_override_wins_and_measures_nothing(fake, monkeypatch, value, expected):
-    calls, _, path = fake
-    monkeypatch.setenv(calibrate.ENV, value)
-    assert calibrate.search_path() == expected
-    assert calls == [] and not path.exists()
+@pytest.mark.parametrize("value, expected", [("slow", "slow"), ("FAST", "fast"),
+                                             (" slow ", "slow")])
+def test_the_override_wins_and_measures_nothing(cache, monkeypatch, value, expected):
+    monkeypatch.setenv(ENV, value)
+    m = Measure()
+    assert _choose(m) == expected
+    assert m.calls == 0 and not cache.exists()
 
 
-@pytest.mark.parametrize("value", ["auto", ""])
-def test_auto_measures(fake, monkeypatch, value):
-    calls, _, _ = fake
-    monkeypatch.setenv(calibrate.ENV, value)
-    assert calibrate.search_path() == "plain" and len(calls) == 1
+@pytest.mark.parametrize("value", ["auto", "", "Auto"])
+def test_auto_measures(cache, monkeypatch, value):
+    monkeypatch.setenv(ENV, value)
+    m = Measure()
+    assert _choose(m) == "fast" and m.calls == 1
 
 
-def test_a_bad_override_is_named(fake, monkeypatch):
-    monkeypatch.setenv(calibrate.ENV, "fastest")
-    with pytest.raises(ValueError, match="SPHLAB_SEARCH='fastest'; expected block, plain"):
-        calibrate.search_path()
+def test_a_bad_override_is_named(cache, monkeypatch):
+    monkeypatch.setenv(ENV, "fastest")
+    with pytest.raises(ValueError, match="SPHLAB_TEST_CHOICE='fastest'; expected fast, slow"):
+        _choose(Measure())
 
 
-def test_without_the_compress_plain_and_block_refused(fake, monkeypatch):
-    calls, _, _ = fake
-    monkeypatch.setattr(calibrate, "_blocks_compile", lambda: False)
-    assert calibrate.search_path() == "plain" and calls == []
-    monkeypatch.setenv(calibrate.ENV, "block")
-    with pytest.raises(ValueError, match="LLVM >= 19"):
-        calibrate.search_path()
-
-
-def test_the_search_follows_the_choice(fake, monkeypatch):
-    from sphlab.grid import make_grid
-    from sphlab.neighbors import NeighborSearch
-
-    grid = make_grid(0, 1, 0, 1, 0.1)
-    for value, compress in (("plain", False), ("block", True)):
-        monkeypatch.setenv(calibrate.ENV, value)
-        assert NeighborSearch(grid, 0.1, 10).compress is compress
-    assert NeighborSearch(grid, 0.1, 10, compress=False).compress is False
+def test_a_measurement_outside_the_choices_is_refused(cache):
+    with pytest.raises(ValueError, match="chose 'medium'"):
+        _choose(Measure("medium"))
+    assert not cache.exists()
 
 
 def test_the_cache_sits_in_numbas_cache_dir_when_set(monkeypatch, tmp_path):
@@ -123,20 +113,62 @@ def test_the_cache_sits_in_numbas_cache_dir_when_set(monkeypatch, tmp_path):
     assert calibrate.cache_path().parent.name in ("__pycache__", "sphlab")
 
 
-def test_the_key_names_the_cpu_and_versions():
+def test_the_key_names_the_cpu_and_versions(monkeypatch):
     import llvmlite
     import numba
+    from numba.core import config
 
     key = calibrate.cpu_key()
     assert calibrate.cpu_model() in key
     assert f"numba {numba.__version__}" in key and f"llvmlite {llvmlite.__version__}" in key
+    monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,-avx512f")  # what numba compiles for
+    assert calibrate.cpu_key() != key
+
+
+# the search's use of it
+
+
+def test_the_search_follows_the_override(cache, monkeypatch):
+    import sphlab.neighbors as nb
+    from sphlab.grid import make_grid
+
+    monkeypatch.setattr(nb, "calibrate_search", lambda: pytest.fail("measured"))
+    grid = make_grid(0, 1, 0, 1, 0.1)
+    for value, compress in (("plain", False), ("block", True)):
+        monkeypatch.setenv(nb.SEARCH_ENV, value)
+        assert nb.search_path() == value
+        assert nb.NeighborSearch(grid, 0.1, 10).compress is compress
+    assert nb.NeighborSearch(grid, 0.1, 10, compress=False).compress is False
+
+
+def test_the_search_follows_the_measurement(cache, monkeypatch):
+    import sphlab.neighbors as nb
+
+    monkeypatch.delenv(nb.SEARCH_ENV, raising=False)
+    monkeypatch.setattr(nb, "calibrate_search", lambda: {"choice": "plain"})
+    assert nb.search_path() == "plain"
+    assert json.loads(cache.read_text())[calibrate.cpu_key()]["search"] == {"choice": "plain"}
+
+
+def test_without_the_compress_plain_and_block_refused(cache, monkeypatch):
+    import sphlab.neighbors as nb
+
+    monkeypatch.setattr(nb, "_blocks_compile", lambda: False)
+    monkeypatch.setattr(nb, "calibrate_search", lambda: pytest.fail("measured"))
+    monkeypatch.delenv(nb.SEARCH_ENV, raising=False)
+    assert nb.search_path() == "plain"
+    monkeypatch.setenv(nb.SEARCH_ENV, "block")
+    with pytest.raises(ValueError, match="LLVM >= 19"):
+        nb.search_path()
 
 
 def test_a_real_measurement_is_a_valid_entry():
     import numba
 
+    import sphlab.neighbors as nb
+
     threads = numba.get_num_threads()
-    entry = calibrate.calibrate_search(n=2000, rounds=1, builds=1)
-    assert entry["search"] in calibrate.CHOICES
+    entry = nb.calibrate_search(n=2000, rounds=1, builds=1)
+    assert entry["choice"] in nb.SEARCH_PATHS
     assert entry["block_s"] > 0 and entry["plain_s"] > 0 and entry["n"] > 1000
     assert numba.get_num_threads() == threads  # restored after timing on one thread

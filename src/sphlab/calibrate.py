@@ -1,25 +1,18 @@
 """CPU-dependent choices of code path, made by measurement and cached per CPU.
 
-The neighbour search has two ways to take its candidates that give the same lists and
-densities bit for bit (:func:`sphlab.neighbors._collect_neighbors`): blocks of eight
-with one vector compress (``block``, :func:`sphlab.simd.search_block8`) and joined runs
-with branch-free appends (``plain``). Which is faster depends on the CPU, not only on
-its feature flags (a CPU with AVX-512 may still run the plain way faster, and LLVM's
-generic compress may pay on a CPU without it), so the first search on a CPU times both
-on a small disordered state (:func:`calibrate_search`, a fraction of a second) and
-caches the winner in a small JSON file beside numba's cache (:func:`cache_path`), keyed
-by CPU model, LLVM's name and features of the host CPU, and the numba and llvmlite
-versions (:func:`cpu_key`). Later runs read the file.
+:func:`choose` returns the code path to use for a named choice: the one an environment
+variable forces, else the one measured on this CPU. The measurement runs the first time
+a CPU is seen (by the caller's ``measure()``, a fraction of a second) and is cached in a
+small JSON file beside numba's cache (:func:`cache_path`), keyed by the CPU model, the
+name and features of the CPU that LLVM compiles for, and the numba and llvmlite versions
+(:func:`cpu_key`); later processes read the file.
 
-Override with the environment variable ``SPHLAB_SEARCH``:
+sphlab has one such choice: the neighbour search's way of taking its candidates
+(:func:`sphlab.neighbors.search_path`, override ``SPHLAB_SEARCH=block|plain|auto``); the
+other kernels are plain numba loops that LLVM compiles for the host.
+``python -m sphlab.calibrate`` prints this CPU's entries.
 
-- ``block``: always the blocks (needs numba's LLVM >= 19);
-- ``plain``: always the plain appends;
-- ``auto`` (or unset): the cached measurement, measured once if missing.
-
-The search is the only CPU-dependent choice of code path in sphlab (the other kernels
-are plain numba loops that LLVM compiles for the host). ``python -m sphlab.calibrate``
-prints the entry of this CPU; ``--force`` measures again.
+This module imports nothing of sphlab, so that any module can use it.
 """
 
 from __future__ import annotations
@@ -30,14 +23,12 @@ import os
 import platform
 import sys
 import tempfile
-import time
+from collections.abc import Callable
 from pathlib import Path
 
-ENV = "SPHLAB_SEARCH"
-CHOICES = ("block", "plain")
 FILE_NAME = "sphlab_calibration.json"
 
-_memo: dict[str, str] = {}  # key -> path, for this process
+_memo: dict[tuple[str, str], str] = {}  # (CPU key, name) -> choice, for this process
 
 
 def cpu_model() -> str:
@@ -96,14 +87,16 @@ def _read(path: Path) -> dict:
     return data if isinstance(data, dict) else {}
 
 
-def _write(path: Path, key: str, entry: dict) -> None:
-    """Add entry under key (other CPUs' entries kept); atomic (temp file + rename), so
-    runs starting together never read a half-written file. Failure to write is not an
-    error: the next run measures again."""
+def _write(path: Path, key: str, name: str, entry: dict) -> None:
+    """Set the entry of choice ``name`` for CPU ``key`` (all else kept); atomic (temp file
+    + rename), so runs starting together never read a half-written file. Failure to write
+    is not an error: the next process measures again."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         data = _read(path)
-        data[key] = entry
+        if not isinstance(data.get(key), dict):
+            data[key] = {}
+        data[key][name] = entry
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             json.dump(data, f, indent=1, sort_keys=True)
@@ -112,100 +105,46 @@ def _write(path: Path, key: str, entry: dict) -> None:
         pass
 
 
-def _blocks_compile() -> bool:
-    import llvmlite.binding as llvm
+def choose(name: str, choices: tuple[str, ...], measure: Callable[[], dict],
+           env: str) -> str:
+    """The code path ``name`` for this CPU, one of ``choices``.
 
-    return tuple(llvm.llvm_version_info) >= (19,)
-
-
-def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3) -> dict:
-    """Time both ways of the search on the same disordered state: a lattice of about n
-    particles in the unit box, every particle moved by up to half a spacing (seeded), at
-    the default h = 1.3 x spacing, so about half the candidate tests are hits, as in a
-    moving fluid. One thread, interleaved rounds, best of each (a busy machine slows both
-    alike); about 0.2 s.
-    Returns {"search": "block" | "plain", "block_s": ..., "plain_s": ..., ...}."""
-    import numba
-    import numpy as np
-
-    from sphlab.grid import make_grid
-    from sphlab.neighbors import NeighborSearch
-
-    side = max(8, round(n**0.5))
-    s = 1.0 / side
-    g = (np.arange(side) + 0.5) * s
-    x, y = (a.ravel() for a in np.meshgrid(g, g))
-    rng = np.random.default_rng(15)
-    x = np.clip(x + rng.uniform(-0.5, 0.5, x.size) * s, 0.0, 1.0)
-    y = np.clip(y + rng.uniform(-0.5, 0.5, y.size) * s, 0.0, 1.0)
-    h = 1.3 * s
-    m = np.ones(x.size)
-    rho = np.empty(x.size)
-    searches = {}
-    for path in CHOICES:
-        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, x.size, compress=path == "block")
-        order = search.sort(x, y).copy()
-        searches[path] = (search, x[order].copy(), y[order].copy())
-        search.build(*searches[path][1:], m, rho)  # compile or load, size the buffers
-    best = {path: float("inf") for path in CHOICES}
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)  # per-thread speed: on a shared machine 2 threads wait on
-    try:  # each other's slices (measured: 4x noisier), while 1 thread sees the path
-        for _ in range(rounds):
-            for path in CHOICES:
-                search, xs, ys = searches[path]
-                t0 = time.perf_counter()
-                for _ in range(builds):
-                    search.build(xs, ys, m, rho)
-                best[path] = min(best[path], (time.perf_counter() - t0) / builds)
-    finally:
-        numba.set_num_threads(threads)
-    choice = "block" if best["block"] < best["plain"] else "plain"
-    return {"search": choice, "block_s": best["block"], "plain_s": best["plain"],
-            "n": int(x.size), "threads": 1,
-            "measured": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-
-
-def search_path() -> str:
-    """``block`` or ``plain``: SPHLAB_SEARCH if set to one of them, else this CPU's cached
-    measurement (measured and cached now if there is none)."""
-    value = os.environ.get(ENV, "auto").strip().lower() or "auto"
-    if value not in (*CHOICES, "auto"):
-        raise ValueError(f"{ENV}={value!r}; expected block, plain or auto")
-    if value == "block":
-        if not _blocks_compile():
-            raise ValueError(f"{ENV}=block needs numba's LLVM >= 19 (its vector compress)")
+    The environment variable ``env`` wins when set to one of them (``auto`` or unset:
+    measure). Else the entry of this CPU (:func:`cpu_key`) in the cache file
+    (:func:`cache_path`), or, if there is none (or it is broken), ``measure()``, which
+    returns {"choice": one of choices, ...any numbers worth keeping}; its result is
+    cached for the next process. Remembered in this process too.
+    """
+    value = os.environ.get(env, "auto").strip().lower() or "auto"
+    if value in choices:
         return value
-    if value == "plain" or not _blocks_compile():
-        return "plain"
+    if value != "auto":
+        raise ValueError(f"{env}={value!r}; expected {', '.join(choices)} or auto")
     key = cpu_key()
-    if key not in _memo:
-        _memo[key] = _cached_or_measured(key, cache_path())
-    return _memo[key]
-
-
-def _cached_or_measured(key: str, path: Path, force: bool = False) -> str:
-    entry = None if force else _read(path).get(key)
-    if not (isinstance(entry, dict) and entry.get("search") in CHOICES):
-        entry = calibrate_search()
-        _write(path, key, entry)
-    return entry["search"]
+    if (key, name) not in _memo:
+        path = cache_path()
+        entry = _read(path).get(key, {})
+        got = entry.get(name) if isinstance(entry, dict) else None
+        if not (isinstance(got, dict) and got.get("choice") in choices):
+            got = measure()
+            if got.get("choice") not in choices:
+                raise ValueError(f"measuring {name!r} chose {got.get('choice')!r}, "
+                                 f"not one of {choices}")
+            _write(path, key, name, got)
+        _memo[key, name] = got["choice"]
+    return _memo[key, name]
 
 
 def main(argv=None) -> int:
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m sphlab.calibrate",
-                                 description="Show (or measure again) this CPU's choice "
-                                 "of search path.")
-    ap.add_argument("--force", action="store_true", help="measure again and cache")
-    args = ap.parse_args(argv)
+                                 description="Show this CPU's measured choices of code path "
+                                 "(delete the file to measure again).")
+    ap.parse_args(argv)
     key, path = cpu_key(), cache_path()
-    if _blocks_compile():
-        _cached_or_measured(key, path, force=args.force)
-    entry = _read(path).get(key, {"search": "plain", "reason": "LLVM < 19"})
-    print(json.dumps({"key": key, "file": str(path), **entry,
-                      "override": os.environ.get(ENV)}, indent=1))
+    print(json.dumps({"key": key, "file": str(path), "choices": _read(path).get(key, {})},
+                     indent=1))
     return 0
 
 

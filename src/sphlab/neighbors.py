@@ -20,7 +20,7 @@ candidates at once (:func:`sphlab.simd.search_block8`: masked contiguous loads, 
 compress of the hits; with AVX-512 1.5-3x faster than the other way), or the three runs
 joined end to end and taken in two loops, the distances and density terms (vectorised by
 LLVM, with gathers), then branch-free appends. Which one a CPU runs is measured once per
-CPU and cached (:func:`sphlab.calibrate.search_path`; override SPHLAB_SEARCH).
+CPU and cached (:func:`search_path`; override SPHLAB_SEARCH=block|plain|auto).
 Fixed chunks of particles append their lists to their own regions of one buffer, which
 are then joined (8 % faster than fixed-size rows per particle compacted afterwards).
 The neighbours of k are
@@ -34,12 +34,15 @@ which needs exactly the r_kj^2 of the search.
 
 from __future__ import annotations
 
+import os
+import time
+
 import numpy as np
 from numba import njit, prange
 
-from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort
+from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort, make_grid
 from sphlab.physics import density_constants, density_pair
-from sphlab.calibrate import search_path
+from sphlab.calibrate import choose
 from sphlab.simd import LANES, search_block8
 
 _CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer region)
@@ -104,7 +107,7 @@ def _collect_neighbors(x, y, h, bins, nx, ny, bin_start, region, gapped, chunk_e
     The candidates of k are its (up to) three column runs, in order; two ways to take
     them, which give the same lists and densities, bit for bit:
 
-    - compress=True (where it measured faster, :func:`sphlab.calibrate.search_path`):
+    - compress=True (where it measured faster, :func:`search_path`):
       each run in blocks of eight consecutive candidates, each block at once with
       :func:`sphlab.simd.search_block8` (masked contiguous loads, the hits packed with
       one vector compress). Measured at N = 40k, one thread: 1.5-1.6x faster than the way
@@ -259,7 +262,7 @@ class NeighborSearch:
     reordered arrays (with the density of Eq. 2 from the same pass). compress: take the
     candidates in blocks of eight with the vector compress (see
     :func:`_collect_neighbors`); None (default): as measured for this CPU
-    (:func:`sphlab.calibrate.search_path`). Results are the same,
+    (:func:`search_path`). Results are the same,
     bit for bit, either way (for finite masses: the plain way adds m_j x 0 for
     non-neighbours, NaN for an infinite mass).
     """
@@ -384,3 +387,70 @@ def find_neighbors(x, y, grid: Grid, h: float,
         k = order[p]
         ids[offsets[k]: offsets[k + 1]] = order[s_ids[s_off[p]: s_off[p + 1]]]
     return offsets, ids
+
+
+SEARCH_ENV = "SPHLAB_SEARCH"
+SEARCH_PATHS = ("block", "plain")
+
+
+def _blocks_compile() -> bool:
+    """Whether numba's LLVM has the generic vector compress of search_block8 (>= 19)."""
+    import llvmlite.binding as llvm
+
+    return tuple(llvm.llvm_version_info) >= (19,)
+
+
+def search_path() -> str:
+    """``block`` or ``plain``, the way :class:`NeighborSearch` takes its candidates by
+    default: SPHLAB_SEARCH if set to one of them, else the faster on this CPU, measured
+    once by :func:`calibrate_search` and cached (:func:`sphlab.calibrate.choose`).
+    Without the compress (LLVM < 19): plain."""
+    if not _blocks_compile():
+        if os.environ.get(SEARCH_ENV, "").strip().lower() == "block":
+            raise ValueError(f"{SEARCH_ENV}=block needs numba's LLVM >= 19 (its vector "
+                             "compress)")
+        return "plain"
+    return choose("search", SEARCH_PATHS, calibrate_search, SEARCH_ENV)
+
+
+def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3) -> dict:
+    """Time both ways of the search on the same disordered state: a lattice of about n
+    particles in the unit box, every particle moved by up to half a spacing (seeded), at
+    the default h = 1.3 x spacing, so about half the candidate tests are hits, as in a
+    moving fluid. One thread (on a shared machine two threads wait on each other's time
+    slices: measured 4x noisier), interleaved rounds, best of each; about 0.2 s.
+    Returns {"choice": "block" | "plain", "block_s": ..., "plain_s": ..., ...}."""
+    import numba
+
+    side = max(8, round(n**0.5))
+    s = 1.0 / side
+    g = (np.arange(side) + 0.5) * s
+    x, y = (a.ravel() for a in np.meshgrid(g, g))
+    rng = np.random.default_rng(15)
+    x = np.clip(x + rng.uniform(-0.5, 0.5, x.size) * s, 0.0, 1.0)
+    y = np.clip(y + rng.uniform(-0.5, 0.5, y.size) * s, 0.0, 1.0)
+    h = 1.3 * s
+    m = np.ones(x.size)
+    rho = np.empty(x.size)
+    searches = {}
+    for path in SEARCH_PATHS:
+        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, x.size, compress=path == "block")
+        order = search.sort(x, y).copy()
+        searches[path] = (search, x[order].copy(), y[order].copy())
+        search.build(*searches[path][1:], m, rho)  # compile or load, size the buffers
+    best = {path: float("inf") for path in SEARCH_PATHS}
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        for _ in range(rounds):
+            for path in SEARCH_PATHS:
+                search, xs, ys = searches[path]
+                t0 = time.perf_counter()
+                for _ in range(builds):
+                    search.build(xs, ys, m, rho)
+                best[path] = min(best[path], (time.perf_counter() - t0) / builds)
+    finally:
+        numba.set_num_threads(threads)
+    return {"choice": "block" if best["block"] < best["plain"] else "plain",
+            "block_s": best["block"], "plain_s": best["plain"], "n": int(x.size),
+            "threads": 1, "measured": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
