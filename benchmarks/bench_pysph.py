@@ -234,7 +234,7 @@ def main(argv=None):
     surge = results["pysph"]["curve"][4]
     ax.plot(surge["T"], surge["Z"], "ko", ms=4, label="Martin & Moyce (1952), Table 2")
     colours = ["#D55E00", "#0072B2", "#009E73", "#CC79A7", "#56B4E9"]
-    for (key, r), c in zip(results.items(), colours):
+    for (key, r), c in zip(results.items(), colours, strict=False):
         T, Z, raw = r["curve"][:3]
         label = ("PySPH" if key == "pysph" else f"sphlab N={key}") + \
             f" ({r['wall_s']:.1f} s, RMS {raw['rms']:.3f})"

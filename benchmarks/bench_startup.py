@@ -56,7 +56,7 @@ def main(argv=None):
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         out = str(Path(tmp) / "x.nc")
-        for s, src in srcs.items():  # fill the caches
+        for src in srcs.values():  # fill the caches
             wall(src, RUN, out)
         for _ in range(args.runs):
             for c, cmd in COMMANDS.items():

@@ -48,7 +48,6 @@ from sphlab.simulation import initial_state, run
 sys.path.insert(0, str(Path(__file__).parent))
 import baseline  # noqa: E402
 
-
 GEOMETRIES = {
     "unit_box": [],
     "martin_moyce": ["domain.xmax=1.0", "domain.ymax=0.4", "dam_break.width=0.1",
@@ -173,6 +172,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[2500, 10000, 40000, 160000])
     ap.add_argument("--geometry", nargs="+", choices=list(GEOMETRIES), default=["unit_box"])
+    ap.add_argument("--sparse-sizes", type=int, nargs="+", default=None,
+                    help="sizes for martin_moyce (default: --sizes)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     ap.add_argument("--work", type=float, default=1.6e7,
                     help="particle-steps per sphlab measurement (more = steadier)")
@@ -198,7 +199,9 @@ def main(argv=None):
     rows = []
     for geometry in args.geometry:
         extra = GEOMETRIES[geometry]
-        for n in args.sizes:
+        sizes = args.sparse_sizes if geometry == "martin_moyce" and args.sparse_sizes \
+            else args.sizes
+        for n in sizes:
             jitter = n > args.jitter_above
             warm = args.warm_time * WARM_SCALE[geometry]
             cfg, s = warmed_state(n, warm, extra, jitter)
@@ -228,7 +231,8 @@ def main(argv=None):
     mem = []
     if args.mem_steps:
         for geometry in args.geometry:
-            mem_n = int(max(args.sizes))
+            mem_n = int(max(args.sizes if geometry != "martin_moyce" or not args.sparse_sizes
+                            else args.sparse_sizes))
             mem.append((geometry, mem_n, *peak_memory_mb(mem_n, args.mem_steps, out,
                                                           GEOMETRIES[geometry],
                                                           max(1, args.mem_steps // 4))))
@@ -245,7 +249,8 @@ def main(argv=None):
         f"# sphlab step speed (dam break, default h = 1.3 x spacing), {threads} numba threads",
         "",
         f"CPU: **{model}** ({flags}); {os.cpu_count()} cores; search path `{path}`"
-        f" (sphlab.neighbors.search_path); sphlab {sphlab.__version__}; numba {numba.__version__}; load"
+        f" (sphlab.neighbors.search_path); sphlab {sphlab.__version__}; numba"
+        f" {numba.__version__}; load"
         f" average {load0[0]:.2f} before, {load1[0]:.2f} after."
         f" Particle-steps per second (psps), {args.work:.3g} particle-steps per measurement,"
         f" best of {args.rounds} interleaved rounds, same process.",

@@ -40,9 +40,9 @@ import time
 import numpy as np
 from numba import njit, prange
 
+from sphlab.calibrate import choose
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort, make_grid
 from sphlab.physics import density_constants, density_pair
-from sphlab.calibrate import choose
 from sphlab.simd import LANES, search_block8
 
 _CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer region)
