@@ -54,10 +54,10 @@ def _stability_text(km: pd.DataFrame) -> dict:
     mu_lim = predicted_mu_limit(h, dt)
     bad = km[km["status"] != "ok"]
     n_total, n_bad = len(km), len(bad)
-    lines = [f"{n_bad} of the {n_total} runs of the kappa x mu sweep became unstable."]
+    lines = [f"{n_bad} of the {plural(n_total, 'run')} of the kappa x mu sweep became unstable."]
     for kind, grp in bad.groupby("fail_kind"):
         t_fail = grp["fail_step"] * grp["dt"]
-        lines.append(f"Reason `{kind}`: {len(grp)} runs, at kappa in {_values(grp['kappa'])} "
+        lines.append(f"Reason `{kind}`: {plural(len(grp), 'run')}, at kappa in {_values(grp['kappa'])} "
                      f"and mu in {_values(grp['mu'])}, failing after {_fmt(t_fail.min())} to "
                      f"{_fmt(t_fail.max())} s.")
     beyond_c = km[km["kappa"] > k_lim]
@@ -69,12 +69,12 @@ def _stability_text(km: pd.DataFrame) -> dict:
         if len(grp):
             n_fail = int((grp["status"] != "ok").sum())
             steps = grp.loc[grp["status"] != "ok", "fail_step"]
-            lines.append(f"Beyond {name}: {n_fail} of {len(grp)} runs failed"
+            lines.append(f"Beyond {name}: {n_fail} of {plural(len(grp), 'run')} failed"
                          + (f", within {int(steps.max())} steps" if len(steps) else "") + ".")
     inside = km[(km["kappa"] <= k_lim) & (km["mu"] <= mu_lim)]
     if len(inside):
         n_fail = int((inside["status"] != "ok").sum())
-        lines.append(f"Inside both limits {n_fail} of {len(inside)} runs failed.")
+        lines.append(f"Inside both limits {n_fail} of {plural(len(inside), 'run')} failed.")
     dens = bad[bad["fail_kind"] == "density"]
     ok_runs = km[km["status"] == "ok"]
     if len(dens) and len(ok_runs):
@@ -88,7 +88,7 @@ def _stability_text(km: pd.DataFrame) -> dict:
     gain = ok_runs[ok_runs["energy_ratio_end"] > 1.0]
     if len(gain):
         lines.append(
-            f"{len(gain)} of the {len(ok_runs)} runs that finished end with more total energy "
+            f"{len(gain)} of the {plural(len(ok_runs), 'run')} that finished end with more total energy "
             f"than they started with (E(t_end)/E(0) up to {_fmt(gain['energy_ratio_end'].max())},"
             f" at kappa in {_values(gain['kappa'])}, mu in {_values(gain['mu'])}): energy is "
             f"gained below the instability threshold too.")
@@ -432,7 +432,7 @@ def _section_generic(sw: dict) -> dict:
         cols.append(metric)
     t = table[[c for c in cols if c in table.columns]]
     n_bad = int((table["status"] != "ok").sum())
-    text = f"{len(table) - n_bad} of the {len(table)} runs ran to the end, {n_bad} became unstable."
+    text = f"{len(table) - n_bad} of the {plural(len(table), 'run')} ran to the end, {n_bad} became unstable."
     ok = table[(table["status"] == "ok") & table[metric].notna()]
     if len(ok):
         lo, hi = ok.loc[ok[metric].idxmin()], ok.loc[ok[metric].idxmax()]
@@ -488,7 +488,7 @@ def build_report(template: str | Path, out: str | Path, *, summary_csv, sweeps: 
         sw = by_name[name]
         kind = sw["spec"].get("kind", "generic")
         local = {**ctx, "sweep": name, "scenario": sw.get("scenario", ""),
-                 "n_points": str(len(pd.read_csv(sw["summary"]))),
+                 "n_points": plural(len(pd.read_csv(sw["summary"])), "run"),
                  **SECTIONS[kind](sw)}
         text = string.Template((sections_dir / f"{kind}.md").read_text()).substitute(local)
         snap = sw["spec"].get("snapshots")
