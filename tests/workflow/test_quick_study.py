@@ -116,7 +116,7 @@ def test_figures_movies_and_report(quick_study):
     assert "Made 20" in text and f"sphlab {sphlab.__version__}" in text and "commit " in text
     assert not re.search(r"\b1 runs\b", text)
     for mp4 in movies:
-        assert f"../movies/{mp4.parent.name}/{mp4.name}" in text, mp4
+        assert f"../movies/{mp4.relative_to(quick_study / 'movies').as_posix()}" in text, mp4
     # the PDF (pandoc -> Typst, from the package index): opens, has the pages and figures
     import pypdf
 
