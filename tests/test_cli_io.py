@@ -35,8 +35,10 @@ def test_run_and_info(tmp_path, capsys):
             assert ds[name].attrs["units"] and ds[name].attrs["long_name"]
         for key in ("kappa", "mu", "beta", "h", "dt", "g", "domain", "N", "scenario",
                     "mass_rule", "config", "sphlab_version", "Conventions", "featureType",
-                    "title", "history", "status"):
+                    "title", "history", "status", "density_formulation"):
             assert key in ds.attrs, key
+        assert ds.attrs["density_formulation"] == "seed"
+        assert ds.attrs["title"].endswith("(2D SPH, seed method)")
         cfg = sphlab.config_from_dict(__import__("yaml").safe_load(ds.attrs["config"]))
         assert cfg.particles.n_particles == 200
         assert np.all(np.isfinite(ds["rho"].values))

@@ -145,9 +145,12 @@ def test_formulation_recorded_in_the_run_record(tmp_path):
     ds = sphlab.open_run(out)
     try:
         cfg = sphlab.config_from_dict(__import__("yaml").safe_load(ds.attrs["config"]))
+        attrs = dict(ds.attrs)
     finally:
         ds.close()
     assert cfg.physics.density == "number_density"
+    assert attrs["density_formulation"] == "number_density"
+    assert "number-density formulation" in attrs["title"]
 
 
 def test_unknown_formulation_is_a_config_error():

@@ -166,9 +166,9 @@ def _run(args, flag) -> int:
     except OutputPathError as exc:
         print(f"sphlab: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    from sphlab.startup import skip_scipy_blas
+    from sphlab.startup import lean_cache_loads
 
-    skip_scipy_blas()  # start-up: numba's first cache load without scipy.linalg
+    lean_cache_loads()  # start-up: cached kernels load without numba's full refresh
     if args.threads is not None:
         import numba
 

@@ -42,7 +42,7 @@ class Grid(NamedTuple):
         return self.nx * self.ny
 
 
-# The largest grid a run may use: its tables take about 170 bytes a bin.
+# The largest grid a run may use: the counting sort's bin starts take 8 bytes a bin.
 MAX_BINS = 50_000_000
 
 

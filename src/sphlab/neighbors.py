@@ -12,18 +12,15 @@ same runs as a table, for tests).
 
 The simulation keeps its particle arrays in bin order (:meth:`NeighborSearch.sort`
 returns the permutation; the caller applies it), so :meth:`NeighborSearch.build` scans
-contiguous memory, without branches on the distance test (in a moving fluid "is it a
-neighbour?" is a coin flip that a branch predictor gets wrong half the time; measured on
-a developed dam break, branch-free loops are 1.5x faster than loops with branches). Two
-ways to take the runs give the same lists bit for bit: blocks of eight consecutive
-candidates at once (:func:`sphlab.simd.search_block8`: masked contiguous loads, one vector
-compress of the hits; with AVX-512 1.5-3x faster than the other way), or the three runs
-joined end to end and taken in two loops, the distances and density terms (vectorised by
-LLVM, with gathers), then branch-free appends. Which one a CPU runs is measured once per
-CPU and cached (:func:`search_path`; override SPHLAB_SEARCH=block|plain|auto).
-Fixed chunks of particles append their lists to their own regions of one buffer, which
-are then joined (8 % faster than fixed-size rows per particle compacted afterwards).
-The neighbours of k are
+contiguous memory, without branches on the distance test. Two ways to take the runs give
+the same lists bit for bit: blocks of eight consecutive candidates at once
+(:func:`sphlab.simd.search_block8`: masked contiguous loads, one vector compress of the
+hits), or the three runs joined end to end and taken in two loops, the distances and
+density terms (vectorised by LLVM, with gathers), then branch-free appends. Which one a
+CPU runs is measured once per CPU and cached (:func:`search_path`; override
+SPHLAB_SEARCH=block|plain|auto). Fixed chunks of particles append their lists to their
+own regions of one buffer, which are then joined. The measurements behind these choices
+are in docs/performance.md. The neighbours of k are
 ``ids[offsets[k]:offsets[k + 1]]`` in the order of the (bin-sorted) arrays: that order
 depends only on the positions and the previous order, never on the number of threads
 (nor on the chunk regions).
@@ -47,7 +44,7 @@ from sphlab.simd import LANES, search_block8
 
 _CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer region)
 # The hot loops index with unsigned integers: numba then skips the wrap-around of
-# negative indices on every array access (measured: the search and the forces ~25 % faster).
+# negative indices on every array access.
 _U0 = np.uint64(0)
 _U1 = np.uint64(1)
 _U2 = np.uint64(2)
@@ -59,9 +56,8 @@ def column_runs(adj: np.ndarray, n_adj: np.ndarray, ny: int) -> tuple[np.ndarray
 
     Returns (runs, n_runs): bins runs[b, r, 0] .. runs[b, r, 1] (inclusive), r < n_runs[b];
     each run is one column's adjacent bins, so n_runs[b] <= 3, in column order. Unused
-    entries are 0. Compact types (runs uint32, n_runs uint8): the search reads a bin's
-    runs for every particle, and the 64-bit table did not fit in L2 (measured: the
-    search 6-7 % faster at N = 40k).
+    entries are 0 (runs uint32, n_runs uint8). The search computes the same runs from
+    the bin number; this table is for tests.
     """
     n_bins = adj.shape[0]
     if n_bins >= 2**32:
@@ -110,9 +106,8 @@ def _collect_neighbors(x, y, h, bins, nx, ny, bin_start, region, gapped, chunk_e
     - compress=True (where it measured faster, :func:`search_path`):
       each run in blocks of eight consecutive candidates, each block at once with
       :func:`sphlab.simd.search_block8` (masked contiguous loads, the hits packed with
-      one vector compress). Measured at N = 40k, one thread: 1.5-1.6x faster than the way
-      below (compiled for AVX2 only, no faster). A block writes 8 ids from the list's
-      current end, so a particle needs room for its candidates + 8.
+      one vector compress). A block writes 8 ids from the list's current end, so a
+      particle needs room for its candidates + 8.
     - compress=False: the runs joined end to end, per particle two loops: the first
       computes every candidate's hit flag, id and density term into small buffers (LLVM
       vectorises it: gathers and 4-wide arithmetic), the second appends branch-free (every

@@ -192,7 +192,7 @@ def make_plan(cfg: SimConfig, limits: Limits | None = None,
     if grid.n_bins > MAX_BINS:
         raise ConfigError("domain", [xmin, xmax, ymin, ymax],
                           f"at most {MAX_BINS:.0e} bins of size h = {h:.4g} m (got "
-                          f"{grid.n_bins:.3g}; about 170 bytes of tables each): a smaller "
+                          f"{grid.n_bins:.3g}; 8 bytes of bin starts each): a smaller "
                           "domain or a coarser resolution")
     rho0_f = np.array([f.rho0 for f in cfg.fluids])
     with np.errstate(over="ignore", invalid="ignore"):  # refused just below if not finite

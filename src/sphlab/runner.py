@@ -39,7 +39,8 @@ def run_attributes(plan: RunPlan, command: str | None = None) -> dict:
     attrs = {
         "Conventions": "CF-1.11",
         "featureType": "trajectory",
-        "title": f"sphlab {cfg.scenario} run (2D SPH, seed method)",
+        "title": f"sphlab {cfg.scenario} run (2D SPH, seed method"
+        + (")" if plan.density_name == "seed" else ", number-density formulation of Eq. 2)"),
         "institution": "sphlab",
         "source": f"sphlab {__version__}: 2D smoothed particle hydrodynamics, spatially hashed",
         "history": f"{now} created by {command or 'sphlab'}",
@@ -52,6 +53,7 @@ def run_attributes(plan: RunPlan, command: str | None = None) -> dict:
         "scenario": cfg.scenario,
         "kappa": plan.kappa,
         "mu": plan.mu,
+        "density_formulation": plan.density_name,
         "beta": b.beta,
         "h": plan.h,
         "spacing": plan.spacing,

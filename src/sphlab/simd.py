@@ -14,14 +14,11 @@ The loads are LLVM's masked loads of eight consecutive values (lanes at or past 
 read, so a block may end where the arrays end); the packing is LLVM's generic
 ``llvm.experimental.vector.compress`` (LLVM >= 19), then one plain vector store; emitted
 through numba's intrinsic API (``numba.extending.intrinsic`` with llvmlite's IR
-builder). With AVX-512 (F, VL) the packing is one register ``vpcompressd``. Measured at
-N = 40k on the moving dam break, on one thread: with AVX-512 the search with these
-blocks is 1.5-1.6x faster than the joined runs with gathers and plain appends, and as
-much faster than the earlier search that compressed the joined runs; compiled for AVX2 only
-(NUMBA_CPU_FEATURES with every AVX-512 feature off: masked loads become ``vmaskmovpd``
-and LLVM expands the compress through memory) it is no faster than the plain appends
-(2.0 ms both). :func:`target_has_fast_blocks` tells from the feature flags where it should pay; the
-search itself chooses by measurement (:mod:`sphlab.calibrate`).
+builder). With AVX-512 (F, VL) the packing is one register ``vpcompressd``; compiled
+for AVX2 only, masked loads become ``vmaskmovpd`` and LLVM expands the compress through
+memory. :func:`target_has_fast_blocks` tells from the feature flags where it should pay;
+the search itself chooses by measurement (:mod:`sphlab.calibrate`; the measurements are
+in docs/performance.md).
 
 No bounds are checked (it is meant for hot loops): x, y, mass must hold a + min(n, 8)
 entries, dst at least pos + 8. x, y, mass are 1-D C-contiguous float64; dst is a
