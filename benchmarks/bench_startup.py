@@ -3,8 +3,8 @@
     python benchmarks/bench_startup.py [--base /path/to/old/src] [--runs 7]
 
 Times (wall, whole process) a near-empty `sphlab run` (100 particles, t_end = 0.01 s,
---quiet) and `import sphlab.cli`, with PYTHONPATH set to this checkout's src and, if
-given, to --base (e.g. a `git worktree add /tmp/base d092b14` checkout's src), in
+--quiet), `import sphlab.cli`, `sphlab keys`, `--help` and `--version`, with PYTHONPATH
+set to this checkout's src and, if given, to --base (e.g. a `git worktree add /tmp/base d092b14` checkout's src), in
 interleaved rounds; reports medians and minima of the wall time and of the CPU time
 (user + sys: on a busy machine a better estimate of the quiet wall time, since the command
 is nearly single-threaded), the CPU model and the load average. One untimed run of each
@@ -25,7 +25,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ["-m", "sphlab", "run", "-o", "{out}", "--set", "particles.n_particles=100", "--set",
        "time.t_end=0.01", "--quiet"]
-COMMANDS = {"near-empty run": RUN, "import sphlab.cli": ["-c", "import sphlab.cli"]}
+COMMANDS = {"near-empty run": RUN, "import sphlab.cli": ["-c", "import sphlab.cli"],
+            "sphlab keys": ["-m", "sphlab", "keys"], "sphlab --help": ["-m", "sphlab", "--help"],
+            "sphlab --version": ["-m", "sphlab", "--version"]}
 
 
 def wall(src: str, args: list[str], out: str) -> tuple[float, float]:

@@ -365,7 +365,7 @@ def _mixing_text(t: pd.DataFrame, interface_ratio: float) -> dict:
             "table_lock": _md_table(pd.DataFrame(rows)) if rows else "No lock-exchange cases.",
             "table_rt": _md_table(pd.DataFrame(rt_rows)) if rt_rows else
             "No Rayleigh-Taylor cases.",
-            "mixing_cases": f"{n} cases: formulations {', '.join(forms)}; layouts "
+            "mixing_cases": f"{plural(n, 'case')}: formulations {', '.join(forms)}; layouts "
                             f"{', '.join(sorted(t['layout'].unique()))}; rest-density ratios "
                             f"{_values(t['rho_ratio'])}",
             "fill_depth": _fmt(fill), "benjamin": _fmt(BENJAMIN_FROUDE),
