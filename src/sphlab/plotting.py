@@ -126,9 +126,12 @@ def _plt():
 
 
 def save(fig, paths) -> None:
-    """Save a figure to each path (PNG, PDF by suffix) and close it."""
-    for p in paths:
+    """Save a figure to each path (PNG, PDF by suffix) and close it. The layout engine
+    runs for the first file only; the other files reuse its layout (the same figure)."""
+    for i, p in enumerate(paths):
         fig.savefig(p, dpi=150)
+        if i == 0 and fig.get_layout_engine() is not None:
+            fig.set_layout_engine("none")
     _plt().close(fig)
 
 
