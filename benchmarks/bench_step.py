@@ -324,7 +324,7 @@ def main(argv=None):
                      f"{ref.get(g, fast) / fast:.2f} | {err:.1e} |")
     for g, mem_n, mem_mb, file_mb, code in mem:
         lines += ["", f"Peak memory of `sphlab run` ({g}) at N = {mem_n} ({args.mem_steps} "
-                  f"steps, frames streamed to a {file_mb:.0f} MB file): {mem_mb:.0f} MB "
+                  f"steps, frames streamed to a {file_mb:.1f} MB file): {mem_mb:.0f} MB "
                   f"(exit code {code})."]
     (out / f"step_speed_{slug}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

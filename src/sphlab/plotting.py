@@ -558,9 +558,12 @@ def fig_mixing_com(data):
         for f, style in ((heavy, "-"), (1 - heavy, "--")):
             ax.plot(an["time"], an[var].sel(fluid=f), style, color=color,
                     label=f"1 : {ratio:g}" if f == heavy else None)
-        ax.set_ylabel("centre of mass: x (m), side by side; y (m), heavy over light",
-                      fontsize=7)
-    return _grid_of_panels(data.analyses, draw, "centre of mass (m)", sharey=False)
+    fig = _grid_of_panels(data.analyses, draw, "centre of mass (m)", sharey=False)
+    for ax in fig.axes:  # side by side: the currents move along x; heavy over light: y
+        across = _LAYOUT_NAME["side_by_side"] in ax.get_title()
+        ax.set_ylabel(f"centre of mass: {'x' if across else 'y'} (m)")
+    fig.suptitle("solid: heavy fluid; dashed: light fluid", fontsize=8)
+    return fig
 
 
 def fig_mixing_fronts(data):
@@ -605,7 +608,8 @@ def fig_mixing_froude(data):
         ax.set_xlabel("rest-density ratio rho_heavy / rho_light (1)")
         ax.set_title(f"{side} current", fontsize=9)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=7)
     axes[0].set_ylabel("Froude number U / sqrt(g' H) (1)")
     return fig
 
@@ -696,6 +700,7 @@ def fig_mixing_snapshots(data):
             status = ds.attrs.get("status", "")
             ax.set_title(f"{form}, {lay}, 1 : {ratio:g}\nt = "
                          f"{float(ds['time'].values[i]):.2f} s ({status})", fontsize=6)
+    _fluid_legend(fig, data.runs)  # which colour is the heavy fluid
     return fig
 
 
