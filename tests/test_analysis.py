@@ -297,3 +297,14 @@ def test_energy_axes_turn_logarithmic_when_values_span_decades():
     assert plotting.spans_decades([1.0, 2.0, 5e5])
     assert not plotting.spans_decades([1.0, 2.0, 50.0])
     assert not plotting.spans_decades([np.nan, 0.0, -3.0, 4.0])
+
+
+def test_report_counts_and_changes_read_as_english():
+    from sphlab.report import _from_to, plural
+
+    assert (plural(1, "run"), plural(2, "run"), plural(0, "case")) == ("1 run", "2 runs",
+                                                                      "0 cases")
+    assert _from_to("the front speed", 2.5204, 2.5196, "m/s") == \
+        "leaves the front speed at 2.52 m/s"
+    assert _from_to("the maximum compression", 0.982, 0.343) == \
+        "changes the maximum compression from 0.982 to 0.343"

@@ -34,6 +34,14 @@ def _fmt(x, digits=3):
     return f"{float(x):.{digits}g}"
 
 
+def _from_to(what: str, a, b, unit: str = "") -> str:
+    """'changes <what> from a to b <unit>', or 'leaves <what> at a <unit>' when the two
+    agree to the digits shown."""
+    u = f" {unit}" if unit else ""
+    fa, fb = _fmt(a), _fmt(b)
+    return f"leaves {what} at {fa}{u}" if fa == fb else f"changes {what} from {fa} to {fb}{u}"
+
+
 def _md_table(df: pd.DataFrame, digits=3) -> str:
     cols = list(df.columns)
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -121,17 +129,20 @@ def _behaviour_text(km: pd.DataFrame, mu_slice: float, kappa_slice: float) -> di
         lo, hi = ok_k.iloc[0], ok_k.iloc[-1]
         sentences.append(
             f"At mu = {_fmt(mu0)}, raising kappa from {_fmt(lo['kappa'])} to "
-            f"{_fmt(hi['kappa'])} changes the maximum compression max |rho/rho0 - 1| from "
-            f"{_fmt(lo['max_compression'])} to {_fmt(hi['max_compression'])} and the front "
-            f"speed from {_fmt(lo['front_speed'])} to {_fmt(hi['front_speed'])} m/s.")
+            f"{_fmt(hi['kappa'])} "
+            + _from_to("the maximum compression max |rho/rho0 - 1|", lo["max_compression"],
+                       hi["max_compression"])
+            + " and " + _from_to("the front speed", lo["front_speed"], hi["front_speed"], "m/s")
+            + ".")
     ok_mu = by_mu[by_mu["status"] == "ok"]
     if len(ok_mu) >= 2:
         lo, hi = ok_mu.iloc[0], ok_mu.iloc[-1]
         sentences.append(
             f"At kappa = {_fmt(k0)}, raising mu from {_fmt(lo['mu'])} to {_fmt(hi['mu'])} "
-            f"changes the energy left at the end, E(t_end)/E(0), from "
-            f"{_fmt(lo['energy_ratio_end'])} to {_fmt(hi['energy_ratio_end'])} and the front "
-            f"speed from {_fmt(lo['front_speed'])} to {_fmt(hi['front_speed'])} m/s.")
+            + _from_to("the energy left at the end, E(t_end)/E(0),", lo["energy_ratio_end"],
+                       hi["energy_ratio_end"])
+            + " and " + _from_to("the front speed", lo["front_speed"], hi["front_speed"], "m/s")
+            + ".")
     rename = {"front_speed": "front speed (m/s)", "max_compression": "max compression",
               "energy_ratio_end": "E(t_end)/E(0)"}
     return {"behaviour_sentences": " ".join(sentences),
@@ -207,7 +218,8 @@ def _open_text(rows: pd.DataFrame, fluxes: bool) -> dict:
     for _, r in rows.iterrows():
         text = f"{r['sweep']} {r['point']}: {r['status']}"
         if pd.notna(r.get("n_active_max")):
-            text += (f", {int(r['n_active_min'])} to {int(r['n_active_max'])} particles")
+            lo, hi = int(r["n_active_min"]), int(r["n_active_max"])
+            text += f", {lo} particles throughout" if lo == hi else f", {lo} to {hi} particles"
         if fluxes and pd.notna(r.get("mass_in_rate")):
             text += (f", mass flux in {_fmt(r['mass_in_rate'])} and out "
                      f"{_fmt(r['mass_out_rate'])} kg m-1 s-1 over the second half "
