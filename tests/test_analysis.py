@@ -308,3 +308,5 @@ def test_report_counts_and_changes_read_as_english():
         "leaves the front speed at 2.52 m/s"
     assert _from_to("the maximum compression", 0.982, 0.343) == \
         "changes the maximum compression from 0.982 to 0.343"
+    assert _from_to("the front speed", float("nan"), float("nan"), "m/s") == \
+        "changes the front speed from n/a to n/a m/s"

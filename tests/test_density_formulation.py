@@ -150,7 +150,7 @@ def test_formulation_recorded_in_the_run_record(tmp_path):
         ds.close()
     assert cfg.physics.density == "number_density"
     assert attrs["density_formulation"] == "number_density"
-    assert "number-density formulation" in attrs["title"]
+    assert "number-density form of Eq. 2" in attrs["title"]
 
 
 def test_unknown_formulation_is_a_config_error():

@@ -525,12 +525,12 @@ def _grid_of_panels(items, draw, ylabel, layouts=None, sharey=True):
     for r, lay in enumerate(lays):
         for c, form in enumerate(forms):
             ax = axes[r][c]
+            ax.set_ylabel(ylabel)  # before draw, which may name its own quantity
             for ratio, it in groups.get((lay, form), []):
                 draw(ax, ratio, it, colors[ratio])
             ax.set_title(f"{form}: {_LAYOUT_NAME.get(lay, lay)}", fontsize=8)
             ax.grid(alpha=0.3)
             ax.set_xlabel("t (s)")
-            ax.set_ylabel(ylabel)
             ax.legend(fontsize=6)
     return fig
 
@@ -558,10 +558,8 @@ def fig_mixing_com(data):
         for f, style in ((heavy, "-"), (1 - heavy, "--")):
             ax.plot(an["time"], an[var].sel(fluid=f), style, color=color,
                     label=f"1 : {ratio:g}" if f == heavy else None)
+        ax.set_ylabel(f"centre of mass: {var[-1]} (m)")  # the coordinate plotted
     fig = _grid_of_panels(data.analyses, draw, "centre of mass (m)", sharey=False)
-    for ax in fig.axes:  # side by side: the currents move along x; heavy over light: y
-        across = _LAYOUT_NAME["side_by_side"] in ax.get_title()
-        ax.set_ylabel(f"centre of mass: {'x' if across else 'y'} (m)")
     fig.suptitle("solid: heavy fluid; dashed: light fluid", fontsize=8)
     return fig
 

@@ -39,7 +39,9 @@ def _from_to(what: str, a, b, unit: str = "") -> str:
     agree to the digits shown."""
     u = f" {unit}" if unit else ""
     fa, fb = _fmt(a), _fmt(b)
-    return f"leaves {what} at {fa}{u}" if fa == fb else f"changes {what} from {fa} to {fb}{u}"
+    if fa == fb and fa != "n/a":
+        return f"leaves {what} at {fa}{u}"
+    return f"changes {what} from {fa} to {fb}{u}"
 
 
 def _md_table(df: pd.DataFrame, digits=3) -> str:

@@ -40,7 +40,7 @@ def run_attributes(plan: RunPlan, command: str | None = None) -> dict:
         "Conventions": "CF-1.11",
         "featureType": "trajectory",
         "title": f"sphlab {cfg.scenario} run (2D SPH, seed method"
-        + (")" if plan.density_name == "seed" else ", number-density formulation of Eq. 2)"),
+        + (")" if plan.density_name == "seed" else " with the number-density form of Eq. 2)"),
         "institution": "sphlab",
         "source": f"sphlab {__version__}: 2D smoothed particle hydrodynamics, spatially hashed",
         "history": f"{now} created by {command or 'sphlab'}",

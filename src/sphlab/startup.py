@@ -5,12 +5,16 @@ Before numba's CPU target loads a compiled function from its on-disk cache it
 "refreshes" the target context (``numba.core.caching.Cache.load_overload``): it starts
 the runtime (NRT) and imports every implementation module it has (array methods, linear
 algebra, random, typed containers, ...) so that new code could be compiled. A cache hit
-needs only the runtime: the cached machine code already contains everything it calls,
-and parallel kernels restart their thread pool from their own reload hooks. One of those
+needs much less: the runtime, which cached code links to; the symbols of numba's hashing
+(registered when ``numba.cpython.hashing`` is imported), for code that hashes; numba's
+helper and math symbols, registered when the target context is created; and parallel
+kernels restart their thread pool from their own reload hooks. Numba extensions of other
+packages (entry points) are not loaded on a hit: sphlab's kernels use none. One of those
 modules, ``numba.np.arraymath``, also checks at import whether
 ``scipy.linalg.cython_blas`` can be imported, which loads all of ``scipy.linalg``.
 
-:func:`lean_cache_loads` makes a cache hit start only the runtime; a miss (a kernel not
+:func:`lean_cache_loads` makes a cache hit start only the runtime and import the hashing
+module; a miss (a kernel not
 yet compiled on this machine) refreshes as numba does, with SciPy's BLAS hidden
 (:func:`skip_scipy_blas`; sphlab's kernels use no BLAS: no ``np.dot`` or ``np.linalg``
 in jitted code). The machine code run is the same either way, so results are
@@ -43,7 +47,7 @@ def skip_scipy_blas() -> bool:
 
 def lean_cache_loads() -> bool:
     """For the rest of this process, a kernel found in numba's cache is loaded after
-    starting only numba's runtime; a kernel not in the cache refreshes the target context
+    starting only numba's runtime (and importing its hashing module); a kernel not in the cache refreshes the target context
     (with SciPy's BLAS hidden) and is compiled as usual. Returns whether it was installed
     (False: this numba's cache class does not have the methods it relies on, and
     :func:`skip_scipy_blas` alone was applied)."""
@@ -60,6 +64,7 @@ def lean_cache_loads() -> bool:
 
     def load_overload(self, sig, target_context):
         nrt.rtsys.initialize(target_context)  # the runtime every cached kernel links to
+        import numba.cpython.hashing  # noqa: F401  (registers the hash-secret symbols)
         with self._guard_against_spurious_io_errors():
             cres = self._load_overload(sig, target_context)
         if cres is None:  # a miss: numba compiles next, with every implementation loaded
