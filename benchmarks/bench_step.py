@@ -33,6 +33,7 @@ each round), best of each; writes density_speed.md with the CPU model.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import subprocess
@@ -47,6 +48,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 import sphlab
+from sphlab.limits import Limits
 from sphlab.plan import make_plan
 from sphlab.simulation import initial_state, run
 
@@ -122,7 +124,8 @@ def warmed_state(n, warm_time, extra=(), jitter=False):
     start-up: a moving, disordered fluid, as in most of a real run. jitter: instead, the
     initial lattice with each particle moved by up to a quarter spacing (one step run)."""
     cfg = _cfg(n, extra)
-    plan0 = make_plan(cfg)
+    # only its dt is used: the default t_end's record would pass the output limit at 1M
+    plan0 = make_plan(cfg, limits=Limits(max_output=math.inf, check_disk=False))
     dt = plan0.dt
     warm_steps = 1 if jitter else max(1, round(warm_time / dt))
     cfg_w = sphlab.config_from_dict({**cfg.to_dict(), "time": {
