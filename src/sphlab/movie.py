@@ -30,21 +30,56 @@ def _frames(ds: xr.Dataset, max_frames: int, color_by: str, size_px=(640, 480),
     if color_by == "speed":
         speed = np.hypot(ds["u"].values, ds["v"].values)
         vmax = float(np.nanpercentile(speed, 99.5)) or 1.0
-    for i in idx:
-        ax.clear()
-        scatter_frame(ax, ds, i, color_by=color_by, size=size, vmax=vmax)
-        draw_boundary(ax, ds.attrs, lw=2)
-        pad = 0.02 * (xmax - xmin)
-        ax.set_xlim(xmin - pad, xmax + pad)
-        ax.set_ylim(ymin - pad, ymax + pad)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_title(f"{title or ds.attrs.get('scenario', '')}  t = {float(ds['time'][i]):.3f} s"
-                     + ("  (colour: speed)" if color_by == "speed" else "  (colour: fluid)"))
-        fig.canvas.draw()
+    pad = 0.02 * (xmax - xmin)
+    scatter_frame(ax, ds, idx[0], color_by=color_by, size=size, vmax=vmax)
+    scatters = list(ax.collections)
+    draw_boundary(ax, ds.attrs, lw=2)
+    ax.set_xlim(xmin - pad, xmax + pad)
+    ax.set_ylim(ymin - pad, ymax + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    title_text = ax.set_title(_frame_title(ds, idx[0], title, color_by))
+    # The static part (axes, ticks, labels) is rendered once; each frame restores it and
+    # draws, in the order of a full draw, the particles, the walls, the spines and the
+    # title. The ticks point outwards and the particles stay within the padded domain, so
+    # no particle overlaps a tick and the frames equal full redraws pixel for pixel.
+    moving = scatters + list(ax.patches) + list(ax.spines.values()) + [title_text]
+    for a in moving[:-1]:
+        a.set_visible(False)
+    title_text.set_text("")  # an invisible title would move: matplotlib places it anew
+    fig.canvas.draw()
+    background = fig.canvas.copy_from_bbox(fig.bbox)
+    for a in moving[:-1]:
+        a.set_visible(True)
+    for k, i in enumerate(idx):
+        if k:
+            _move_particles(scatters, ds, i, color_by)
+        title_text.set_text(_frame_title(ds, i, title, color_by))
+        fig.canvas.restore_region(background)
+        for a in moving:
+            ax.draw_artist(a)
         yield np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
     plt.close(fig)
+
+
+def _frame_title(ds: xr.Dataset, i: int, title: str | None, color_by: str) -> str:
+    return (f"{title or ds.attrs.get('scenario', '')}  t = {float(ds['time'][i]):.3f} s"
+            + ("  (colour: speed)" if color_by == "speed" else "  (colour: fluid)"))
+
+
+def _move_particles(scatters, ds: xr.Dataset, i: int, color_by: str) -> None:
+    """Give the scatters drawn by ``scatter_frame`` the positions (and speeds) of frame
+    ``i``: one scatter coloured by speed, or one per fluid id in ascending order."""
+    xy = np.column_stack([ds["x"].isel(time=i).values, ds["y"].isel(time=i).values])
+    if color_by == "speed":
+        scatters[0].set_offsets(xy)
+        scatters[0].set_array(np.hypot(ds["u"].isel(time=i).values,
+                                       ds["v"].isel(time=i).values))
+        return
+    fluid = ds["fluid"].values
+    for sc, f in zip(scatters, np.unique(fluid)):
+        sc.set_offsets(xy[fluid == f])
 
 
 def write_movie(ds: xr.Dataset, mp4: str | os.PathLike, gif: str | os.PathLike,

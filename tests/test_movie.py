@@ -1,0 +1,78 @@
+"""Movie frames: the blitted frames equal a full redraw of every frame, pixel for pixel."""
+
+import json
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from sphlab import movie
+from sphlab.plotting import draw_boundary, scatter_frame
+
+
+def _run(n_fluids: int, boundary: str) -> xr.Dataset:
+    """Six frames of 200 particles moving inside the domain (as walls and open boundaries
+    keep them), one obstacle."""
+    rng = np.random.default_rng(7)
+    n, n_t = 200, 6
+    x = np.clip(rng.random((n, 1)) + 0.15 * np.arange(n_t) * rng.standard_normal((n, 1)),
+                0.0, 1.0)
+    y = np.clip(rng.random((n, 1)) - 0.1 * np.arange(n_t), 0.0, 1.0)
+    if boundary == "circle":
+        x, y = x - 0.5, y - 0.5
+    x[3, 2] = np.nan  # an inactive particle (open boundaries)
+    ds = xr.Dataset(
+        {"x": (("particle", "time"), x), "y": (("particle", "time"), y),
+         "u": (("particle", "time"), rng.random((n, n_t))),
+         "v": (("particle", "time"), rng.random((n, n_t))),
+         "fluid": ("particle", np.arange(n) % n_fluids)},
+        coords={"time": np.linspace(0.0, 0.5, n_t)})
+    ds.attrs.update(domain=np.array([-0.5, 0.5, -0.5, 0.5]) if boundary == "circle"
+                    else np.array([0.0, 1.0, 0.0, 1.0]),
+                    scenario="test", boundary=boundary, circle_r_max=0.5,
+                    obstacles=json.dumps([{"type": "disc", "x": 0.2, "y": 0.1, "r": 0.1}]))
+    return ds
+
+
+def _full_redraw(ds, color_by, title):
+    """The reference: clear the axes and draw everything anew for each frame."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    xmin, xmax, ymin, ymax = (float(v) for v in ds.attrs["domain"])
+    fig = plt.figure(figsize=(8, 6), dpi=80)
+    ax = fig.add_axes([0.1, 0.1, 0.85, 0.82])
+    size = max(0.5, 6000.0 / ds.sizes["particle"])
+    vmax = None
+    if color_by == "speed":
+        vmax = float(np.nanpercentile(np.hypot(ds["u"].values, ds["v"].values), 99.5))
+    out = []
+    for i in range(ds.sizes["time"]):
+        ax.clear()
+        scatter_frame(ax, ds, i, color_by=color_by, size=size, vmax=vmax)
+        draw_boundary(ax, ds.attrs, lw=2)
+        pad = 0.02 * (xmax - xmin)
+        ax.set_xlim(xmin - pad, xmax + pad)
+        ax.set_ylim(ymin - pad, ymax + pad)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_title(f"{title}  t = {float(ds['time'][i]):.3f} s  (colour: {color_by})")
+        fig.canvas.draw()
+        out.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+    plt.close(fig)
+    return out
+
+
+@pytest.mark.parametrize("n_fluids,color_by,boundary", [
+    (1, "speed", "box"), (3, "fluid", "box"), (2, "fluid", "circle"), (1, "speed", "circle")])
+def test_blitted_frames_equal_full_redraw(n_fluids, color_by, boundary):
+    ds = _run(n_fluids, boundary)
+    frames = list(movie._frames(ds, 100, color_by, title="sweep point"))
+    reference = _full_redraw(ds, color_by, "sweep point")
+    assert len(frames) == len(reference) == ds.sizes["time"]
+    for k, (a, b) in enumerate(zip(frames, reference)):
+        assert np.array_equal(a, b), f"frame {k}: {np.any(a != b, axis=2).sum()} pixels differ"
+    assert not np.array_equal(frames[0], frames[-1])  # the particles did move
