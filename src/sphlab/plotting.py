@@ -6,12 +6,16 @@ Colours come from the Okabe-Ito palette (colour-blind safe).
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
 OKABE_ITO = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F0E442",
              "#000000")
+
+
+PARTICLES = "particles"  # the gid of the scatters that draw particles
 
 
 def fluid_color(f: int) -> str:
@@ -24,20 +28,22 @@ def scatter_frame(ax, ds: xr.Dataset, i: int, *, color_by: str = "fluid", size: 
     """Scatter the particles of frame ``i``: by fluid (one colour and, with ``names``, one
     legend label per fluid id) or by speed |v| (m s-1, cividis from 0 to ``vmax``).
     Returns the speed scatter (for a colour bar) or None. The one frame-drawing code of
-    the snapshots, snapshot grids and movies."""
+    the snapshots, snapshot grids and movies. The scatters carry the gid ``PARTICLES``, so
+    that :func:`save` rasterizes them in vector output."""
     x = ds["x"].isel(time=i).values
     y = ds["y"].isel(time=i).values
     if color_by == "speed":
         speed = np.hypot(ds["u"].isel(time=i).values, ds["v"].isel(time=i).values)
         return ax.scatter(x, y, s=size, c=speed, cmap="cividis", vmin=0, vmax=vmax,
-                          linewidths=0)
+                          linewidths=0, gid=PARTICLES)
     fluid = ds["fluid"].values
     for f in np.unique(fluid):
         sel = fluid == f
         kw = {}
         if names is not None:
             kw["label"] = names[f] if f < len(names) and names[f] else f"fluid {f}"
-        ax.scatter(x[sel], y[sel], s=size, color=fluid_color(f), linewidths=0, **kw)
+        ax.scatter(x[sel], y[sel], s=size, color=fluid_color(f), linewidths=0,
+                   gid=PARTICLES, **kw)
     return None
 
 
@@ -108,8 +114,7 @@ def plot_snapshots(ds: xr.Dataset, times, path: str | os.PathLike | None = None,
     elif len(np.unique(fluid)) > 1:
         axes[0][-1].legend(loc="upper right", markerscale=4, fontsize=8)
     if path is not None:
-        fig.savefig(path, dpi=150)
-        plt.close(fig)
+        save(fig, [path])
     return fig
 
 
@@ -127,9 +132,16 @@ def _plt():
 
 def save(fig, paths) -> None:
     """Save a figure to each path (PNG, PDF by suffix) and close it. The layout engine
-    runs for the first file only; the other files reuse its layout (the same figure)."""
+    runs for the first file only; the other files reuse its layout (the same figure).
+    In a vector file (PDF, SVG, EPS) the particle scatters (gid ``PARTICLES``) are
+    embedded as images at 300 dpi (PNG: 150 dpi): text, lines and walls stay vectors, and
+    a file of tens of thousands of particles stays small and quick to write and to open."""
     for i, p in enumerate(paths):
-        fig.savefig(p, dpi=150)
+        vector = Path(p).suffix.lower() in (".pdf", ".svg", ".eps", ".ps")
+        particles = [c for ax in fig.axes for c in ax.collections if c.get_gid() == PARTICLES]
+        for c in particles:
+            c.set_rasterized(vector)
+        fig.savefig(p, dpi=300 if vector else 150)
         if i == 0 and fig.get_layout_engine() is not None:
             fig.set_layout_engine("none")
     _plt().close(fig)
@@ -659,7 +671,7 @@ def fig_mixing_interface(data):
         for c, (i, x, y, dev, y_if, s) in enumerate(row):
             ax = axes[r][c]
             sc = ax.scatter(x, y, c=dev, s=4, cmap="PuOr_r", vmin=-lim, vmax=lim,
-                            linewidths=0)
+                            linewidths=0, gid=PARTICLES)
             ax.axhline(y_if, color="k", lw=0.5, ls=":")
             ax.set_ylim(y_if - 6 * s, y_if + 6 * s)
             ax.set_title(f"{form}, t = {float(ds['time'].values[i]):.3f} s", fontsize=8)

@@ -409,7 +409,9 @@ class SweepData:
 
 def load_sweep_data(name: str, spec: Mapping[str, Any], inputs: Mapping[str, Any],
                     settings: Mapping[str, Any] | None = None) -> SweepData:
-    """Load the files named in ``inputs`` (keys as in :attr:`Figure.needs`)."""
+    """Load the files named in ``inputs`` (keys as in :attr:`Figure.needs`). Tables and
+    analyses are read whole; run records are opened lazily, so a figure reads only the
+    frames it draws (each frame is one netCDF chunk)."""
     import pandas as pd
     import xarray as xr
 
@@ -430,7 +432,7 @@ def load_sweep_data(name: str, spec: Mapping[str, Any], inputs: Mapping[str, Any
     if "analyses" in inputs:
         data.analyses = [_nc(p) for p in inputs["analyses"]]
     if "runs" in inputs:
-        data.runs = [open_run(p).load() for p in inputs["runs"]]
+        data.runs = [open_run(p) for p in inputs["runs"]]
     if "validation" in inputs:
         data.validation = pd.read_csv(inputs["validation"])
     if "surge" in inputs:
@@ -439,5 +441,5 @@ def load_sweep_data(name: str, spec: Mapping[str, Any], inputs: Mapping[str, Any
         data.experiment = {"surge": read_experiment(inputs["surge"]),
                            "height": read_experiment(inputs["height"])}
     if "snapshot_run" in inputs:
-        data.snapshot_run = open_run(inputs["snapshot_run"]).load()
+        data.snapshot_run = open_run(inputs["snapshot_run"])
     return data

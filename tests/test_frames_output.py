@@ -76,3 +76,57 @@ def test_blitted_frames_equal_full_redraw(n_fluids, color_by, boundary):
     for k, (a, b) in enumerate(zip(frames, reference)):
         assert np.array_equal(a, b), f"frame {k}: {np.any(a != b, axis=2).sum()} pixels differ"
     assert not np.array_equal(frames[0], frames[-1])  # the particles did move
+
+
+def _snapshot_figure(n_particles: int):
+    from sphlab import plotting
+
+    rng = np.random.default_rng(3)
+    pos = rng.random((n_particles, 2))
+    ds = xr.Dataset(
+        {"x": (("particle", "time"), pos[:, :1]), "y": (("particle", "time"), pos[:, 1:]),
+         "u": (("particle", "time"), np.ones((n_particles, 1))),
+         "v": (("particle", "time"), np.zeros((n_particles, 1))),
+         "fluid": ("particle", np.arange(n_particles) % 2)},
+        coords={"time": [0.0]})
+    ds.attrs.update(domain=np.array([0.0, 1.0, 0.0, 1.0]), scenario="test")
+    return plotting.snapshot_grid([ds, ds], ["a", "b"], [0.0])
+
+
+def test_save_rasterizes_particles_in_pdf_only(tmp_path):
+    """PNG: the same bytes as a plain savefig. PDF: the particles as one image per
+    scatter instead of one marker drawing per particle; the text stays text."""
+    import matplotlib
+
+    from sphlab import plotting
+
+    n = 5000
+    with matplotlib.rc_context({"pdf.compression": 0}):  # readable content streams
+        fig = _snapshot_figure(n)
+        fig.savefig(tmp_path / "plain.png", dpi=150)  # runs the layout engine as save does
+        fig.set_layout_engine("none")
+        fig.savefig(tmp_path / "plain.pdf", dpi=150)
+        plotting.save(_snapshot_figure(n), [tmp_path / "a.png", tmp_path / "a.pdf"])
+    assert (tmp_path / "a.png").read_bytes() == (tmp_path / "plain.png").read_bytes()
+    plain, pdf = (tmp_path / "plain.pdf").read_bytes(), (tmp_path / "a.pdf").read_bytes()
+    assert plain.count(b" Do") >= 2 * n  # a marker per particle and panel
+    assert pdf.count(b"/Subtype /Image") == 4  # 2 panels x 2 fluids
+    assert pdf.count(b" Do") < 20
+    assert b"/Subtype /Image" not in plain
+    assert pdf.count(b"TJ") == plain.count(b"TJ") > 0  # the same text, as text
+
+
+def test_sweep_runs_are_read_lazily(tmp_path):
+    """A figure reads only the frames it draws: load_sweep_data leaves the runs on disk."""
+    from sphlab import study
+
+    ds = xr.Dataset({"x": (("particle", "time"), np.arange(12.0).reshape(3, 4))},
+                    coords={"time": np.arange(4.0)})
+    ds.to_netcdf(tmp_path / "r.nc")
+    spec = {"scenario": "dam_break", "grid": {"k": {"key": "physics.kappa",
+                                                     "values": [1.0]}}}
+    data = study.load_sweep_data("s", spec, {"runs": [str(tmp_path / "r.nc")]})
+    x = data.runs[0]["x"].variable
+    assert not x._in_memory
+    assert data.runs[0]["x"].isel(time=2).values.tolist() == [2.0, 6.0, 10.0]
+    data.runs[0].close()
