@@ -16,10 +16,12 @@ results: results
 
 # numba threads of a simulation job: ceil(N / particles_per_thread), N from the resolved
 # config (particles.max_particles if set, else particles.n_particles), capped by --cores
-# (and by `max`, if set, e.g. on a cluster). With -j2 on 2 cores the small runs share the
-# cores one thread each and the N = 32,000 run takes both.
+# (and by `max`, if set, e.g. on a cluster). The runs with the most particle-steps start
+# first. 40,000: every run of the default study gets one thread, because on a 2-vCPU
+# machine two one-thread runs side by side do more work than one run on both (2 threads
+# give it 1.25-1.6x, docs/performance.md); on a machine whose cores scale, lower it.
 threads:
-  particles_per_thread: 10000
+  particles_per_thread: 40000
   max: null
 
 # wall seconds between restart checkpoints of each simulation (and one on SIGTERM, e.g. a

@@ -116,6 +116,28 @@ def test_resolved_points_and_threads():
     assert study.run_threads(32000, 10000, max_threads=2) == 2
 
 
+def test_work_and_priority_from_the_plan():
+    """particle-steps = N x the plan's steps; more work, higher priority (longest first)."""
+    from sphlab.load import load_config
+    from sphlab.plan import make_plan
+
+    spec = _sweep(set_={"time.t_end": 0.02})
+    resolved = study.check_study({"s": spec})["s"]
+    for p, r in resolved.items():
+        plan = make_plan(load_config(spec["config"], study.run_overrides(spec, p)))
+        assert r.particle_steps == r.n_estimate * plan.n_steps > 0
+    small = study.ResolvedPoint("s", "a", "dam_break", 100, 10**6)
+    large = study.ResolvedPoint("s", "b", "dam_break", 32000, 3 * 10**9)
+    assert study.priority_of(large) > study.priority_of(small) == 6.0
+
+
+def test_derived_quantities_fail_at_dag_time():
+    """The plan's checks (here the step limit) name the sweep, the point and the key."""
+    with pytest.raises(study.StudyError, match=r"sweeps.s, point beta~0.25: time.t_end: "
+                       r"got 1000000.0; expected a run of at most 10,000,000 steps"):
+        study.check_study({"s": _sweep(set_={"time.t_end": 1e6})})
+
+
 def test_default_and_quick_studies_check_clean():
     for path in ("config/studies/default.yaml", "config/quick.yaml"):
         sweeps = yaml.safe_load((ROOT / path).read_text())["sweeps"]

@@ -14,7 +14,9 @@ gets them) and checks what each kind needs, so that a bad study fails before the
 job with a message naming the sweep, the point, the key, the value and what was expected.
 
 This module imports only the config layer at import time (no numba, xarray or
-matplotlib): the workflow calls it while Snakemake builds the DAG.
+matplotlib): the workflow calls it while Snakemake builds the DAG. :func:`check_study`
+also makes each point's run plan (which imports the kernels, once) to check its derived
+quantities and to know its work, the particle-steps that order the runs.
 """
 
 from __future__ import annotations
@@ -292,6 +294,13 @@ class ResolvedPoint:
     point: str
     scenario: str
     n_estimate: int  # particles (the capacity for scenarios with sources)
+    particle_steps: int  # n_estimate x the plan's number of steps: the run's work
+
+
+def priority_of(point: ResolvedPoint) -> float:
+    """The Snakemake priority of a run: log10 of its particle-steps (2 decimals), so the
+    runs with the most work start first (longest first) and the small ones fill in."""
+    return round(math.log10(max(point.particle_steps, 1)), 2)
 
 
 def estimated_particles(cfg) -> int:
@@ -367,8 +376,25 @@ def check_sweep(sweep: str, spec: Mapping[str, Any]) -> dict[str, ResolvedPoint]
         if len(cfg.fluids) < kind.min_fluids:
             raise StudyError(sweep, p, "fluids", [f.name for f in cfg.fluids],
                              f"at least {kind.min_fluids} fluids (kind {name})")
-        out[p] = ResolvedPoint(sweep, p, cfg.scenario, estimated_particles(cfg))
+        n = estimated_particles(cfg)
+        out[p] = ResolvedPoint(sweep, p, cfg.scenario, n, n * plan_steps(sweep, p, cfg))
     return out
+
+
+def plan_steps(sweep: str, point: str, cfg) -> int:
+    """The number of steps of the run's plan (:func:`sphlab.plan.make_plan`, which also
+    checks the derived quantities: h, bins, steps, output size); a StudyError names the
+    sweep, the point and the key when one is out of range. Memory and free disk space are
+    left to the run itself, on the machine it runs on (a cluster node, not the login
+    node that builds the DAG)."""
+    from sphlab.limits import Limits
+    from sphlab.plan import make_plan
+    from sphlab.spec import ConfigError
+
+    try:
+        return make_plan(cfg, Limits(max_memory=math.inf, check_disk=False)).n_steps
+    except ConfigError as err:
+        raise StudyError(sweep, point, err.path, err.value, err.expected) from None
 
 
 def check_study(sweeps: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, ResolvedPoint]]:

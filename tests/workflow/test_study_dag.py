@@ -25,10 +25,11 @@ def _snakemake():
     return exe
 
 
-def _dry_run(configfile, results):
-    proc = subprocess.run([_snakemake(), "-n", "--configfile", str(configfile), "--config",
-                           f"results={results}", "--nolock"], cwd=ROOT, capture_output=True,
-                          text=True)
+def _dry_run(configfile, results, *extra):
+    files = [str(f) for f in (configfile if isinstance(configfile, list) else [configfile])]
+    proc = subprocess.run([_snakemake(), "-n", *extra, "--configfile", *files,
+                           "--config", f"results={results}", "--nolock"], cwd=ROOT,
+                          capture_output=True, text=True)
     return proc.returncode, proc.stdout + proc.stderr
 
 
@@ -88,13 +89,38 @@ def test_a_study_runs_only_its_own_jobs(tmp_path, which):
 
 
 def test_default_study_plans_every_sweep(tmp_path):
-    code, text = _dry_run(ROOT / "config/studies/default.yaml", tmp_path / "results")
+    code, text = _dry_run(ROOT / "config/studies/default.yaml", tmp_path / "results",
+                          "--cores", "2", "--printshellcmds")
     assert code == 0, text[-3000:]
     sweeps = yaml.safe_load((ROOT / "config/studies/default.yaml").read_text())["sweeps"]
     expected = _expected_jobs(sweeps)
     expected.update(validation=1, fig_validation_error_run=3)
     assert _job_counts(text) == expected
     assert expected["simulate"] == 70
+    # the simulations in the order of their work: the N = 32,000 validation run first,
+    # and every default run on one thread (threads.particles_per_thread = 40,000)
+    prio, threads = _simulations(text)
+    run = "sweep=resolution, point=n~{}".format
+    assert max(prio, key=prio.get) == run(32000) and len(prio) == 70
+    assert prio[run(32000)] > prio[run(8000)] > prio[run(2000)]
+    assert set(threads.values()) == {1}
+    # 10,000 particles per thread: the N = 32,000 run asks for 4, capped by --cores 2
+    (tmp_path / "t.yaml").write_text("threads:\n  particles_per_thread: 10000\n")
+    code, text = _dry_run([ROOT / "config/studies/default.yaml", tmp_path / "t.yaml"],
+                          tmp_path / "results", "--cores", "2", "--printshellcmds")
+    assert code == 0, text[-3000:]
+    threads = _simulations(text)[1]
+    assert threads[run(32000)] == 2 and threads[run(8000)] == 1
+
+
+def _simulations(text):
+    """{wildcards: priority} and {wildcards: NUMBA_NUM_THREADS} of a dry run's simulations."""
+    sims = [block for block in text.split("\nrule ")[1:] if block.startswith("simulate:")]
+    key = [re.search(r"wildcards: (.*)", b).group(1) for b in sims]
+    prio = {k: float(re.search(r"priority: (\S+)", b).group(1)) for k, b in zip(key, sims)}
+    threads = {k: int(re.search(r"NUMBA_NUM_THREADS=(\d+)", b).group(1))
+               for k, b in zip(key, sims)}
+    return prio, threads
 
 
 @pytest.mark.parametrize("where", ["set", "grid"])

@@ -11,6 +11,7 @@ from sphlab.study import (
     figures_of,
     kind_of,
     points as sweep_points,
+    priority_of,
     run_overrides,
     run_threads,
 )
@@ -67,6 +68,11 @@ def simulate_threads(wildcards):
     return run_threads(
         n, config["threads"]["particles_per_thread"], config["threads"].get("max")
     )
+
+
+def simulate_priority(wildcards):
+    """Longest runs first: log10 of the run's particle-steps (from its plan)."""
+    return priority_of(RESOLVED[wildcards.sweep][wildcards.point])
 
 
 def run_files(sweep):

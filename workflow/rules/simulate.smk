@@ -20,8 +20,9 @@ rule warm_numba_cache:
 rule simulate:
     """One run of the sweep: `sphlab run` with the sweep's overrides. An unstable run
     (exit code 3) is data: the file is written with status = unstable. Threads grow with
-    the run's N (simulate_threads), so the largest runs use every core. A run killed by
-    SIGTERM keeps a checkpoint; the retried job resumes from it (--resume)."""
+    the run's N (simulate_threads); the runs with the most particle-steps start first
+    (simulate_priority). A run killed by SIGTERM keeps a checkpoint; the retried job
+    resumes from it (--resume)."""
     input:
         config=lambda w: SWEEPS[w.sweep]["config"],
         warm=ancient(f"{RESULTS}/.numba_cache_warm.nc"),
@@ -32,6 +33,7 @@ rule simulate:
     conda:
         "../envs/sphlab.yaml"
     threads: simulate_threads
+    priority: simulate_priority
     resources:
         mem_mb=2000,
         runtime=60,
