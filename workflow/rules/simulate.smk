@@ -30,10 +30,10 @@ rule simulate:
         f"{RESULTS}/runs/{{sweep}}/{{point}}.nc",
     log:
         f"{RESULTS}/logs/simulate/{{sweep}}/{{point}}.log",
+    priority: simulate_priority
     conda:
         "../envs/sphlab.yaml"
     threads: simulate_threads
-    priority: simulate_priority
     resources:
         mem_mb=2000,
         runtime=60,
