@@ -390,7 +390,9 @@ def plan_steps(sweep: str, point: str, cfg) -> int:
     from sphlab.limits import Limits
     from sphlab.plan import make_plan
     from sphlab.spec import ConfigError
+    from sphlab.startup import lean_cache_loads
 
+    lean_cache_loads()  # the mass rule's kernels load as in `sphlab run` (sphlab.startup)
     try:
         return make_plan(cfg, Limits(max_memory=math.inf, check_disk=False)).n_steps
     except ConfigError as err:
