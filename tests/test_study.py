@@ -212,3 +212,32 @@ def test_snapshot_grid_and_movie_draw_ten_fluids(tmp_path):
     assert (tmp_path / "g.png").stat().st_size > 1000
     frames = list(movie._frames(ds, 2, "fluid", title="s p"))
     assert len(frames) == 1 and frames[0].ndim == 3
+
+
+def test_count_steps_is_the_plans_and_loads_no_kernel(tmp_path):
+    """count_steps (what the workflow calls at DAG time) gives make_plan's n_steps for
+    every scenario and neither compiles nor loads a kernel."""
+    import subprocess
+    import sys
+
+    code = (
+        "import glob\n"
+        "from sphlab.load import load_config\n"
+        "from sphlab.plan import count_steps\n"
+        "from sphlab import grid, neighbors, kernels\n"
+        "n = {f: count_steps(load_config(f, ['time.t_end=0.01'])) "
+        "for f in sorted(glob.glob('config/scenarios/*.yaml'))}\n"
+        "print(n)\n"
+        "loaded = [d for m in (grid, neighbors, kernels) for d in vars(m).values()\n"
+        "          if hasattr(d, 'signatures') and d.signatures]\n"
+        "assert not loaded, loaded\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.returncode == 0, out.stderr
+    from sphlab.load import load_config
+    from sphlab.plan import make_plan
+
+    steps = eval(out.stdout)  # noqa: S307 - our own subprocess's dict of ints
+    assert len(steps) >= 6
+    for f, n in steps.items():
+        assert make_plan(load_config(f, ["time.t_end=0.01"])).n_steps == n > 0

@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable
+from typing import Any
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -156,14 +157,71 @@ def resolve_h(cfg: SimConfig, spacing: float) -> float:
     return cfg.particles.h if cfg.particles.h is not None else cfg.particles.h_factor * spacing
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """What :func:`make_plan` resolves before the mass rule: numpy only, no kernels."""
+
+    boundary: Boundary
+    obstacles: Obstacles | None
+    state: Any  # the scenario's initial state (particles without masses)
+    sources: tuple[Source, ...]
+    h: float
+    grid: Grid
+    dt: float
+    n_steps: int
+    n_capacity: int
+
+
+def count_steps(cfg: SimConfig, limits: Limits | None = None) -> int:
+    """The number of steps of the run of ``cfg``, with the checks of :func:`make_plan`
+    up to and including ``limits`` (h, bins, dt, t_end, the particle cap, steps, memory,
+    output size), but without the mass rule: no kernel is loaded or compiled, so the
+    workflow can call it for every point while Snakemake builds the DAG."""
+    return _layout(cfg, limits or Limits(), None).n_steps
+
+
 def make_plan(cfg: SimConfig, limits: Limits | None = None,
               output: str | None = None) -> RunPlan:
     """Resolve ``cfg`` into a :class:`RunPlan`.
 
-    Raises ConfigError for derived quantities out of range (h, bins, masses, dt, t_end,
-    the particle cap) and for runs beyond ``limits`` (particles before the initial state
-    is built, then steps, memory and the size of the record at ``output``)."""
-    limits = limits or Limits()
+    Raises ConfigError for derived quantities out of range (h, bins, dt, t_end, the
+    particle cap), for runs beyond ``limits`` (particles before the initial state is
+    built, then steps, memory and the size of the record at ``output``), then for masses
+    that are not finite."""
+    scenario = get_scenario(cfg.scenario)
+    lay = _layout(cfg, limits or Limits(), output)
+    boundary, obstacles, state, sources, h = (lay.boundary, lay.obstacles, lay.state,
+                                              lay.sources, lay.h)
+    p = state.particles
+    rho0_f = np.array([f.rho0 for f in cfg.fluids])
+    with np.errstate(over="ignore", invalid="ignore"):  # refused just below if not finite
+        mass_of_fluid, scale = _set_masses(p, state, cfg, h, boundary.box, rho0_f)
+    if not (np.all(np.isfinite(p.mass)) and np.all(np.isfinite(scale))):
+        raise ConfigError("fluids", [f.rho0 for f in cfg.fluids], "rest densities whose "
+                          "particle masses are finite numbers")
+    dt, n_steps, grid, n0, cap = lay.dt, lay.n_steps, lay.grid, len(p), lay.n_capacity
+    if sources:
+        p = _with_empty_slots(p, cap - n0, sources, rho0_f, mass_of_fluid)
+    ph = cfg.physics
+    f = cfg.forcing
+    forcing = Forcing(gravity=tuple(ph.gravity), amplitude=tuple(f.shake_amplitude),
+                      frequency=f.shake_frequency, switch_time=f.switch_time,
+                      gravity_after=tuple(f.gravity_after))
+    checks = _checks(cfg, forcing, boundary, bool(sources), h, dt)
+    return RunPlan(
+        cfg=cfg, particles=p, spacing=state.spacing, h=h, dt=dt, n_steps=n_steps,
+        save_every=cfg.time.save_every, kappa=ph.kappa, mu=ph.mu, boundary=boundary,
+        grid=grid, obstacles=obstacles, sources=sources, buffers=scenario.buffers(cfg, h),
+        forcing=forcing, checks=checks, fluid_area=tuple(state.fluid_area),
+        mass_scale=tuple(scale), mass_of_fluid=mass_of_fluid, rho0_of_fluid=rho0_f,
+        n_initial=n0, checkpoint_every=cfg.time.checkpoint_every,
+        advance=_advance_kernel(boundary, obstacles, dt),
+        density=density_step(ph.density, len(p)), density_name=ph.density)
+
+
+def _layout(cfg: SimConfig, limits: Limits, output: str | None) -> _Layout:
+    """The box, obstacles, initial state, sources, h, grid, dt and steps of ``cfg``, each
+    checked, and the run checked against ``limits``."""
     scenario = get_scenario(cfg.scenario)
     xmin, xmax, ymin, ymax = scenario.box(cfg)
     limits.check_particles(*_particle_estimate(cfg, (xmax - xmin) * (ymax - ymin)))
@@ -194,12 +252,6 @@ def make_plan(cfg: SimConfig, limits: Limits | None = None,
                           f"at most {MAX_BINS:.0e} bins of size h = {h:.4g} m (got "
                           f"{grid.n_bins:.3g}; 8 bytes of bin starts each): a smaller "
                           "domain or a coarser resolution")
-    rho0_f = np.array([f.rho0 for f in cfg.fluids])
-    with np.errstate(over="ignore", invalid="ignore"):  # refused just below if not finite
-        mass_of_fluid, scale = _set_masses(p, state, cfg, h, boundary.box, rho0_f)
-    if not (np.all(np.isfinite(p.mass)) and np.all(np.isfinite(scale))):
-        raise ConfigError("fluids", [f.rho0 for f in cfg.fluids], "rest densities whose "
-                          "particle masses are finite numbers")
     dt, dt_origin = _time_step(cfg, h, ymax - ymin)
     if cfg.time.t_end < dt * (1 - 1e-9):
         raise ConfigError("time.t_end", cfg.time.t_end,
@@ -218,23 +270,8 @@ def make_plan(cfg: SimConfig, limits: Limits | None = None,
                      steps_key="time.dt" if cfg.time.dt is not None else "time.t_end",
                      steps_value=cfg.time.dt if cfg.time.dt is not None else cfg.time.t_end,
                      dt_origin=dt_origin)
-    if sources:
-        p = _with_empty_slots(p, cap - n0, sources, rho0_f, mass_of_fluid)
-    ph = cfg.physics
-    f = cfg.forcing
-    forcing = Forcing(gravity=tuple(ph.gravity), amplitude=tuple(f.shake_amplitude),
-                      frequency=f.shake_frequency, switch_time=f.switch_time,
-                      gravity_after=tuple(f.gravity_after))
-    checks = _checks(cfg, forcing, boundary, bool(sources), h, dt)
-    return RunPlan(
-        cfg=cfg, particles=p, spacing=state.spacing, h=h, dt=dt, n_steps=n_steps,
-        save_every=cfg.time.save_every, kappa=ph.kappa, mu=ph.mu, boundary=boundary,
-        grid=grid, obstacles=obstacles, sources=sources, buffers=scenario.buffers(cfg, h),
-        forcing=forcing, checks=checks, fluid_area=tuple(state.fluid_area),
-        mass_scale=tuple(scale), mass_of_fluid=mass_of_fluid, rho0_of_fluid=rho0_f,
-        n_initial=n0, checkpoint_every=cfg.time.checkpoint_every,
-        advance=_advance_kernel(boundary, obstacles, dt),
-        density=density_step(ph.density, len(p)), density_name=ph.density)
+    return _Layout(boundary=boundary, obstacles=obstacles, state=state, sources=sources,
+                   h=h, grid=grid, dt=dt, n_steps=n_steps, n_capacity=cap)
 
 
 def density_step(name: str, n_capacity: int) -> Callable:

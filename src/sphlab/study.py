@@ -15,8 +15,9 @@ job with a message naming the sweep, the point, the key, the value and what was 
 
 This module imports only the config layer at import time (no numba, xarray or
 matplotlib): the workflow calls it while Snakemake builds the DAG. :func:`check_study`
-also makes each point's run plan (which imports the kernels, once) to check its derived
-quantities and to know its work, the particle-steps that order the runs.
+also resolves each point's run plan up to the mass rule (:func:`sphlab.plan.count_steps`,
+numpy only) to check its derived quantities and to know its work, the particle-steps
+that order the runs.
 """
 
 from __future__ import annotations
@@ -382,19 +383,18 @@ def check_sweep(sweep: str, spec: Mapping[str, Any]) -> dict[str, ResolvedPoint]
 
 
 def plan_steps(sweep: str, point: str, cfg) -> int:
-    """The number of steps of the run's plan (:func:`sphlab.plan.make_plan`, which also
-    checks the derived quantities: h, bins, steps, output size); a StudyError names the
-    sweep, the point and the key when one is out of range. Memory and free disk space are
-    left to the run itself, on the machine it runs on (a cluster node, not the login
-    node that builds the DAG)."""
+    """The number of steps of the run (:func:`sphlab.plan.count_steps`: the plan's own
+    resolution and checks of the derived quantities, h, bins, dt, steps, output size, up
+    to the mass rule, with no kernel loaded); a StudyError names the sweep, the point and
+    the key when one is out of range. Memory and free disk space are left to the run
+    itself, on the machine it runs on (a cluster node, not the login node that builds
+    the DAG)."""
     from sphlab.limits import Limits
-    from sphlab.plan import make_plan
+    from sphlab.plan import count_steps
     from sphlab.spec import ConfigError
-    from sphlab.startup import lean_cache_loads
 
-    lean_cache_loads()  # the mass rule's kernels load as in `sphlab run` (sphlab.startup)
     try:
-        return make_plan(cfg, Limits(max_memory=math.inf, check_disk=False)).n_steps
+        return count_steps(cfg, Limits(max_memory=math.inf, check_disk=False))
     except ConfigError as err:
         raise StudyError(sweep, point, err.path, err.value, err.expected) from None
 
