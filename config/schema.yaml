@@ -24,7 +24,7 @@ properties:
       particles_per_thread:
         type: integer
         minimum: 1
-        default: 10000
+        default: 40000
         description: particles per numba thread (N from particles.max_particles or n_particles)
       max:
         type: [integer, "null"]
