@@ -1,8 +1,9 @@
 """The run plan: every fact a run needs, resolved once from the config and its scenario.
 
 :func:`make_plan` asks the scenario for its initial state, boundary, obstacles, sources
-and buffers, sets the masses (the mass rule), h, dt and the number of steps, checks the
-derived quantities, and freezes the result in a :class:`RunPlan`. The time loop
+and buffers, resolves h, the bins, dt and the number of steps and checks them against the
+limits (numpy only; :func:`count_steps` stops here), then sets the masses (the mass rule)
+and freezes the result in a :class:`RunPlan`. The time loop
 (:func:`sphlab.simulation.run`) reads only the plan; nothing asks the config or the
 scenario registry again. Each boundary variant comes with its own advance kernel
 (:attr:`RunPlan.advance`), chosen here, so the loop has no branches on the geometry; the
