@@ -23,6 +23,11 @@ CASES = {
     "martin_moyce_4m": (None, ["domain.xmax=4.0", "domain.ymax=4.0", "dam_break.width=1.0",
                                "dam_break.height=2.0", "physics.kappa=5000",
                                "particles.n_particles=2300", "time.t_end=0.1"]),
+    # the validation sweep's box (1 m x 0.4 m, a = 0.1 m): 12 bins a particle
+    "martin_moyce_validation_8k": (None, ["domain.xmax=1.0", "domain.ymax=0.4",
+                                          "dam_break.width=0.1", "dam_break.height=0.2",
+                                          "physics.kappa=1000.0", "particles.n_particles=8000",
+                                          "time.t_end=0.03"]),
 }
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from sphlab.grid import adjacency_table, bin_numbers, counting_sort, make_grid
+from sphlab.grid import adjacency_table, bin_numbers, column_and_row, counting_sort, make_grid, table_sort
 
 
 def test_grid_sizes_follow_eq1():
@@ -80,3 +80,50 @@ def test_counting_sort_is_a_stable_sort():
         counting_sort(bins, n_bins, start, order)
         assert np.array_equal(order, np.argsort(bins, kind="stable"))
         assert np.array_equal(start, np.concatenate([[0], np.cumsum(np.bincount(bins, minlength=n_bins))]))
+
+
+@pytest.mark.parametrize("ny", [1, 2, 3, 7, 1000, 65_537, 2**31 - 1])
+def test_column_and_row_is_exact_integer_division(ny):
+    rng = np.random.default_rng(ny)
+    top = min(2**32 - 1, ny * 70_000)
+    for b in [0, 1, ny - 1, ny, ny + 1, top - 1, *rng.integers(0, top, 2000).tolist()]:
+        if b < top:
+            assert column_and_row(b, ny, 1.0 / ny) == divmod(b, ny)
+
+
+@pytest.mark.parametrize("nx, ny", [(1, 1), (1, 9), (9, 1), (6, 7), (300, 40), (40, 300)])
+def test_table_sort_gives_the_order_and_the_starts_of_the_dense_sort(nx, ny):
+    """The table sort gives the dense counting sort's order (and the bins in that order),
+    and its start of every bin a search from an occupied bin reads (rows j - 1 .. j + 2,
+    columns i - 1 .. i + 1, within the box) is the dense start of that bin; dense and
+    sparse occupation, an isolated particle, and empty slots (the 'nowhere' bin). A table
+    that does not fit is refused, nothing written."""
+    rng = np.random.default_rng(nx * ny)
+    n_bins = nx * ny
+    for occupied in (n_bins, max(1, n_bins // 40)):
+        first = rng.integers(0, n_bins - occupied + 1)
+        bins = rng.integers(first, first + occupied, 80)
+        bins[3] = rng.integers(0, n_bins)  # one far away
+        bins[[5, 40]] = n_bins  # nowhere
+        dense, order = np.empty(n_bins + 2, np.int64), np.empty(80, np.int64)
+        counting_sort(bins, n_bins + 1, dense, order)
+        rmin, rmax, base = (np.empty(nx, np.int64) for _ in range(3))
+        keys, sorted_bins = np.empty(80, np.uint32), np.empty(80, np.uint32)
+        work = (bins.astype(np.uint32), nx, ny, rmin, rmax, base, keys)
+        got = np.full(80, -1, np.int64)
+        small = np.zeros(2, np.int64)
+        size = -table_sort(*work, small, got, sorted_bins)  # too small: nothing sorted
+        assert size > 0 and np.all(got == -1) and np.all(small == 0)
+        assert size <= n_bins + nx
+        if occupied < n_bins // 10:
+            assert size < n_bins / 2  # the table follows the particles, not the box
+        start = np.empty(size + 2, np.int64)
+        assert table_sort(*work, start, got, sorted_bins) == size
+        assert np.array_equal(got, order)
+        assert np.array_equal(sorted_bins, bins[order])
+        assert start[size] == 78 and start[size + 1] == 80  # nowhere particles come last
+        for b in set(bins[bins < n_bins].tolist()):
+            i, j = divmod(b, ny)
+            for c in range(max(i - 1, 0), min(i + 2, nx)):
+                for r in range(max(j - 1, 0), min(j + 2, ny) + 1):
+                    assert start[base[c] + r] == dense[c * ny + r], (b, c, r)

@@ -48,11 +48,13 @@ def _uniform_sorted(rng, h, n, compress):
      ((0, 1, 0, 1), 2.0, 50), ((0, 1, 0, 1), 0.3333333333333333, 200)],
 )
 @pytest.mark.parametrize("compress", [False, True])
-def test_neighbor_lists_equal_brute_force(seed, box, h, n, compress):
-    """Both ways of appending the hits (plain, vector compress) give the exact lists."""
+@pytest.mark.parametrize("table", [False, True])
+def test_neighbor_lists_equal_brute_force(seed, box, h, n, compress, table):
+    """Both ways of appending the hits (plain, vector compress) and both sorts (over every
+    bin, over the table of bins near the particles) give the exact lists."""
     rng = np.random.default_rng(seed)
     x, y = _random_points(rng, n, box, h)
-    offsets, ids = find_neighbors(x, y, make_grid(*box, h), h, compress)
+    offsets, ids = find_neighbors(x, y, make_grid(*box, h), h, compress, table)
     expected = brute_force_neighbors(x, y, h)
     got = _as_lists(offsets, ids)
     assert len(got) == len(expected)
@@ -214,14 +216,17 @@ def test_column_runs_cover_exactly_the_adjacent_bins(nx, ny):
 
 
 def _candidates(search, n):
-    """Per particle (bin order), the number of candidates the search visits."""
+    """Per particle (bin order), the number of candidates the search visits: the
+    particles in its bin's column runs (the table of column runs), from the sorted bins."""
     b = search.sorted_bins[:n].astype(np.int64)
     nc = np.zeros(n, dtype=np.int64)
     for r in range(3):
         has = search.n_runs[b] > r
         lo = search.runs[b, r, 0].astype(np.int64)
         hi = search.runs[b, r, 1].astype(np.int64)
-        nc += np.where(has, search.bin_start[hi + 1] - search.bin_start[lo], 0)
+        count = (np.searchsorted(search.sorted_bins[:n], hi, side="right")
+                 - np.searchsorted(search.sorted_bins[:n], lo, side="left"))
+        nc += np.where(has, count, 0)
     return nc
 
 
@@ -306,3 +311,34 @@ def test_one_search_reused_while_the_number_of_finite_particles_changes():
         expected = brute_force_neighbors(xs[:nf], ys[:nf], h)
         for a, b in zip(_as_lists(off, ids), expected):
             assert np.array_equal(np.sort(a), b)
+
+
+@pytest.mark.parametrize("compress", [False, True])
+@pytest.mark.parametrize("table", [None, False])
+def test_sparse_box_lists_and_densities_equal_brute_force(compress, table):
+    """A cluster in a box of 25 bins per particle, moved across it (the table of bins
+    moves and grows with it; also sorted over every bin): the brute-force lists, and the
+    Eq. 2 densities of the lists."""
+    from sphlab.physics import compute_density
+
+    rng = np.random.default_rng(11)
+    h, n = 0.004, 600
+    grid = make_grid(0, 1.6, 0, 0.16, h)
+    assert grid.n_bins > 20 * n
+    search = NeighborSearch(grid, h, n, compress, table)
+    assert search.table == (table is None)
+    for x0, width in ((0.0, 0.05), (1.5, 0.1), (0.7, 0.9)):
+        x = rng.uniform(x0, x0 + width, n)
+        y = rng.uniform(0, 0.16, n)
+        order = search.sort(x, y)
+        xs, ys = x[order], y[order]
+        mass = rng.uniform(0.5, 2, n)
+        rho = np.empty(n)
+        offsets, ids = search.build(xs, ys, mass, rho)
+        expected = brute_force_neighbors(xs, ys, h)
+        assert sum(len(b) for b in expected) > 100
+        for k, (a, b) in enumerate(zip(_as_lists(offsets, ids), expected)):
+            assert np.array_equal(np.sort(a), b), f"particle {k}"
+        ref = np.empty(n)
+        compute_density(xs, ys, mass, h, offsets, ids, ref)
+        assert np.array_equal(rho, ref)

@@ -13,9 +13,13 @@ clamped to [1, N_X] and [1, N_Y], so a particle exactly on a wall belongs to the
 Internally bins are 0-based (``binNum - 1``). Because dx, dy >= h, every neighbour of a
 particle (distance < h) lies in its own bin or one of the (at most 8) adjacent bins.
 
-Bins hold the ids of their particles through a counting sort rebuilt every step:
-``bin_start[b] : bin_start[b + 1]`` indexes ``bin_particles``. The adjacency table is
-computed once at set-up.
+Bins hold the ids of their particles through a stable counting sort rebuilt every step:
+``bin_start[b] : bin_start[b + 1]`` indexes ``bin_particles`` (:func:`counting_sort`,
+over every bin). A run sorts over a table of the bins near its particles instead
+(:func:`table_sort`): for each column, the rows from one below the lowest particle of
+that column and its two neighbours to two above the highest; the same order, and the
+same starts at every bin a neighbour search reads, in O(N + N_X) whatever the number of
+empty bins. :func:`adjacency_table` lists every bin's neighbours, for tests.
 """
 
 from __future__ import annotations
@@ -42,7 +46,8 @@ class Grid(NamedTuple):
         return self.nx * self.ny
 
 
-# The largest grid a run may use: the counting sort's bin starts take 8 bytes a bin.
+# The largest grid a run may use: the sort's table of bin starts takes 8 bytes a bin when
+# its particles reach every bin (table_sort), and far less when they leave most bins empty.
 MAX_BINS = 50_000_000
 
 
@@ -62,7 +67,7 @@ def _bin_of(x, y, xmin, ymax, dx, dy, nx, ny):
     """0-based bin of one position: Eq. 1 minus one, ceil terms clamped to the box.
 
     A non-finite position (an empty particle slot) goes to the extra bin nx * ny, after
-    all real bins, so a counting sort puts empty slots last.
+    all real bins, so a sort by bin puts empty slots last.
     """
     if not (math.isfinite(x) and math.isfinite(y)):
         return nx * ny
@@ -141,3 +146,112 @@ def counting_sort(bins, n_bins, bin_start, bin_particles):
     for b in range(n_bins):
         bin_start[b] = bin_start[b + 1]
     bin_start[n_bins] = bins.shape[0]
+
+
+@njit(cache=True)
+def column_and_row(b, ny, inv_ny):
+    """(column, row) of 0-based bin b (b = column x ny + row): b // ny from the float
+    reciprocal inv_ny = 1 / ny with one correction either way (exact for b < 2**32)."""
+    col = np.int64(np.float64(b) * inv_ny)
+    if col * ny > b:
+        col -= 1
+    elif (col + 1) * ny <= b:
+        col += 1
+    return col, b - col * ny
+
+
+@njit(cache=True)
+def table_sort(bins, nx, ny, rmin, rmax, base, keys, bin_start, order, sorted_bins):
+    """Stable counting sort of the particles by bin over a table of the bins near them:
+    the order of :func:`counting_sort` and the starts a neighbour search reads, in
+    O(N + N_X) whatever the number of empty bins. Returns the table's size T (then
+    bin_start[T] is the number of particles with a real bin), or -T without sorting if
+    bin_start has fewer than T + 2 entries.
+
+    Column c's table rows are lo_c .. hi_c: from one below the lowest particle of columns
+    c - 1 .. c + 1 to two above the highest, clamped to 0 .. ny (row ny: the end of the
+    column); none if the three columns are empty. Row r of column c is entry
+    base[c] + r, entries rising with the bin; the 'nowhere' bin (bins[k] >= nx ny) is
+    entry T. The sort counts the entries (keys[k], as :func:`counting_sort` counts bins),
+    so bin_start[base[c] + r] is the number of particles in bins before (c, r): every
+    start a search from an occupied bin (i, j) reads (rows j - 1 .. j + 2 of columns
+    i - 1 .. i + 1, within the box) is in the table. order[p] is the particle at sorted
+    position p, sorted_bins[p] its bin. rmin, rmax, base (nx,) and keys (N,) are work
+    space (base is kept for the search).
+    """
+    n = bins.shape[0]
+    n_bins = nx * ny
+    inv_ny = 1.0 / ny
+    rmin[:] = ny
+    rmax[:] = -1
+    # Particles come nearly in bin order (a run keeps its arrays sorted), so the passes
+    # keep the current column's bins [first, first + ny) and compute a column only when a
+    # bin leaves them (the 'nowhere' bin always does; after it, any bin does). The test
+    # for it is the only branch of the hot loop.
+    col = np.int64(-1)
+    first = np.int64(-2) * ny
+    lo = ny
+    hi = np.int64(-1)
+    for k in range(n):
+        b = np.int64(bins[k])
+        row = b - first
+        if np.uint64(row) >= np.uint64(ny):
+            if col >= 0:
+                rmin[col] = min(rmin[col], lo)
+                rmax[col] = max(rmax[col], hi)
+            if b >= n_bins:
+                col = -1
+                first = np.int64(-2) * ny
+                continue
+            col, row = column_and_row(b, ny, inv_ny)
+            first = col * ny
+            lo = row
+            hi = row
+        lo = lo if lo < row else row
+        hi = hi if hi > row else row
+    if col >= 0:
+        rmin[col] = min(rmin[col], lo)
+        rmax[col] = max(rmax[col], hi)
+    t = np.int64(0)
+    for c in range(nx):
+        lo = ny
+        hi = -1
+        for cc in range(max(c - 1, 0), min(c + 2, nx)):
+            lo = min(lo, rmin[cc])
+            hi = max(hi, rmax[cc])
+        base[c] = t - max(lo - 1, 0)
+        if hi >= 0:
+            t += min(hi + 2, ny) - max(lo - 1, 0) + 1
+    if t + 2 > bin_start.shape[0]:
+        return -t
+    bin_start[: t + 2] = 0
+    first = np.int64(-2) * ny
+    shift = np.int64(0)  # entry - bin in the current column
+    for k in range(n):  # the keys, counted as they are made
+        b = np.int64(bins[k])
+        if np.uint64(b - first) >= np.uint64(ny):
+            if b >= n_bins:
+                first = np.int64(-2) * ny
+                keys[k] = t
+                bin_start[t + 1] += 1
+                continue
+            col, _ = column_and_row(b, ny, inv_ny)
+            first = col * ny
+            shift = base[col] - first
+        key = b + shift
+        keys[k] = key
+        bin_start[key + 1] += 1
+    for e in range(t + 1):
+        bin_start[e + 1] += bin_start[e]
+    # bin_start[e + 1] now holds the end of entry e. Filling from the last particle
+    # backwards moves it to the start of e and keeps ids ascending within an entry.
+    for k in range(n - 1, -1, -1):
+        e = keys[k]
+        p = bin_start[e + 1] - 1
+        bin_start[e + 1] = p
+        order[p] = k
+        sorted_bins[p] = bins[k]
+    for e in range(t + 1):
+        bin_start[e] = bin_start[e + 1]
+    bin_start[t + 1] = n
+    return t

@@ -24,7 +24,7 @@ from sphlab.spec import ConfigError
 
 BASE_MEMORY = 250e6  # bytes: interpreter, numba, numpy, netCDF
 BYTES_PER_PARTICLE = 1500.0  # particle arrays, search buffers, scratch, frame copy
-BYTES_PER_BIN = 8.0  # the bin starts of the counting sort (int64)
+BYTES_PER_BIN = 8.0  # the sort's bin starts (int64) when the particles reach every bin
 RECORD_BYTES_PER_PARTICLE_FRAME = 41.0  # x, y, u, v, rho (f8) + active (i1)
 RECORD_BYTES_PER_PARTICLE = 25.0  # mass, rho0, fluid, fixed, ids
 

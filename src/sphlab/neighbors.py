@@ -6,9 +6,11 @@ are searched only in the bin of k and its adjacent bins.
 Because bins are numbered down each column (seed Eq. 1), the adjacent bins in one column
 are consecutive numbers, so after the counting sort their particles form one contiguous
 run: the neighbourhood of a bin is at most three runs, one per column, which the search
-computes from the bin number as it goes (no per-bin table: a sparse geometry with many
-empty bins costs only the counting sort's 8 bytes a bin; :func:`column_runs` gives the
-same runs as a table, for tests).
+computes from the bin number as it goes (:func:`column_runs` gives the same runs as a
+table, for tests). In a sparse geometry (more than TABLE_ABOVE_BINS_PER_PARTICLE bins a
+particle) the counting sort runs over a table of the bins near the particles only
+(:func:`sphlab.grid.table_sort`), so its many empty bins cost O(N + N_X) a step, not
+O(number of bins); otherwise over every bin.
 
 The simulation keeps its particle arrays in bin order (:meth:`NeighborSearch.sort`
 returns the permutation; the caller applies it), so :meth:`NeighborSearch.build` scans
@@ -38,10 +40,15 @@ import numpy as np
 from numba import njit, prange
 
 from sphlab.calibrate import choose
-from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort, make_grid
+from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort, make_grid, table_sort
 from sphlab.physics import density_constants, density_pair
 from sphlab.simd import LANES, search_block8
 
+# Above this many bins a particle, the counting sort runs over the table of bins near the
+# particles (sphlab.grid.table_sort), below it over every bin (sphlab.grid.counting_sort):
+# the same order and starts; measured, the table costs more per particle and less per bin
+# (docs/performance.md).
+TABLE_ABOVE_BINS_PER_PARTICLE = 4.0
 _CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer region)
 # The hot loops index with unsigned integers: numba then skips the wrap-around of
 # negative indices on every array access.
@@ -89,7 +96,7 @@ _ULANES = np.uint64(LANES)  # candidates per block of search_block8 (with compre
 
 
 @njit(parallel=True, cache=True)
-def _collect_neighbors(x, y, h, bins, nx, ny, bin_start, region, gapped, chunk_end,
+def _collect_neighbors(x, y, h, bins, nx, ny, base, bin_start, region, gapped, chunk_end,
                        offsets, mass, rho, compress):
     """One pass over the candidates (arrays in bin order), in _CHUNKS fixed chunks of
     particles: chunk c writes its lists one after another into its own region
@@ -100,7 +107,9 @@ def _collect_neighbors(x, y, h, bins, nx, ny, bin_start, region, gapped, chunk_e
     the density of seed Eq. 2 from the same distances, summed in candidate order (a
     non-neighbour adds an exact 0). Returns the largest neighbour count.
 
-    The candidates of k are its (up to) three column runs, in order; two ways to take
+    The candidates of k are its (up to) three column runs, in order: column c's run
+    starts at bin_start[base[c] + row] (the table of :func:`sphlab.grid.table_sort`;
+    base[c] may be negative: the sum wraps in unsigned arithmetic). Two ways to take
     them, which give the same lists and densities, bit for bit:
 
     - compress=True (where it measured faster, :func:`search_path`):
@@ -150,7 +159,7 @@ def _collect_neighbors(x, y, h, bins, nx, ny, bin_start, region, gapped, chunk_e
             hi = row + _U1 if row + _U1 < uny else uny - _U1
             c0 = col - _U1 if col > _U0 else _U0
             nr = (col + _U1 if col + _U1 < unx else unx - _U1) - c0 + _U1
-            first = c0 * uny
+            first = np.uint64(base[c0])
             a0 = np.uint64(bin_start[first + lo])
             n0 = np.uint64(bin_start[first + hi + _U1]) - a0
             a1 = a0
@@ -158,11 +167,11 @@ def _collect_neighbors(x, y, h, bins, nx, ny, bin_start, region, gapped, chunk_e
             a2 = a0
             n2 = _U0
             if nr > _U1:
-                first += uny
+                first = np.uint64(base[c0 + _U1])
                 a1 = np.uint64(bin_start[first + lo])
                 n1 = np.uint64(bin_start[first + hi + _U1]) - a1
             if nr > _U2:
-                first += uny
+                first = np.uint64(base[c0 + _U2])
                 a2 = np.uint64(bin_start[first + lo])
                 n2 = np.uint64(bin_start[first + hi + _U1]) - a2
             n_real = n0 + n1 + n2
@@ -252,17 +261,20 @@ def take(src, order, out):
 class NeighborSearch:
     """Bins and neighbour lists for a fixed box and h; buffers reused step after step.
 
-    Per step: ``order = sort(x, y)`` (bins by Eq. 1 + counting sort), the caller reorders
+    Per step: ``order = sort(x, y)`` (bins by Eq. 1 + a counting sort), the caller reorders
     its arrays with ``order``, then ``offsets, ids = build(x, y, mass, rho)`` on the
     reordered arrays (with the density of Eq. 2 from the same pass). compress: take the
     candidates in blocks of eight with the vector compress (see
     :func:`_collect_neighbors`); None (default): as measured for this CPU
     (:func:`search_path`). Results are the same,
     bit for bit, either way (for finite masses: the plain way adds m_j x 0 for
-    non-neighbours, NaN for an infinite mass).
+    non-neighbours, NaN for an infinite mass). table: sort over the table of bins near the
+    particles (True) or over every bin (False); None (default): the table above
+    TABLE_ABOVE_BINS_PER_PARTICLE bins a particle. The same order and lists either way.
     """
 
-    def __init__(self, grid: Grid, h: float, n: int, compress: bool | None = None):
+    def __init__(self, grid: Grid, h: float, n: int, compress: bool | None = None,
+                 table: bool | None = None):
         if n >= 2**32:
             raise ValueError(f"{n} particles; the neighbour ids are uint32 (< 2**32)")
         tol = 1 + 1e-12  # dx = L / floor(L / h) >= h up to rounding; a single bin needs none
@@ -272,7 +284,20 @@ class NeighborSearch:
         self.h = float(h)
         self.compress = search_path() == "block" if compress is None else bool(compress)
         self.bins = np.empty(n, dtype=np.uint32)  # 0-based bins (uint32: less to move)
-        self.bin_start = np.empty(grid.n_bins + 2, dtype=np.int64)  # + the 'nowhere' bin
+        # the starts of the bins (+ the 'nowhere' bin): column c's row r is entry
+        # base[c] + r, of every bin (c ny + r) or of the table of bins near the particles,
+        # which grows when they spread (table_sort)
+        self.table = (grid.n_bins > TABLE_ABOVE_BINS_PER_PARTICLE * max(n, 1)
+                      if table is None else bool(table))
+        self.base = np.arange(grid.nx, dtype=np.int64) * grid.ny
+        if self.table:
+            self.keys = np.empty(n, dtype=np.uint32)
+            self.rmin = np.empty(grid.nx, dtype=np.int64)
+            self.rmax = np.empty(grid.nx, dtype=np.int64)
+            size = min(grid.n_bins + grid.nx, 4 * n + 4 * grid.nx)
+        else:
+            size = grid.n_bins
+        self.bin_start = np.empty(size + 2, dtype=np.int64)
         self.order = np.empty(n, dtype=np.int64)
         self.sorted_bins = np.empty(n, dtype=np.uint32)
         self.offsets = np.empty(n + 1, dtype=np.int64)
@@ -306,12 +331,23 @@ class NeighborSearch:
             self.gapped = np.empty(int(self.region[-1] * 1.25), dtype=np.uint32)
 
     def sort(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Bin the positions and return the permutation that puts them in bin order."""
+        """Bin the positions and return the permutation that puts them in bin order: a
+        stable counting sort over every bin, or over the table of bins near the particles
+        (``self.table``), the same order either way."""
         g = self.grid
         bin_index(x, y, g.xmin, g.ymax, g.dx, g.dy, g.nx, g.ny, self.bins)
-        counting_sort(self.bins, g.n_bins + 1, self.bin_start, self.order)
-        take(self.bins, self.order, self.sorted_bins)
-        self.n_finite = int(self.bin_start[g.n_bins])
+        if not self.table:
+            counting_sort(self.bins, g.n_bins + 1, self.bin_start, self.order)
+            take(self.bins, self.order, self.sorted_bins)
+            self.n_finite = int(self.bin_start[g.n_bins])
+            return self.order
+        args = (self.bins, g.nx, g.ny, self.rmin, self.rmax, self.base, self.keys)
+        size = int(table_sort(*args, self.bin_start, self.order, self.sorted_bins))
+        if size < 0:  # the particles spread: a larger table
+            self.bin_start = np.empty(min(int(-size * 1.25), g.n_bins + g.nx) + 2,
+                                      dtype=np.int64)
+            size = int(table_sort(*args, self.bin_start, self.order, self.sorted_bins))
+        self.n_finite = int(self.bin_start[size])
         return self.order
 
     def build(self, x: np.ndarray, y: np.ndarray, mass: np.ndarray | None = None,
@@ -340,7 +376,8 @@ class NeighborSearch:
             mass, rho = self._unit_mass, self.rho
         while True:
             self.max_count = _collect_neighbors(
-                x, y, self.h, self.sorted_bins[:n], self.grid.nx, self.grid.ny, self.bin_start,
+                x, y, self.h, self.sorted_bins[:n], self.grid.nx, self.grid.ny, self.base,
+                self.bin_start,
                 self.region, self.gapped, self.chunk_end, self.offsets[: n + 1], mass[:n],
                 rho[:n], self.compress)
             full = self.chunk_end < 0
@@ -359,18 +396,18 @@ class NeighborSearch:
         return self.offsets[: n + 1], self.ids[:total]
 
 
-def find_neighbors(x, y, grid: Grid, h: float,
-                   compress: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+def find_neighbors(x, y, grid: Grid, h: float, compress: bool | None = None,
+                   table: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Neighbour lists (offsets, ids) of positions x, y (m) in their given order.
 
     Same binned search as the simulation, mapped back to the caller's particle ids:
-    the neighbours of k are ids[offsets[k]:offsets[k + 1]]. compress: as for
+    the neighbours of k are ids[offsets[k]:offsets[k + 1]]. compress, table: as for
     :class:`NeighborSearch`.
     """
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
     n = x.shape[0]
-    search = NeighborSearch(grid, h, n, compress)
+    search = NeighborSearch(grid, h, n, compress, table)
     order = search.sort(x, y).copy()
     s_off, s_ids = search.build(x[order], y[order])
     n_finite = search.n_finite  # a particle with a non-finite position has no neighbours

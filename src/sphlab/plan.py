@@ -251,7 +251,7 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None) -> _Layout:
     if grid.n_bins > MAX_BINS:
         raise ConfigError("domain", [xmin, xmax, ymin, ymax],
                           f"at most {MAX_BINS:.0e} bins of size h = {h:.4g} m (got "
-                          f"{grid.n_bins:.3g}; 8 bytes of bin starts each): a smaller "
+                          f"{grid.n_bins:.3g}; up to 8 bytes of bin starts each): a smaller "
                           "domain or a coarser resolution")
     dt, dt_origin = _time_step(cfg, h, ymax - ymin)
     if cfg.time.t_end < dt * (1 - 1e-9):
