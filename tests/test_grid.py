@@ -97,7 +97,7 @@ def test_table_sort_gives_the_order_and_the_starts_of_the_dense_sort(nx, ny):
     and its start of every bin a search from an occupied bin reads (rows j - 1 .. j + 2,
     columns i - 1 .. i + 1, within the box) is the dense start of that bin; dense and
     sparse occupation, an isolated particle, and empty slots (the 'nowhere' bin). A table
-    that does not fit is refused, nothing written."""
+    that does not fit is refused, nothing sorted."""
     rng = np.random.default_rng(nx * ny)
     n_bins = nx * ny
     for occupied in (n_bins, max(1, n_bins // 40)):

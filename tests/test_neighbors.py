@@ -342,3 +342,10 @@ def test_sparse_box_lists_and_densities_equal_brute_force(compress, table):
         ref = np.empty(n)
         compute_density(xs, ys, mass, h, offsets, ids, ref)
         assert np.array_equal(rho, ref)
+
+
+def test_a_grid_beyond_uint32_bins_is_refused():
+    """Bins and table entries are uint32: a grid of 2**32 bins or more (1e10 here) is an
+    error naming the bins, not lists silently missing neighbours."""
+    with pytest.raises(ValueError, match="bins in 99999 columns"):
+        NeighborSearch(make_grid(0, 1, 0, 1, 1e-5), 1e-5, 2)

@@ -15,11 +15,12 @@ particle (distance < h) lies in its own bin or one of the (at most 8) adjacent b
 
 Bins hold the ids of their particles through a stable counting sort rebuilt every step:
 ``bin_start[b] : bin_start[b + 1]`` indexes ``bin_particles`` (:func:`counting_sort`,
-over every bin). A run sorts over a table of the bins near its particles instead
-(:func:`table_sort`): for each column, the rows from one below the lowest particle of
-that column and its two neighbours to two above the highest; the same order, and the
-same starts at every bin a neighbour search reads, in O(N + N_X) whatever the number of
-empty bins. :func:`adjacency_table` lists every bin's neighbours, for tests.
+over every bin). In a sparse box (many more bins than particles) a run sorts over a
+table of the bins near its particles instead (:func:`table_sort`): for each column, the
+row indices from one less than the smallest of that column and its two neighbours to two
+more than the largest. The same order, and the same starts at every bin a neighbour
+search reads, in O(N + N_X) whatever the number of empty bins.
+:func:`adjacency_table` lists every bin's neighbours, for tests.
 """
 
 from __future__ import annotations
@@ -46,8 +47,8 @@ class Grid(NamedTuple):
         return self.nx * self.ny
 
 
-# The largest grid a run may use: the sort's table of bin starts takes 8 bytes a bin when
-# its particles reach every bin (table_sort), and far less when they leave most bins empty.
+# The largest grid a run may use: the bin starts take 8 bytes a bin (every bin, or in a sparse
+# box the table of bins near the particles, which reaches every bin only when they do).
 MAX_BINS = 50_000_000
 
 
@@ -165,12 +166,12 @@ def table_sort(bins, nx, ny, rmin, rmax, base, keys, bin_start, order, sorted_bi
     """Stable counting sort of the particles by bin over a table of the bins near them:
     the order of :func:`counting_sort` and the starts a neighbour search reads, in
     O(N + N_X) whatever the number of empty bins. Returns the table's size T (then
-    bin_start[T] is the number of particles with a real bin), or -T without sorting if
-    bin_start has fewer than T + 2 entries.
+    bin_start[T] is the number of particles with a real bin), or -T if bin_start has
+    fewer than T + 2 entries (then only rmin, rmax and base are written).
 
-    Column c's table rows are lo_c .. hi_c: from one below the lowest particle of columns
-    c - 1 .. c + 1 to two above the highest, clamped to 0 .. ny (row ny: the end of the
-    column); none if the three columns are empty. Row r of column c is entry
+    Column c's table rows are lo_c .. hi_c: from one less than the smallest row index of
+    the particles of columns c - 1 .. c + 1 to two more than the largest, clamped to
+    0 .. ny (row ny: the end of the column); none if the three columns are empty. Row r of column c is entry
     base[c] + r, entries rising with the bin; the 'nowhere' bin (bins[k] >= nx ny) is
     entry T. The sort counts the entries (keys[k], as :func:`counting_sort` counts bins),
     so bin_start[base[c] + r] is the number of particles in bins before (c, r): every

@@ -277,6 +277,9 @@ class NeighborSearch:
                  table: bool | None = None):
         if n >= 2**32:
             raise ValueError(f"{n} particles; the neighbour ids are uint32 (< 2**32)")
+        if grid.n_bins + grid.nx >= 2**32:
+            raise ValueError(f"{grid.n_bins} bins in {grid.nx} columns; the bins and the "
+                             "table entries are uint32 (bins + columns < 2**32)")
         tol = 1 + 1e-12  # dx = L / floor(L / h) >= h up to rounding; a single bin needs none
         if (grid.nx > 1 and h > grid.dx * tol) or (grid.ny > 1 and h > grid.dy * tol):
             raise ValueError(f"bins of {grid.dx} x {grid.dy} are smaller than h = {h}")
