@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from sphlab.grid import adjacency_table, bin_numbers, column_and_row, counting_sort, make_grid, table_sort
+from sphlab.grid import (adjacency_table, bin_numbers, column_and_row, counting_sort, make_grid,
+                         table_sort)
 
 
 def test_grid_sizes_follow_eq1():

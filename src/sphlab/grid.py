@@ -171,9 +171,9 @@ def table_sort(bins, nx, ny, rmin, rmax, base, keys, bin_start, order, sorted_bi
 
     Column c's table rows are lo_c .. hi_c: from one less than the smallest row index of
     the particles of columns c - 1 .. c + 1 to two more than the largest, clamped to
-    0 .. ny (row ny: the end of the column); none if the three columns are empty. Row r of column c is entry
-    base[c] + r, entries rising with the bin; the 'nowhere' bin (bins[k] >= nx ny) is
-    entry T. The sort counts the entries (keys[k], as :func:`counting_sort` counts bins),
+    0 .. ny (row ny: the end of the column); none if the three columns are empty. Row r
+    of column c is entry base[c] + r, entries rising with the bin; the 'nowhere' bin
+    (bins[k] >= nx ny) is entry T. The sort counts the entries (keys[k], as :func:`counting_sort` counts bins),
     so bin_start[base[c] + r] is the number of particles in bins before (c, r): every
     start a search from an occupied bin (i, j) reads (rows j - 1 .. j + 2 of columns
     i - 1 .. i + 1, within the box) is in the table. order[p] is the particle at sorted
