@@ -173,8 +173,8 @@ def table_sort(bins, nx, ny, rmin, rmax, base, keys, bin_start, order, sorted_bi
     the particles of columns c - 1 .. c + 1 to two more than the largest, clamped to
     0 .. ny (row ny: the end of the column); none if the three columns are empty. Row r
     of column c is entry base[c] + r, entries rising with the bin; the 'nowhere' bin
-    (bins[k] >= nx ny) is entry T. The sort counts the entries (keys[k], as :func:`counting_sort` counts bins),
-    so bin_start[base[c] + r] is the number of particles in bins before (c, r): every
+    (bins[k] >= nx ny) is entry T. The sort counts the entries (keys[k], as
+    :func:`counting_sort` counts bins), so bin_start[base[c] + r] is the number of particles in bins before (c, r): every
     start a search from an occupied bin (i, j) reads (rows j - 1 .. j + 2 of columns
     i - 1 .. i + 1, within the box) is in the table. order[p] is the particle at sorted
     position p, sorted_bins[p] its bin. rmin, rmax, base (nx,) and keys (N,) are work
