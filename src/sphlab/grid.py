@@ -169,16 +169,16 @@ def table_sort(bins, nx, ny, rmin, rmax, base, keys, bin_start, order, sorted_bi
     bin_start[T] is the number of particles with a real bin), or -T if bin_start has
     fewer than T + 2 entries (then only rmin, rmax and base are written).
 
-    Column c's table rows are lo_c .. hi_c: from one less than the smallest row index of
-    the particles of columns c - 1 .. c + 1 to two more than the largest, clamped to
-    0 .. ny (row ny: the end of the column); none if the three columns are empty. Row r
-    of column c is entry base[c] + r, entries rising with the bin; the 'nowhere' bin
-    (bins[k] >= nx ny) is entry T. The sort counts the entries (keys[k], as
-    :func:`counting_sort` counts bins), so bin_start[base[c] + r] is the number of particles in bins before (c, r): every
-    start a search from an occupied bin (i, j) reads (rows j - 1 .. j + 2 of columns
-    i - 1 .. i + 1, within the box) is in the table. order[p] is the particle at sorted
-    position p, sorted_bins[p] its bin. rmin, rmax, base (nx,) and keys (N,) are work
-    space (base is kept for the search).
+    Column c's table rows are lo_c .. hi_c: from one less than the smallest row index of the
+    particles of columns c - 1 .. c + 1 to two more than the largest, clamped to 0 .. ny
+    (row ny: the end of the column); none if the three columns are empty. Row r of column c
+    is entry base[c] + r, entries rising with the bin; the 'nowhere' bin (bins[k] >= nx ny)
+    is entry T. The sort counts the entries (keys[k], as :func:`counting_sort` counts bins),
+    so bin_start[base[c] + r] is the number of particles in bins before (c, r): every start
+    a search from an occupied bin (i, j) reads (rows j - 1 .. j + 2 of columns i - 1 ..
+    i + 1, within the box) is in the table. order[p] is the particle at sorted position p,
+    sorted_bins[p] its bin. rmin, rmax, base (nx,) and keys (N,) are work space (base is
+    kept for the search).
     """
     n = bins.shape[0]
     n_bins = nx * ny
