@@ -18,6 +18,7 @@ import argparse
 import math
 import os
 import signal
+import time
 import sys
 from pathlib import Path
 
@@ -69,6 +70,14 @@ def _parser() -> argparse.ArgumentParser:
     ex.add_argument("-o", "--output", required=True,
                     help="output directory (made if missing; existing files of the same "
                          "names are replaced)")
+    c = sub.add_parser("compile", help="compile the numba kernels before the first run, "
+                       "in parallel (kept in numba's cache)",
+                       description="Compile every kernel a run may call, for the argument "
+                                   "types runs use, in JOBS processes at once, so that "
+                                   "the first runs on this machine only load them.")
+    c.add_argument("--jobs", type=_positive_int, default=None,
+                   help="processes (default: the number of cores)")
+    c.add_argument("--quiet", action="store_true", help="no progress output")
     sub.add_parser("scenarios", help="list the scenarios")
     k = sub.add_parser("keys", help="list every config key with its default and meaning")
     k.add_argument("--scenario", default="dam_break")
@@ -135,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # a closed pipe ends output quietly
     flag = StopFlag(raise_first=args.command != "run")
     commands = {"info": _info, "scenarios": _scenarios, "keys": _keys, "snapshot": _snapshot,
-                "export": _export}
+                "export": _export, "compile": _compile}
     try:
         with flag.installed():
             if args.command == "run":
@@ -353,6 +362,26 @@ def _export(args) -> int:
         print(f"sphlab: export: cannot write {args.output!r}: {exc}", file=sys.stderr)
         return EXIT_ERROR
     print(f"sphlab: wrote {pvd} (open it in ParaView or VisIt)", file=sys.stderr)
+    return EXIT_OK
+
+
+def _compile(args) -> int:
+    from sphlab.precompile import SignatureError, compile_kernels, read_signatures
+
+    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+    try:
+        entries = read_signatures()
+    except SignatureError as exc:
+        print(f"sphlab: compile: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    t0 = time.perf_counter()
+    say = None if args.quiet else (lambda line: print(f"sphlab: {line}", file=sys.stderr))
+    done = compile_kernels(entries, jobs, progress=say)
+    compiled = sum(1 for _, _, c in done if c)
+    print(f"sphlab: {len(done)} kernels ready ({compiled} compiled, "
+          f"{len(done) - compiled} loaded from numba's cache) in "
+          f"{time.perf_counter() - t0:.1f} s with {min(jobs, len(done))} processes",
+          file=sys.stderr)
     return EXIT_OK
 
 

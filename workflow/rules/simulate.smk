@@ -1,20 +1,23 @@
 rule warm_numba_cache:
-    """Compile the numba kernels once, before the simulations fan out."""
+    """Compile every numba kernel once, in parallel processes (`sphlab compile`), before
+    the simulations fan out; then a tiny run that loads them (and measures the search
+    path for this CPU once)."""
     output:
         f"{RESULTS}/.numba_cache_warm.nc",
     log:
         f"{RESULTS}/logs/warm_numba_cache.log",
     conda:
         "../envs/sphlab.yaml"
-    threads: 1
+    threads: min(4, workflow.cores)
     resources:
-        mem_mb=1000,
+        mem_mb=2000,
         runtime=10,
     params:
         python=sys.executable,
     shell:
-        "{params.python} -m sphlab run -o {output} --quiet"
-        " --set particles.n_particles=100 --set time.t_end=0.01 > {log} 2>&1"
+        "( {params.python} -m sphlab compile --jobs {threads}"
+        " && {params.python} -m sphlab run -o {output} --quiet"
+        " --set particles.n_particles=100 --set time.t_end=0.01 ) > {log} 2>&1"
 
 
 rule simulate:
