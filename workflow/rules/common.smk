@@ -1,3 +1,4 @@
+import os
 import shlex
 import sys
 
@@ -6,8 +7,6 @@ from snakemake.exceptions import WorkflowError
 from sphlab.study import (
     StudyError,
     check_study,
-    figure_names,
-    figure_of,
     figures_of,
     kind_of,
     points as sweep_points,
@@ -47,7 +46,6 @@ POINTS = {name: sweep_points(spec) for name, spec in SWEEPS.items()}
 wildcard_constraints:
     sweep="|".join(SWEEPS),
     point="[a-z][a-z0-9_]*~[^/]+(/[a-z][a-z0-9_]*~[^/]+)*",
-    figure="|".join(figure_names()),
 
 
 def points(sweep):
@@ -93,38 +91,45 @@ def sweeps_with_table(table):
     return [s for s in SWEEPS if table in kind_of(SWEEPS[s]).tables]
 
 
-def figure_inputs(wildcards):
-    """The files one figure reads, by the `needs` of its sphlab.study.Figure."""
-    spec = SWEEPS[wildcards.sweep]
-    needs = figure_of(spec, wildcards.figure).needs
-    base = f"{RESULTS}/analysis/{wildcards.sweep}"
+def figure_inputs(sweep):
+    """The files the figures of one sweep read: the union of the `needs` of its
+    sphlab.study.Figures."""
+    spec = SWEEPS[sweep]
+    needs = {need for fig in figures_of(spec) for need in fig.needs}
+    base = f"{RESULTS}/analysis/{sweep}"
     files = {}
     if "sweep" in needs:
         files["sweep"] = f"{base}/sweep.nc"
     if "summary" in needs:
         files["summary"] = f"{base}/summary.csv"
     if "analyses" in needs:
-        files["analyses"] = analysis_files(wildcards.sweep)
+        files["analyses"] = analysis_files(sweep)
     if "runs" in needs:
-        files["runs"] = run_files(wildcards.sweep)
+        files["runs"] = run_files(sweep)
     if "validation" in needs:
         files["validation"] = f"{base}/validation_points.csv"
     if "experiment" in needs:
         files["surge"] = config["experiment"]["surge"]
         files["height"] = config["experiment"]["height"]
     if "snapshot_run" in needs:
-        files["snapshot_run"] = (
-            f"{RESULTS}/runs/{wildcards.sweep}/{spec['snapshots']['point']}.nc"
-        )
+        files["snapshot_run"] = f"{RESULTS}/runs/{sweep}/{spec['snapshots']['point']}.nc"
     return files
 
 
+def figure_file(sweep, name, ext):
+    return f"{RESULTS}/figures/{sweep}/{name}.{ext}"
+
+
 def figure_files(sweep, exts=("png", "pdf")):
-    return expand(
-        f"{RESULTS}/figures/{sweep}/{{f}}.{{ext}}",
-        f=[f.name for f in figures_of(SWEEPS[sweep])],
-        ext=exts,
-    )
+    return [
+        figure_file(sweep, f.name, ext) for f in figures_of(SWEEPS[sweep]) for ext in exts
+    ]
+
+
+def caption_file(sweep, name):
+    """The caption of one figure in the Snakemake HTML report, written with the figure;
+    absolute, as report() reads caption paths relative to the rule file otherwise."""
+    return os.path.abspath(f"{RESULTS}/report/captions/{sweep}/{name}.rst")
 
 
 def report_sweeps():

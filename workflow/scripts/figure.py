@@ -1,4 +1,6 @@
-"""figure rule: one figure of one sweep, drawn by the plotting function its kind names."""
+"""figures_<sweep> rules: every figure of one sweep, each drawn by the plotting function
+its kind names, from the sweep's data read once; and each figure's caption for the
+Snakemake HTML report."""
 
 import sys
 from pathlib import Path
@@ -11,12 +13,20 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 
 import sphlab  # noqa: E402
-from sphlab.study import load_sweep_data  # noqa: E402
+from sphlab.study import kind_of, load_sweep_data  # noqa: E402
 
 sm = snakemake  # noqa: F821
 redirect(sm)
+sweep = sm.params.sweep
 inputs = {name: sm.input[name] for name in sm.input.keys()}
-data = load_sweep_data(sm.wildcards.sweep, sm.params.spec, inputs, sm.params.settings)
-fig = getattr(sphlab.plotting, sm.params.draw)(data)
-sphlab.plotting.save(fig, [sm.output.png, sm.output.pdf])
-print(f"{sm.wildcards.sweep}/{sm.wildcards.figure}: {sm.params.draw}")
+data = load_sweep_data(sweep, sm.params.spec, inputs, sm.params.settings)
+kind = kind_of(sm.params.spec).name
+for figure in sm.params.figures:
+    name = figure["name"]
+    fig = getattr(sphlab.plotting, figure["draw"])(data)
+    sphlab.plotting.save(fig, [sm.output[f"png_{name}"], sm.output[f"pdf_{name}"]])
+    # Snakemake renders captions as Jinja templates: the text is taken verbatim
+    caption = f"{figure['caption']} Sweep ``{sweep}`` (kind ``{kind}``)."
+    Path(sm.output[f"caption_{name}"]).write_text(
+        "{% raw %}" + caption + "{% endraw %}\n")
+    print(f"{sweep}/{name}: {figure['draw']}")
