@@ -8,7 +8,7 @@ rule warm_numba_cache:
         f"{RESULTS}/logs/warm_numba_cache.log",
     conda:
         "../envs/sphlab.yaml"
-    threads: min(4, workflow.cores)
+    threads: 4  # processes of `sphlab compile`; Snakemake caps it by --cores
     resources:
         mem_mb=2000,
         runtime=10,
