@@ -127,6 +127,31 @@ def test_figures_movies_and_report(quick_study):
     assert "sphlab study report" in pdf.pages[0].extract_text()
 
 
+def test_html_report_entries_have_their_own_caption_and_labels(quick_study, tmp_path):
+    """`snakemake --report`: every figure is an entry of its own, captioned from its
+    kind's Figure and labelled by sweep and figure (the captions are written by the
+    sweep's figure job)."""
+    import json
+    import zipfile
+
+    out = tmp_path / "report.zip"
+    proc = subprocess.run([_snakemake(), "--configfile", "config/quick.yaml", "--config",
+                           f"results={quick_study}", "--nolock", "--report", str(out)],
+                          cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    with zipfile.ZipFile(out) as z:
+        html = z.read(next(n for n in z.namelist() if n.endswith("report.html"))).decode()
+    for sweep, spec in _quick_config()["sweeps"].items():
+        kind = S.kind_of(spec).name
+        for fig in S.figures_of(spec):
+            labels = json.dumps({"sweep": sweep, "figure": fig.name})
+            assert html.count(labels) == 1, (sweep, fig.name)  # one entry, its own
+            caption = re.search(r'"caption": "(.*?)", "mime_type"',
+                                html[html.index(labels):]).group(1)
+            assert " ".join(fig.caption.split()[:6]) in caption, (sweep, fig.name, caption)
+            assert f">{sweep}</tt>" in caption and f">{kind}</tt>" in caption, caption
+
+
 @pytest.mark.parametrize(
     "patch, key",
     [("threads: {particles_per_thread: 0}\n", "particles_per_thread"),

@@ -47,14 +47,16 @@ def _readme_study():
 
 def _expected_jobs(sweeps):
     """The jobs a study needs, from its own spec: nothing of any other sweep."""
-    n_runs = n_movies = n_figs = 0
-    for spec in sweeps.values():
+    n_runs = n_movies = 0
+    figure_jobs = {}  # one job per sweep draws all of its figures
+    for name, spec in sweeps.items():
         pts = S.points(spec)
         n_runs += len(pts)
         movie = spec.get("movie", [])
         n_movies += len(pts) if movie == "all" else len(movie)
-        n_figs += len(S.figures_of(spec))
-    return {"simulate": n_runs, "analyse_run": n_runs, "movie": n_movies, "figure": n_figs,
+        if S.figures_of(spec):
+            figure_jobs[f"figures_{name}"] = 1
+    return {"simulate": n_runs, "analyse_run": n_runs, "movie": n_movies, **figure_jobs,
             "sweep_table": len(sweeps), "study_summary": 1, "report": 1, "all": 1,
             "warm_numba_cache": 1, **({"report_pdf": 1} if _pdf_engine() else {})}
 

@@ -112,7 +112,9 @@ def figure_inputs(sweep):
         files["surge"] = config["experiment"]["surge"]
         files["height"] = config["experiment"]["height"]
     if "snapshot_run" in needs:
-        files["snapshot_run"] = f"{RESULTS}/runs/{sweep}/{spec['snapshots']['point']}.nc"
+        files["snapshot_run"] = (
+            f"{RESULTS}/runs/{sweep}/{spec['snapshots']['point']}.nc"
+        )
     return files
 
 
@@ -122,7 +124,9 @@ def figure_file(sweep, name, ext):
 
 def figure_files(sweep, exts=("png", "pdf")):
     return [
-        figure_file(sweep, f.name, ext) for f in figures_of(SWEEPS[sweep]) for ext in exts
+        figure_file(sweep, f.name, ext)
+        for f in figures_of(SWEEPS[sweep])
+        for ext in exts
     ]
 
 

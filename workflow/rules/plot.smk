@@ -35,7 +35,8 @@ for _sweep, _spec in SWEEPS.items():
             sweep=_sweep,
             spec=_spec,
             figures=[
-                {"name": f.name, "draw": f.draw, "caption": f.caption} for f in _figures
+                {"name": f.name, "draw": f.draw, "caption": f.caption}
+                for f in _figures
             ],
             settings={"gate_shift_T": config["experiment"]["gate_shift_T"]},
         script:
