@@ -48,16 +48,17 @@ def _readme_study():
 def _expected_jobs(sweeps):
     """The jobs a study needs, from its own spec: nothing of any other sweep."""
     n_runs = n_movies = 0
-    figure_jobs = {}  # one job per sweep draws all of its figures
+    per_sweep = {}  # one job per sweep analyses its runs, one draws its figures
     for name, spec in sweeps.items():
         pts = S.points(spec)
         n_runs += len(pts)
         movie = spec.get("movie", [])
         n_movies += len(pts) if movie == "all" else len(movie)
+        per_sweep[f"analyse_{name}"] = 1
         if S.figures_of(spec):
-            figure_jobs[f"figures_{name}"] = 1
-    return {"simulate": n_runs, "analyse_run": n_runs, "movie": n_movies, **figure_jobs,
-            "sweep_table": len(sweeps), "study_summary": 1, "report": 1, "all": 1,
+            per_sweep[f"figures_{name}"] = 1
+    return {"simulate": n_runs, "movie": n_movies, **per_sweep,
+            "study_summary": 1, "report": 1, "all": 1,
             "warm_numba_cache": 1, **({"report_pdf": 1} if _pdf_engine() else {})}
 
 

@@ -1,40 +1,30 @@
-rule analyse_run:
-    """Time series of one run: front, column height, energies, compressibility, mixing."""
-    input:
-        f"{RESULTS}/runs/{{sweep}}/{{point}}.nc",
-    output:
-        f"{RESULTS}/analysis/{{sweep}}/{{point}}.nc",
-    log:
-        f"{RESULTS}/logs/analyse/{{sweep}}/{{point}}.log",
-    conda:
-        "../envs/sphlab.yaml"
-    resources:
-        mem_mb=2000,
-        runtime=10,
-    script:
-        "../scripts/analyse_run.py"
+# One job per sweep analyses all of its runs (sphlab and xarray imported once), then
+# writes the sweep's table and Dataset: a rule per sweep, generated from the study, since
+# each sweep has its own points.
+for _sweep in SWEEPS:
 
-
-rule sweep_table:
-    """One tidy CSV row per run and one Dataset with the swept parameters as dimensions."""
-    input:
-        lambda w: analysis_files(w.sweep),
-    output:
-        csv=f"{RESULTS}/analysis/{{sweep}}/summary.csv",
-        nc=f"{RESULTS}/analysis/{{sweep}}/sweep.nc",
-    log:
-        f"{RESULTS}/logs/sweep_table/{{sweep}}.log",
-    conda:
-        "../envs/sphlab.yaml"
-    resources:
-        mem_mb=2000,
-        runtime=10,
-    params:
-        dims=lambda w: list(SWEEPS[w.sweep]["grid"]),
-        points=lambda w: points(w.sweep),
-        sweep=lambda w: w.sweep,
-    script:
-        "../scripts/sweep_table.py"
+    rule:
+        name:
+            f"analyse_{_sweep}"
+        input:
+            runs=run_files(_sweep),
+        output:
+            analyses=analysis_files(_sweep),
+            csv=f"{RESULTS}/analysis/{_sweep}/summary.csv",
+            nc=f"{RESULTS}/analysis/{_sweep}/sweep.nc",
+        log:
+            f"{RESULTS}/logs/analyse/{_sweep}.log",
+        conda:
+            "../envs/sphlab.yaml"
+        resources:
+            mem_mb=2000,
+            runtime=20,
+        params:
+            dims=list(SWEEPS[_sweep]["grid"]),
+            points=points(_sweep),
+            sweep=_sweep,
+        script:
+            "../scripts/analyse_sweep.py"
 
 
 rule study_summary:
