@@ -28,3 +28,7 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip install --quiet -e '.[test,workflow]' >&2
   echo "$want" > "$stamp"
 fi
+# The editable install leaves src/ without byte code, and where PYTHONDONTWRITEBYTECODE
+# is set no process writes it: every job would compile sphlab's modules again (0.3-0.4 s
+# each). Compile what changed since the last call (quick when nothing did).
+.venv/bin/python -m compileall -q src >/dev/null
