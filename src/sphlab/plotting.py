@@ -742,6 +742,12 @@ def _validation_labels(data):
     return [f"N = {int(an.attrs['N'])}" for an in data.analyses]
 
 
+def fig_validation_error_run(data, point):
+    """The errors against experiment of one run (one point) of a validation sweep."""
+    sub = data.validation[data.validation["point"] == point]
+    return validation_errors(sub, {point: f"N = {int(sub['N'].iloc[0])}"})
+
+
 def fig_validation_front(data):
     return validation_curves(data.analyses, _validation_labels(data), data.experiment["surge"],
                              data.settings["gate_shift_T"], "front")

@@ -125,6 +125,8 @@ class Figure:
 class Kind:
     """What a kind of sweep is: its figures, its report section, what it requires.
 
+    ``run_figure``: a figure drawn once per run of the sweep,
+    ``figures/<sweep>/<name>/<point>.png`` (its ``draw`` takes the data and the point);
     ``grid_keys``: config keys the grid must sweep (e.g. ``walls.beta``);
     ``scenarios``: the scenarios it applies to (None: any); ``max_dims``: at most this
     many swept parameters; ``options``: the kind's options with their defaults
@@ -143,6 +145,7 @@ class Kind:
     options: Mapping[str, Any] = field(default_factory=dict)
     report_needs: tuple[str, ...] = ()
     tables: tuple[str, ...] = ()
+    run_figure: Figure | None = None
 
 
 _CURVES = ("Kinetic and total energy against time, one curve per value of the swept "
@@ -161,7 +164,11 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
           Figure("validation_error", "fig_validation_error", ("analyses", "validation"),
                  "Differences Z_sim - Z_exp and H_sim - H_exp at the experimental points, "
                  "raw and gate-shifted.")),
-         scenarios=("dam_break",), report_needs=("validation",), tables=("validation",)),
+         scenarios=("dam_break",), report_needs=("validation",), tables=("validation",),
+         run_figure=Figure("validation_error", "fig_validation_error_run", ("validation",),
+                           "Difference between one simulated run and Martin & Moyce "
+                           "(1952) at the experimental points (Z in Table 2, H in Table "
+                           "6), raw and gate-shifted.")),
     Kind("stability", "behaviour and stability over kappa x mu at a fixed dt",
          (Figure("stability_map", "fig_stability_map", ("summary",),
                  "Status of every run over kappa x mu at a fixed dt, with the failing time "

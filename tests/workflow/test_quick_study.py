@@ -150,6 +150,14 @@ def test_html_report_entries_have_their_own_caption_and_labels(quick_study, tmp_
                                 html[html.index(labels):]).group(1)
             assert " ".join(fig.caption.split()[:6]) in caption, (sweep, fig.name, caption)
             assert f">{sweep}</tt>" in caption and f">{kind}</tt>" in caption, caption
+        run_fig = S.kind_of(spec).run_figure
+        for point in S.points(spec) if run_fig else []:  # e.g. each validation run
+            labels = json.dumps({"sweep": sweep, "figure": run_fig.name, "point": point})
+            assert html.count(labels) == 1, (sweep, point)
+            caption = re.search(r'"caption": "(.*?)", "mime_type"',
+                                html[html.index(labels):]).group(1)
+            assert " ".join(run_fig.caption.split()[:6]) in caption, caption
+            assert f">{point}</tt>" in caption, caption
 
 
 @pytest.mark.parametrize(

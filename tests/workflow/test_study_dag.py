@@ -97,7 +97,7 @@ def test_default_study_plans_every_sweep(tmp_path):
     assert code == 0, text[-3000:]
     sweeps = yaml.safe_load((ROOT / "config/studies/default.yaml").read_text())["sweeps"]
     expected = _expected_jobs(sweeps)
-    expected.update(validation=1, fig_validation_error_run=3)
+    expected.update(validation=1)
     assert _job_counts(text) == expected
     assert expected["simulate"] == 70
     # the simulations in the order of their work: the N = 32,000 validation run first,

@@ -86,16 +86,20 @@ def movie_points(sweep):
     return points(sweep) if chosen == "all" else list(chosen)
 
 
-def sweeps_with_table(table):
-    """The sweeps whose kind writes an extra table (e.g. validation)."""
-    return [s for s in SWEEPS if table in kind_of(SWEEPS[s]).tables]
+def run_figure_files(sweep):
+    """{point: png} of the sweep's per-run figure (its kind's run_figure), or {}."""
+    fig = kind_of(SWEEPS[sweep]).run_figure
+    if fig is None:
+        return {}
+    return {p: f"{RESULTS}/figures/{sweep}/{fig.name}/{p}.png" for p in points(sweep)}
 
 
 def figure_inputs(sweep):
     """The files the figures of one sweep read: the union of the `needs` of its
-    sphlab.study.Figures."""
+    sphlab.study.Figures (and of its kind's per-run figure)."""
     spec = SWEEPS[sweep]
-    needs = {need for fig in figures_of(spec) for need in fig.needs}
+    figures = figures_of(spec) + [f for f in [kind_of(spec).run_figure] if f]
+    needs = {need for fig in figures for need in fig.needs}
     base = f"{RESULTS}/analysis/{sweep}"
     files = {}
     if "sweep" in needs:
@@ -132,7 +136,8 @@ def figure_files(sweep, exts=("png", "pdf")):
 
 def caption_file(sweep, name):
     """The caption of one figure in the Snakemake HTML report, written with the figure;
-    absolute, as report() reads caption paths relative to the rule file otherwise."""
+    absolute, as report() reads caption paths relative to the rule file otherwise.
+    (name: the figure's, or <run figure>/<point> for a per-run figure.)"""
     return os.path.abspath(f"{RESULTS}/report/captions/{sweep}/{name}.rst")
 
 
@@ -167,8 +172,5 @@ def study_outputs():
             p=movie_points(sweep),
             ext=["mp4", "gif"],
         )
-    for sweep in sweeps_with_table("validation"):
-        out += expand(
-            f"{RESULTS}/figures/{sweep}/validation_error/{{p}}.png", p=points(sweep)
-        )
+        out += list(run_figure_files(sweep).values())
     return out

@@ -3,7 +3,9 @@
 # figures. Each figure's caption in the HTML report is written beside it by the job.
 for _sweep, _spec in SWEEPS.items():
     _figures = figures_of(_spec)
-    if not _figures:
+    _run_figure = kind_of(_spec).run_figure
+    _runs = list(run_figure_files(_sweep).items())
+    if not _figures and not _runs:
         continue
 
     rule:
@@ -24,6 +26,20 @@ for _sweep, _spec in SWEEPS.items():
             },
             **{f"pdf_{f.name}": figure_file(_sweep, f.name, "pdf") for f in _figures},
             **{f"caption_{f.name}": caption_file(_sweep, f.name) for f in _figures},
+            **{
+                f"run_{i}": report(
+                    png,
+                    caption=caption_file(_sweep, f"{_run_figure.name}/{p}"),
+                    category="Figures",
+                    subcategory=_sweep,
+                    labels={"sweep": _sweep, "figure": _run_figure.name, "point": p},
+                )
+                for i, (p, png) in enumerate(_runs)
+            },
+            **{
+                f"run_caption_{i}": caption_file(_sweep, f"{_run_figure.name}/{p}")
+                for i, (p, png) in enumerate(_runs)
+            },
         log:
             f"{RESULTS}/logs/figures/{_sweep}.log",
         conda:
@@ -38,33 +54,16 @@ for _sweep, _spec in SWEEPS.items():
                 {"name": f.name, "draw": f.draw, "caption": f.caption}
                 for f in _figures
             ],
+            run_figure=(
+                {
+                    "name": _run_figure.name,
+                    "draw": _run_figure.draw,
+                    "caption": _run_figure.caption,
+                }
+                if _runs
+                else None
+            ),
+            run_points=[p for p, _ in _runs],
             settings={"gate_shift_T": config["experiment"]["gate_shift_T"]},
         script:
             "../scripts/figure.py"
-
-
-rule fig_validation_error_run:
-    """The error against experiment of one run of a validation sweep."""
-    input:
-        points=f"{RESULTS}/analysis/{{sweep}}/validation_points.csv",
-    output:
-        report(
-            f"{RESULTS}/figures/{{sweep}}/validation_error/{{point}}.png",
-            caption="../report/validation_error_run.rst",
-            category="Figures",
-            subcategory="{sweep}",
-            labels={
-                "sweep": "{sweep}",
-                "figure": "validation_error",
-                "point": "{point}",
-            },
-        ),
-    log:
-        f"{RESULTS}/logs/figures/{{sweep}}/validation_error/{{point}}.log",
-    conda:
-        "../envs/sphlab.yaml"
-    resources:
-        mem_mb=1000,
-        runtime=5,
-    script:
-        "../scripts/fig_validation_error_run.py"

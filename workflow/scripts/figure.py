@@ -1,6 +1,6 @@
 """figures_<sweep> rules: every figure of one sweep, each drawn by the plotting function
-its kind names, from the sweep's data read once; and each figure's caption for the
-Snakemake HTML report."""
+its kind names, and its kind's figure of each run, from the sweep's data read once; and
+each figure's caption for the Snakemake HTML report."""
 
 import sys
 from pathlib import Path
@@ -30,3 +30,11 @@ for figure in sm.params.figures:
     Path(sm.output[f"caption_{name}"]).write_text(
         "{% raw %}" + caption + "{% endraw %}\n")
     print(f"{sweep}/{name}: {figure['draw']}")
+run_figure = sm.params.run_figure
+for i, point in enumerate(sm.params.run_points):  # the kind's figure of each run
+    fig = getattr(sphlab.plotting, run_figure["draw"])(data, point)
+    sphlab.plotting.save(fig, [sm.output[f"run_{i}"]])
+    caption = (f"{run_figure['caption']} Run ``{point}`` of sweep ``{sweep}`` "
+               f"(kind ``{kind}``).")
+    Path(sm.output[f"run_caption_{i}"]).write_text("{% raw %}" + caption + "{% endraw %}\n")
+    print(f"{sweep}/{run_figure['name']}/{point}: {run_figure['draw']}")
