@@ -17,7 +17,8 @@ compiled for the recorded types (unused) and compiled again, lazily, by the firs
 that calls it: slower, never wrong. The machine code is the same as a lazy compile's
 (the same types and options), so records are bit-identical either way.
 
-Command line: ``sphlab compile [--jobs N]`` (see the README).
+Command line: ``sphlab compile [--jobs N]`` (see the README); ``python -m
+sphlab.precompile --record`` rewrites the signatures.
 """
 
 from __future__ import annotations
@@ -210,13 +211,12 @@ def _record_case(overrides: list[str], out: str) -> dict:
             if depth[0] == 0:
                 seconds[name] = seconds.get(name, 0.0) + time.perf_counter() - started[id(d)]
 
-    from sphlab.cli import main
+    from sphlab.load import load_config
+    from sphlab.runner import simulate
 
-    sets = [a for s in [*_TINY, *overrides] for a in ("--set", s)]
+    cfg = load_config(None, [*_TINY, *overrides])
     with event.install_listener("numba:compile", _Timer()):
-        code = main(["run", "-o", out, "--quiet", *sets])
-    if code not in (0, 3):
-        raise RuntimeError(f"record run {overrides!r} exited with {code}")
+        simulate(cfg, out)  # an unstable run is written too, and still calls the kernels
     return {"signatures": loaded_signatures(), "seconds": seconds}
 
 
@@ -271,12 +271,13 @@ def record(path: Path = SIGNATURES, progress: Callable[[str], None] = print) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m sphlab.precompile --record``: rewrite the signatures (a developer's
+    command; users compile with ``sphlab compile``)."""
     ap = argparse.ArgumentParser(prog="python -m sphlab.precompile",
-                                 description="Compile sphlab's kernels ahead of the first "
-                                             "run, or record their signatures.")
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--record", action="store_true",
-                    help=f"rewrite {SIGNATURES.name} from tiny runs of every scenario")
+                                 description=f"Rewrite {SIGNATURES.name} from tiny runs "
+                                             "of every scenario (compile the kernels with "
+                                             "`sphlab compile`).")
+    ap.add_argument("--record", action="store_true", help=f"rewrite {SIGNATURES.name}")
     ap.add_argument("--record-case", nargs=2, metavar=("OVERRIDES_JSON", "OUT"),
                     help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -284,12 +285,10 @@ def main(argv: list[str] | None = None) -> int:
         found = _record_case(json.loads(args.record_case[0]), args.record_case[1])
         print(json.dumps(found))
         return 0
-    if args.record:
-        record()
-        return 0
-    from sphlab.cli import main as cli_main
-
-    return cli_main(["compile", "--jobs", str(args.jobs)])
+    if not args.record:
+        ap.error("nothing to do: give --record (the kernels compile with `sphlab compile`)")
+    record()
+    return 0
 
 
 if __name__ == "__main__":
