@@ -135,3 +135,10 @@ def test_compiling_in_two_processes_fills_the_cache_of_the_next_process(tmp_path
     called = run(_CALL)
     assert called["compiled"] == []  # the kernels a run calls came from the cache
     assert called["sorted"] == np.sort([2, 0, 1, 2, 0]).tolist()
+
+
+def test_a_kernel_that_does_not_exist_fails_the_compile_naming_it():
+    entries = [{"kernel": "sphlab.grid:no_such_kernel", "args": [], "seconds": 1.0,
+                "nested": False}]
+    with pytest.raises(SignatureError, match="sphlab.grid:no_such_kernel"):
+        compile_kernels(entries, 1)

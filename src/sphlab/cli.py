@@ -1,4 +1,4 @@
-"""Command line: sphlab run | info | snapshot | export | scenarios | keys.
+"""Command line: sphlab run | info | snapshot | export | compile | scenarios | keys.
 
 Exit codes of sphlab run: 0 the run finished with status ok; 3 the run became
 unstable (the file is written, with status = unstable); 2 bad config or usage (nothing
@@ -366,6 +366,8 @@ def _export(args) -> int:
 
 
 def _compile(args) -> int:
+    from concurrent.futures.process import BrokenProcessPool
+
     from sphlab.precompile import SignatureError, compile_kernels, read_signatures
 
     jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
@@ -376,7 +378,11 @@ def _compile(args) -> int:
         return EXIT_ERROR
     t0 = time.perf_counter()
     say = None if args.quiet else (lambda line: print(f"sphlab: {line}", file=sys.stderr))
-    done = compile_kernels(entries, jobs, progress=say)
+    try:
+        done = compile_kernels(entries, jobs, progress=say)
+    except (SignatureError, BrokenProcessPool) as exc:
+        print(f"sphlab: compile: {exc}", file=sys.stderr)
+        return EXIT_ERROR
     compiled = sum(1 for _, _, c in done if c)
     print(f"sphlab: {len(done)} kernels ready ({compiled} compiled, "
           f"{len(done) - compiled} loaded from numba's cache) in "
