@@ -31,4 +31,4 @@ fi
 # The editable install leaves src/ without byte code, and where PYTHONDONTWRITEBYTECODE
 # is set no process writes it: every job would compile sphlab's modules again (0.3-0.4 s
 # each). Compile what changed since the last call (quick when nothing did).
-.venv/bin/python -m compileall -q src >/dev/null
+.venv/bin/python -m compileall -q src || { echo "bootstrap: compiling src/ failed (above)" >&2; exit 1; }

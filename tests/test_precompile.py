@@ -129,16 +129,32 @@ def test_compiling_in_two_processes_fills_the_cache_of_the_next_process(tmp_path
 
     first = run(_COMPILE_SOME, names)
     assert sorted(k for k, _, _ in first) == sorted(names.split(","))
-    assert all(compiled for _, _, compiled in first)  # the cache was empty
+    assert all(o == "compiled" for _, _, o in first)  # the cache was empty
     again = run(_COMPILE_SOME, names)
-    assert not any(compiled for _, _, compiled in again)  # loaded, not compiled
+    assert all(o == "cached" for _, _, o in again)  # loaded, not compiled
     called = run(_CALL)
     assert called["compiled"] == []  # the kernels a run calls came from the cache
     assert called["sorted"] == np.sort([2, 0, 1, 2, 0]).tolist()
 
 
-def test_a_kernel_that_does_not_exist_fails_the_compile_naming_it():
-    entries = [{"kernel": "sphlab.grid:no_such_kernel", "args": [], "seconds": 1.0,
-                "nested": False}]
-    with pytest.raises(SignatureError, match="sphlab.grid:no_such_kernel"):
-        compile_kernels(entries, 1)
+def test_a_stale_entry_is_skipped_naming_it_and_the_rest_compile():
+    good = next(e for e in read_signatures() if e["kernel"] == "sphlab.neighbors:take")
+    entries = [{"kernel": "sphlab.grid:no_such_kernel", "args": [], "seconds": 2.0,
+                "nested": False},
+               {**good, "kernel": "sphlab.grid:counting_sort", "seconds": 1.5},  # wrong args
+               good]
+    done = {k: o for k, _, o in compile_kernels(entries, 1)}
+    assert done["sphlab.grid:no_such_kernel"].startswith("skipped: ")
+    assert "no_such_kernel" in done["sphlab.grid:no_such_kernel"]
+    assert done["sphlab.grid:counting_sort"].startswith("skipped: ")
+    assert done["sphlab.neighbors:take"] in ("compiled", "cached")
+
+
+def test_entries_of_the_wrong_shape_are_refused(tmp_path):
+    bad = tmp_path / "kernel_signatures.json"
+    for row, what in [('"args": "abc", "nested": false', "args: got 'abc'"),
+                      ('"args": [], "nested": "false"', "nested: got 'false'")]:
+        bad.write_text('{"kernels": [{"kernel": "sphlab.grid:bin_index", "seconds": 1, '
+                       + row + "}]}")
+        with pytest.raises(SignatureError, match=what):
+            read_signatures(bad)

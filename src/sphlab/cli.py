@@ -4,7 +4,10 @@ Exit codes of sphlab run: 0 the run finished with status ok; 3 the run became
 unstable (the file is written, with status = unstable); 2 bad config or usage (nothing
 written); 1 any other error (nothing written); 130 interrupted (Ctrl-C), 143 terminated
 (SIGTERM) and 129 hung up (SIGHUP): nothing written, except a checkpoint for --resume
-after SIGTERM or SIGHUP when time.checkpoint_every is set.
+after SIGTERM or SIGHUP when time.checkpoint_every is set. Exit codes of sphlab compile:
+0 every kernel ready (a kernel whose recorded signature no longer fits is skipped with
+a warning), 1 an unreadable signature file or a compiling process that died, 2 usage,
+130/143/129 stopped (its processes are ended at once).
 
 Start-up: this module imports only the standard library at the top; every command
 imports what it needs (numba, netCDF4, xarray, matplotlib) inside its own function, so
@@ -380,14 +383,19 @@ def _compile(args) -> int:
     say = None if args.quiet else (lambda line: print(f"sphlab: {line}", file=sys.stderr))
     try:
         done = compile_kernels(entries, jobs, progress=say)
-    except (SignatureError, BrokenProcessPool) as exc:
-        print(f"sphlab: compile: {exc}", file=sys.stderr)
+    except BrokenProcessPool as exc:
+        print(f"sphlab: compile: a compiling process died: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    compiled = sum(1 for _, _, c in done if c)
-    print(f"sphlab: {len(done)} kernels ready ({compiled} compiled, "
-          f"{len(done) - compiled} loaded from numba's cache) in "
-          f"{time.perf_counter() - t0:.1f} s with {min(jobs, len(done))} processes",
-          file=sys.stderr)
+    outcomes = [o for _, _, o in done]
+    skipped = [(k, o) for k, _, o in done if o.startswith("skipped")]
+    for kernel, outcome in skipped:
+        print(f"sphlab: compile: warning: {kernel} {outcome} (its first run compiles it; "
+              "rewrite the signatures with `python -m sphlab.precompile --record`)",
+              file=sys.stderr)
+    print(f"sphlab: {len(done) - len(skipped)} kernels ready "
+          f"({outcomes.count('compiled')} compiled, {outcomes.count('cached')} loaded from "
+          f"numba's cache, {len(skipped)} skipped) in {time.perf_counter() - t0:.1f} s "
+          f"with {max(1, min(jobs, len(done)))} processes", file=sys.stderr)
     return EXIT_OK
 
 

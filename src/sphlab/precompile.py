@@ -13,8 +13,9 @@ feature (:data:`RECORD_CASES`), in a subprocess with an empty numba cache, list 
 kernels they called, each with its one signature and the seconds it took to compile
 (used only to order the work). ``tests/test_precompile.py`` checks that the file still
 matches what those runs call. A kernel whose types changed since the recording is
-compiled for the recorded types (unused) and compiled again, lazily, by the first run
-that calls it: slower, never wrong. The machine code is the same as a lazy compile's
+compiled for the recorded types (unused), or skipped with a warning where they no
+longer fit it, and compiled again, lazily, by the first run that calls it: slower,
+never wrong. The machine code is the same as a lazy compile's
 (the same types and options), so records are bit-identical either way.
 
 Command line: ``sphlab compile [--jobs N]`` (see the README); ``python -m
@@ -130,9 +131,17 @@ def read_signatures(path: Path = SIGNATURES) -> list[dict]:
     try:
         data = json.loads(Path(path).read_text())
         kernels = data["kernels"]
-        entries = [{"kernel": str(k["kernel"]), "args": list(k["args"]),
-                    "seconds": float(k["seconds"]), "nested": bool(k["nested"])}
+        entries = [{"kernel": str(k["kernel"]), "args": k["args"],
+                    "seconds": float(k["seconds"]), "nested": k["nested"]}
                    for k in kernels]
+        for e in entries:
+            if not isinstance(e["args"], list) or not all(isinstance(a, list)
+                                                          for a in e["args"]):
+                raise ValueError(f"kernel {e['kernel']!r}: args: got {e['args']!r}; "
+                                 "expected a list of [kind, dtype, ...] lists")
+            if not isinstance(e["nested"], bool):
+                raise ValueError(f"kernel {e['kernel']!r}: nested: got "
+                                 f"{e['nested']!r}; expected true or false")
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise SignatureError(f"{path}: {exc}; expected the file written by "
                              "`python -m sphlab.precompile --record`") from None
@@ -141,9 +150,10 @@ def read_signatures(path: Path = SIGNATURES) -> list[dict]:
 
 # --- compiling --------------------------------------------------------------------------
 
-def compile_one(kernel: str, args: list) -> tuple[str, float, bool]:
+def compile_one(kernel: str, args: list) -> tuple[str, float, str]:
     """Compile (or load from numba's cache) one kernel for one signature; returns
-    (kernel, seconds, whether it was compiled rather than loaded)."""
+    (kernel, seconds, outcome): "compiled", "cached", or "skipped: <why>" when the
+    recorded signature no longer fits the kernel (a run then compiles it lazily)."""
     from numba.core import event
 
     compiled = []
@@ -155,19 +165,24 @@ def compile_one(kernel: str, args: list) -> tuple[str, float, bool]:
         def on_end(self, ev):
             pass
 
-    disp = dispatcher(kernel)
-    sig = tuple(decode_type(a) for a in args)
     t0 = time.perf_counter()
-    with event.install_listener("numba:compile", _Listener()):
-        disp.compile(sig)
-    return kernel, time.perf_counter() - t0, bool(compiled)
+    try:
+        disp = dispatcher(kernel)
+        sig = tuple(decode_type(a) for a in args)
+        with event.install_listener("numba:compile", _Listener()):
+            disp.compile(sig)
+    except Exception as exc:  # a stale or bad entry: say which, keep going
+        why = " ".join(str(exc).split())[:300]
+        return kernel, time.perf_counter() - t0, f"skipped: {why}"
+    return kernel, time.perf_counter() - t0, "compiled" if compiled else "cached"
 
 
 def compile_kernels(entries: list[dict], jobs: int,
                     progress: Callable[[str], None] | None = None) -> list[tuple]:
     """Compile every entry of :func:`read_signatures` that is not nested, in `jobs`
     processes (spawned, so each has numba fresh), longest first: each free process takes
-    the next kernel. Returns [(kernel, seconds, compiled)] in completion order."""
+    the next kernel. Returns [(kernel, seconds, outcome)] in completion order (outcome
+    as :func:`compile_one`). Interrupted, it stops its processes at once."""
     if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
         raise ValueError(f"jobs: got {jobs!r}; expected a positive integer")
     entries = [e for e in entries if not e["nested"]]
@@ -177,12 +192,16 @@ def compile_kernels(entries: list[dict], jobs: int,
     try:
         futures = [pool.submit(compile_one, e["kernel"], e["args"]) for e in entries]
         for fut in as_completed(futures):
-            kernel, seconds, compiled = fut.result()
-            done.append((kernel, seconds, compiled))
+            kernel, seconds, outcome = fut.result()
+            done.append((kernel, seconds, outcome))
             if progress is not None:
-                how = "compiled" if compiled else "loaded from the cache"
+                how = {"compiled": "compiled", "cached": "loaded from the cache"}.get(
+                    outcome, outcome)
                 progress(f"[{len(done)}/{len(entries)}] {kernel} {how} in {seconds:.1f} s")
-    except BaseException:  # interrupted or failed: drop the queued kernels, stop at once
+    except BaseException:  # interrupted or a worker died: stop every process now
+        # (the executor has no public way to end running tasks before Python 3.14)
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown()

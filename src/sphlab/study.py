@@ -261,13 +261,6 @@ def figures_of(spec: Mapping[str, Any]) -> list[Figure]:
     return out
 
 
-def figure_of(spec: Mapping[str, Any], name: str) -> Figure:
-    for fig in figures_of(spec):
-        if fig.name == name:
-            return fig
-    raise KeyError(f"kind {kind_of(spec).name!r} has no figure {name!r}")
-
-
 def figure_names() -> list[str]:
     """Every figure name of every kind (for the workflow's wildcard constraint)."""
     names = {f.name for k in KINDS.values() for f in k.figures} | {SNAPSHOTS.name}

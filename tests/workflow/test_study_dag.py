@@ -55,7 +55,7 @@ def _expected_jobs(sweeps):
         movie = spec.get("movie", [])
         n_movies += len(pts) if movie == "all" else len(movie)
         per_sweep[f"analyse_{name}"] = 1
-        if S.figures_of(spec):
+        if S.figures_of(spec) or S.kind_of(spec).run_figure:
             per_sweep[f"figures_{name}"] = 1
     return {"simulate": n_runs, "movie": n_movies, **per_sweep,
             "study_summary": 1, "report": 1, "all": 1,
