@@ -21,8 +21,8 @@ import argparse
 import math
 import os
 import signal
-import time
 import sys
+import time
 from pathlib import Path
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNSTABLE = 0, 1, 2, 3

@@ -131,8 +131,8 @@ class Kind:
     ``scenarios``: the scenarios it applies to (None: any); ``max_dims``: at most this
     many swept parameters; ``options``: the kind's options with their defaults
     (``options:`` of a sweep); ``report_needs``: inputs of its report section besides
-    the sweep table (``analyses``, ``validation``); ``tables``: extra per-sweep outputs
-    (``validation`` -> validation.csv and validation_points.csv).
+    the sweep table (``analyses``, ``validation``: validation.csv; a figure's
+    ``validation`` need: validation_points.csv).
     """
 
     name: str
@@ -144,7 +144,6 @@ class Kind:
     min_fluids: int = 1
     options: Mapping[str, Any] = field(default_factory=dict)
     report_needs: tuple[str, ...] = ()
-    tables: tuple[str, ...] = ()
     run_figure: Figure | None = None
 
 
@@ -164,7 +163,7 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
           Figure("validation_error", "fig_validation_error", ("analyses", "validation"),
                  "Differences Z_sim - Z_exp and H_sim - H_exp at the experimental points, "
                  "raw and gate-shifted.")),
-         scenarios=("dam_break",), report_needs=("validation",), tables=("validation",),
+         scenarios=("dam_break",), report_needs=("validation",),
          run_figure=Figure("validation_error", "fig_validation_error_run", ("validation",),
                            "Difference between one simulated run and Martin & Moyce "
                            "(1952) at the experimental points (Z in Table 2, H in Table "
@@ -259,12 +258,6 @@ def figures_of(spec: Mapping[str, Any]) -> list[Figure]:
     if spec.get("snapshots"):
         out.append(SNAPSHOTS)
     return out
-
-
-def figure_names() -> list[str]:
-    """Every figure name of every kind (for the workflow's wildcard constraint)."""
-    names = {f.name for k in KINDS.values() for f in k.figures} | {SNAPSHOTS.name}
-    return sorted(names)
 
 
 def options_of(spec: Mapping[str, Any]) -> dict[str, Any]:

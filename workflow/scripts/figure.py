@@ -17,6 +17,13 @@ from sphlab.study import kind_of, load_sweep_data  # noqa: E402
 
 sm = snakemake  # noqa: F821
 redirect(sm)
+
+
+def write_caption(path, text):
+    """Snakemake renders captions as Jinja templates: the text is taken verbatim."""
+    Path(path).write_text("{% raw %}" + text + "{% endraw %}\n")
+
+
 sweep = sm.params.sweep
 inputs = {name: sm.input[name] for name in sm.input.keys()}
 data = load_sweep_data(sweep, sm.params.spec, inputs, sm.params.settings)
@@ -25,16 +32,14 @@ for figure in sm.params.figures:
     name = figure["name"]
     fig = getattr(sphlab.plotting, figure["draw"])(data)
     sphlab.plotting.save(fig, [sm.output[f"png_{name}"], sm.output[f"pdf_{name}"]])
-    # Snakemake renders captions as Jinja templates: the text is taken verbatim
-    caption = f"{figure['caption']} Sweep ``{sweep}`` (kind ``{kind}``)."
-    Path(sm.output[f"caption_{name}"]).write_text(
-        "{% raw %}" + caption + "{% endraw %}\n")
+    write_caption(sm.output[f"caption_{name}"],
+                  f"{figure['caption']} Sweep ``{sweep}`` (kind ``{kind}``).")
     print(f"{sweep}/{name}: {figure['draw']}")
 run_figure = sm.params.run_figure
 for i, point in enumerate(sm.params.run_points):  # the kind's figure of each run
     fig = getattr(sphlab.plotting, run_figure["draw"])(data, point)
     sphlab.plotting.save(fig, [sm.output[f"run_{i}"]])
-    caption = (f"{run_figure['caption']} Run ``{point}`` of sweep ``{sweep}`` "
-               f"(kind ``{kind}``).")
-    Path(sm.output[f"run_caption_{i}"]).write_text("{% raw %}" + caption + "{% endraw %}\n")
+    write_caption(sm.output[f"run_caption_{i}"],
+                  f"{run_figure['caption']} Run ``{point}`` of sweep ``{sweep}`` "
+                  f"(kind ``{kind}``).")
     print(f"{sweep}/{run_figure['name']}/{point}: {run_figure['draw']}")
