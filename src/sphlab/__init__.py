@@ -10,18 +10,13 @@ Public API::
     sphlab.run_provenance()                  # versions, commit, CPU, threads, date
 
 Names are imported on first use (PEP 562), so ``import sphlab`` and the CLI start without
-loading numba, xarray or matplotlib until a command needs them.
+loading numba, xarray or matplotlib until a command needs them (``__version__`` too: it
+reads the installed package's metadata).
 """
 
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("sphlab")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0+unknown"
 
 # public name -> module it lives in (a module itself when the name is the module)
 _PUBLIC = {
@@ -57,7 +52,19 @@ _PUBLIC = {
 __all__ = sorted([*_PUBLIC, "__version__"])
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("sphlab")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        return "0+unknown"
+
+
 def __getattr__(name: str):
+    if name == "__version__":  # looked up on first use: importlib.metadata takes 0.1 s
+        globals()[name] = value = _version()
+        return value
     module_name = _PUBLIC.get(name)
     if module_name is None:
         raise AttributeError(f"module 'sphlab' has no attribute {name!r}")

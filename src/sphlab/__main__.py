@@ -1,5 +1,5 @@
 import sys
 
-from sphlab.cli import main
+from sphlab.launch import main
 
 sys.exit(main())

@@ -1,4 +1,5 @@
-"""Command line: sphlab run | info | snapshot | export | compile | scenarios | keys.
+"""Command line: sphlab run | info | snapshot | export | compile | server | scenarios |
+keys.
 
 Exit codes of sphlab run: 0 the run finished with status ok; 3 the run became
 unstable (the file is written, with status = unstable); 2 bad config or usage (nothing
@@ -29,15 +30,27 @@ EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNSTABLE = 0, 1, 2, 3
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
 
 
-def _parser() -> argparse.ArgumentParser:
-    from sphlab import __version__
+class _Version(argparse.Action):
+    """--version: the installed version, looked up only when asked for."""
 
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="show the version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from sphlab import __version__
+
+        print(f"sphlab {__version__}")  # on stdout, as argparse's own version action
+        parser.exit()
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="sphlab", description="2D SPH simulations with CF netCDF run records.",
         epilog="Exit codes of run: 0 ok; 3 the run became unstable (file written, status = "
                "unstable); 2 bad config or usage; 1 other error; 130 interrupted; 143 "
                "terminated. Nothing is written on 1, 2, 130 or 143.")
-    ap.add_argument("--version", action="version", version=f"sphlab {__version__}")
+    ap.add_argument("--version", action=_Version)
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     r = sub.add_parser("run", help="run a simulation and write its netCDF run record")
     r.add_argument("config", nargs="?", help="YAML config (default: built-in defaults)")
@@ -81,6 +94,16 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--jobs", type=_positive_int, default=None,
                    help="processes (default: the number of cores)")
     c.add_argument("--quiet", action="store_true", help="no progress output")
+    sv = sub.add_parser("server", help="the warm servers that start runs in under a second",
+                        description="sphlab run hands its run to a warm server of the same "
+                                    "Python, sources and environment when one is running "
+                                    "(SPHLAB_SERVER=auto, the default), and otherwise starts "
+                                    "one after the run; SPHLAB_SERVER=off never does. A "
+                                    "server exits after SPHLAB_SERVER_IDLE seconds (600) "
+                                    "without a run.")
+    sv.add_argument("action", choices=("status", "stop"),
+                    help="status: list the servers; stop: end them (runs they started "
+                         "go on)")
     sub.add_parser("scenarios", help="list the scenarios")
     k = sub.add_parser("keys", help="list every config key with its default and meaning")
     k.add_argument("--scenario", default="dam_break")
@@ -147,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # a closed pipe ends output quietly
     flag = StopFlag(raise_first=args.command != "run")
     commands = {"info": _info, "scenarios": _scenarios, "keys": _keys, "snapshot": _snapshot,
-                "export": _export, "compile": _compile}
+                "export": _export, "compile": _compile, "server": _server}
     try:
         with flag.installed():
             if args.command == "run":
@@ -232,6 +255,34 @@ def _run(args, flag) -> int:
     if not args.quiet:
         print(f"sphlab: wrote {out} ({result.n_frames} frames, {result.wall_seconds:.1f} s)",
               file=sys.stderr)
+    return EXIT_OK
+
+
+def _server(args) -> int:
+    from datetime import datetime, timezone
+
+    from sphlab import launch
+
+    folder = launch.server_dir_path()
+    if not os.path.lexists(folder):
+        print(f"sphlab: no servers ({folder} does not exist)")
+        return EXIT_OK
+    try:
+        launch.server_dir(create=False)
+    except launch.ServerDirError as exc:
+        print(f"sphlab: server: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    found = launch.servers() if args.action == "status" else launch.stop_servers()
+    if not found:
+        print(f"sphlab: no servers in {folder}")
+        return EXIT_OK
+    verb = "stopped" if args.action == "stop" else "running"
+    for s in found:
+        started = (datetime.fromtimestamp(s["started"], timezone.utc).strftime("%Y-%m-%d "
+                   "%H:%M:%S UTC") if isinstance(s["started"], (int, float)) else "?")
+        state = "serving" if s["serving"] else "warming up"
+        print(f"{verb}: server {s['key']} pid {s['pid']} ({state if verb == 'running' else 'was ' + state}), "
+              f"started {started}, {s['python']}; log {s['log']}")
     return EXIT_OK
 
 

@@ -1,0 +1,394 @@
+"""The ``sphlab`` command: ``sphlab run`` handed to a warm server when one is running.
+
+Importing numba and loading sphlab's cached kernels costs a fresh process about
+1.2-1.5 s, whatever the run. A warm server (:mod:`sphlab.server`) has paid that once;
+for each run it forks a process that calls :func:`sphlab.cli.main` with this command's
+arguments, environment, working directory, umask and standard streams (passed as file
+descriptors), so the run, its messages, its files and its exit code are those of the
+same command run in this process. The forked process runs the same machine code, so
+records are bit-identical either way.
+
+This module imports only the standard library, and ``sphlab run`` imports nothing else
+when a server takes the run. Otherwise (no server, ``SPHLAB_SERVER=off``, or a server
+that refuses the run) the command runs in this process, as before; with
+``SPHLAB_SERVER=auto`` (the default) it then starts a server in the background for the
+runs that follow, except inside a batch job (SLURM, PBS, LSF, SGE), where no later run
+shares the allocation.
+
+A server serves only commands whose process would have been the same as its own: the
+same Python, ``sys.path``, sphlab source files (names, sizes, modification times),
+environment (apart from :data:`VOLATILE`), user, groups, host, cgroup, CPU affinity,
+niceness and resource limits (:func:`identity`). Its socket's name is a hash of that; the
+server compares the whole identity again, and refuses a run if any module it has
+imported has changed on disk since (then it exits). Signals SIGINT, SIGTERM and SIGHUP
+to this command are passed on to the run; if this command dies, the run gets SIGTERM.
+A server exits after ``SPHLAB_SERVER_IDLE`` seconds (default 600) without a run;
+``sphlab server status`` lists the servers, ``sphlab server stop`` ends them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import struct
+import sys
+from pathlib import Path
+
+PROTOCOL = 1
+PACKAGE = Path(__file__).resolve().parent
+#: environment variables that differ between shells without changing a run
+VOLATILE = frozenset({"PWD", "OLDPWD", "SHLVL", "_", "SPHLAB_SERVER_IDLE"})
+#: the batch systems in whose jobs no server is started
+BATCH_JOB_VARIABLES = ("SLURM_JOB_ID", "PBS_JOBID", "LSB_JOBID", "JOB_ID")
+HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+MODES = ("auto", "off")
+DEFAULT_IDLE = 600.0
+REPLY_TIMEOUT = 10.0  # s: the server checks a request in milliseconds
+
+
+class ServerDirError(OSError):
+    """The server directory is missing and cannot be made, or is not this user's alone."""
+
+
+def mode() -> str:
+    """SPHLAB_SERVER: 'auto' (the default: use a running server, else start one after the
+    run) or 'off'. Raises ValueError naming the variable for anything else."""
+    value = os.environ.get("SPHLAB_SERVER", "auto").strip().lower() or "auto"
+    if value not in MODES:
+        raise ValueError(f"SPHLAB_SERVER: got {value!r}; expected one of {', '.join(MODES)}")
+    return value
+
+
+def idle_seconds() -> float:
+    """SPHLAB_SERVER_IDLE: seconds a server waits for a run before it exits (> 0)."""
+    text = os.environ.get("SPHLAB_SERVER_IDLE", "")
+    if not text.strip():
+        return DEFAULT_IDLE
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value < 1e9):
+        raise ValueError(f"SPHLAB_SERVER_IDLE: got {text!r}; expected seconds > 0")
+    return value
+
+
+def server_dir_path() -> Path:
+    """Where the servers' sockets are (see :func:`server_dir`), not checked."""
+    explicit = os.environ.get("SPHLAB_SERVER_DIR")
+    if explicit:
+        return Path(explicit)
+    if os.environ.get("XDG_RUNTIME_DIR"):
+        return Path(os.environ["XDG_RUNTIME_DIR"]) / "sphlab"
+    return Path("/tmp") / f"sphlab-{os.getuid()}"
+
+
+def server_dir(create: bool = True) -> Path:
+    """SPHLAB_SERVER_DIR, else $XDG_RUNTIME_DIR/sphlab, else /tmp/sphlab-<uid>: made with
+    mode 0700; refused (ServerDirError) unless it is a directory of this user that no
+    one else can read or write."""
+    path = server_dir_path()
+    if create:
+        try:
+            path.mkdir(mode=0o700, parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ServerDirError(f"server directory {str(path)!r}: {exc.strerror}") from None
+    try:
+        st = os.lstat(path)
+    except OSError as exc:
+        raise ServerDirError(f"server directory {str(path)!r}: {exc.strerror}") from None
+    import stat
+
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o077:
+        raise ServerDirError(f"server directory {str(path)!r}: expected a directory owned "
+                             f"by uid {os.getuid()} with mode 0700, got uid {st.st_uid} "
+                             f"mode {stat.S_IMODE(st.st_mode):o}")
+    return path
+
+
+def _package_files() -> list:
+    """[relative path, size, mtime_ns] of sphlab's source and data files."""
+    out = []
+    for root, dirs, files in os.walk(PACKAGE):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+        for name in sorted(files):
+            if name.endswith((".py", ".json", ".yaml")):
+                st = os.stat(os.path.join(root, name))
+                out.append([os.path.relpath(os.path.join(root, name), PACKAGE), st.st_size,
+                            st.st_mtime_ns])
+    return out
+
+
+def _read(path: str) -> str:
+    try:
+        with open(path) as f:
+            return f.read()
+    except OSError:
+        return ""
+
+
+def identity() -> dict:
+    """Everything that makes this process's run the same as a server's forked one."""
+    import resource
+
+    limits = {name: resource.getrlimit(getattr(resource, name))
+              for name in sorted(dir(resource)) if name.startswith("RLIMIT_")}
+    return json.loads(json.dumps({  # as JSON carries it (tuples become lists)
+        "protocol": PROTOCOL,
+        "executable": sys.executable,
+        "python": sys.version,
+        "flags": repr(sys.flags),
+        "xoptions": repr(sorted(sys._xoptions.items())),
+        "path": [os.path.abspath(p) if p else os.getcwd() for p in sys.path],
+        "package": str(PACKAGE),
+        "files": _package_files(),
+        "env": sorted((k, v) for k, v in os.environ.items() if k not in VOLATILE),
+        "host": os.uname().nodename,
+        "uid": os.getuid(),
+        "gid": os.getgid(),
+        "groups": sorted(os.getgroups()),
+        "cgroup": _read("/proc/self/cgroup"),
+        "affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+        else [],
+        "nice": os.getpriority(os.PRIO_PROCESS, 0),
+        "rlimits": [[k, list(v)] for k, v in limits.items()],
+    }))
+
+
+def key_of(ident: dict) -> str:
+    """The name of the server of this identity (16 hex digits of its SHA-256)."""
+    import hashlib
+
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+
+# --- messages: a 4-byte length, then JSON ----------------------------------------------
+
+def send_message(sock: socket.socket, obj, fds: list[int] | None = None) -> None:
+    data = json.dumps(obj).encode()
+    data = struct.pack("!I", len(data)) + data
+    sent = socket.send_fds(sock, [data], fds) if fds else sock.send(data)
+    if sent < len(data):
+        sock.sendall(data[sent:])
+
+
+def recv_message(sock: socket.socket, max_fds: int = 0, limit: int = 1 << 24):
+    """(object, [fds]) of one message; ConnectionError when the peer is gone."""
+    fds: list[int] = []
+    buf = b""
+    while len(buf) < 4 or len(buf) < 4 + struct.unpack("!I", buf[:4])[0]:
+        if len(buf) >= 4 and struct.unpack("!I", buf[:4])[0] > limit:
+            raise ConnectionError(f"message of {struct.unpack('!I', buf[:4])[0]} bytes")
+        if max_fds and not fds:
+            chunk, got, _, _ = socket.recv_fds(sock, 1 << 16, max_fds)
+            fds.extend(got)
+        else:
+            chunk = sock.recv(1 << 16)
+        if not chunk:
+            for fd in fds:
+                os.close(fd)
+            raise ConnectionError("connection closed")
+        buf += chunk
+    n = struct.unpack("!I", buf[:4])[0]
+    return json.loads(buf[4:4 + n]), fds
+
+
+# --- the client -----------------------------------------------------------------------
+
+def _stream_fds() -> list[int]:
+    """Descriptors 0, 1, 2 (each replaced by /dev/null if closed) and the working
+    directory."""
+    fds = []
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+            fds.append(fd)
+        except OSError:
+            fds.append(os.open(os.devnull, os.O_RDWR))
+    fds.append(os.open(".", os.O_RDONLY | getattr(os, "O_DIRECTORY", 0)))
+    return fds
+
+
+def serve(argv: list[str], ident: dict) -> int | None:
+    """Run ``sphlab <argv>`` in the warm server of this process's identity ``ident``;
+    its exit code, or None when no server took it (nothing of the run has happened
+    then)."""
+    try:
+        path = server_dir(create=False) / f"{key_of(ident)}.sock"
+    except (OSError, ValueError):
+        return None
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        sock.settimeout(REPLY_TIMEOUT)
+        sock.connect(str(path))
+        fds = _stream_fds()
+        try:
+            send_message(sock, {"identity": ident, "argv": sys.argv[:1] + list(argv),
+                                "env": dict(os.environ), "umask": _umask()}, fds)
+        finally:
+            os.close(fds[3])
+        reply, _ = recv_message(sock)
+        if reply.get("ready") is not True:
+            return None  # refused (a stale server, another identity): run here
+        send_message(sock, {"go": True})
+    except (OSError, ValueError, ConnectionError):
+        sock.close()
+        return None
+    return _wait(sock)
+
+
+def _umask() -> int:
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
+def _wait(sock: socket.socket) -> int:
+    """Pass signals on to the run until it ends; its exit code. A run ended by a signal
+    ends this process by the same signal."""
+    sock.settimeout(None)
+
+    def forward(signum, frame):
+        try:
+            send_message(sock, {"signal": signum})
+        except OSError:
+            pass
+
+    for sig in HANDLED:
+        signal.signal(sig, forward)
+    try:
+        while True:
+            msg, _ = recv_message(sock)
+            if "exit" in msg:
+                code = int(msg["exit"])
+                break
+    except (OSError, ValueError, ConnectionError) as exc:
+        print(f"sphlab: the sphlab server's process for this run ended without its exit "
+              f"status ({exc}); see `sphlab server status`", file=sys.stderr)
+        return 1
+    finally:
+        sock.close()
+    if code < 0:  # ended by signal -code: end the same way, as a process of its own would
+        for sig in HANDLED:
+            signal.signal(sig, signal.SIG_DFL)
+        sys.stdout.flush()
+        os.kill(os.getpid(), -code)
+        return 128 - code
+    return code
+
+
+def start_server(ident: dict, env: dict) -> bool:
+    """Start a server for the identity ``ident`` of this process as it started, with its
+    environment ``env`` of then (a run's imports add variables), in the background; it
+    exits at once if one is already running. Returns whether one was started."""
+    if mode() != "auto" or any(env.get(v) for v in BATCH_JOB_VARIABLES):
+        return False
+    import subprocess
+
+    try:
+        folder = server_dir(create=True)
+    except (OSError, ValueError):
+        return False
+    boot = ("import json, sys; sys.path[:] = json.loads(sys.argv[1]); "
+            "from sphlab.server import main; sys.exit(main(sys.argv[2:]))")
+    try:
+        subprocess.Popen([sys.executable, "-c", boot, json.dumps(ident["path"]),
+                          "--key", key_of(ident), "--dir", str(folder)],
+                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL, cwd="/", start_new_session=True,
+                         close_fds=True, env=env)
+    except OSError:
+        return False
+    return True
+
+
+# --- sphlab server status | stop -------------------------------------------------------
+
+def servers() -> list[dict]:
+    """The servers in the server directory: [{key, pid, started, python, serving,
+    log}], read from their lock files. A lock no process holds is a leftover: its files
+    are removed."""
+    try:
+        folder = server_dir(create=False)
+    except ServerDirError:
+        return []
+    import fcntl
+
+    out = []
+    for lock in sorted(folder.glob("*.lock")):
+        key = lock.stem
+        try:
+            fd = os.open(lock, os.O_RDONLY)
+        except OSError:
+            continue
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:  # held: a server lives
+                info = json.loads(os.read(fd, 1 << 16) or b"{}")
+                out.append({"key": key, "pid": info.get("pid"),
+                            "started": info.get("started"), "python": info.get("python"),
+                            "serving": (folder / f"{key}.sock").exists(),
+                            "log": str(folder / f"{key}.log")})
+                continue
+            for suffix in (".sock", ".lock"):  # not held: a leftover
+                try:
+                    os.unlink(folder / f"{key}{suffix}")
+                except OSError:
+                    pass
+        except ValueError:
+            continue
+        finally:
+            os.close(fd)
+    return out
+
+
+def stop_servers(timeout: float = 5.0) -> list[dict]:
+    """SIGTERM to every server (its runs go on); returns those it stopped, after waiting
+    up to ``timeout`` s for them to exit."""
+    import time
+
+    found = servers()
+    for info in found:
+        if isinstance(info["pid"], int) and info["pid"] > 0:
+            try:
+                os.kill(info["pid"], signal.SIGTERM)
+            except OSError:
+                pass
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        alive = {s["key"] for s in servers()}
+        if not alive & {s["key"] for s in found}:
+            break
+        time.sleep(0.05)
+    return found
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``sphlab`` console command."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    is_run = argv[:1] == ["run"]
+    try:
+        serving = is_run and mode() != "off"
+    except ValueError as exc:
+        print(f"sphlab: {exc}", file=sys.stderr)
+        return 2
+    if serving:
+        env = dict(os.environ)
+        try:
+            ident = identity()
+        except OSError:
+            serving = False
+    if serving:
+        code = serve(argv, ident)
+        if code is not None:
+            return code
+    from sphlab.cli import main as cli_main
+
+    code = cli_main(argv)
+    if serving:
+        sys.stdout.flush()
+        start_server(ident, env)
+    return code
