@@ -94,7 +94,7 @@ def test_auto_measures(cache, monkeypatch, value):
 
 def test_a_bad_override_is_named(cache, monkeypatch):
     monkeypatch.setenv(ENV, "fastest")
-    with pytest.raises(ValueError, match="SPHLAB_TEST_CHOICE='fastest'; expected fast, slow"):
+    with pytest.raises(ValueError, match="SPHLAB_TEST_CHOICE: got 'fastest'; expected fast, slow"):
         _choose(Measure())
 
 

@@ -105,6 +105,16 @@ def _write(path: Path, key: str, name: str, entry: dict) -> None:
         pass
 
 
+def setting(env: str, choices: tuple[str, ...]) -> str:
+    """The environment variable ``env``: one of ``choices`` or 'auto' (also when unset
+    or empty). Raises ValueError naming the variable, its value and the choices."""
+    raw = os.environ.get(env, "auto")
+    value = raw.strip().lower() or "auto"
+    if value != "auto" and value not in choices:
+        raise ValueError(f"{env}: got {raw!r}; expected {', '.join(choices)} or auto")
+    return value
+
+
 def choose(name: str, choices: tuple[str, ...], measure: Callable[[], dict],
            env: str) -> str:
     """The code path ``name`` for this CPU, one of ``choices``.
@@ -115,11 +125,9 @@ def choose(name: str, choices: tuple[str, ...], measure: Callable[[], dict],
     returns {"choice": one of choices, ...any numbers worth keeping}; its result is
     cached for the next process. Remembered in this process too.
     """
-    value = os.environ.get(env, "auto").strip().lower() or "auto"
-    if value in choices:
-        return value
+    value = setting(env, choices)
     if value != "auto":
-        raise ValueError(f"{env}={value!r}; expected {', '.join(choices)} or auto")
+        return value
     key = cpu_key()
     if (key, name) not in _memo:
         path = cache_path()

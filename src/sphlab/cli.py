@@ -213,6 +213,13 @@ def _run(args, flag) -> int:
             return EXIT_USAGE
         numba.set_num_threads(args.threads)
 
+    from sphlab.neighbors import check_search_setting
+
+    try:
+        check_search_setting()
+    except ValueError as exc:
+        print(f"sphlab: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     from sphlab.checkpoint import CheckpointError
     from sphlab.load import load_config
     from sphlab.runner import Stopped, extend, simulate
@@ -259,7 +266,7 @@ def _run(args, flag) -> int:
 
 
 def _server(args) -> int:
-    from datetime import datetime, timezone
+    from datetime import UTC, datetime
 
     from sphlab import launch
 
@@ -278,11 +285,12 @@ def _server(args) -> int:
         return EXIT_OK
     verb = "stopped" if args.action == "stop" else "running"
     for s in found:
-        started = (datetime.fromtimestamp(s["started"], timezone.utc).strftime("%Y-%m-%d "
-                   "%H:%M:%S UTC") if isinstance(s["started"], (int, float)) else "?")
+        started = (datetime.fromtimestamp(s["started"], UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
+                   if isinstance(s["started"], (int, float)) else "?")
         state = "serving" if s["serving"] else "warming up"
-        print(f"{verb}: server {s['key']} pid {s['pid']} ({state if verb == 'running' else 'was ' + state}), "
-              f"started {started}, {s['python']}; log {s['log']}")
+        state = state if verb == "running" else f"was {state}"
+        print(f"{verb}: server {s['key']} pid {s['pid']} ({state}), started {started}, "
+              f"{s['python']}; log {s['log']}")
     return EXIT_OK
 
 

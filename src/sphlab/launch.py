@@ -16,7 +16,7 @@ runs that follow, except inside a batch job (SLURM, PBS, LSF, SGE), where no lat
 shares the allocation.
 
 A server serves only commands whose process would have been the same as its own: the
-same Python, ``sys.path``, sphlab source files (names, sizes, modification times),
+same Python, ``sys.path`` (see :func:`search_path`), sphlab source files (names, sizes, modification times),
 environment (apart from :data:`VOLATILE`), user, groups, host, cgroup, CPU affinity,
 niceness and resource limits (:func:`identity`). Its socket's name is a hash of that; the
 server compares the whole identity again, and refuses a run if any module it has
@@ -141,7 +141,7 @@ def identity() -> dict:
         "python": sys.version,
         "flags": repr(sys.flags),
         "xoptions": repr(sorted(sys._xoptions.items())),
-        "path": [os.path.abspath(p) if p else os.getcwd() for p in sys.path],
+        "path": search_path(),
         "package": str(PACKAGE),
         "files": _package_files(),
         "env": sorted((k, v) for k, v in os.environ.items() if k not in VOLATILE),
@@ -155,6 +155,21 @@ def identity() -> dict:
         "nice": os.getpriority(os.PRIO_PROCESS, 0),
         "rlimits": [[k, list(v)] for k, v in limits.items()],
     }))
+
+
+CWD = "<cwd>"
+
+
+def search_path() -> list[str]:
+    """``sys.path`` with absolute entries; its first entry, when it is the working
+    directory (``python -m``, ``-c``), as :data:`CWD`: a server serves clients in any
+    directory, and checks that the directory holds none of the modules it has imported
+    (which a run of the client's own would import from there)."""
+    cwd = os.getcwd()
+    out = [os.path.abspath(p) if p else cwd for p in sys.path]
+    if out and (not sys.path[0] or out[0] == cwd):
+        out[0] = CWD
+    return out
 
 
 def key_of(ident: dict) -> str:
@@ -291,8 +306,9 @@ def start_server(ident: dict, env: dict) -> bool:
         folder = server_dir(create=True)
     except (OSError, ValueError):
         return False
-    boot = ("import json, sys; sys.path[:] = json.loads(sys.argv[1]); "
-            "from sphlab.server import main; sys.exit(main(sys.argv[2:]))")
+    boot = ("import json, sys; path = json.loads(sys.argv[1]); sys.path[:] = [p for p in "
+            f"path if p != {CWD!r}]; from sphlab.server import main; "
+            "sys.exit(main(sys.argv[2:], path))")
     try:
         subprocess.Popen([sys.executable, "-c", boot, json.dumps(ident["path"]),
                           "--key", key_of(ident), "--dir", str(folder)],
@@ -372,6 +388,8 @@ def main(argv: list[str] | None = None) -> int:
     is_run = argv[:1] == ["run"]
     try:
         serving = is_run and mode() != "off"
+        if serving:
+            idle_seconds()  # checked here, for the server this run may start
     except ValueError as exc:
         print(f"sphlab: {exc}", file=sys.stderr)
         return 2

@@ -33,7 +33,6 @@ which needs exactly the r_kj^2 of the search.
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -441,11 +440,19 @@ def search_path() -> str:
     once by :func:`calibrate_search` and cached (:func:`sphlab.calibrate.choose`).
     Without the compress (LLVM < 19): plain."""
     if not _blocks_compile():
-        if os.environ.get(SEARCH_ENV, "").strip().lower() == "block":
-            raise ValueError(f"{SEARCH_ENV}=block needs numba's LLVM >= 19 (its vector "
-                             "compress)")
+        check_search_setting()
         return "plain"
     return choose("search", SEARCH_PATHS, calibrate_search, SEARCH_ENV)
+
+
+def check_search_setting() -> None:
+    """Raise ValueError, naming SPHLAB_SEARCH, if it is set to what this process cannot
+    use (not block, plain or auto; block where numba's LLVM is older than 19)."""
+    from sphlab.calibrate import setting
+
+    if setting(SEARCH_ENV, SEARCH_PATHS) == "block" and not _blocks_compile():
+        raise ValueError(f"{SEARCH_ENV}: got 'block'; it needs numba's LLVM >= 19 (its "
+                         "vector compress): expected plain or auto")
 
 
 def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3) -> dict:

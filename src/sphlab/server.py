@@ -137,6 +137,31 @@ def changed_module(files: dict[str, tuple[int, int]]) -> str:
     return ""
 
 
+def shadowing_module(cwd_fd: int) -> str:
+    """The first module this process imported that the directory ``cwd_fd`` holds a
+    module or regular package of the same top-level name ('' if none): a process
+    started there, with the directory first on its path, would import that one."""
+    import importlib.machinery
+
+    suffixes = (".py", ".pyc", *importlib.machinery.EXTENSION_SUFFIXES)
+    tops = {}
+    for name, mod in list(sys.modules.items()):
+        top = name.partition(".")[0]
+        if top not in tops and top not in sys.builtin_module_names and name == top:
+            tops[top] = getattr(mod, "__file__", None) is None  # a namespace package
+    for top, namespace in sorted(tops.items()):
+        candidates = [top + s for s in suffixes] + [f"{top}/__init__.py"]
+        if namespace:
+            candidates.append(top)
+        for entry in candidates:
+            try:
+                os.stat(entry, dir_fd=cwd_fd)
+            except OSError:
+                continue
+            return entry
+    return ""
+
+
 def _first_difference(a: dict, b: dict) -> str:
     """The first field of two identities that differs (for env: and the variable)."""
     for k in sorted(set(a) | set(b)):
@@ -212,7 +237,7 @@ class Server:
         while True:
             try:
                 conn, _ = self.listener.accept()
-            except socket.timeout:
+            except TimeoutError:
                 return f"idle for {self.idle:g} s"
             pid = os.fork()
             if pid == 0:
@@ -229,7 +254,7 @@ class Server:
 
     # --- one run -----------------------------------------------------------------
 
-    def refusal(self, conn: socket.socket, request: dict) -> str:
+    def refusal(self, conn: socket.socket, request: dict, cwd_fd: int) -> str:
         """Why this server must not run the request ('' if it may)."""
         creds = conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
         _, uid, _ = struct.unpack("3i", creds)
@@ -242,6 +267,11 @@ class Server:
         if not (isinstance(request.get("argv"), list) and isinstance(request.get("env"), dict)
                 and isinstance(request.get("umask"), int)):
             return "a malformed request"
+        if launch.CWD in self.identity["path"]:
+            shadow = shadowing_module(cwd_fd)
+            if shadow:
+                return (f"the working directory holds {shadow!r}, which a run started "
+                        "there would import instead of the server's module")
         changed = changed_module(self.files)
         if changed:
             os.kill(os.getppid(), signal.SIGTERM)  # stale: the server exits
@@ -254,7 +284,7 @@ class Server:
         conn.settimeout(launch.REPLY_TIMEOUT)
         request, fds = launch.recv_message(conn, max_fds=4)
         try:
-            why = self.refusal(conn, request) if len(fds) == 4 else "no descriptors"
+            why = self.refusal(conn, request, fds[3]) if len(fds) == 4 else "no descriptors"
             if why:
                 self.log(f"refused a run: {why}")
                 launch.send_message(conn, {"ready": False, "why": why})
@@ -263,6 +293,7 @@ class Server:
             go, _ = launch.recv_message(conn)
             if go.get("go") is not True:
                 return 0
+            t0 = time.perf_counter()
             pid = os.fork()
             if pid == 0:
                 code = 1
@@ -295,6 +326,8 @@ class Server:
             launch.send_message(conn, {"exit": code})
         except OSError:
             pass
+        self.log(f"run {pid}: exit {code} after {time.perf_counter() - t0:.2f} s: "
+                 + " ".join(map(str, request["argv"][1:]))[:300])
         return 0
 
 
@@ -334,12 +367,15 @@ def run_child(conn: socket.socket, fds: list[int], request: dict,
 
     _set_parent_death_signal()
     conn.close()
-    for target, fd in zip((0, 1, 2), fds[:3]):
+    for target, fd in zip((0, 1, 2), fds[:3], strict=True):
         os.dup2(fd, target)
     os.fchdir(fds[3])
     for fd in fds:
         if fd > 2:
             os.close(fd)
+    ident_path = request["identity"]["path"]
+    if launch.CWD in ident_path:  # as the client's: modules not yet imported are found there
+        sys.path.insert(ident_path.index(launch.CWD), os.getcwd())
     os.umask(request["umask"])
     os.environ.clear()
     os.environ.update({str(k): str(v) for k, v in request["env"].items()})
@@ -378,8 +414,9 @@ def run_child(conn: socket.socket, fds: list[int], request: dict,
     return code
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m sphlab.server --key K --dir D``: started by :func:`launch.start_server`."""
+def main(argv: list[str], path: list[str]) -> int:
+    """The server, started by :func:`launch.start_server` with ``--key K --dir D`` and
+    the client's search path (``sys.path`` is set to it, less :data:`launch.CWD`)."""
     ap = argparse.ArgumentParser(prog="sphlab.server")
     ap.add_argument("--key", required=True)
     ap.add_argument("--dir", required=True)
@@ -392,7 +429,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0  # a server of this key runs already
     log = server.log
     try:
-        server.identity = launch.identity()
+        server.identity = {**launch.identity(), "path": path}
         if launch.key_of(server.identity) != args.key:
             log("not started: this process's identity is not the one it was started for")
             return 1
@@ -423,6 +460,3 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         server.close()
 
-
-if __name__ == "__main__":
-    sys.exit(main())

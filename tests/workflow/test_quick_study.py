@@ -27,12 +27,28 @@ def _snakemake():
 
 @pytest.fixture(scope="module")
 def quick_study(tmp_path_factory):
-    results = tmp_path_factory.mktemp("study") / "results"
+    """The quick study as a user runs it: its runs go through a warm server
+    (SPHLAB_SERVER=auto, in a server directory of its own, stopped afterwards)."""
+    base = tmp_path_factory.mktemp("study")
+    results = base / "results"
+    env = {**os.environ, "SPHLAB_SERVER": "auto", "SPHLAB_SERVER_DIR": str(base / "servers")}
     cmd = [_snakemake(), "-j2", "--configfile", "config/quick.yaml", "--config",
            f"results={results}", "--nolock", "--quiet", "all"]
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return results
+    try:
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+        yield results
+    finally:
+        subprocess.run([sys.executable, "-m", "sphlab", "server", "stop"], env=env,
+                       capture_output=True, timeout=60)
+
+
+def test_runs_went_through_one_warm_server(quick_study):
+    logs = list((quick_study.parent / "servers").glob("*.log"))
+    assert len(logs) == 1, [p.read_text() for p in logs]  # every job has one identity
+    text = logs[0].read_text()
+    served = [line for line in text.splitlines() if "] run " in line]
+    assert served and all("exit 0" in line for line in served), text
 
 
 def _quick_config():

@@ -45,7 +45,7 @@ rule simulate:
         python=sys.executable,
         checkpoint=config["checkpoint_every"],
     shell:
-        "NUMBA_NUM_THREADS={threads} {params.python} -m sphlab run {input.config}"
+        "{params.python} -m sphlab run {input.config}"
         " -o {output} {params.sets} --set time.checkpoint_every={params.checkpoint}"
         " --resume --threads {threads} > {log} 2>&1"
         " || test $? -eq 3"

@@ -1,0 +1,275 @@
+"""`sphlab run` through a warm server (sphlab.launch, sphlab.server): the same records,
+messages, exit codes and signal handling as a run in its own process."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sphlab
+from sphlab import launch, server
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = str(ROOT / "config" / "scenarios" / "dam_break.yaml")
+SMALL = ["--set", "particles.n_particles=400", "--set", "time.t_end=0.05"]
+VARIABLES = ("x", "y", "u", "v", "rho", "time", "fluid")
+
+
+@pytest.fixture
+def srv(tmp_path):
+    """An environment with its own server directory, and a server started in it (by a
+    first run, as a user's first run starts one); stopped afterwards."""
+    env = {**os.environ, "SPHLAB_SERVER": "auto", "SPHLAB_SERVER_DIR": str(tmp_path / "srv"),
+           "SPHLAB_SERVER_IDLE": "120"}
+    env.pop("SLURM_JOB_ID", None)
+    first = sphlab_run(env, ["-o", str(tmp_path / "first.nc"), "--quiet", *SMALL])
+    assert first.returncode == 0, first.stderr
+    deadline = time.monotonic() + 120
+    while not list((tmp_path / "srv").glob("*.sock")):
+        assert time.monotonic() < deadline, _logs(tmp_path / "srv")
+        time.sleep(0.1)
+    yield env, tmp_path / "srv"
+    subprocess.run([sys.executable, "-m", "sphlab", "server", "stop"], env=env,
+                   capture_output=True, timeout=60)
+
+
+def _logs(folder: Path) -> str:
+    return "\n".join(p.read_text() for p in sorted(folder.glob("*.log")))
+
+
+def served_runs(folder: Path) -> list[str]:
+    return [line for line in _logs(folder).splitlines() if "] run " in line]
+
+
+def sphlab_run(env, args, **kw):
+    return subprocess.run([sys.executable, "-m", "sphlab", "run", *args], env=env,
+                          capture_output=True, text=True, timeout=300, **kw)
+
+
+def same_record(a: Path, b: Path) -> None:
+    import netCDF4
+
+    with netCDF4.Dataset(a) as da, netCDF4.Dataset(b) as db:
+        for v in VARIABLES:
+            assert np.array_equal(np.ma.filled(da[v][:], np.nan),
+                                  np.ma.filled(db[v][:], np.nan), equal_nan=True), v
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_served_run_is_the_run_of_its_own_process(srv, tmp_path, threads):
+    env, folder = srv
+    args = [CONFIG, *SMALL, "--threads", str(threads)]
+    own = sphlab_run({**env, "SPHLAB_SERVER": "off"}, ["-o", str(tmp_path / "own.nc"), *args])
+    before = len(served_runs(folder))
+    served = sphlab_run(env, ["-o", str(tmp_path / "served.nc"), *args])
+    assert own.returncode == served.returncode == 0, served.stderr
+    assert len(served_runs(folder)) == before + 1, _logs(folder)
+    assert "exit 0" in served_runs(folder)[-1]
+    same_record(tmp_path / "own.nc", tmp_path / "served.nc")
+    # the same messages (the output name and the seconds aside)
+    def strip(text):
+        return [line.split(" (")[0].replace("served", "own") for line in text.splitlines()]
+    assert strip(served.stderr) == strip(own.stderr)
+    import netCDF4
+
+    with netCDF4.Dataset(tmp_path / "served.nc") as ds:
+        assert ds.getncattr("numba_threads") == threads
+        assert f"sphlab run -o {tmp_path / 'served.nc'} {CONFIG}" in ds.getncattr("history")
+
+
+@pytest.mark.parametrize("args, code, words", [
+    (["--set", "physics.kappa=-1"], 2, "config error: physics.kappa: got -1.0"),
+    (["--set", "particles.n_particles=200", "--set", "physics.kappa=1e6", "--set",
+      "time.dt=1e-3", "--quiet"], 3, "UNSTABLE"),
+    (["--threads", "99"], 2, "--threads: got 99"),
+])
+def test_served_errors_and_exit_codes_are_those_of_a_run(srv, tmp_path, args, code, words):
+    env, folder = srv
+    out = tmp_path / "x.nc"
+    own = sphlab_run({**env, "SPHLAB_SERVER": "off"}, ["-o", str(out), CONFIG, *args])
+    if out.exists():
+        out.rename(tmp_path / "own.nc")
+    served = sphlab_run(env, ["-o", str(out), CONFIG, *args])
+    assert own.returncode == served.returncode == code
+    assert words in served.stderr and served.stderr == own.stderr
+    assert f"exit {code}" in served_runs(folder)[-1]
+    assert out.exists() == (code == 3)
+
+
+def test_relative_paths_umask_and_environment_are_the_clients(srv, tmp_path):
+    env, folder = srv
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "c.yaml").write_text("physics:\n  kappa: 800.0\n")
+    proc = subprocess.run(f"umask 077 && {sys.executable} -m sphlab run c.yaml -o out.nc "
+                          + " ".join(SMALL) + " --quiet", shell=True, cwd=work, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "exit 0" in served_runs(folder)[-1]
+    assert (work / "out.nc").stat().st_mode & 0o777 == 0o600
+    with sphlab.open_run(work / "out.nc") as ds:
+        assert ds.attrs["kappa"] == 800.0
+    # a variable the client sets reaches the run (here: its own search path choice)
+    bad = sphlab_run({**env, "SPHLAB_SEARCH": "nonsense"}, ["-o", str(tmp_path / "s.nc"),
+                                                            *SMALL, "--quiet"])
+    assert bad.returncode != 0 and "SPHLAB_SEARCH" in bad.stderr
+
+
+def test_a_directory_that_holds_a_module_of_the_server_is_refused(srv, tmp_path):
+    env, folder = srv
+    work = tmp_path / "work"
+    (work / "yaml").mkdir(parents=True)
+    (work / "yaml" / "__init__.py").write_text("raise ImportError('the shadow yaml')\n")
+    args = ["-o", "out.nc", *SMALL, "--quiet"]
+    served = sphlab_run(env, args, cwd=work)
+    own = sphlab_run({**env, "SPHLAB_SERVER": "off"}, args, cwd=work)
+    assert "holds 'yaml/__init__.py'" in _logs(folder)
+    assert served.returncode == own.returncode != 0  # both import the shadow
+    assert "the shadow yaml" in served.stderr and "the shadow yaml" in own.stderr
+
+
+def test_sigterm_reaches_the_run_and_nothing_is_written(srv, tmp_path):
+    env, folder = srv
+    out = tmp_path / "long.nc"
+    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", "-o", str(out), "--set",
+                             "time.t_end=20"], env=env, stderr=subprocess.PIPE, text=True)
+    _wait_for_progress(proc)
+    proc.send_signal(signal.SIGTERM)
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 143, err
+    assert "terminated (SIGTERM); no output written" in err
+    assert not out.exists() and not list(tmp_path.glob("long.nc*"))
+    assert "exit 143" in served_runs(folder)[-1]
+
+
+def test_a_killed_client_ends_its_run(srv, tmp_path):
+    env, folder = srv
+    out = tmp_path / "orphan.nc"
+    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", "-o", str(out), "--set",
+                             "time.t_end=20"], env=env, stderr=subprocess.PIPE, text=True)
+    _wait_for_progress(proc)
+    n = len(served_runs(folder))
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 60
+    while len(served_runs(folder)) == n:
+        assert time.monotonic() < deadline, _logs(folder)
+        time.sleep(0.1)
+    assert "exit 143" in served_runs(folder)[-1]  # SIGTERM from its monitor
+    assert not list(tmp_path.glob("orphan.nc*"))
+
+
+def _wait_for_progress(proc):
+    """Until the run printed its first progress line (it has started stepping)."""
+    line = proc.stderr.readline()
+    assert "step" in line, line
+
+
+def test_a_client_of_another_identity_is_refused(srv, tmp_path, monkeypatch):
+    env, folder = srv
+    (sock,) = folder.glob("*.sock")
+    conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    conn.connect(str(sock))
+    for name in set(os.environ) - set(env):
+        monkeypatch.delenv(name)
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    ident = launch.identity()
+    ident["env"] = [*ident["env"], ["SPHLAB_TEST_ONLY", "1"]]
+    fds = [os.open(os.devnull, os.O_RDWR) for _ in range(3)] + [os.open(".", os.O_RDONLY)]
+    launch.send_message(conn, {"identity": ident, "argv": ["sphlab", "run"], "env": {},
+                               "umask": 0o22}, fds)
+    reply, _ = launch.recv_message(conn)
+    conn.close()
+    for fd in fds:
+        os.close(fd)
+    assert reply["ready"] is False
+    assert "identity differs in env: SPHLAB_TEST_ONLY" in reply["why"]
+
+
+def test_status_and_stop(srv):
+    env, folder = srv
+    status = subprocess.run([sys.executable, "-m", "sphlab", "server", "status"], env=env,
+                            capture_output=True, text=True)
+    assert status.returncode == 0 and "running: server" in status.stdout
+    assert "(serving)" in status.stdout
+    stop = subprocess.run([sys.executable, "-m", "sphlab", "server", "stop"], env=env,
+                          capture_output=True, text=True)
+    assert stop.returncode == 0 and "stopped: server" in stop.stdout
+    assert not list(folder.glob("*.sock"))
+    after = subprocess.run([sys.executable, "-m", "sphlab", "server", "status"], env=env,
+                           capture_output=True, text=True)
+    assert "no servers" in after.stdout
+    assert "exiting: stopped (SIGTERM)" in _logs(folder)
+
+
+# --- the parts, without a server -------------------------------------------------------
+
+def test_identity_names_the_process_and_its_key_follows_it(monkeypatch):
+    a = launch.identity()
+    assert a == json.loads(json.dumps(a))  # as the socket carries it
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "1")
+    b = launch.identity()
+    monkeypatch.setenv("OLDPWD", "/somewhere/else")  # volatile: the same server
+    c = launch.identity()
+    assert launch.key_of(a) != launch.key_of(b) == launch.key_of(c)
+    assert len(launch.key_of(a)) == 16
+    files = {f[0] for f in a["files"]}
+    assert {"launch.py", "server.py", "kernel_signatures.json"} <= files
+
+
+def test_changed_module_is_found(tmp_path):
+    mod = tmp_path / "m.py"
+    mod.write_text("x = 1\n")
+    files = {str(mod): (mod.stat().st_size, mod.stat().st_mtime_ns)}
+    assert server.changed_module(files) == ""
+    mod.write_text("x = 22\n")
+    assert server.changed_module(files) == str(mod)
+    mod.unlink()
+    assert server.changed_module(files) == str(mod)
+
+
+@pytest.mark.parametrize("var, value", [("SPHLAB_SERVER", "sometimes"),
+                                        ("SPHLAB_SERVER_IDLE", "-5"),
+                                        ("SPHLAB_SERVER_IDLE", "soon")])
+def test_bad_server_settings_are_refused_naming_them(tmp_path, var, value):
+    env = {**os.environ, "SPHLAB_SERVER": "auto", "SPHLAB_SERVER_DIR": str(tmp_path / "srv"),
+           var: value}
+    proc = sphlab_run(env, ["-o", str(tmp_path / "x.nc"), *SMALL])
+    assert proc.returncode == 2
+    assert f"{var}: got {value!r}" in proc.stderr
+    assert not (tmp_path / "x.nc").exists() and not (tmp_path / "srv").exists()
+
+
+def test_a_server_directory_others_can_open_is_not_used(tmp_path, monkeypatch):
+    folder = tmp_path / "srv"
+    folder.mkdir(mode=0o755)
+    folder.chmod(0o755)
+    env = {**os.environ, "SPHLAB_SERVER": "auto", "SPHLAB_SERVER_DIR": str(folder)}
+    monkeypatch.setenv("SPHLAB_SERVER_DIR", str(folder))
+    with pytest.raises(launch.ServerDirError, match="mode 0700, got .* mode 755"):
+        launch.server_dir()
+    env.pop("SLURM_JOB_ID", None)
+    proc = sphlab_run(env, ["-o", str(tmp_path / "x.nc"), *SMALL, "--quiet"])
+    assert proc.returncode == 0, proc.stderr  # the run runs in its own process
+    time.sleep(1.0)
+    assert list(folder.iterdir()) == []  # and no server was started there
+    status = subprocess.run([sys.executable, "-m", "sphlab", "server", "status"], env=env,
+                            capture_output=True, text=True)
+    assert status.returncode == 1 and "mode 0700" in status.stderr
+
+
+def test_no_server_is_started_in_a_batch_job(monkeypatch, tmp_path):
+    monkeypatch.setenv("SPHLAB_SERVER_DIR", str(tmp_path / "srv"))
+    env = {**os.environ, "SLURM_JOB_ID": "12345"}
+    assert launch.start_server(launch.identity(), env) is False
+    assert not (tmp_path / "srv").exists()
+    monkeypatch.setenv("SPHLAB_SERVER", "off")
+    assert launch.start_server(launch.identity(), dict(os.environ)) is False
