@@ -3,12 +3,14 @@
     python benchmarks/bench_startup.py [--base /path/to/old/src] [--runs 7]
 
 Times (wall, whole process) a near-empty `sphlab run` (100 particles, t_end = 0.01 s,
---quiet), `import sphlab.cli`, `sphlab keys`, `--help` and `--version`, with PYTHONPATH
-set to this checkout's src and, if given, to --base (e.g. a `git worktree add /tmp/base d092b14` checkout's src), in
-interleaved rounds; reports medians and minima of the wall time and of the CPU time
-(user + sys: on a busy machine a better estimate of the quiet wall time, since the command
-is nearly single-threaded), the CPU model and the load average. One untimed run of each
-first fills numba's cache (start-up "after the first run").
+--quiet) handed to a warm server (SPHLAB_SERVER=auto, the default, with a server directory
+of its own) and in its own process (SPHLAB_SERVER=off), `import sphlab.cli`, `sphlab
+keys`, `--help` and `--version`, with PYTHONPATH set to this checkout's src and, if
+given, to --base (e.g. a `git worktree add /tmp/base d092b14` checkout's src; code
+without the server runs every run in its own process), in interleaved rounds; reports
+medians and minima of the wall time and of the CPU time (user + sys of the command's own
+process: for a served run, the client's), the CPU model and the load average. Untimed
+runs first fill numba's cache and start the server (start-up "after the first run").
 """
 
 from __future__ import annotations
@@ -25,14 +27,18 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ["-m", "sphlab", "run", "-o", "{out}", "--set", "particles.n_particles=100", "--set",
        "time.t_end=0.01", "--quiet"]
-COMMANDS = {"near-empty run": RUN, "import sphlab.cli": ["-c", "import sphlab.cli"],
-            "sphlab keys": ["-m", "sphlab", "keys"], "sphlab --help": ["-m", "sphlab", "--help"],
-            "sphlab --version": ["-m", "sphlab", "--version"]}
+SERVED, OWN = {"SPHLAB_SERVER": "auto"}, {"SPHLAB_SERVER": "off"}
+COMMANDS = {"near-empty run, served": (RUN, SERVED),
+            "near-empty run, own process": (RUN, OWN),
+            "import sphlab.cli": (["-c", "import sphlab.cli"], OWN),
+            "sphlab keys": (["-m", "sphlab", "keys"], OWN),
+            "sphlab --help": (["-m", "sphlab", "--help"], OWN),
+            "sphlab --version": (["-m", "sphlab", "--version"], OWN)}
 
 
-def wall(src: str, args: list[str], out: str) -> tuple[float, float]:
+def wall(src: str, args: list[str], out: str, extra: dict) -> tuple[float, float]:
     """(wall, CPU = user + sys) seconds of one whole command."""
-    env = {**os.environ, "PYTHONPATH": src}
+    env = {**os.environ, "PYTHONPATH": src, **extra}
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, *[a.format(out=out) for a in args]], env=env,
                             stdout=subprocess.DEVNULL)
@@ -58,15 +64,28 @@ def main(argv=None):
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         out = str(Path(tmp) / "x.nc")
-        for src in srcs.values():  # fill the caches
-            wall(src, RUN, out)
-        for _ in range(args.runs):
-            for c, cmd in COMMANDS.items():
-                for s, src in srcs.items():
-                    times[s, c].append(wall(src, cmd, out))
+        SERVED["SPHLAB_SERVER_DIR"] = str(Path(tmp) / "servers")
+        try:
+            for src in srcs.values():  # fill the caches, start the server
+                wall(src, RUN, out, SERVED)
+            deadline = time.monotonic() + 120
+            while not list((Path(tmp) / "servers").glob("*.sock")):
+                if time.monotonic() > deadline:
+                    raise RuntimeError("no server started within 120 s")
+                time.sleep(0.1)
+            for _ in range(args.runs):
+                for c, (cmd, extra) in COMMANDS.items():
+                    for s, src in srcs.items():
+                        times[s, c].append(wall(src, cmd, out, extra))
+            served = sum(" exit 0 " in line for p in (Path(tmp) / "servers").glob("*.log")
+                         for line in p.read_text().splitlines())
+        finally:
+            subprocess.run([sys.executable, "-m", "sphlab", "server", "stop"],
+                           env={**os.environ, "PYTHONPATH": srcs["this"], **SERVED},
+                           stdout=subprocess.DEVNULL)
     load1 = os.getloadavg()
     print(f"CPU: {cpu_model()}; load average before {load0[0]:.2f}, after {load1[0]:.2f}; "
-          f"{args.runs} interleaved runs")
+          f"{args.runs} interleaved runs; {served} runs served")
     for (s, c), t in times.items():
         w = [a for a, _ in t]
         cpu = [b for _, b in t]

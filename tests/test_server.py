@@ -273,3 +273,31 @@ def test_no_server_is_started_in_a_batch_job(monkeypatch, tmp_path):
     assert not (tmp_path / "srv").exists()
     monkeypatch.setenv("SPHLAB_SERVER", "off")
     assert launch.start_server(launch.identity(), dict(os.environ)) is False
+
+
+def test_a_new_server_stops_those_of_changed_sources(tmp_path):
+    folder = tmp_path / "srv"
+    folder.mkdir(mode=0o700)
+    old = {"pid": 0, "started": 0.0, "python": sys.executable, "key": "0" * 16,
+           "package": str(launch.PACKAGE), "files": "an older source tree"}
+    holder = subprocess.Popen([sys.executable, "-c", f"""
+import fcntl, json, os, sys, time
+fd = os.open({str(folder / ('0' * 16 + '.lock'))!r}, os.O_RDWR | os.O_CREAT, 0o600)
+fcntl.flock(fd, fcntl.LOCK_EX)
+os.write(fd, json.dumps({{**{old!r}, "pid": os.getpid()}}).encode())
+print("held", flush=True)
+time.sleep(300)
+"""], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
+    env = {**os.environ, "SPHLAB_SERVER": "auto", "SPHLAB_SERVER_DIR": str(folder)}
+    env.pop("SLURM_JOB_ID", None)
+    try:
+        first = sphlab_run(env, ["-o", str(tmp_path / "x.nc"), *SMALL, "--quiet"])
+        assert first.returncode == 0, first.stderr
+        assert holder.wait(timeout=120) == -signal.SIGTERM
+        assert f"stopped server {holder.pid}: it serves sources that have changed" in \
+            _logs(folder)
+    finally:
+        holder.kill()
+        subprocess.run([sys.executable, "-m", "sphlab", "server", "stop"], env=env,
+                       capture_output=True, timeout=60)

@@ -16,14 +16,19 @@ runs that follow, except inside a batch job (SLURM, PBS, LSF, SGE), where no lat
 shares the allocation.
 
 A server serves only commands whose process would have been the same as its own: the
-same Python, ``sys.path`` (see :func:`search_path`), sphlab source files (names, sizes, modification times),
-environment (apart from :data:`VOLATILE`), user, groups, host, cgroup, CPU affinity,
-niceness and resource limits (:func:`identity`). Its socket's name is a hash of that; the
-server compares the whole identity again, and refuses a run if any module it has
-imported has changed on disk since (then it exits). Signals SIGINT, SIGTERM and SIGHUP
-to this command are passed on to the run; if this command dies, the run gets SIGTERM.
+same Python and interpreter options, ``sys.path`` (see :func:`search_path`), sphlab
+source files (names, sizes, modification times), environment (apart from
+:data:`VOLATILE`), user, groups, host, cgroup, CPU affinity, niceness and resource limits
+(:func:`identity`). Its socket's name is a hash of that; the server compares the whole
+identity again, and refuses a run if any module it has imported has changed on disk
+since (then it exits). A new server stops the servers of the same checkout whose
+sources have changed since they started (no client can reach them any more).
+
+Signals SIGINT, SIGTERM and SIGHUP to this command are passed on to the run; if this
+command dies, the run gets SIGTERM.
 A server exits after ``SPHLAB_SERVER_IDLE`` seconds (default 600) without a run;
-``sphlab server status`` lists the servers, ``sphlab server stop`` ends them.
+``sphlab server status`` lists the servers, ``sphlab server stop`` ends them. Servers
+are used on Linux only (they need ``fork`` and the socket's peer credentials).
 """
 
 from __future__ import annotations
@@ -306,11 +311,15 @@ def start_server(ident: dict, env: dict) -> bool:
         folder = server_dir(create=True)
     except (OSError, ValueError):
         return False
+    try:  # the interpreter's own options (-E, -X ..., -W ...), as multiprocessing passes them
+        flags = subprocess._args_from_interpreter_flags()
+    except AttributeError:
+        flags = []
     boot = ("import json, sys; path = json.loads(sys.argv[1]); sys.path[:] = [p for p in "
             f"path if p != {CWD!r}]; from sphlab.server import main; "
             "sys.exit(main(sys.argv[2:], path))")
     try:
-        subprocess.Popen([sys.executable, "-c", boot, json.dumps(ident["path"]),
+        subprocess.Popen([sys.executable, *flags, "-c", boot, json.dumps(ident["path"]),
                           "--key", key_of(ident), "--dir", str(folder)],
                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL, cwd="/", start_new_session=True,
@@ -346,6 +355,7 @@ def servers() -> list[dict]:
                 info = json.loads(os.read(fd, 1 << 16) or b"{}")
                 out.append({"key": key, "pid": info.get("pid"),
                             "started": info.get("started"), "python": info.get("python"),
+                            "package": info.get("package"), "files": info.get("files"),
                             "serving": (folder / f"{key}.sock").exists(),
                             "log": str(folder / f"{key}.log")})
                 continue
@@ -385,7 +395,7 @@ def stop_servers(timeout: float = 5.0) -> list[dict]:
 def main(argv: list[str] | None = None) -> int:
     """The ``sphlab`` console command."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    is_run = argv[:1] == ["run"]
+    is_run = argv[:1] == ["run"] and sys.platform.startswith("linux")  # fork, SO_PEERCRED
     try:
         serving = is_run and mode() != "off"
         if serving:

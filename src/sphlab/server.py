@@ -202,9 +202,38 @@ class Server:
             return False
         os.ftruncate(fd, 0)
         os.write(fd, json.dumps({"pid": os.getpid(), "started": time.time(),
-                                 "python": sys.executable, "key": self.key}).encode())
+                                 "python": sys.executable, "key": self.key,
+                                 "package": str(launch.PACKAGE),
+                                 "files": launch.key_of({"files": launch._package_files()})
+                                 }).encode())
         self.lock_fd = fd
         return True
+
+    def retire_stale(self) -> list[int]:
+        """SIGTERM to the servers of this sphlab checkout whose source files differ from
+        today's (they can never serve again: no client has their identity), and remove
+        the logs of servers gone for over a week. Returns the pids it signalled."""
+        mine = json.loads(os.pread(self.lock_fd, 1 << 16, 0))
+        stopped = []
+        for info in launch.servers():
+            if info["key"] == self.key or not isinstance(info.get("pid"), int):
+                continue
+            if (info.get("package"), info.get("python")) == (mine["package"], mine["python"]) \
+                    and info.get("files") != mine["files"]:
+                try:
+                    os.kill(info["pid"], signal.SIGTERM)
+                    stopped.append(info["pid"])
+                except OSError:
+                    pass
+        week = time.time() - 7 * 86400
+        for log in self.folder.glob("*.log"):
+            try:
+                if not (self.folder / f"{log.stem}.lock").exists() and \
+                        log.stat().st_mtime < week:
+                    log.unlink()
+            except OSError:
+                pass
+        return stopped
 
     def bind(self) -> None:
         tmp = self.folder / f"{self.key}.{os.getpid()}.tmp"
@@ -290,8 +319,12 @@ class Server:
                 launch.send_message(conn, {"ready": False, "why": why})
                 return 0
             launch.send_message(conn, {"ready": True})
-            go, _ = launch.recv_message(conn)
+            try:
+                go, _ = launch.recv_message(conn)
+            except (OSError, ConnectionError):
+                go = {}
             if go.get("go") is not True:
+                self.log("a client left before its run started (it runs in its own process)")
                 return 0
             t0 = time.perf_counter()
             pid = os.fork()
@@ -439,6 +472,8 @@ def main(argv: list[str], path: list[str]) -> int:
             log(f"not serving: {why}")
             return 1
         server.files = module_files()
+        for pid in server.retire_stale():
+            log(f"stopped server {pid}: it serves sources that have changed since")
 
         def stop(signum, frame):
             raise SystemExit(0)

@@ -43,12 +43,17 @@ def quick_study(tmp_path_factory):
                        capture_output=True, timeout=60)
 
 
-def test_runs_went_through_one_warm_server(quick_study):
+def test_runs_went_through_warm_servers(quick_study):
+    """The first run (the cache-warming job's) starts a server; the simulations, which
+    Snakemake gives OMP_NUM_THREADS and the like by their threads, use one per thread
+    count: at most two here."""
     logs = list((quick_study.parent / "servers").glob("*.log"))
-    assert len(logs) == 1, [p.read_text() for p in logs]  # every job has one identity
-    text = logs[0].read_text()
+    assert 1 <= len(logs) <= 2, [p.read_text() for p in logs]
+    text = "\n".join(p.read_text() for p in logs)
     served = [line for line in text.splitlines() if "] run " in line]
-    assert served and all("exit 0" in line for line in served), text
+    assert served, text
+    assert all(" exit 0 " in line or " exit 3 " in line for line in served), text
+    assert "refused" not in text and "failed" not in text, text
 
 
 def _quick_config():
