@@ -1,5 +1,5 @@
-"""`sphlab run` through a warm server (sphlab.launch, sphlab.server): the same records,
-messages, exit codes and signal handling as a run in its own process."""
+"""`sphlab run` through a warm server (sphlab.launch, sphlab.serving, sphlab.server): the
+same records, messages, exit codes and signal handling as a run in its own process."""
 
 import json
 import os
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import sphlab
-from sphlab import launch, server
+from sphlab import launch, server, serving
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = str(ROOT / "config" / "scenarios" / "dam_break.yaml")
@@ -181,12 +181,12 @@ def test_a_client_of_another_identity_is_refused(srv, tmp_path, monkeypatch):
         monkeypatch.delenv(name)
     for name, value in env.items():
         monkeypatch.setenv(name, value)
-    ident = launch.identity()
+    ident = serving.identity()
     ident["env"] = [*ident["env"], ["SPHLAB_TEST_ONLY", "1"]]
     fds = [os.open(os.devnull, os.O_RDWR) for _ in range(3)] + [os.open(".", os.O_RDONLY)]
-    launch.send_message(conn, {"identity": ident, "argv": ["sphlab", "run"], "env": {},
+    serving.send_message(conn, {"identity": ident, "argv": ["sphlab", "run"], "env": {},
                                "umask": 0o22}, fds)
-    reply, _ = launch.recv_message(conn)
+    reply, _ = serving.recv_message(conn)
     conn.close()
     for fd in fds:
         os.close(fd)
@@ -213,14 +213,14 @@ def test_status_and_stop(srv):
 # --- the parts, without a server -------------------------------------------------------
 
 def test_identity_names_the_process_and_its_key_follows_it(monkeypatch):
-    a = launch.identity()
+    a = serving.identity()
     assert a == json.loads(json.dumps(a))  # as the socket carries it
     monkeypatch.setenv("NUMBA_NUM_THREADS", "1")
-    b = launch.identity()
+    b = serving.identity()
     monkeypatch.setenv("OLDPWD", "/somewhere/else")  # volatile: the same server
-    c = launch.identity()
-    assert launch.key_of(a) != launch.key_of(b) == launch.key_of(c)
-    assert len(launch.key_of(a)) == 16
+    c = serving.identity()
+    assert serving.key_of(a) != serving.key_of(b) == serving.key_of(c)
+    assert len(serving.key_of(a)) == 16
     files = {f[0] for f in a["files"]}
     assert {"launch.py", "server.py", "kernel_signatures.json"} <= files
 
@@ -254,8 +254,8 @@ def test_a_server_directory_others_can_open_is_not_used(tmp_path, monkeypatch):
     folder.chmod(0o755)
     env = {**os.environ, "SPHLAB_SERVER": "auto", "SPHLAB_SERVER_DIR": str(folder)}
     monkeypatch.setenv("SPHLAB_SERVER_DIR", str(folder))
-    with pytest.raises(launch.ServerDirError, match="mode 0700, got .* mode 755"):
-        launch.server_dir()
+    with pytest.raises(serving.ServerDirError, match="mode 0700, got .* mode 755"):
+        serving.server_dir()
     env.pop("SLURM_JOB_ID", None)
     proc = sphlab_run(env, ["-o", str(tmp_path / "x.nc"), *SMALL, "--quiet"])
     assert proc.returncode == 0, proc.stderr  # the run runs in its own process
@@ -269,17 +269,17 @@ def test_a_server_directory_others_can_open_is_not_used(tmp_path, monkeypatch):
 def test_no_server_is_started_in_a_batch_job(monkeypatch, tmp_path):
     monkeypatch.setenv("SPHLAB_SERVER_DIR", str(tmp_path / "srv"))
     env = {**os.environ, "SLURM_JOB_ID": "12345"}
-    assert launch.start_server(launch.identity(), env) is False
+    assert launch.start_server(serving.identity(), env) is False
     assert not (tmp_path / "srv").exists()
     monkeypatch.setenv("SPHLAB_SERVER", "off")
-    assert launch.start_server(launch.identity(), dict(os.environ)) is False
+    assert launch.start_server(serving.identity(), dict(os.environ)) is False
 
 
 def test_a_new_server_stops_those_of_changed_sources(tmp_path):
     folder = tmp_path / "srv"
     folder.mkdir(mode=0o700)
     old = {"pid": 0, "started": 0.0, "python": sys.executable, "key": "0" * 16,
-           "package": str(launch.PACKAGE), "files": "an older source tree"}
+           "package": str(serving.PACKAGE), "files": "an older source tree"}
     holder = subprocess.Popen([sys.executable, "-c", f"""
 import fcntl, json, os, sys, time
 fd = os.open({str(folder / ('0' * 16 + '.lock'))!r}, os.O_RDWR | os.O_CREAT, 0o600)

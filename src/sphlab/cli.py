@@ -268,18 +268,18 @@ def _run(args, flag) -> int:
 def _server(args) -> int:
     from datetime import UTC, datetime
 
-    from sphlab import launch
+    from sphlab import serving
 
-    folder = launch.server_dir_path()
+    folder = serving.server_dir_path()
     if not os.path.lexists(folder):
         print(f"sphlab: no servers ({folder} does not exist)")
         return EXIT_OK
     try:
-        launch.server_dir(create=False)
-    except launch.ServerDirError as exc:
+        serving.server_dir(create=False)
+    except serving.ServerDirError as exc:
         print(f"sphlab: server: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    found = launch.servers() if args.action == "status" else launch.stop_servers()
+    found = serving.servers() if args.action == "status" else serving.stop_servers()
     if not found:
         print(f"sphlab: no servers in {folder}")
         return EXIT_OK

@@ -16,11 +16,12 @@ runs that follow, except inside a batch job (SLURM, PBS, LSF, SGE), where no lat
 shares the allocation.
 
 A server serves only commands whose process would have been the same as its own: the
-same Python and interpreter options, ``sys.path`` (see :func:`search_path`), sphlab
-source files (names, sizes, modification times), environment (apart from
-:data:`VOLATILE`), user, groups, host, cgroup, CPU affinity, niceness and resource limits
-(:func:`identity`). Its socket's name is a hash of that; the server compares the whole
-identity again, and refuses a run if any module it has imported has changed on disk
+same Python and interpreter options, ``sys.path`` (see
+:func:`sphlab.serving.search_path`), sphlab source files (names, sizes, modification
+times), environment (apart from :data:`sphlab.serving.VOLATILE`), user, groups, host,
+cgroup, CPU affinity, niceness and resource limits (:func:`sphlab.serving.identity`).
+Its socket's name is a hash of that; the server compares the whole identity again, and
+refuses a run if any module it has imported has changed on disk
 since (then it exits). A new server stops the servers of the same checkout whose
 sources have changed since they started (no client can reach them any more).
 
@@ -37,183 +38,21 @@ import json
 import os
 import signal
 import socket
-import struct
 import sys
-from pathlib import Path
 
-PROTOCOL = 1
-PACKAGE = Path(__file__).resolve().parent
-#: environment variables that differ between shells without changing a run
-VOLATILE = frozenset({"PWD", "OLDPWD", "SHLVL", "_", "SPHLAB_SERVER_IDLE"})
-#: the batch systems in whose jobs no server is started
-BATCH_JOB_VARIABLES = ("SLURM_JOB_ID", "PBS_JOBID", "LSB_JOBID", "JOB_ID")
-HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-MODES = ("auto", "off")
-DEFAULT_IDLE = 600.0
-REPLY_TIMEOUT = 10.0  # s: the server checks a request in milliseconds
-
-
-class ServerDirError(OSError):
-    """The server directory is missing and cannot be made, or is not this user's alone."""
-
-
-def mode() -> str:
-    """SPHLAB_SERVER: 'auto' (the default: use a running server, else start one after the
-    run) or 'off'. Raises ValueError naming the variable for anything else."""
-    value = os.environ.get("SPHLAB_SERVER", "auto").strip().lower() or "auto"
-    if value not in MODES:
-        raise ValueError(f"SPHLAB_SERVER: got {value!r}; expected one of {', '.join(MODES)}")
-    return value
-
-
-def idle_seconds() -> float:
-    """SPHLAB_SERVER_IDLE: seconds a server waits for a run before it exits (> 0)."""
-    text = os.environ.get("SPHLAB_SERVER_IDLE", "")
-    if not text.strip():
-        return DEFAULT_IDLE
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (value > 0 and value < 1e9):
-        raise ValueError(f"SPHLAB_SERVER_IDLE: got {text!r}; expected seconds > 0")
-    return value
-
-
-def server_dir_path() -> Path:
-    """Where the servers' sockets are (see :func:`server_dir`), not checked."""
-    explicit = os.environ.get("SPHLAB_SERVER_DIR")
-    if explicit:
-        return Path(explicit)
-    if os.environ.get("XDG_RUNTIME_DIR"):
-        return Path(os.environ["XDG_RUNTIME_DIR"]) / "sphlab"
-    return Path("/tmp") / f"sphlab-{os.getuid()}"
-
-
-def server_dir(create: bool = True) -> Path:
-    """SPHLAB_SERVER_DIR, else $XDG_RUNTIME_DIR/sphlab, else /tmp/sphlab-<uid>: made with
-    mode 0700; refused (ServerDirError) unless it is a directory of this user that no
-    one else can read or write."""
-    path = server_dir_path()
-    if create:
-        try:
-            path.mkdir(mode=0o700, parents=True, exist_ok=True)
-        except OSError as exc:
-            raise ServerDirError(f"server directory {str(path)!r}: {exc.strerror}") from None
-    try:
-        st = os.lstat(path)
-    except OSError as exc:
-        raise ServerDirError(f"server directory {str(path)!r}: {exc.strerror}") from None
-    import stat
-
-    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o077:
-        raise ServerDirError(f"server directory {str(path)!r}: expected a directory owned "
-                             f"by uid {os.getuid()} with mode 0700, got uid {st.st_uid} "
-                             f"mode {stat.S_IMODE(st.st_mode):o}")
-    return path
-
-
-def _package_files() -> list:
-    """[relative path, size, mtime_ns] of sphlab's source and data files."""
-    out = []
-    for root, dirs, files in os.walk(PACKAGE):
-        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
-        for name in sorted(files):
-            if name.endswith((".py", ".json", ".yaml")):
-                st = os.stat(os.path.join(root, name))
-                out.append([os.path.relpath(os.path.join(root, name), PACKAGE), st.st_size,
-                            st.st_mtime_ns])
-    return out
-
-
-def _read(path: str) -> str:
-    try:
-        with open(path) as f:
-            return f.read()
-    except OSError:
-        return ""
-
-
-def identity() -> dict:
-    """Everything that makes this process's run the same as a server's forked one."""
-    import resource
-
-    limits = {name: resource.getrlimit(getattr(resource, name))
-              for name in sorted(dir(resource)) if name.startswith("RLIMIT_")}
-    return json.loads(json.dumps({  # as JSON carries it (tuples become lists)
-        "protocol": PROTOCOL,
-        "executable": sys.executable,
-        "python": sys.version,
-        "flags": repr(sys.flags),
-        "xoptions": repr(sorted(sys._xoptions.items())),
-        "path": search_path(),
-        "package": str(PACKAGE),
-        "files": _package_files(),
-        "env": sorted((k, v) for k, v in os.environ.items() if k not in VOLATILE),
-        "host": os.uname().nodename,
-        "uid": os.getuid(),
-        "gid": os.getgid(),
-        "groups": sorted(os.getgroups()),
-        "cgroup": _read("/proc/self/cgroup"),
-        "affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-        else [],
-        "nice": os.getpriority(os.PRIO_PROCESS, 0),
-        "rlimits": [[k, list(v)] for k, v in limits.items()],
-    }))
-
-
-CWD = "<cwd>"
-
-
-def search_path() -> list[str]:
-    """``sys.path`` with absolute entries; its first entry, when it is the working
-    directory (``python -m``, ``-c``), as :data:`CWD`: a server serves clients in any
-    directory, and checks that the directory holds none of the modules it has imported
-    (which a run of the client's own would import from there)."""
-    cwd = os.getcwd()
-    out = [os.path.abspath(p) if p else cwd for p in sys.path]
-    if out and (not sys.path[0] or out[0] == cwd):
-        out[0] = CWD
-    return out
-
-
-def key_of(ident: dict) -> str:
-    """The name of the server of this identity (16 hex digits of its SHA-256)."""
-    import hashlib
-
-    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
-
-
-# --- messages: a 4-byte length, then JSON ----------------------------------------------
-
-def send_message(sock: socket.socket, obj, fds: list[int] | None = None) -> None:
-    data = json.dumps(obj).encode()
-    data = struct.pack("!I", len(data)) + data
-    sent = socket.send_fds(sock, [data], fds) if fds else sock.send(data)
-    if sent < len(data):
-        sock.sendall(data[sent:])
-
-
-def recv_message(sock: socket.socket, max_fds: int = 0, limit: int = 1 << 24):
-    """(object, [fds]) of one message; ConnectionError when the peer is gone."""
-    fds: list[int] = []
-    buf = b""
-    while len(buf) < 4 or len(buf) < 4 + struct.unpack("!I", buf[:4])[0]:
-        if len(buf) >= 4 and struct.unpack("!I", buf[:4])[0] > limit:
-            raise ConnectionError(f"message of {struct.unpack('!I', buf[:4])[0]} bytes")
-        if max_fds and not fds:
-            chunk, got, _, _ = socket.recv_fds(sock, 1 << 16, max_fds)
-            fds.extend(got)
-        else:
-            chunk = sock.recv(1 << 16)
-        if not chunk:
-            for fd in fds:
-                os.close(fd)
-            raise ConnectionError("connection closed")
-        buf += chunk
-    n = struct.unpack("!I", buf[:4])[0]
-    return json.loads(buf[4:4 + n]), fds
-
+from sphlab.serving import (
+    BATCH_JOB_VARIABLES,
+    CWD,
+    HANDLED,
+    REPLY_TIMEOUT,
+    identity,
+    idle_seconds,
+    key_of,
+    mode,
+    recv_message,
+    send_message,
+    server_dir,
+)
 
 # --- the client -----------------------------------------------------------------------
 
@@ -327,69 +166,6 @@ def start_server(ident: dict, env: dict) -> bool:
     except OSError:
         return False
     return True
-
-
-# --- sphlab server status | stop -------------------------------------------------------
-
-def servers() -> list[dict]:
-    """The servers in the server directory: [{key, pid, started, python, serving,
-    log}], read from their lock files. A lock no process holds is a leftover: its files
-    are removed."""
-    try:
-        folder = server_dir(create=False)
-    except ServerDirError:
-        return []
-    import fcntl
-
-    out = []
-    for lock in sorted(folder.glob("*.lock")):
-        key = lock.stem
-        try:
-            fd = os.open(lock, os.O_RDONLY)
-        except OSError:
-            continue
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:  # held: a server lives
-                info = json.loads(os.read(fd, 1 << 16) or b"{}")
-                out.append({"key": key, "pid": info.get("pid"),
-                            "started": info.get("started"), "python": info.get("python"),
-                            "package": info.get("package"), "files": info.get("files"),
-                            "serving": (folder / f"{key}.sock").exists(),
-                            "log": str(folder / f"{key}.log")})
-                continue
-            for suffix in (".sock", ".lock"):  # not held: a leftover
-                try:
-                    os.unlink(folder / f"{key}{suffix}")
-                except OSError:
-                    pass
-        except ValueError:
-            continue
-        finally:
-            os.close(fd)
-    return out
-
-
-def stop_servers(timeout: float = 5.0) -> list[dict]:
-    """SIGTERM to every server (its runs go on); returns those it stopped, after waiting
-    up to ``timeout`` s for them to exit."""
-    import time
-
-    found = servers()
-    for info in found:
-        if isinstance(info["pid"], int) and info["pid"] > 0:
-            try:
-                os.kill(info["pid"], signal.SIGTERM)
-            except OSError:
-                pass
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        alive = {s["key"] for s in servers()}
-        if not alive & {s["key"] for s in found}:
-            break
-        time.sleep(0.05)
-    return found
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,7 +11,7 @@ thread, and refuses to serve otherwise. Only then does it bind its socket (atomi
 by renaming), so a client either finds a warm server or none.
 
 Each connection gets a forked *monitor*, which checks the request (the peer's uid, the
-client's :func:`sphlab.launch.identity` against the server's, and that no module the
+client's :func:`sphlab.serving.identity` against the server's, and that no module the
 server imported has changed on disk), says it is ready, and on the client's go forks
 the *run*. The run process takes the client's standard streams, working directory,
 umask, environment and argv, restarts numba's OpenMP layer for itself, and calls
@@ -39,7 +39,7 @@ import time
 import traceback
 from pathlib import Path
 
-from sphlab import launch
+from sphlab import serving
 
 #: the modules a run imports, imported once by the server
 RUN_MODULES = ("sphlab.cli", "sphlab.spec", "sphlab.paths", "sphlab.limits",
@@ -203,8 +203,8 @@ class Server:
         os.ftruncate(fd, 0)
         os.write(fd, json.dumps({"pid": os.getpid(), "started": time.time(),
                                  "python": sys.executable, "key": self.key,
-                                 "package": str(launch.PACKAGE),
-                                 "files": launch.key_of({"files": launch._package_files()})
+                                 "package": str(serving.PACKAGE),
+                                 "files": serving.key_of({"files": serving.package_files()})
                                  }).encode())
         self.lock_fd = fd
         return True
@@ -215,7 +215,7 @@ class Server:
         the logs of servers gone for over a week. Returns the pids it signalled."""
         mine = json.loads(os.pread(self.lock_fd, 1 << 16, 0))
         stopped = []
-        for info in launch.servers():
+        for info in serving.servers():
             if info["key"] == self.key or not isinstance(info.get("pid"), int):
                 continue
             if (info.get("package"), info.get("python")) == (mine["package"], mine["python"]) \
@@ -296,7 +296,7 @@ class Server:
         if not (isinstance(request.get("argv"), list) and isinstance(request.get("env"), dict)
                 and isinstance(request.get("umask"), int)):
             return "a malformed request"
-        if launch.CWD in self.identity["path"]:
+        if serving.CWD in self.identity["path"]:
             shadow = shadowing_module(cwd_fd)
             if shadow:
                 return (f"the working directory holds {shadow!r}, which a run started "
@@ -310,17 +310,17 @@ class Server:
     def monitor(self, conn: socket.socket) -> int:
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        conn.settimeout(launch.REPLY_TIMEOUT)
-        request, fds = launch.recv_message(conn, max_fds=4)
+        conn.settimeout(serving.REPLY_TIMEOUT)
+        request, fds = serving.recv_message(conn, max_fds=4)
         try:
             why = self.refusal(conn, request, fds[3]) if len(fds) == 4 else "no descriptors"
             if why:
                 self.log(f"refused a run: {why}")
-                launch.send_message(conn, {"ready": False, "why": why})
+                serving.send_message(conn, {"ready": False, "why": why})
                 return 0
-            launch.send_message(conn, {"ready": True})
+            serving.send_message(conn, {"ready": True})
             try:
-                go, _ = launch.recv_message(conn)
+                go, _ = serving.recv_message(conn)
             except (OSError, ConnectionError):
                 go = {}
             if go.get("go") is not True:
@@ -342,9 +342,9 @@ class Server:
         def relay():  # signals from the client; its end means SIGTERM
             try:
                 while True:
-                    msg, _ = launch.recv_message(conn)
+                    msg, _ = serving.recv_message(conn)
                     sig = msg.get("signal")
-                    if sig in [int(s) for s in launch.HANDLED]:
+                    if sig in [int(s) for s in serving.HANDLED]:
                         os.kill(pid, sig)
             except (OSError, ValueError, ConnectionError):
                 try:
@@ -356,7 +356,7 @@ class Server:
         _, status = os.waitpid(pid, 0)
         code = os.waitstatus_to_exitcode(status)
         try:
-            launch.send_message(conn, {"exit": code})
+            serving.send_message(conn, {"exit": code})
         except OSError:
             pass
         self.log(f"run {pid}: exit {code} after {time.perf_counter() - t0:.2f} s: "
@@ -407,8 +407,8 @@ def run_child(conn: socket.socket, fds: list[int], request: dict,
         if fd > 2:
             os.close(fd)
     ident_path = request["identity"]["path"]
-    if launch.CWD in ident_path:  # as the client's: modules not yet imported are found there
-        sys.path.insert(ident_path.index(launch.CWD), os.getcwd())
+    if serving.CWD in ident_path:  # as the client's: modules not yet imported are found there
+        sys.path.insert(ident_path.index(serving.CWD), os.getcwd())
     os.umask(request["umask"])
     os.environ.clear()
     os.environ.update({str(k): str(v) for k, v in request["env"].items()})
@@ -448,8 +448,8 @@ def run_child(conn: socket.socket, fds: list[int], request: dict,
 
 
 def main(argv: list[str], path: list[str]) -> int:
-    """The server, started by :func:`launch.start_server` with ``--key K --dir D`` and
-    the client's search path (``sys.path`` is set to it, less :data:`launch.CWD`)."""
+    """The server, started by :func:`sphlab.launch.start_server` with ``--key K --dir D`` and
+    the client's search path (``sys.path`` is set to it, less :data:`serving.CWD`)."""
     ap = argparse.ArgumentParser(prog="sphlab.server")
     ap.add_argument("--key", required=True)
     ap.add_argument("--dir", required=True)
@@ -457,13 +457,13 @@ def main(argv: list[str], path: list[str]) -> int:
     folder = Path(args.dir)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGHUP, signal.SIG_IGN)
-    server = Server(args.key, folder, launch.idle_seconds())
+    server = Server(args.key, folder, serving.idle_seconds())
     if not server.acquire():
         return 0  # a server of this key runs already
     log = server.log
     try:
-        server.identity = {**launch.identity(), "path": path}
-        if launch.key_of(server.identity) != args.key:
+        server.identity = {**serving.identity(), "path": path}
+        if serving.key_of(server.identity) != args.key:
             log("not started: this process's identity is not the one it was started for")
             return 1
         t0 = time.perf_counter()
