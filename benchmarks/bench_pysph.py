@@ -159,7 +159,8 @@ def main(argv=None):
         load_before = f.read().split()[:3]
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"),
+    # every sphlab command in a process of its own, start-up included (no warm server)
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "SPHLAB_SERVER": "off",
            "NUMBA_NUM_THREADS": str(args.threads), "OMP_NUM_THREADS": str(args.threads)}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)

@@ -149,7 +149,8 @@ def peak_memory_mb(n, n_steps, out_dir, extra=(), save_every=5):
            "--set", f"particles.n_particles={n}", "--set", f"time.t_end={n_steps}e-5",
            "--set", "time.dt=1e-5", "--set", f"time.save_every={save_every}",
            *[a for e in extra for a in ("--set", e)]]
-    proc = subprocess.Popen(cmd)
+    # in its own process (no warm server), so that wait4 sees the run's memory
+    proc = subprocess.Popen(cmd, env={**os.environ, "SPHLAB_SERVER": "off"})
     _, status, usage = os.wait4(proc.pid, 0)
     size = path.stat().st_size / 1e6 if path.exists() else float("nan")
     path.unlink(missing_ok=True)

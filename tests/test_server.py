@@ -116,10 +116,28 @@ def test_relative_paths_umask_and_environment_are_the_clients(srv, tmp_path):
     assert (work / "out.nc").stat().st_mode & 0o777 == 0o600
     with sphlab.open_run(work / "out.nc") as ds:
         assert ds.attrs["kappa"] == 800.0
-    # a variable the client sets reaches the run (here: its own search path choice)
-    bad = sphlab_run({**env, "SPHLAB_SEARCH": "nonsense"}, ["-o", str(tmp_path / "s.nc"),
-                                                            *SMALL, "--quiet"])
-    assert bad.returncode != 0 and "SPHLAB_SEARCH" in bad.stderr
+
+
+def test_a_bad_search_setting_is_named(tmp_path):
+    env = {**os.environ, "SPHLAB_SERVER": "off", "SPHLAB_SEARCH": "fastest"}
+    bad = sphlab_run(env, ["-o", str(tmp_path / "s.nc"), *SMALL, "--quiet"])
+    assert bad.returncode == 2
+    assert "SPHLAB_SEARCH: got 'fastest'; expected block, plain or auto" in bad.stderr
+    assert not (tmp_path / "s.nc").exists()
+
+
+def test_closed_standard_output(srv, tmp_path):
+    env, folder = srv
+    for mode in ("auto", "off"):
+        out = tmp_path / f"{mode}.nc"
+        proc = subprocess.run(f"{sys.executable} -m sphlab run -o {out} "
+                              + " ".join(SMALL) + " >&-", shell=True, cwd=ROOT,
+                              env={**env, "SPHLAB_SERVER": mode}, capture_output=True,
+                              text=True, timeout=300)
+        assert proc.returncode == 0, (mode, proc.stderr)
+        assert out.exists()
+    assert "exit 0" in served_runs(folder)[-1] and str(tmp_path / "auto.nc") in \
+        served_runs(folder)[-1]
 
 
 def test_a_directory_that_holds_a_module_of_the_server_is_refused(srv, tmp_path):
@@ -147,6 +165,118 @@ def test_sigterm_reaches_the_run_and_nothing_is_written(srv, tmp_path):
     assert "terminated (SIGTERM); no output written" in err
     assert not out.exists() and not list(tmp_path.glob("long.nc*"))
     assert "exit 143" in served_runs(folder)[-1]
+
+
+def test_a_second_signal_stops_the_run_at_once(srv, tmp_path):
+    env, folder = srv
+    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", "-o",
+                             str(tmp_path / "twice.nc"), "--set", "time.t_end=20"], env=env,
+                            stderr=subprocess.PIPE, text=True)
+    _wait_for_progress(proc)
+    os.kill(proc.pid, signal.SIGINT)
+    os.kill(proc.pid, signal.SIGTERM)  # both arrive: the run stops at once
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 130, err
+    assert "interrupted (twice); stopped at once, no output written" in err
+    assert not list(tmp_path.glob("*twice.nc*"))
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def _state(pid: int) -> str:
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+
+
+def _until(check, what, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while not check():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.05)
+
+
+def test_ctrl_z_stops_the_run_and_fg_continues_it(srv, tmp_path):
+    env, folder = srv
+    (info,) = serving_servers(env)
+    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", "-o",
+                             str(tmp_path / "z.nc"), "--set", "time.t_end=3", "--quiet"],
+                            env=env)
+    runs = []
+
+    def find_run():
+        runs[:] = [r for m in _children(info["pid"]) for r in _children(m)]
+        return bool(runs)
+
+    _until(find_run, "no run process under the server")
+    os.kill(proc.pid, signal.SIGTSTP)
+    # the run stops (the client too, where its process group is not orphaned)
+    _until(lambda: _state(runs[0]) == "T", "the run was not stopped")
+    os.kill(proc.pid, signal.SIGCONT)
+    _until(lambda: _state(runs[0]) != "T", "the run was not continued")
+    assert proc.wait(timeout=300) == 0
+    assert (tmp_path / "z.nc").exists()
+
+
+def serving_servers(env):
+    """The servers of ``env``'s server directory (as `sphlab server status` sees them)."""
+    out = subprocess.run([sys.executable, "-c", "import json, sphlab.serving as s; "
+                          "print(json.dumps(s.servers()))"], env=env, capture_output=True,
+                         text=True, check=True)
+    return json.loads(out.stdout)
+
+
+def test_a_changed_module_makes_the_server_refuse_and_exit(tmp_path):
+    """A module the server imported (here a sitecustomize on PYTHONPATH) changes on
+    disk: the next run is refused, runs in its own process, and the server exits."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text("VALUE = 1\n")
+    env = {**os.environ, "SPHLAB_SERVER": "auto", "SPHLAB_SERVER_DIR": str(tmp_path / "srv"),
+           "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}
+    env.pop("SLURM_JOB_ID", None)
+    args = ["-o", str(tmp_path / "x.nc"), *SMALL, "--quiet"]
+    try:
+        assert sphlab_run(env, args).returncode == 0
+        _until(lambda: list((tmp_path / "srv").glob("*.sock")), "no server", 120)
+        assert sphlab_run(env, args).returncode == 0
+        assert len(served_runs(tmp_path / "srv")) == 1
+        (site / "sitecustomize.py").write_text("VALUE = 22\n")
+        assert sphlab_run(env, args).returncode == 0
+        text = _logs(tmp_path / "srv")
+        assert f"stale: {site / 'sitecustomize.py'} changed on disk" in text
+        assert len(served_runs(tmp_path / "srv")) == 1
+        _until(lambda: "exiting: stopped (SIGTERM)" in _logs(tmp_path / "srv"),
+               "the stale server did not exit")
+    finally:
+        subprocess.run([sys.executable, "-m", "sphlab", "server", "stop"], env=env,
+                       capture_output=True, timeout=60)
+
+
+def test_a_server_that_cannot_serve_is_not_started_again(tmp_path):
+    """A socket name longer than AF_UNIX allows: the server says so in its .failed file,
+    and the next runs (in their own processes) start no other within the hour."""
+    folder = tmp_path / ("d" * 100)
+    env = {**os.environ, "SPHLAB_SERVER": "auto", "SPHLAB_SERVER_DIR": str(folder)}
+    env.pop("SLURM_JOB_ID", None)
+    args = ["-o", str(tmp_path / "x.nc"), *SMALL, "--quiet"]
+    assert sphlab_run(env, args).returncode == 0
+    _until(lambda: list(folder.glob("*.failed")), "no .failed file", 60)
+    (failed,) = folder.glob("*.failed")
+    assert "AF_UNIX allows 107" in json.loads(failed.read_text())["why"]
+    _until(lambda: not list(folder.glob("*.lock")), "the failed server did not exit")
+    assert sphlab_run(env, args).returncode == 0
+    time.sleep(1.0)
+    assert not list(folder.glob("*.lock")) and not list(folder.glob("*.sock"))
 
 
 def test_a_killed_client_ends_its_run(srv, tmp_path):
@@ -254,9 +384,12 @@ def test_a_server_directory_others_can_open_is_not_used(tmp_path, monkeypatch):
     folder.chmod(0o755)
     env = {**os.environ, "SPHLAB_SERVER": "auto", "SPHLAB_SERVER_DIR": str(folder)}
     monkeypatch.setenv("SPHLAB_SERVER_DIR", str(folder))
+    monkeypatch.setenv("SPHLAB_SERVER", "auto")
+    monkeypatch.delenv("SLURM_JOB_ID", raising=False)
     with pytest.raises(serving.ServerDirError, match="mode 0700, got .* mode 755"):
         serving.server_dir()
     env.pop("SLURM_JOB_ID", None)
+    assert launch.start_server(serving.identity(), env) is False  # refused: not started
     proc = sphlab_run(env, ["-o", str(tmp_path / "x.nc"), *SMALL, "--quiet"])
     assert proc.returncode == 0, proc.stderr  # the run runs in its own process
     time.sleep(1.0)

@@ -100,7 +100,7 @@ def _parser() -> argparse.ArgumentParser:
                                     "(SPHLAB_SERVER=auto, the default), and otherwise starts "
                                     "one after the run; SPHLAB_SERVER=off never does. A "
                                     "server exits after SPHLAB_SERVER_IDLE seconds (600) "
-                                    "without a run.")
+                                    "without a request.")
     sv.add_argument("action", choices=("status", "stop"),
                     help="status: list the servers; stop: end them (runs they started "
                          "go on)")

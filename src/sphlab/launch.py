@@ -25,9 +25,12 @@ refuses a run if any module it has imported has changed on disk
 since (then it exits). A new server stops the servers of the same checkout whose
 sources have changed since they started (no client can reach them any more).
 
-Signals SIGINT, SIGTERM and SIGHUP to this command are passed on to the run; if this
-command dies, the run gets SIGTERM.
-A server exits after ``SPHLAB_SERVER_IDLE`` seconds (default 600) without a run;
+Signals SIGINT, SIGTERM and SIGHUP to this command are passed on to the run, SIGTSTP
+(Ctrl-Z) stops the run and then this command, SIGCONT continues both; if this command
+dies, the run gets SIGTERM. The client checks that the socket's server is of its own
+user before it sends anything.
+
+A server exits after ``SPHLAB_SERVER_IDLE`` seconds (default 600) without a request;
 ``sphlab server status`` lists the servers, ``sphlab server stop`` ends them. Servers
 are used on Linux only (they need ``fork`` and the socket's peer credentials).
 """
@@ -38,18 +41,20 @@ import json
 import os
 import signal
 import socket
+import struct
 import sys
 
 from sphlab.serving import (
     BATCH_JOB_VARIABLES,
     CWD,
+    FAILED_RETRY,
     HANDLED,
     REPLY_TIMEOUT,
+    Reader,
     identity,
     idle_seconds,
     key_of,
     mode,
-    recv_message,
     send_message,
     server_dir,
 )
@@ -58,7 +63,7 @@ from sphlab.serving import (
 
 def _stream_fds() -> list[int]:
     """Descriptors 0, 1, 2 (each replaced by /dev/null if closed) and the working
-    directory."""
+    directory (O_PATH: it needs no read permission)."""
     fds = []
     for fd in (0, 1, 2):
         try:
@@ -66,8 +71,14 @@ def _stream_fds() -> list[int]:
             fds.append(fd)
         except OSError:
             fds.append(os.open(os.devnull, os.O_RDWR))
-    fds.append(os.open(".", os.O_RDONLY | getattr(os, "O_DIRECTORY", 0)))
+    flags = getattr(os, "O_PATH", os.O_RDONLY) | getattr(os, "O_DIRECTORY", 0)
+    fds.append(os.open(".", flags))
     return fds
+
+
+def _peer_uid(sock: socket.socket) -> int:
+    creds = sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
+    return struct.unpack("3i", creds)[1]
 
 
 def serve(argv: list[str], ident: dict) -> int | None:
@@ -79,23 +90,30 @@ def serve(argv: list[str], ident: dict) -> int | None:
     except (OSError, ValueError):
         return None
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    fds: list[int] = []
     try:
         sock.settimeout(REPLY_TIMEOUT)
         sock.connect(str(path))
+        if _peer_uid(sock) != os.getuid():
+            raise ConnectionError("the socket's server is another user's")
         fds = _stream_fds()
-        try:
-            send_message(sock, {"identity": ident, "argv": sys.argv[:1] + list(argv),
-                                "env": dict(os.environ), "umask": _umask()}, fds)
-        finally:
-            os.close(fds[3])
-        reply, _ = recv_message(sock)
+        send_message(sock, {"identity": ident, "argv": sys.argv[:1] + list(argv),
+                            "env": dict(os.environ), "umask": _umask()}, fds)
+        read = Reader(sock)
+        reply, _ = read()
         if reply.get("ready") is not True:
             return None  # refused (a stale server, another identity): run here
         send_message(sock, {"go": True})
+        started, _ = read()
+        if started.get("started") is not True:
+            return None  # the server could not start it (e.g. fork failed): run here
     except (OSError, ValueError, ConnectionError):
         sock.close()
         return None
-    return _wait(sock)
+    finally:
+        for fd in fds[3:]:
+            os.close(fd)
+    return _wait(sock, read)
 
 
 def _umask() -> int:
@@ -104,9 +122,19 @@ def _umask() -> int:
     return old
 
 
-def _wait(sock: socket.socket) -> int:
-    """Pass signals on to the run until it ends; its exit code. A run ended by a signal
-    ends this process by the same signal."""
+def _flush() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):
+            pass
+
+
+def _wait(sock: socket.socket, read: Reader) -> int:
+    """Pass signals on to the run until it ends; its exit code. Ctrl-Z stops the run
+    and then this process; fg continues both. A run ended by a signal ends this process
+    by the same signal."""
     sock.settimeout(None)
 
     def forward(signum, frame):
@@ -115,11 +143,19 @@ def _wait(sock: socket.socket) -> int:
         except OSError:
             pass
 
+    def stop(signum, frame):  # SIGTSTP: stop the run, then this process
+        forward(signal.SIGSTOP, frame)
+        signal.signal(signal.SIGTSTP, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTSTP)
+        signal.signal(signal.SIGTSTP, stop)  # continued (SIGCONT, forwarded below)
+
     for sig in HANDLED:
         signal.signal(sig, forward)
+    signal.signal(signal.SIGCONT, forward)
+    signal.signal(signal.SIGTSTP, stop)
     try:
         while True:
-            msg, _ = recv_message(sock)
+            msg, _ = read()
             if "exit" in msg:
                 code = int(msg["exit"])
                 break
@@ -129,10 +165,10 @@ def _wait(sock: socket.socket) -> int:
         return 1
     finally:
         sock.close()
-    if code < 0:  # ended by signal -code: end the same way, as a process of its own would
-        for sig in HANDLED:
+        for sig in (*HANDLED, signal.SIGCONT, signal.SIGTSTP):
             signal.signal(sig, signal.SIG_DFL)
-        sys.stdout.flush()
+    if code < 0:  # ended by signal -code: end the same way, as a process of its own would
+        _flush()
         os.kill(os.getpid(), -code)
         return 128 - code
     return code
@@ -141,25 +177,35 @@ def _wait(sock: socket.socket) -> int:
 def start_server(ident: dict, env: dict) -> bool:
     """Start a server for the identity ``ident`` of this process as it started, with its
     environment ``env`` of then (a run's imports add variables), in the background; it
-    exits at once if one is already running. Returns whether one was started."""
+    exits at once if one is already running. Not after a server of this identity failed
+    to start in the last hour (its ``.failed`` file says why). Returns whether one was
+    started."""
     if mode() != "auto" or any(env.get(v) for v in BATCH_JOB_VARIABLES):
         return False
     import subprocess
+    import time
 
+    key = key_of(ident)
     try:
-        folder = server_dir(create=True)
+        folder = server_dir(create=True).resolve()
+        if time.time() - os.stat(folder / f"{key}.failed").st_mtime < FAILED_RETRY:
+            return False
+    except FileNotFoundError:
+        pass
     except (OSError, ValueError):
         return False
     try:  # the interpreter's own options (-E, -X ..., -W ...), as multiprocessing passes them
         flags = subprocess._args_from_interpreter_flags()
     except AttributeError:
         flags = []
+    if ident.get("unbuffered") and "-u" not in flags:
+        flags.append("-u")
     boot = ("import json, sys; path = json.loads(sys.argv[1]); sys.path[:] = [p for p in "
             f"path if p != {CWD!r}]; from sphlab.server import main; "
             "sys.exit(main(sys.argv[2:], path))")
     try:
         subprocess.Popen([sys.executable, *flags, "-c", boot, json.dumps(ident["path"]),
-                          "--key", key_of(ident), "--dir", str(folder)],
+                          "--key", key, "--dir", str(folder)],
                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL, cwd="/", start_new_session=True,
                          close_fds=True, env=env)
@@ -193,6 +239,6 @@ def main(argv: list[str] | None = None) -> int:
 
     code = cli_main(argv)
     if serving:
-        sys.stdout.flush()
+        _flush()
         start_server(ident, env)
     return code

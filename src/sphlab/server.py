@@ -2,10 +2,10 @@
 forked process per run (see :mod:`sphlab.launch` for what the client sends and when a
 server is used).
 
-Start-up (:func:`warm_up`): sphlab's run modules are imported, cached kernels load the
-lean way (:func:`sphlab.startup.lean_cache_loads`), and every kernel of
-``kernel_signatures.json`` is loaded from numba's cache (or compiled into it, as a first
-run would). No kernel is called: the process must stay free of OpenMP threads, since GNU
+Start-up (:func:`warm_up`): sphlab's run modules are imported (the CLI too), cached
+kernels load the lean way (:func:`sphlab.startup.lean_cache_loads`), and every kernel of
+``kernel_signatures.json`` that runs call directly is loaded from numba's cache (or
+compiled into it, as a first run would; nested kernels come with their callers). No kernel is called: the process must stay free of OpenMP threads, since GNU
 OpenMP's thread pool does not survive a fork. The server checks that it started no
 thread, and refuses to serve otherwise. Only then does it bind its socket (atomically,
 by renaming), so a client either finds a warm server or none.
@@ -20,8 +20,10 @@ signals the client forwards, sends SIGTERM to the run if the client disappears, 
 sends the run's exit status back (negative: ended by that signal).
 
 Files in the server directory, per identity key K: ``K.sock`` (the socket), ``K.lock``
-(held by the server for its lifetime; holds its pid, start time and Python), ``K.log``
-(start, stop and errors).
+(held by the server for its lifetime and removed at its exit; holds its pid, start time,
+Python, host and a digest of its sources), ``K.log`` (start, each run, stop and errors;
+removed a week after its server), ``K.failed`` (why a server of K could not serve: no
+client starts another within the hour).
 """
 
 from __future__ import annotations
@@ -72,10 +74,10 @@ def _threads() -> int:
 
 
 def warm_up(log: Log) -> tuple[str, dict[str, str]]:
-    """Import what a run imports and load every kernel. Returns ('' when done, else why
-    the server must not serve (a thread was started); the environment variables the
-    imports set, such as netCDF4's HDF5_PLUGIN_PATH, which a run's own imports would
-    set in its environment)."""
+    """Import what a run imports and load the kernels. Returns (why the server must not
+    serve, '' when it may: a thread started during warm-up makes a fork unsafe; the
+    environment variables the imports set, such as netCDF4's HDF5_PLUGIN_PATH, which a
+    run's own imports would set in its environment)."""
     import importlib
 
     env_before = dict(os.environ)
@@ -147,7 +149,8 @@ def shadowing_module(cwd_fd: int) -> str:
     tops = {}
     for name, mod in list(sys.modules.items()):
         top = name.partition(".")[0]
-        if top not in tops and top not in sys.builtin_module_names and name == top:
+        if top not in tops and top not in sys.builtin_module_names and name == top \
+                and top != "__main__":
             tops[top] = getattr(mod, "__file__", None) is None  # a namespace package
     for top, namespace in sorted(tops.items()):
         candidates = [top + s for s in suffixes] + [f"{top}/__init__.py"]
@@ -178,12 +181,17 @@ def _first_difference(a: dict, b: dict) -> str:
 
 
 class Server:
+    """One server: its lock, socket and log in the server directory, and its loop."""
+
     def __init__(self, key: str, folder: Path, idle: float):
         self.key = key
         self.folder = folder
         self.idle = idle
         self.sock_path = folder / f"{key}.sock"
+        self.lock_path = folder / f"{key}.lock"
+        self.failed_path = folder / f"{key}.failed"
         self.log = Log(folder / f"{key}.log")
+        self.pid = os.getpid()
         self.identity: dict = {}
         self.files: dict = {}
         self.env_added: dict[str, str] = {}
@@ -194,20 +202,32 @@ class Server:
 
     def acquire(self) -> bool:
         """Hold the lock of this key (False: another server holds it)."""
-        fd = os.open(self.folder / f"{self.key}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o600)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            if os.fstat(fd).st_ino != os.stat(self.lock_path).st_ino:
+                raise OSError("the lock file was replaced (its server just exited)")
         except OSError:
             os.close(fd)
             return False
         os.ftruncate(fd, 0)
-        os.write(fd, json.dumps({"pid": os.getpid(), "started": time.time(),
+        os.write(fd, json.dumps({"pid": self.pid, "started": time.time(),
                                  "python": sys.executable, "key": self.key,
+                                 "host": os.uname().nodename,
                                  "package": str(serving.PACKAGE),
                                  "files": serving.key_of({"files": serving.package_files()})
                                  }).encode())
         self.lock_fd = fd
         return True
+
+    def fail(self, why: str) -> None:
+        """Log why this server cannot serve, and leave ``K.failed``, so that no client
+        starts another for its identity within the hour (:data:`serving.FAILED_RETRY`)."""
+        self.log(f"not serving: {why}")
+        try:
+            self.failed_path.write_text(json.dumps({"time": time.time(), "why": why}))
+        except OSError:
+            pass
 
     def retire_stale(self) -> list[int]:
         """SIGTERM to the servers of this sphlab checkout whose source files differ from
@@ -226,17 +246,26 @@ class Server:
                 except OSError:
                     pass
         week = time.time() - 7 * 86400
-        for log in self.folder.glob("*.log"):
+        for old in [*self.folder.glob("*.log"), *self.folder.glob("*.failed")]:
             try:
-                if not (self.folder / f"{log.stem}.lock").exists() and \
-                        log.stat().st_mtime < week:
-                    log.unlink()
+                if not (self.folder / f"{old.stem}.lock").exists() and \
+                        old.stat().st_mtime < week:
+                    old.unlink()
             except OSError:
                 pass
         return stopped
 
+    def socket_problem(self) -> str:
+        """Why this server's socket cannot be bound ('' if it can): AF_UNIX names are at
+        most 107 bytes."""
+        longest = len(os.fsencode(self.folder / f"{self.key}.{self.pid}.tmp"))
+        if longest > 107:
+            return (f"the socket name in {str(self.folder)!r} would be {longest} bytes; "
+                    "AF_UNIX allows 107: set SPHLAB_SERVER_DIR to a shorter directory")
+        return ""
+
     def bind(self) -> None:
-        tmp = self.folder / f"{self.key}.{os.getpid()}.tmp"
+        tmp = self.folder / f"{self.key}.{self.pid}.tmp"
         try:
             os.unlink(tmp)
         except FileNotFoundError:
@@ -248,8 +277,13 @@ class Server:
         os.replace(tmp, self.sock_path)  # clients see a warm server or none
         self.listener = sock
         self.inode = os.stat(self.sock_path).st_ino
+        try:
+            os.unlink(self.failed_path)
+        except FileNotFoundError:
+            pass
 
     def close(self) -> None:
+        """Remove the socket (if still this server's) and the lock file, then let go."""
         if self.listener is not None:
             try:
                 if os.stat(self.sock_path).st_ino == self.inode:
@@ -258,17 +292,31 @@ class Server:
                 pass
             self.listener.close()
             self.listener = None
+        if self.lock_fd >= 0:
+            try:
+                if os.fstat(self.lock_fd).st_ino == os.stat(self.lock_path).st_ino:
+                    os.unlink(self.lock_path)
+            except OSError:
+                pass
+            os.close(self.lock_fd)
+            self.lock_fd = -1
 
     def serve_forever(self) -> str:
-        """Accept runs until idle for ``self.idle`` s or stopped; returns why it ended."""
+        """Accept runs until no client connected for ``self.idle`` s, or stopped;
+        returns why it ended."""
         assert self.listener is not None
         self.listener.settimeout(self.idle)
         while True:
             try:
                 conn, _ = self.listener.accept()
             except TimeoutError:
-                return f"idle for {self.idle:g} s"
-            pid = os.fork()
+                return f"no request for {self.idle:g} s"
+            try:
+                pid = os.fork()
+            except OSError as exc:
+                self.log(f"cannot fork a monitor ({exc}); the client runs on its own")
+                conn.close()
+                continue
             if pid == 0:
                 code = 1
                 try:
@@ -303,15 +351,22 @@ class Server:
                         "there would import instead of the server's module")
         changed = changed_module(self.files)
         if changed:
-            os.kill(os.getppid(), signal.SIGTERM)  # stale: the server exits
+            if os.getppid() == self.pid:  # stale: the server exits (if still the parent)
+                os.kill(self.pid, signal.SIGTERM)
             return f"stale: {changed} changed on disk"
         return ""
 
     def monitor(self, conn: socket.socket) -> int:
+        """The forked monitor of one connection (see the module docstring)."""
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         conn.settimeout(serving.REPLY_TIMEOUT)
-        request, fds = serving.recv_message(conn, max_fds=4)
+        read = serving.Reader(conn)
+        try:
+            request, fds = read(max_fds=4)
+        except (OSError, ValueError, ConnectionError) as exc:
+            self.log(f"a client left before its request was read ({exc})")
+            return 0
         try:
             why = self.refusal(conn, request, fds[3]) if len(fds) == 4 else "no descriptors"
             if why:
@@ -320,52 +375,101 @@ class Server:
                 return 0
             serving.send_message(conn, {"ready": True})
             try:
-                go, _ = serving.recv_message(conn)
+                go, _ = read()
             except (OSError, ConnectionError):
                 go = {}
             if go.get("go") is not True:
                 self.log("a client left before its run started (it runs in its own process)")
                 return 0
             t0 = time.perf_counter()
-            pid = os.fork()
+            monitor = os.getpid()
+            try:
+                pid = os.fork()
+            except OSError as exc:
+                self.log(f"cannot fork the run ({exc}); the client runs it on its own")
+                serving.send_message(conn, {"started": False, "why": str(exc)})
+                return 0
             if pid == 0:
                 code = 1
                 try:
-                    code = run_child(conn, fds, request, self.env_added)
+                    code = run_child(conn, fds, request, self.env_added, monitor)
                 finally:
                     os._exit(code)
         finally:
             for fd in fds:
                 os.close(fd)
+        target = _Target(pid)
+        try:
+            serving.send_message(conn, {"started": True})
+        except OSError:  # the client is gone: so is the point of the run
+            target.kill(signal.SIGTERM)
         conn.settimeout(None)
 
         def relay():  # signals from the client; its end means SIGTERM
+            allowed = {int(s) for s in serving.RELAYED}
             try:
                 while True:
-                    msg, _ = serving.recv_message(conn)
-                    sig = msg.get("signal")
-                    if sig in [int(s) for s in serving.HANDLED]:
-                        os.kill(pid, sig)
+                    msg, _ = read()
+                    if msg.get("signal") in allowed:
+                        target.kill(msg["signal"])
             except (OSError, ValueError, ConnectionError):
-                try:
-                    os.kill(pid, signal.SIGTERM)
-                except OSError:
-                    pass
+                target.kill(signal.SIGTERM)
 
         threading.Thread(target=relay, daemon=True).start()
-        _, status = os.waitpid(pid, 0)
-        code = os.waitstatus_to_exitcode(status)
+        code = target.wait()
+        self.log(f"run {pid}: exit {code} after {time.perf_counter() - t0:.2f} s: "
+                 + " ".join(map(str, request["argv"][1:]))[:300])
         try:
             serving.send_message(conn, {"exit": code})
         except OSError:
             pass
-        self.log(f"run {pid}: exit {code} after {time.perf_counter() - t0:.2f} s: "
-                 + " ".join(map(str, request["argv"][1:]))[:300])
         return 0
 
 
-def _set_parent_death_signal() -> None:
-    """SIGTERM to this process when its parent (the monitor) dies (Linux)."""
+class _Target:
+    """The run process, signalled through a pidfd where there is one (no signal can
+    reach a recycled pid after the run was reaped) and by pid under a lock otherwise."""
+
+    def __init__(self, pid: int):
+        self.pid = pid
+        self.done = False
+        self.lock = threading.Lock()
+        try:
+            self.pidfd = os.pidfd_open(pid)
+        except (AttributeError, OSError):
+            self.pidfd = -1
+
+    def kill(self, sig: int) -> None:
+        with self.lock:
+            if self.done:
+                return
+            try:
+                if self.pidfd >= 0:
+                    signal.pidfd_send_signal(self.pidfd, sig)
+                else:
+                    os.kill(self.pid, sig)
+            except OSError:
+                pass
+
+    def wait(self) -> int:
+        """The run's exit code (negative: the signal that ended it)."""
+        while True:
+            try:
+                os.waitid(os.P_PID, self.pid, os.WEXITED | os.WNOWAIT)
+                break
+            except ChildProcessError:
+                break
+            except InterruptedError:
+                continue
+        with self.lock:  # reaped only under the lock: no kill after this
+            self.done = True
+            _, status = os.waitpid(self.pid, 0)
+        return os.waitstatus_to_exitcode(status)
+
+
+def _set_parent_death_signal(parent: int) -> bool:
+    """SIGTERM to this process when its parent (the monitor, ``parent``) dies (Linux).
+    Returns False if the parent is gone already."""
     try:
         import ctypes
 
@@ -373,15 +477,21 @@ def _set_parent_death_signal() -> None:
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
+    return os.getppid() == parent
 
 
-def _restart_openmp() -> None:
-    """Make numba's OpenMP layer this process's own. It records the pid that launched
-    it and refuses parallel regions in that pid's children (GNU OpenMP is not
-    fork-safe once its threads exist; the server never started them). Launching again
-    records this pid; the layer's other state is set once and kept."""
+def _restart_threading_layer() -> None:
+    """Make numba's threading layer this process's own. Its process lock (a
+    multiprocessing semaphore, shared by every fork of the server) is replaced by a
+    new one, so that a run killed while holding it cannot stall the next. The OpenMP
+    layer records the pid that launched it and refuses parallel regions in that pid's
+    children (GNU OpenMP is not fork-safe once its threads exist; the server never
+    started them): launching it again records this pid; its other state is set once and
+    kept."""
     from numba.np.ufunc import parallel
 
+    if hasattr(parallel, "_backend_init_process_lock"):
+        parallel._backend_init_process_lock = None
     if getattr(parallel, "_is_initialized", False) and \
             getattr(parallel, "_threading_layer", "") == "omp":
         import ctypes
@@ -391,14 +501,36 @@ def _restart_openmp() -> None:
         ctypes.CFUNCTYPE(None, ctypes.c_int)(omppool.launch_threads)(parallel.NUM_THREADS)
 
 
+def _streams() -> None:
+    """sys.stdin, stdout and stderr on descriptors 0-2 (now the client's), made as
+    Python makes them at start-up: the server's encoding and error handlers (the same
+    environment), line-buffered on a terminal, write-through under ``python -u``."""
+    import io
+
+    def text(fd, mode, like, line):
+        enc = getattr(like, "encoding", None) or "utf-8"
+        errors = getattr(like, "errors", None) or "strict"
+        unbuffered = bool(getattr(like, "write_through", False))
+        raw = open(fd, mode + "b", buffering=0 if unbuffered and mode == "w" else -1,
+                      closefd=False)
+        return io.TextIOWrapper(raw, encoding=enc, errors=errors, line_buffering=line,
+                                write_through=unbuffered)
+
+    sys.stdin = text(0, "r", sys.__stdin__, False)
+    sys.stdout = text(1, "w", sys.__stdout__, os.isatty(1))
+    sys.stderr = text(2, "w", sys.__stderr__, True)
+    sys.__stdin__, sys.__stdout__, sys.__stderr__ = sys.stdin, sys.stdout, sys.stderr
+
+
 def run_child(conn: socket.socket, fds: list[int], request: dict,
-              env_added: dict[str, str]) -> int:
+              env_added: dict[str, str], monitor: int) -> int:
     """The run process: become the client's command and call :func:`sphlab.cli.main`.
     Its environment is the client's, with what the server's imports set (``env_added``)
     as the same imports in the client's process would have."""
-    import io
+    import warnings
 
-    _set_parent_death_signal()
+    if not _set_parent_death_signal(monitor):
+        return 1
     conn.close()
     for target, fd in zip((0, 1, 2), fds[:3], strict=True):
         os.dup2(fd, target)
@@ -418,13 +550,11 @@ def run_child(conn: socket.socket, fds: list[int], request: dict,
     for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGCHLD):
         signal.signal(sig, signal.SIG_DFL)
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)  # as Python starts
-    enc = sys.stdout.encoding if sys.stdout is not None else "utf-8"
-    sys.stdin = io.TextIOWrapper(io.FileIO(0, "r", closefd=False), encoding=enc)
-    sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), encoding=enc,
-                                  line_buffering=os.isatty(1))
-    sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), encoding=enc,
-                                  errors="backslashreplace", line_buffering=True)
-    _restart_openmp()
+    _streams()
+    filters = list(warnings.filters)  # warnings the warm-up showed are shown again
+    warnings.resetwarnings()
+    warnings.filters[:] = filters
+    _restart_threading_layer()
     from sphlab.cli import main as cli_main
 
     try:
@@ -442,14 +572,15 @@ def run_child(conn: socket.socket, fds: list[int], request: dict,
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
-        except OSError:
+        except (OSError, ValueError):
             pass
     return code
 
 
 def main(argv: list[str], path: list[str]) -> int:
-    """The server, started by :func:`sphlab.launch.start_server` with ``--key K --dir D`` and
-    the client's search path (``sys.path`` is set to it, less :data:`serving.CWD`)."""
+    """The server, started by :func:`sphlab.launch.start_server` with ``--key K --dir D``
+    and the client's search path (``sys.path`` is set to it, less
+    :data:`sphlab.serving.CWD`)."""
     ap = argparse.ArgumentParser(prog="sphlab.server")
     ap.add_argument("--key", required=True)
     ap.add_argument("--dir", required=True)
@@ -464,12 +595,17 @@ def main(argv: list[str], path: list[str]) -> int:
     try:
         server.identity = {**serving.identity(), "path": path}
         if serving.key_of(server.identity) != args.key:
-            log("not started: this process's identity is not the one it was started for")
+            server.fail("this process's identity is not the one it was started for "
+                        "(an interpreter option that is not passed on?)")
+            return 1
+        why = server.socket_problem()
+        if why:
+            server.fail(why)
             return 1
         t0 = time.perf_counter()
         why, server.env_added = warm_up(log)
         if why:
-            log(f"not serving: {why}")
+            server.fail(why)
             return 1
         server.files = module_files()
         for pid in server.retire_stale():
@@ -490,8 +626,7 @@ def main(argv: list[str], path: list[str]) -> int:
         log(f"exiting: {why}")
         return 0
     except Exception:
-        log("failed: " + traceback.format_exc().strip())
+        server.fail("failed: " + traceback.format_exc().strip())
         return 1
     finally:
         server.close()
-

@@ -20,9 +20,12 @@ VOLATILE = frozenset({"PWD", "OLDPWD", "SHLVL", "_", "SPHLAB_SERVER_IDLE"})
 #: the batch systems in whose jobs no server is started
 BATCH_JOB_VARIABLES = ("SLURM_JOB_ID", "PBS_JOBID", "LSB_JOBID", "JOB_ID")
 HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+#: what a client may ask its run's monitor to send to the run (SIGSTOP/SIGCONT: Ctrl-Z, fg)
+RELAYED = (*HANDLED, signal.SIGSTOP, signal.SIGCONT)
 MODES = ("auto", "off")
 DEFAULT_IDLE = 600.0
 REPLY_TIMEOUT = 10.0  # s: the server checks a request in milliseconds
+FAILED_RETRY = 3600.0  # s: no new server of an identity whose server failed to start
 
 
 class ServerDirError(OSError):
@@ -32,9 +35,10 @@ class ServerDirError(OSError):
 def mode() -> str:
     """SPHLAB_SERVER: 'auto' (the default: use a running server, else start one after the
     run) or 'off'. Raises ValueError naming the variable for anything else."""
-    value = os.environ.get("SPHLAB_SERVER", "auto").strip().lower() or "auto"
+    raw = os.environ.get("SPHLAB_SERVER", "auto")
+    value = raw.strip().lower() or "auto"
     if value not in MODES:
-        raise ValueError(f"SPHLAB_SERVER: got {value!r}; expected one of {', '.join(MODES)}")
+        raise ValueError(f"SPHLAB_SERVER: got {raw!r}; expected one of {', '.join(MODES)}")
     return value
 
 
@@ -106,6 +110,23 @@ def _read(path: str) -> str:
         return ""
 
 
+_STATUS_FIELDS = ("NoNewPrivs", "Seccomp", "CapEff", "CapBnd")
+
+
+def _confinement() -> list:
+    """The namespaces (mount, pid, user, ...) this process lives in and its privilege
+    limits: a process in a sandbox must not hand its run to one outside it."""
+    ns = []
+    try:
+        for name in sorted(os.listdir("/proc/self/ns")):
+            ns.append([name, os.readlink(f"/proc/self/ns/{name}")])
+    except OSError:
+        pass
+    status = [line for line in _read("/proc/self/status").splitlines()
+              if line.split(":")[0] in _STATUS_FIELDS]
+    return [ns, status]
+
+
 def identity() -> dict:
     """Everything that makes this process's run the same as a server's forked one."""
     import resource
@@ -118,6 +139,8 @@ def identity() -> dict:
         "python": sys.version,
         "flags": repr(sys.flags),
         "xoptions": repr(sorted(sys._xoptions.items())),
+        "warnoptions": list(sys.warnoptions),
+        "unbuffered": bool(getattr(sys.stdout, "write_through", False)),  # python -u
         "path": search_path(),
         "package": str(PACKAGE),
         "files": package_files(),
@@ -131,6 +154,7 @@ def identity() -> dict:
         else [],
         "nice": os.getpriority(os.PRIO_PROCESS, 0),
         "rlimits": [[k, list(v)] for k, v in limits.items()],
+        "confinement": _confinement(),
     }))
 
 
@@ -166,33 +190,54 @@ def send_message(sock: socket.socket, obj, fds: list[int] | None = None) -> None
         sock.sendall(data[sent:])
 
 
-def recv_message(sock: socket.socket, max_fds: int = 0, limit: int = 1 << 24):
-    """(object, [fds]) of one message; ConnectionError when the peer is gone."""
-    fds: list[int] = []
-    buf = b""
-    while len(buf) < 4 or len(buf) < 4 + struct.unpack("!I", buf[:4])[0]:
-        if len(buf) >= 4 and struct.unpack("!I", buf[:4])[0] > limit:
-            raise ConnectionError(f"message of {struct.unpack('!I', buf[:4])[0]} bytes")
-        if max_fds and not fds:
-            chunk, got, _, _ = socket.recv_fds(sock, 1 << 16, max_fds)
-            fds.extend(got)
-        else:
-            chunk = sock.recv(1 << 16)
-        if not chunk:
+class Reader:
+    """The messages of one connection, in order: bytes that arrive with one message and
+    belong to the next are kept for it."""
+
+    def __init__(self, sock: socket.socket, limit: int = 1 << 24):
+        self.sock = sock
+        self.limit = limit
+        self.buf = b""
+
+    def _need(self) -> int:
+        if len(self.buf) < 4:
+            return 4
+        n = struct.unpack("!I", self.buf[:4])[0]
+        if n > self.limit:
+            raise ConnectionError(f"message of {n} bytes (at most {self.limit})")
+        return 4 + n
+
+    def __call__(self, max_fds: int = 0):
+        """(object, [fds]) of the next message; ConnectionError when the peer is gone.
+        With ``max_fds``, descriptors that come with it (at most that many)."""
+        fds: list[int] = []
+        try:
+            while len(self.buf) < self._need():
+                if max_fds and not fds:
+                    chunk, got, _, _ = socket.recv_fds(self.sock, 1 << 16, max_fds)
+                    fds.extend(got)
+                else:
+                    chunk = self.sock.recv(1 << 16)
+                if not chunk:
+                    raise ConnectionError("connection closed")
+                self.buf += chunk
+            n = self._need()
+            data, self.buf = self.buf[4:n], self.buf[n:]
+            return json.loads(data), fds
+        except BaseException:
             for fd in fds:
                 os.close(fd)
-            raise ConnectionError("connection closed")
-        buf += chunk
-    n = struct.unpack("!I", buf[:4])[0]
-    return json.loads(buf[4:4 + n]), fds
+            raise
 
 
 # --- sphlab server status | stop -------------------------------------------------------
 
 def servers() -> list[dict]:
-    """The servers in the server directory: [{key, pid, started, python, serving,
-    log}], read from their lock files. A lock no process holds is a leftover: its files
-    are removed."""
+    """The servers of this host in the server directory, from the lock files they hold:
+    [{key, pid, started, python, host, package, files, serving, log}] (``files``: a
+    digest of the sphlab sources it serves; ``serving``: its socket is bound). A lock
+    that no process holds is a leftover of a server that was killed; it is left alone
+    (a server removes its own at exit)."""
     try:
         folder = server_dir(create=False)
     except ServerDirError:
@@ -208,20 +253,18 @@ def servers() -> list[dict]:
             continue
         try:
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+                continue  # not held: a leftover
             except OSError:  # held: a server lives
-                info = json.loads(os.read(fd, 1 << 16) or b"{}")
-                out.append({"key": key, "pid": info.get("pid"),
-                            "started": info.get("started"), "python": info.get("python"),
-                            "package": info.get("package"), "files": info.get("files"),
-                            "serving": (folder / f"{key}.sock").exists(),
-                            "log": str(folder / f"{key}.log")})
-                continue
-            for suffix in (".sock", ".lock"):  # not held: a leftover
-                try:
-                    os.unlink(folder / f"{key}{suffix}")
-                except OSError:
-                    pass
+                pass
+            info = json.loads(os.read(fd, 1 << 16) or b"{}")
+            if info.get("host") != os.uname().nodename:
+                continue  # a server of another host sharing this directory
+            out.append({"key": key, "pid": info.get("pid"), "started": info.get("started"),
+                        "python": info.get("python"), "host": info.get("host"),
+                        "package": info.get("package"), "files": info.get("files"),
+                        "serving": (folder / f"{key}.sock").exists(),
+                        "log": str(folder / f"{key}.log")})
         except ValueError:
             continue
         finally:

@@ -44,11 +44,11 @@ def quick_study(tmp_path_factory):
 
 
 def test_runs_went_through_warm_servers(quick_study):
-    """The first run (the cache-warming job's) starts a server; the simulations, which
-    Snakemake gives OMP_NUM_THREADS and the like by their threads, use one per thread
-    count: at most two here."""
+    """The first simulation starts a server, which the later ones of its environment
+    use (Snakemake gives each job OMP_NUM_THREADS and the like by its threads: every
+    simulation of the quick study has one)."""
     logs = list((quick_study.parent / "servers").glob("*.log"))
-    assert 1 <= len(logs) <= 2, [p.read_text() for p in logs]
+    assert len(logs) == 1, [p.read_text() for p in logs]
     text = "\n".join(p.read_text() for p in logs)
     served = [line for line in text.splitlines() if "] run " in line]
     assert served, text

@@ -117,11 +117,11 @@ def test_default_study_plans_every_sweep(tmp_path):
 
 
 def _simulations(text):
-    """{wildcards: priority} and {wildcards: --threads} of a dry run's simulations."""
+    """{wildcards: priority} and {wildcards: NUMBA_NUM_THREADS} of a dry run's simulations."""
     sims = [block for block in text.split("\nrule ")[1:] if block.startswith("simulate:")]
     key = [re.search(r"wildcards: (.*)", b).group(1) for b in sims]
     prio = {k: float(re.search(r"priority: (\S+)", b).group(1)) for k, b in zip(key, sims)}
-    threads = {k: int(re.search(r"--threads (\d+)", b).group(1))
+    threads = {k: int(re.search(r"NUMBA_NUM_THREADS=(\d+)", b).group(1))
                for k, b in zip(key, sims)}
     return prio, threads
 

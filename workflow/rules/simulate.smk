@@ -1,7 +1,9 @@
 rule warm_numba_cache:
     """Compile every numba kernel once, in parallel processes (`sphlab compile`), before
     the simulations fan out; then a tiny run that loads them (and measures the search
-    path for this CPU once)."""
+    path for this CPU once). The tiny run starts no warm server: this job's threads
+    give it another environment (OMP_NUM_THREADS) than the simulations', whose first
+    run starts theirs."""
     output:
         f"{RESULTS}/.numba_cache_warm.nc",
     log:
@@ -16,7 +18,7 @@ rule warm_numba_cache:
         python=sys.executable,
     shell:
         "( {params.python} -m sphlab compile --jobs {threads}"
-        " && {params.python} -m sphlab run -o {output} --quiet"
+        " && SPHLAB_SERVER=off {params.python} -m sphlab run -o {output} --quiet"
         " --set particles.n_particles=100 --set time.t_end=0.01 ) > {log} 2>&1"
 
 
@@ -45,7 +47,7 @@ rule simulate:
         python=sys.executable,
         checkpoint=config["checkpoint_every"],
     shell:
-        "{params.python} -m sphlab run {input.config}"
+        "NUMBA_NUM_THREADS={threads} {params.python} -m sphlab run {input.config}"
         " -o {output} {params.sets} --set time.checkpoint_every={params.checkpoint}"
         " --resume --threads {threads} > {log} 2>&1"
         " || test $? -eq 3"
