@@ -316,7 +316,7 @@ def test_a_client_of_another_identity_is_refused(srv, tmp_path, monkeypatch):
     fds = [os.open(os.devnull, os.O_RDWR) for _ in range(3)] + [os.open(".", os.O_RDONLY)]
     serving.send_message(conn, {"identity": ident, "argv": ["sphlab", "run"], "env": {},
                                "umask": 0o22}, fds)
-    reply, _ = serving.recv_message(conn)
+    reply, _ = serving.Reader(conn)()
     conn.close()
     for fd in fds:
         os.close(fd)
@@ -412,7 +412,8 @@ def test_a_new_server_stops_those_of_changed_sources(tmp_path):
     folder = tmp_path / "srv"
     folder.mkdir(mode=0o700)
     old = {"pid": 0, "started": 0.0, "python": sys.executable, "key": "0" * 16,
-           "package": str(serving.PACKAGE), "files": "an older source tree"}
+           "host": os.uname().nodename, "package": str(serving.PACKAGE),
+           "files": "an older source tree"}
     holder = subprocess.Popen([sys.executable, "-c", f"""
 import fcntl, json, os, sys, time
 fd = os.open({str(folder / ('0' * 16 + '.lock'))!r}, os.O_RDWR | os.O_CREAT, 0o600)

@@ -146,8 +146,9 @@ def _wait(sock: socket.socket, read: Reader) -> int:
     def stop(signum, frame):  # SIGTSTP: stop the run, then this process
         forward(signal.SIGSTOP, frame)
         signal.signal(signal.SIGTSTP, signal.SIG_DFL)
-        os.kill(os.getpid(), signal.SIGTSTP)
-        signal.signal(signal.SIGTSTP, stop)  # continued (SIGCONT, forwarded below)
+        os.kill(os.getpid(), signal.SIGTSTP)  # the kernel drops it in an orphaned group
+        signal.signal(signal.SIGTSTP, stop)
+        forward(signal.SIGCONT, frame)  # continued, or never stopped: so is the run
 
     for sig in HANDLED:
         signal.signal(sig, forward)

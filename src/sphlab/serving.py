@@ -15,8 +15,10 @@ from pathlib import Path
 
 PROTOCOL = 1
 PACKAGE = Path(__file__).resolve().parent
-#: environment variables that differ between shells without changing a run
-VOLATILE = frozenset({"PWD", "OLDPWD", "SHLVL", "_", "SPHLAB_SERVER_IDLE"})
+#: environment variables that differ between shells, or steer only the client and its
+#: choice of server, without changing a run
+VOLATILE = frozenset({"PWD", "OLDPWD", "SHLVL", "_", "SPHLAB_SERVER", "SPHLAB_SERVER_DIR",
+                      "SPHLAB_SERVER_IDLE"})
 #: the batch systems in whose jobs no server is started
 BATCH_JOB_VARIABLES = ("SLURM_JOB_ID", "PBS_JOBID", "LSB_JOBID", "JOB_ID")
 HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -127,6 +129,15 @@ def _confinement() -> list:
     return [ns, status]
 
 
+def _unbuffered() -> bool:
+    """Whether this Python writes its standard streams through (``-u`` or
+    PYTHONUNBUFFERED), seen on the first of stdout and stderr that is open."""
+    for stream in (sys.__stdout__, sys.__stderr__):
+        if stream is not None:
+            return bool(getattr(stream, "write_through", False))
+    return bool(os.environ.get("PYTHONUNBUFFERED"))
+
+
 def identity() -> dict:
     """Everything that makes this process's run the same as a server's forked one."""
     import resource
@@ -140,7 +151,7 @@ def identity() -> dict:
         "flags": repr(sys.flags),
         "xoptions": repr(sorted(sys._xoptions.items())),
         "warnoptions": list(sys.warnoptions),
-        "unbuffered": bool(getattr(sys.stdout, "write_through", False)),  # python -u
+        "unbuffered": _unbuffered(),
         "path": search_path(),
         "package": str(PACKAGE),
         "files": package_files(),
