@@ -208,9 +208,12 @@ def _until(check, what, timeout=30.0):
 def test_ctrl_z_stops_the_run_and_fg_continues_it(srv, tmp_path):
     env, folder = srv
     (info,) = serving_servers(env)
+    # a process group of its own in this session, as a shell's job: not orphaned, so
+    # SIGTSTP stops it (in an orphaned group the kernel drops SIGTSTP, and neither the
+    # command nor its run stops, as with a run in its own process)
     proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", "-o",
                              str(tmp_path / "z.nc"), "--set", "time.t_end=3", "--quiet"],
-                            env=env)
+                            env=env, process_group=0)
     runs = []
 
     def find_run():
@@ -219,8 +222,9 @@ def test_ctrl_z_stops_the_run_and_fg_continues_it(srv, tmp_path):
 
     _until(find_run, "no run process under the server")
     os.kill(proc.pid, signal.SIGTSTP)
-    # the run stops (the client too, where its process group is not orphaned)
-    _until(lambda: _state(runs[0]) == "T", "the run was not stopped")
+    _until(lambda: _state(runs[0]) == "T" and _state(proc.pid) == "T", "not stopped")
+    time.sleep(0.5)
+    assert _state(runs[0]) == "T"  # and stays stopped
     os.kill(proc.pid, signal.SIGCONT)
     _until(lambda: _state(runs[0]) != "T", "the run was not continued")
     assert proc.wait(timeout=300) == 0

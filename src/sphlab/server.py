@@ -5,10 +5,11 @@ server is used).
 Start-up (:func:`warm_up`): sphlab's run modules are imported (the CLI too), cached
 kernels load the lean way (:func:`sphlab.startup.lean_cache_loads`), and every kernel of
 ``kernel_signatures.json`` that runs call directly is loaded from numba's cache (or
-compiled into it, as a first run would; nested kernels come with their callers). No kernel is called: the process must stay free of OpenMP threads, since GNU
-OpenMP's thread pool does not survive a fork. The server checks that it started no
-thread, and refuses to serve otherwise. Only then does it bind its socket (atomically,
-by renaming), so a client either finds a warm server or none.
+compiled into it, as a first run would; nested kernels come with their callers). No
+kernel is called: the process must stay free of OpenMP threads, since GNU OpenMP's
+thread pool does not survive a fork. The server checks that it started no thread, and
+refuses to serve otherwise. Only then does it bind its socket (atomically, by
+renaming), so a client either finds a warm server or none.
 
 Each connection gets a forked *monitor*, which checks the request (the peer's uid, the
 client's :func:`sphlab.serving.identity` against the server's, and that no module the
@@ -368,7 +369,8 @@ class Server:
             self.log(f"a client left before its request was read ({exc})")
             return 0
         try:
-            why = self.refusal(conn, request, fds[3]) if len(fds) == 4 else "no descriptors"
+            why = ("a malformed request" if not isinstance(request, dict) else
+                   "no descriptors" if len(fds) != 4 else self.refusal(conn, request, fds[3]))
             if why:
                 self.log(f"refused a run: {why}")
                 serving.send_message(conn, {"ready": False, "why": why})
