@@ -231,6 +231,29 @@ def test_ctrl_z_stops_the_run_and_fg_continues_it(srv, tmp_path):
     assert (tmp_path / "z.nc").exists()
 
 
+def test_a_stopped_run_whose_client_is_killed_ends(srv, tmp_path):
+    env, folder = srv
+    (info,) = serving_servers(env)
+    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", "-o",
+                             str(tmp_path / "k.nc"), "--set", "time.t_end=20", "--quiet"],
+                            env=env, process_group=0)
+    runs = []
+
+    def find_run():
+        runs[:] = [r for m in _children(info["pid"]) for r in _children(m)]
+        return bool(runs)
+
+    _until(find_run, "no run process under the server")
+    n = len(served_runs(folder))
+    os.kill(proc.pid, signal.SIGTSTP)
+    _until(lambda: _state(runs[0]) == "T", "the run was not stopped")
+    proc.kill()  # Ctrl-Z, then kill -9 %1: the run must not stay stopped for ever
+    proc.wait()
+    _until(lambda: len(served_runs(folder)) > n, "the stopped run did not end", 60)
+    assert "exit 143" in served_runs(folder)[-1]
+    assert not list(tmp_path.glob("*k.nc*"))
+
+
 def serving_servers(env):
     """The servers of ``env``'s server directory (as `sphlab server status` sees them)."""
     out = subprocess.run([sys.executable, "-c", "import json, sphlab.serving as s; "

@@ -101,18 +101,26 @@ def serve(argv: list[str], ident: dict) -> int | None:
                             "env": dict(os.environ), "umask": _umask()}, fds)
         read = Reader(sock)
         reply, _ = read()
-        if reply.get("ready") is not True:
+        if not isinstance(reply, dict) or reply.get("ready") is not True:
             return None  # refused (a stale server, another identity): run here
         send_message(sock, {"go": True})
-        started, _ = read()
-        if started.get("started") is not True:
-            return None  # the server could not start it (e.g. fork failed): run here
     except (OSError, ValueError, ConnectionError):
         sock.close()
         return None
     finally:
         for fd in fds[3:]:
             os.close(fd)
+    try:  # after "go" the run may have started: only an explicit "not started" falls back
+        sock.settimeout(None)
+        started, _ = read()
+    except (OSError, ValueError, ConnectionError) as exc:
+        sock.close()
+        print(f"sphlab: the sphlab server did not say whether it started the run ({exc}); "
+              "see `sphlab server status`", file=sys.stderr)
+        return 1
+    if not isinstance(started, dict) or started.get("started") is not True:
+        sock.close()
+        return None  # the server could not start it (e.g. fork failed): run here
     return _wait(sock, read)
 
 
@@ -157,7 +165,7 @@ def _wait(sock: socket.socket, read: Reader) -> int:
     try:
         while True:
             msg, _ = read()
-            if "exit" in msg:
+            if isinstance(msg, dict) and "exit" in msg:
                 code = int(msg["exit"])
                 break
     except (OSError, ValueError, ConnectionError) as exc:

@@ -201,16 +201,22 @@ class Server:
 
     # --- life cycle ---------------------------------------------------------------
 
-    def acquire(self) -> bool:
-        """Hold the lock of this key (False: another server holds it)."""
-        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o600)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            if os.fstat(fd).st_ino != os.stat(self.lock_path).st_ino:
-                raise OSError("the lock file was replaced (its server just exited)")
-        except OSError:
+    def acquire(self, attempts: int = 5) -> bool:
+        """Hold the lock of this key (False: another server holds it). A lock file being
+        read by `sphlab server status` (a shared lock, for an instant) or removed by a
+        server that is exiting is tried again, a few times, 20 ms apart."""
+        for attempt in range(attempts):
+            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                if os.fstat(fd).st_ino == os.stat(self.lock_path).st_ino:
+                    break
+            except OSError:
+                pass
             os.close(fd)
-            return False
+            if attempt == attempts - 1:
+                return False
+            time.sleep(0.02)
         os.ftruncate(fd, 0)
         os.write(fd, json.dumps({"pid": self.pid, "started": time.time(),
                                  "python": sys.executable, "key": self.key,
@@ -405,6 +411,7 @@ class Server:
             serving.send_message(conn, {"started": True})
         except OSError:  # the client is gone: so is the point of the run
             target.kill(signal.SIGTERM)
+            target.kill(signal.SIGCONT)
         conn.settimeout(None)
 
         def relay():  # signals from the client; its end means SIGTERM
@@ -412,10 +419,12 @@ class Server:
             try:
                 while True:
                     msg, _ = read()
-                    if msg.get("signal") in allowed:
-                        target.kill(msg["signal"])
+                    sig = msg.get("signal") if isinstance(msg, dict) else None
+                    if isinstance(sig, int) and sig in allowed:
+                        target.kill(sig)
             except (OSError, ValueError, ConnectionError):
                 target.kill(signal.SIGTERM)
+                target.kill(signal.SIGCONT)  # a run stopped by Ctrl-Z must see it
 
         threading.Thread(target=relay, daemon=True).start()
         code = target.wait()
@@ -509,18 +518,24 @@ def _streams() -> None:
     environment), line-buffered on a terminal, write-through under ``python -u``."""
     import io
 
-    def text(fd, mode, like, line):
+    def text(fd, mode, like, line, name):
         enc = getattr(like, "encoding", None) or "utf-8"
         errors = getattr(like, "errors", None) or "strict"
         unbuffered = bool(getattr(like, "write_through", False))
         raw = open(fd, mode + "b", buffering=0 if unbuffered and mode == "w" else -1,
-                      closefd=False)
-        return io.TextIOWrapper(raw, encoding=enc, errors=errors, line_buffering=line,
-                                write_through=unbuffered)
+                   closefd=False)
+        stream = io.TextIOWrapper(raw, encoding=enc, errors=errors, newline="\n",
+                                  line_buffering=line, write_through=unbuffered)
+        try:
+            stream.mode = mode
+            (raw.raw if hasattr(raw, "raw") else raw).name = name
+        except (AttributeError, TypeError):
+            pass
+        return stream
 
-    sys.stdin = text(0, "r", sys.__stdin__, False)
-    sys.stdout = text(1, "w", sys.__stdout__, os.isatty(1))
-    sys.stderr = text(2, "w", sys.__stderr__, True)
+    sys.stdin = text(0, "r", sys.__stdin__, False, "<stdin>")
+    sys.stdout = text(1, "w", sys.__stdout__, os.isatty(1), "<stdout>")
+    sys.stderr = text(2, "w", sys.__stderr__, True, "<stderr>")
     sys.__stdin__, sys.__stdout__, sys.__stderr__ = sys.stdin, sys.stdout, sys.stderr
 
 
@@ -534,6 +549,11 @@ def run_child(conn: socket.socket, fds: list[int], request: dict,
     if not _set_parent_death_signal(monitor):
         return 1
     conn.close()
+    for stream in (sys.stdout, sys.stderr):  # the server's (/dev/null): nothing of it later
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
     for target, fd in zip((0, 1, 2), fds[:3], strict=True):
         os.dup2(fd, target)
     os.fchdir(fds[3])

@@ -254,6 +254,7 @@ def servers() -> list[dict]:
     except ServerDirError:
         return []
     import fcntl
+    import time
 
     out = []
     for lock in sorted(folder.glob("*.lock")):
@@ -268,7 +269,11 @@ def servers() -> list[dict]:
                 continue  # not held: a leftover
             except OSError:  # held: a server lives
                 pass
-            info = json.loads(os.read(fd, 1 << 16) or b"{}")
+            for _ in range(10):  # a server that just took its lock writes it next
+                info = json.loads(os.pread(fd, 1 << 16, 0) or b"{}")
+                if info:
+                    break
+                time.sleep(0.02)
             if info.get("host") != os.uname().nodename:
                 continue  # a server of another host sharing this directory
             out.append({"key": key, "pid": info.get("pid"), "started": info.get("started"),
