@@ -205,14 +205,14 @@ def _until(check, what, timeout=30.0):
         time.sleep(0.05)
 
 
-def test_ctrl_z_stops_the_run_and_fg_continues_it(srv, tmp_path):
-    env, folder = srv
+def _served_job(env, out, t_end):
+    """A served `sphlab run` started as a shell's job, and the pid of its run process
+    under the server. The job has a process group of its own in this session: not
+    orphaned, so SIGTSTP stops it (in an orphaned group the kernel drops SIGTSTP, and
+    neither the command nor its run stops, as with a run in its own process)."""
     (info,) = serving_servers(env)
-    # a process group of its own in this session, as a shell's job: not orphaned, so
-    # SIGTSTP stops it (in an orphaned group the kernel drops SIGTSTP, and neither the
-    # command nor its run stops, as with a run in its own process)
-    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", "-o",
-                             str(tmp_path / "z.nc"), "--set", "time.t_end=3", "--quiet"],
+    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", "-o", str(out),
+                             "--set", f"time.t_end={t_end}", "--quiet"],
                             env=env, process_group=0)
     runs = []
 
@@ -221,32 +221,28 @@ def test_ctrl_z_stops_the_run_and_fg_continues_it(srv, tmp_path):
         return bool(runs)
 
     _until(find_run, "no run process under the server")
+    return proc, runs[0]
+
+
+def test_ctrl_z_stops_the_run_and_fg_continues_it(srv, tmp_path):
+    env, folder = srv
+    proc, run = _served_job(env, tmp_path / "z.nc", "3")
     os.kill(proc.pid, signal.SIGTSTP)
-    _until(lambda: _state(runs[0]) == "T" and _state(proc.pid) == "T", "not stopped")
+    _until(lambda: _state(run) == "T" and _state(proc.pid) == "T", "not stopped")
     time.sleep(0.5)
-    assert _state(runs[0]) == "T"  # and stays stopped
+    assert _state(run) == "T"  # and stays stopped
     os.kill(proc.pid, signal.SIGCONT)
-    _until(lambda: _state(runs[0]) != "T", "the run was not continued")
+    _until(lambda: _state(run) != "T", "the run was not continued")
     assert proc.wait(timeout=300) == 0
     assert (tmp_path / "z.nc").exists()
 
 
 def test_a_stopped_run_whose_client_is_killed_ends(srv, tmp_path):
     env, folder = srv
-    (info,) = serving_servers(env)
-    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", "-o",
-                             str(tmp_path / "k.nc"), "--set", "time.t_end=20", "--quiet"],
-                            env=env, process_group=0)
-    runs = []
-
-    def find_run():
-        runs[:] = [r for m in _children(info["pid"]) for r in _children(m)]
-        return bool(runs)
-
-    _until(find_run, "no run process under the server")
+    proc, run = _served_job(env, tmp_path / "k.nc", "20")
     n = len(served_runs(folder))
     os.kill(proc.pid, signal.SIGTSTP)
-    _until(lambda: _state(runs[0]) == "T", "the run was not stopped")
+    _until(lambda: _state(run) == "T", "the run was not stopped")
     proc.kill()  # Ctrl-Z, then kill -9 %1: the run must not stay stopped for ever
     proc.wait()
     _until(lambda: len(served_runs(folder)) > n, "the stopped run did not end", 60)

@@ -41,7 +41,6 @@ import json
 import os
 import signal
 import socket
-import struct
 import sys
 
 from sphlab.serving import (
@@ -55,6 +54,7 @@ from sphlab.serving import (
     idle_seconds,
     key_of,
     mode,
+    peer_uid,
     send_message,
     server_dir,
 )
@@ -76,11 +76,6 @@ def _stream_fds() -> list[int]:
     return fds
 
 
-def _peer_uid(sock: socket.socket) -> int:
-    creds = sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
-    return struct.unpack("3i", creds)[1]
-
-
 def serve(argv: list[str], ident: dict) -> int | None:
     """Run ``sphlab <argv>`` in the warm server of this process's identity ``ident``;
     its exit code, or None when no server took it (nothing of the run has happened
@@ -94,7 +89,7 @@ def serve(argv: list[str], ident: dict) -> int | None:
     try:
         sock.settimeout(REPLY_TIMEOUT)
         sock.connect(str(path))
-        if _peer_uid(sock) != os.getuid():
+        if peer_uid(sock) != os.getuid():
             raise ConnectionError("the socket's server is another user's")
         fds = _stream_fds()
         send_message(sock, {"identity": ident, "argv": sys.argv[:1] + list(argv),
@@ -143,7 +138,6 @@ def _wait(sock: socket.socket, read: Reader) -> int:
     """Pass signals on to the run until it ends; its exit code. Ctrl-Z stops the run
     and then this process; fg continues both. A run ended by a signal ends this process
     by the same signal."""
-    sock.settimeout(None)
 
     def forward(signum, frame):
         try:

@@ -35,7 +35,6 @@ import json
 import os
 import signal
 import socket
-import struct
 import sys
 import threading
 import time
@@ -340,8 +339,7 @@ class Server:
 
     def refusal(self, conn: socket.socket, request: dict, cwd_fd: int) -> str:
         """Why this server must not run the request ('' if it may)."""
-        creds = conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
-        _, uid, _ = struct.unpack("3i", creds)
+        uid = serving.peer_uid(conn)
         if uid != os.getuid():
             return f"peer uid {uid} is not the server's {os.getuid()}"
         ident = request.get("identity")

@@ -1,7 +1,8 @@
 """What the ``sphlab run`` client (:mod:`sphlab.launch`) and the warm server
 (:mod:`sphlab.server`) share: the settings, the server directory, the identity of a
 process that decides which server may run its command, the messages on the socket, and
-the list of running servers (``sphlab server status|stop``). Standard library only."""
+the list of running servers (``sphlab server status|stop``). Standard library only
+(and :mod:`sphlab.signals`, which is too)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ import struct
 import sys
 from pathlib import Path
 
+from sphlab.signals import HANDLED
+
 PROTOCOL = 1
 PACKAGE = Path(__file__).resolve().parent
 #: environment variables that differ between shells, or steer only the client and its
@@ -21,7 +24,6 @@ VOLATILE = frozenset({"PWD", "OLDPWD", "SHLVL", "_", "SPHLAB_SERVER", "SPHLAB_SE
                       "SPHLAB_SERVER_IDLE"})
 #: the batch systems in whose jobs no server is started
 BATCH_JOB_VARIABLES = ("SLURM_JOB_ID", "PBS_JOBID", "LSB_JOBID", "JOB_ID")
-HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 #: what a client may ask its run's monitor to send to the run (SIGSTOP/SIGCONT: Ctrl-Z, fg)
 RELAYED = (*HANDLED, signal.SIGSTOP, signal.SIGCONT)
 MODES = ("auto", "off")
@@ -189,6 +191,12 @@ def key_of(ident: dict) -> str:
     import hashlib
 
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def peer_uid(sock: socket.socket) -> int:
+    """The uid of the process at the other end of a Unix socket (SO_PEERCRED)."""
+    creds = sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
+    return struct.unpack("3i", creds)[1]
 
 
 # --- messages: a 4-byte length, then JSON ----------------------------------------------
