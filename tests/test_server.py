@@ -378,6 +378,29 @@ def test_identity_names_the_process_and_its_key_follows_it(monkeypatch):
     assert {"launch.py", "server.py", "kernel_signatures.json"} <= files
 
 
+def test_a_process_that_cannot_see_its_namespaces_uses_no_server(tmp_path, monkeypatch):
+    """A sandbox that hides /proc/self/ns: two such processes would have the same
+    identity, so the command runs in its own process and starts no server."""
+    listdir = os.listdir
+
+    def hidden(path="."):
+        if str(path) == "/proc/self/ns":
+            raise PermissionError(13, "Permission denied", str(path))
+        return listdir(path)
+
+    monkeypatch.setattr(os, "listdir", hidden)
+    with pytest.raises(OSError):
+        serving.identity()
+    monkeypatch.setenv("SPHLAB_SERVER", "auto")
+    monkeypatch.setenv("SPHLAB_SERVER_DIR", str(tmp_path / "srv"))
+    monkeypatch.delenv("SLURM_JOB_ID", raising=False)
+    started = []
+    monkeypatch.setattr(launch, "start_server", lambda *a: started.append(a) or True)
+    out = tmp_path / "own.nc"
+    assert launch.main(["run", "-o", str(out), "--quiet", *SMALL]) == 0
+    assert out.is_file() and not started and not (tmp_path / "srv").exists()
+
+
 def test_changed_module_is_found(tmp_path):
     mod = tmp_path / "m.py"
     mod.write_text("x = 1\n")

@@ -119,15 +119,16 @@ _STATUS_FIELDS = ("NoNewPrivs", "Seccomp", "CapEff", "CapBnd")
 
 def _confinement() -> list:
     """The namespaces (mount, pid, user, ...) this process lives in and its privilege
-    limits: a process in a sandbox must not hand its run to one outside it."""
-    ns = []
-    try:
-        for name in sorted(os.listdir("/proc/self/ns")):
-            ns.append([name, os.readlink(f"/proc/self/ns/{name}")])
-    except OSError:
-        pass
-    status = [line for line in _read("/proc/self/status").splitlines()
-              if line.split(":")[0] in _STATUS_FIELDS]
+    limits: a process in a sandbox must not hand its run to one outside it. Raises
+    OSError when they cannot be read (a sandbox that hides /proc/self/ns or
+    /proc/self/status): two such processes would look alike, so there is no server."""
+    names = sorted(os.listdir("/proc/self/ns"))
+    if not names:
+        raise OSError("/proc/self/ns lists no namespace")
+    ns = [[name, os.readlink(f"/proc/self/ns/{name}")] for name in names]
+    with open("/proc/self/status") as f:
+        status = [line for line in f.read().splitlines()
+                  if line.split(":")[0] in _STATUS_FIELDS]
     return [ns, status]
 
 
@@ -141,7 +142,9 @@ def _unbuffered() -> bool:
 
 
 def identity() -> dict:
-    """Everything that makes this process's run the same as a server's forked one."""
+    """Everything that makes this process's run the same as a server's forked one.
+    Raises OSError when part of it cannot be read (see :func:`_confinement`); the
+    command then runs in its own process and starts no server."""
     import resource
 
     limits = {name: resource.getrlimit(getattr(resource, name))
