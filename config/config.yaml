@@ -24,6 +24,17 @@ threads:
   particles_per_thread: 40000
   max: null
 
+# what a simulation job asks a scheduler for (Snakemake's mem_mb and runtime, SLURM's
+# --mem and --time), from the run's resolved plan: mem_mb the memory the run is allowed
+# for (1.5-2.2x its measured peak; at least 1000), runtime 5 minutes plus its
+# particle-steps at `particle_steps_per_second` a thread (the slowest CPU measured ran the
+# default study's runs at 1.3-2.9 M a thread; the default is below that, so that a slower
+# node does not stop a job early), at most `max_runtime` minutes (a partition's limit;
+# a run stopped there goes on from its checkpoint in the job's next attempt, see retries)
+job_resources:
+  particle_steps_per_second: 1000000
+  max_runtime: null
+
 # wall seconds between restart checkpoints of each simulation (and one on SIGTERM, e.g. a
 # SLURM time limit): run with --retries N (the SLURM profile sets it) and a killed job
 # resumes from results/runs/<sweep>/<point>.nc.checkpoint, bit for bit

@@ -31,6 +31,22 @@ properties:
         minimum: 1
         default: null
         description: at most this many threads per run (null - only --cores caps it)
+  job_resources:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: what a simulation job asks a scheduler for (mem_mb from the run's memory estimate, runtime from its particle-steps)
+    properties:
+      particle_steps_per_second:
+        type: number
+        exclusiveMinimum: 0
+        default: 1000000
+        description: particle-steps per second of one thread assumed for a job's runtime (minutes = 5 + particle-steps / rate / 60)
+      max_runtime:
+        type: [integer, "null"]
+        minimum: 1
+        default: null
+        description: at most this many minutes per simulation job (null - no cap); a longer run resumes from its checkpoint in the next attempt
   checkpoint_every:
     type: number
     exclusiveMinimum: 0

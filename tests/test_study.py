@@ -131,6 +131,27 @@ def test_work_and_priority_from_the_plan():
     assert study.priority_of(large) > study.priority_of(small) == 6.0
 
 
+def test_job_memory_and_time_from_the_plan():
+    """mem_mb: the plan's memory estimate (the one its memory limit checks) in MB, rounded
+    up to 100, at least 1000; runtime: 5 minutes plus the particle-steps at the rate."""
+    from sphlab.limits import memory_need
+    from sphlab.load import load_config
+    from sphlab.plan import make_plan
+
+    spec = _sweep(set_={"time.t_end": 0.02, "particles.n_particles": 20000})
+    for p, r in study.check_study({"s": spec})["s"].items():
+        plan = make_plan(load_config(spec["config"], study.run_overrides(spec, p)))
+        assert r.memory_bytes == memory_need(plan.n_capacity, plan.grid.n_bins) > 0
+    point = study.ResolvedPoint("s", "a", "dam_break", 10**6, 6 * 10**10, 1.75e9 + 1)
+    assert study.run_memory_mb(point) == 1800
+    assert study.run_memory_mb(study.ResolvedPoint("s", "b", "dam_break", 100, 1, 3e8)) == 1000
+    # 6e10 particle-steps at 1e6 a second: 1000 minutes, plus 5
+    assert study.run_minutes(point, 1, 1e6) == 1005
+    assert study.run_minutes(point, 3, 1e6) == 505  # 1 + 2 x 0.5 threads' worth
+    assert study.run_minutes(point, 1, 1e6, max_minutes=240) == 240
+    assert study.run_minutes(study.ResolvedPoint("s", "c", "dam_break", 100, 1), 1, 1e6) == 6
+
+
 def test_derived_quantities_fail_at_dag_time():
     """The plan's checks (here the step limit) name the sweep, the point and the key."""
     with pytest.raises(study.StudyError, match=r"sweeps.s, point beta~0.25: time.t_end: "

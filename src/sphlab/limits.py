@@ -64,7 +64,7 @@ class Limits:
                               f"a run of at most {self.max_steps:,} steps (this one needs "
                               f"{n_steps:.4g}, with dt from {dt_origin}; raise the limit "
                               "with --max-steps)")
-        need = BASE_MEMORY + BYTES_PER_PARTICLE * n_capacity + BYTES_PER_BIN * n_bins
+        need = memory_need(n_capacity, n_bins)
         if need > self.max_memory:
             raise ConfigError("particles.n_particles", n_capacity,
                               f"a run that fits in memory: about {_gb(need)} for "
@@ -83,6 +83,13 @@ class Limits:
                 raise ConfigError("time.save_every", save_every,
                                   f"a record that fits on the disk: about {_gb(size)} "
                                   f"(uncompressed), {_gb(free)} free where {output} goes")
+
+
+def memory_need(n_capacity: int, n_bins: int) -> float:
+    """Bytes a run of ``n_capacity`` particle slots over ``n_bins`` bins is allowed for
+    (the estimate :meth:`Limits.check_run` compares with ``max_memory``; 1.5x the peak
+    measured at N = 40k, 2.2x at 1M)."""
+    return BASE_MEMORY + BYTES_PER_PARTICLE * n_capacity + BYTES_PER_BIN * n_bins
 
 
 def n_frames(n_steps: int, save_every: int) -> int:

@@ -15,8 +15,8 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable
-from typing import Any
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -33,7 +33,7 @@ from sphlab.config import ObstacleConfig, SimConfig
 from sphlab.grid import MAX_BINS, Grid, make_grid
 from sphlab.integrate import default_dt, semi_implicit_euler
 from sphlab.kernels import advance_in_box, count_violations
-from sphlab.limits import Limits
+from sphlab.limits import Limits, memory_need
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import Particles
 from sphlab.physics import compute_density, scale_by_mass
@@ -173,12 +173,32 @@ class _Layout:
     n_capacity: int
 
 
+@dataclass(frozen=True)
+class RunSize:
+    """How large the run of a config is, known before it runs (:func:`run_size`)."""
+
+    n_steps: int
+    n_capacity: int  # particle slots (more than the initial particles with sources)
+    n_bins: int
+
+    @property
+    def memory_bytes(self) -> float:
+        """The memory the run is allowed for (:func:`sphlab.limits.memory_need`)."""
+        return memory_need(self.n_capacity, self.n_bins)
+
+
+def run_size(cfg: SimConfig, limits: Limits | None = None) -> RunSize:
+    """Steps, particle slots and bins of the run of ``cfg``, with the checks of
+    :func:`make_plan` up to and including ``limits`` (h, bins, dt, t_end, the particle
+    cap, steps, memory, output size), but without the mass rule: no kernel is loaded or
+    compiled, so the workflow can call it for every point while Snakemake builds the DAG."""
+    lay = _layout(cfg, limits or Limits(), None)
+    return RunSize(lay.n_steps, lay.n_capacity, lay.grid.n_bins)
+
+
 def count_steps(cfg: SimConfig, limits: Limits | None = None) -> int:
-    """The number of steps of the run of ``cfg``, with the checks of :func:`make_plan`
-    up to and including ``limits`` (h, bins, dt, t_end, the particle cap, steps, memory,
-    output size), but without the mass rule: no kernel is loaded or compiled, so the
-    workflow can call it for every point while Snakemake builds the DAG."""
-    return _layout(cfg, limits or Limits(), None).n_steps
+    """The number of steps of the run of ``cfg`` (:func:`run_size`)."""
+    return run_size(cfg, limits).n_steps
 
 
 def make_plan(cfg: SimConfig, limits: Limits | None = None,

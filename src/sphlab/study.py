@@ -15,9 +15,10 @@ job with a message naming the sweep, the point, the key, the value and what was 
 
 This module imports only the config layer at import time (no numba, xarray or
 matplotlib): the workflow calls it while Snakemake builds the DAG. :func:`check_study`
-also resolves each point's run plan up to the mass rule (:func:`sphlab.plan.count_steps`,
+also resolves each point's run plan up to the mass rule (:func:`sphlab.plan.run_size`,
 numpy only) to check its derived quantities and to know its work, the particle-steps
-that order the runs.
+that order the runs, and the memory and time its job asks a scheduler for
+(:func:`run_memory_mb`, :func:`run_minutes`).
 """
 
 from __future__ import annotations
@@ -289,6 +290,7 @@ class ResolvedPoint:
     scenario: str
     n_estimate: int  # particles (the capacity for scenarios with sources)
     particle_steps: int  # n_estimate x the plan's number of steps: the run's work
+    memory_bytes: float = 0.0  # what the run is allowed for (sphlab.limits.memory_need)
 
 
 def priority_of(point: ResolvedPoint) -> float:
@@ -309,6 +311,34 @@ def run_threads(n: int, particles_per_thread: int, max_threads: int | None = Non
     at most ``max_threads`` (Snakemake caps it by --cores as well)."""
     t = max(1, math.ceil(n / particles_per_thread))
     return min(t, max_threads) if max_threads else t
+
+
+# What a simulation job asks a scheduler for (Snakemake's mem_mb and runtime; SLURM's
+# --mem and --time): at least MIN_JOB_MB, and START_MINUTES for start-up and the record
+# on top of the run's particle-steps at the study's rate.
+MIN_JOB_MB = 1000
+START_MINUTES = 5
+# a thread beyond the first counts as this much of one (2 threads gave 1.25-1.8x one on
+# the machines measured, docs/performance.md)
+EXTRA_THREAD_SHARE = 0.5
+
+
+def run_memory_mb(point: ResolvedPoint) -> int:
+    """mem_mb of the run's job: the memory the run is allowed for (the estimate its own
+    memory limit checks, 1.5-2.2x the peak measured), in MB rounded up to a hundred,
+    at least MIN_JOB_MB."""
+    return max(MIN_JOB_MB, math.ceil(point.memory_bytes / 1e8) * 100)
+
+
+def run_minutes(point: ResolvedPoint, threads: int, particle_steps_per_second: float,
+                max_minutes: int | None = None) -> int:
+    """runtime (minutes) of the run's job: START_MINUTES plus its particle-steps at
+    ``particle_steps_per_second`` a thread (each thread beyond the first counted as
+    EXTRA_THREAD_SHARE of one), rounded up; at most ``max_minutes`` (a partition's
+    limit: the run then goes on from its checkpoint in the job's next attempt)."""
+    rate = particle_steps_per_second * (1 + EXTRA_THREAD_SHARE * (max(threads, 1) - 1))
+    minutes = START_MINUTES + math.ceil(point.particle_steps / rate / 60)
+    return min(minutes, max_minutes) if max_minutes else minutes
 
 
 def resolve_point(sweep: str, spec: Mapping[str, Any], point: str):
@@ -371,23 +401,25 @@ def check_sweep(sweep: str, spec: Mapping[str, Any]) -> dict[str, ResolvedPoint]
             raise StudyError(sweep, p, "fluids", [f.name for f in cfg.fluids],
                              f"at least {kind.min_fluids} fluids (kind {name})")
         n = estimated_particles(cfg)
-        out[p] = ResolvedPoint(sweep, p, cfg.scenario, n, n * plan_steps(sweep, p, cfg))
+        size = plan_size(sweep, p, cfg)
+        out[p] = ResolvedPoint(sweep, p, cfg.scenario, n, n * size.n_steps,
+                               size.memory_bytes)
     return out
 
 
-def plan_steps(sweep: str, point: str, cfg) -> int:
-    """The number of steps of the run (:func:`sphlab.plan.count_steps`: the plan's own
-    resolution and checks of the derived quantities, h, bins, dt, steps, output size, up
-    to the mass rule, with no kernel loaded); a StudyError names the sweep, the point and
-    the key when one is out of range. Memory and free disk space are left to the run
-    itself, on the machine it runs on (a cluster node, not the login node that builds
-    the DAG)."""
+def plan_size(sweep: str, point: str, cfg):
+    """Steps, particle slots and bins of the run (:func:`sphlab.plan.run_size`: the plan's
+    own resolution and checks of the derived quantities, h, bins, dt, steps, output size,
+    up to the mass rule, with no kernel loaded); a StudyError names the sweep, the point
+    and the key when one is out of range. The memory limit and free disk space are left
+    to the run itself, on the machine it runs on (a cluster node, not the login node that
+    builds the DAG)."""
     from sphlab.limits import Limits
-    from sphlab.plan import count_steps
+    from sphlab.plan import run_size
     from sphlab.spec import ConfigError
 
     try:
-        return count_steps(cfg, Limits(max_memory=math.inf, check_disk=False))
+        return run_size(cfg, Limits(max_memory=math.inf, check_disk=False))
     except ConfigError as err:
         raise StudyError(sweep, point, err.path, err.value, err.expected) from None
 

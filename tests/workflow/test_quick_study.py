@@ -185,7 +185,10 @@ def test_html_report_entries_have_their_own_caption_and_labels(quick_study, tmp_
     "patch, key",
     [("threads: {particles_per_thread: 0}\n", "particles_per_thread"),
      ("movies: {fps: 20, max_frames: 120, speed: 3}\n", "speed"),
-     ("experiment: {surge: a.csv, height: b.csv, gate_shift_T: -1}\n", "gate_shift_T")],
+     ("experiment: {surge: a.csv, height: b.csv, gate_shift_T: -1}\n", "gate_shift_T"),
+     ("job_resources: {particle_steps_per_second: 0}\n", "particle_steps_per_second"),
+     ("job_resources: {max_runtime: 0.5}\n", "max_runtime"),
+     ("job_resources: {memory: 4000}\n", "memory")],
 )
 def test_bad_study_config_is_rejected_naming_the_key(tmp_path, patch, key):
     bad = tmp_path / "bad.yaml"

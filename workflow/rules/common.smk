@@ -11,6 +11,8 @@ from sphlab.study import (
     kind_of,
     points as sweep_points,
     priority_of,
+    run_memory_mb,
+    run_minutes,
     run_overrides,
     run_threads,
 )
@@ -65,6 +67,22 @@ def simulate_threads(wildcards):
     n = RESOLVED[wildcards.sweep][wildcards.point].n_estimate
     return run_threads(
         n, config["threads"]["particles_per_thread"], config["threads"].get("max")
+    )
+
+
+def simulate_mem_mb(wildcards):
+    """mem_mb of a simulation job: the memory its run is allowed for (study.run_memory_mb)."""
+    return run_memory_mb(RESOLVED[wildcards.sweep][wildcards.point])
+
+
+def simulate_runtime(wildcards, threads):
+    """runtime (minutes) of a simulation job from its particle-steps (study.run_minutes)."""
+    res = config["job_resources"]
+    return run_minutes(
+        RESOLVED[wildcards.sweep][wildcards.point],
+        threads,
+        res["particle_steps_per_second"],
+        res.get("max_runtime"),
     )
 
 

@@ -26,7 +26,8 @@ rule simulate:
     """One run of the sweep: `sphlab run` with the sweep's overrides. An unstable run
     (exit code 3) is data: the file is written with status = unstable. Threads grow with
     the run's N (simulate_threads); the runs with the most particle-steps start first
-    (simulate_priority). A run killed by SIGTERM keeps a checkpoint; the retried job
+    (simulate_priority); mem_mb and runtime follow its plan (simulate_mem_mb,
+    simulate_runtime). A run killed by SIGTERM keeps a checkpoint; the retried job
     resumes from it (--resume)."""
     input:
         config=lambda w: SWEEPS[w.sweep]["config"],
@@ -40,8 +41,8 @@ rule simulate:
         "../envs/sphlab.yaml"
     threads: simulate_threads
     resources:
-        mem_mb=2000,
-        runtime=60,
+        mem_mb=simulate_mem_mb,
+        runtime=simulate_runtime,
     params:
         sets=set_arguments,
         python=sys.executable,
