@@ -4,14 +4,16 @@
         [--threads 1 2] [--out benchmarks/results]
 
 Runs :func:`sphlab.simulation.run` itself (the loop is not copied) from the dam break at
-t = 0.25 s (the moving state of benchmarks/bench_step.py), with each call the loop makes
-wrapped in a timer: the bins and the sort (``NeighborSearch.sort``), putting the particle
-arrays in bin order (``_reorder``), the search with the density (``plan.density``), the
-per-particle factors and the density check, the forces (``pair_forces``), the Euler step
-with the walls and checks (``plan.advance``), and the energy check. What is left of the
-wall time is the loop's own Python. Rounds alternate the thread counts; each phase's
-figure is the median over the rounds of its mean per step. A wrapper adds about a
-microsecond a call; a step at N = 40k takes milliseconds.
+t = 0.25 s (the moving state of benchmarks/bench_step.py), with each call the dam break's
+loop makes wrapped in a timer: the bins and the sort (``NeighborSearch.sort``), putting
+the particle arrays in bin order (``_reorder``), the search with the density
+(``plan.density``), the per-particle factors and the density check, the forces
+(``pair_forces``), the Euler step with the walls and checks (``plan.advance``), and the
+energy check. What is left of the wall time is the loop's own Python (with the search's
+set-up, once a run). Every figure is per step of the run, total / steps, as
+benchmarks/bench_step.py counts them (the last frame's sort and search included). Rounds
+alternate the thread counts; each figure is the median over the rounds. A wrapper adds
+about a microsecond a call; a step at N = 40k takes milliseconds.
 Writes step_profile_<cpu>.md (CPU model, load average, numba version) to --out.
 """
 
@@ -38,6 +40,9 @@ from sphlab.neighbors import NeighborSearch, search_path  # noqa: E402
 
 PHASES = ("sort", "reorder", "search + density", "factors + check", "forces",
           "advance + walls + checks", "energy check")
+# the names of sphlab.simulation that a profile replaces by timed ones (and restores)
+PATCHED = ("NeighborSearch", "_reorder", "_density_check", "pair_forces", "_energy_check")
+OWN = "the loop's own Python"
 
 
 def _timed(fn, phase, clock):
@@ -62,13 +67,13 @@ class _TimedSearch(NeighborSearch):
 
 
 def profile(cfg, s, n_steps: int, threads: int) -> tuple[dict, float]:
-    """Seconds per step of each phase, and of the whole loop, for one run of n_steps."""
+    """Seconds per step of each phase, and of the whole loop, for one run of n_steps
+    (the loop's own Python: what the phases leave of it)."""
     plan, st = bench_step._from(cfg, s, t_end=n_steps * s.dt)
     clock = dict.fromkeys(PHASES, 0.0)
     plan = dataclasses.replace(plan, density=_timed(plan.density, "search + density", clock),
                                advance=_timed(plan.advance, "advance + walls + checks", clock))
-    saved = {name: getattr(simulation, name) for name in
-             ("NeighborSearch", "_reorder", "_density_check", "pair_forces", "_energy_check")}
+    saved = {name: getattr(simulation, name) for name in PATCHED}
     _TimedSearch.clock = clock
     threads_before = numba.get_num_threads()
     numba.set_num_threads(threads)
@@ -87,8 +92,10 @@ def profile(cfg, s, n_steps: int, threads: int) -> tuple[dict, float]:
             setattr(simulation, name, fn)
     if res.status != "ok":
         raise SystemExit(f"profile_step: the run ended {res.status}: {res.reason}")
-    steps = plan.n_steps + 1  # the loop sorts and searches once more for the last frame
-    return {k: v / steps for k, v in clock.items()}, wall / steps
+    steps = plan.n_steps  # as bench_step counts them (the last frame's search included)
+    phases = {k: v / steps for k, v in clock.items()}
+    phases[OWN] = wall / steps - sum(phases.values())
+    return phases, wall / steps
 
 
 def main(argv=None) -> int:
@@ -112,7 +119,8 @@ def main(argv=None) -> int:
     print(f"warming N = {args.size} to t = {args.warm_time:g} s ...", file=sys.stderr,
           flush=True)
     cfg, s = bench_step.warmed_state(args.size, args.warm_time)
-    per = {t: {p: [] for p in (*PHASES, "loop")} for t in args.threads}
+    args.threads = list(dict.fromkeys(args.threads))  # each thread count once
+    per = {t: {p: [] for p in (*PHASES, OWN, "loop")} for t in args.threads}
     for r in range(args.rounds):
         for t in (args.threads if r % 2 == 0 else args.threads[::-1]):
             phases, loop = profile(cfg, s, args.steps, t)
@@ -132,12 +140,9 @@ def main(argv=None) -> int:
              f"median of {args.rounds} rounds of each thread count (alternating order); "
              "ms per step.", "", f"| phase | {head} |",
              "|---|" + "---:|" * len(args.threads)]
-    for p in PHASES:
+    for p in (*PHASES, OWN):
         lines.append(f"| {p} | " + " | ".join(f"{med[t][p] * 1e3:.3f}" for t in args.threads)
                      + " |")
-    rest = {t: med[t]["loop"] - sum(med[t][p] for p in PHASES) for t in args.threads}
-    lines.append("| the loop's own Python | " + " | ".join(
-        f"{rest[t] * 1e3:.3f}" for t in args.threads) + " |")
     lines.append("| **step** | " + " | ".join(
         f"**{med[t]['loop'] * 1e3:.3f}**" for t in args.threads) + " |")
     lines.append("| M particle-steps/s | " + " | ".join(

@@ -14,12 +14,13 @@ study: config/studies/default.yaml
 # where everything goes (runs, analysis, figures, movies, report live below it)
 results: results
 
-# numba threads of a simulation job: ceil(N / particles_per_thread), N from the resolved
-# config (particles.max_particles if set, else particles.n_particles), capped by --cores
+# numba threads of a simulation job: ceil(N / particles_per_thread), N the particle slots
+# of the run's plan (its initial particles; with sources, particles.max_particles or 1.5x
+# the initial ones), capped by --cores
 # (and by `max`, if set, e.g. on a cluster). The runs with the most particle-steps start
 # first. 40,000: every run of the default study gets one thread, because on a 2-vCPU
 # machine two one-thread runs side by side do more work than one run on both (2 threads
-# give it 1.25-1.6x, docs/performance.md); on a machine whose cores scale, lower it.
+# give it 1.25-1.8x, docs/performance.md); on a machine whose cores scale, lower it.
 threads:
   particles_per_thread: 40000
   max: null
@@ -27,10 +28,12 @@ threads:
 # what a simulation job asks a scheduler for (Snakemake's mem_mb and runtime, SLURM's
 # --mem and --time), from the run's resolved plan: mem_mb the memory the run is allowed
 # for (1.5-2.2x its measured peak; at least 1000), runtime 5 minutes plus its
-# particle-steps at `particle_steps_per_second` a thread (the slowest CPU measured ran the
+# particle-steps at `particle_steps_per_second` for one thread (Amdahl with a serial third
+# for more: 1.5x at 2 threads, never above 3x; the slowest CPU measured ran the
 # default study's runs at 1.3-2.9 M a thread; the default is below that, so that a slower
 # node does not stop a job early), at most `max_runtime` minutes (a partition's limit;
-# a run stopped there goes on from its checkpoint in the job's next attempt, see retries)
+# a run stopped there goes on from its checkpoint in the job's next attempt; `snakemake -n`
+# names each run that needs more attempts, and the --retries it needs)
 job_resources:
   particle_steps_per_second: 1000000
   max_runtime: null

@@ -9,15 +9,16 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-profile_step = pytest.importorskip("profile_step")
+import profile_step  # noqa: E402
 
 
 def test_every_phase_of_the_loop_is_timed():
     cfg, s = profile_step.bench_step.warmed_state(400, 0.01)
     phases, loop = profile_step.profile(cfg, s, 20, 1)
-    assert set(phases) == set(profile_step.PHASES)
-    assert all(v > 0 for v in phases.values()), phases
-    assert sum(phases.values()) < loop
+    assert set(phases) == {*profile_step.PHASES, profile_step.OWN}
+    assert all(phases[p] > 0 for p in profile_step.PHASES), phases
+    assert phases[profile_step.OWN] > 0  # the loop does more than its timed calls
+    assert sum(phases.values()) == pytest.approx(loop, rel=1e-9)
 
 
 def test_the_loop_and_the_threads_are_restored_after_a_profile():
@@ -30,9 +31,7 @@ def test_the_loop_and_the_threads_are_restored_after_a_profile():
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
 
-    before = {n: getattr(simulation, n) for n in ("NeighborSearch", "_reorder",
-                                                   "_density_check", "pair_forces",
-                                                   "_energy_check")}
+    before = {n: getattr(simulation, n) for n in profile_step.PATCHED}
     cfg, s = profile_step.bench_step.warmed_state(400, 0.01)
     try:
         profile_step.profile(cfg, s, 5, 2)
@@ -40,6 +39,22 @@ def test_the_loop_and_the_threads_are_restored_after_a_profile():
     finally:
         numba.set_num_threads(threads)
     assert {n: getattr(simulation, n) for n in before} == before
+
+
+def test_the_loop_is_restored_when_a_phase_fails(monkeypatch):
+    from sphlab import simulation
+
+    before = {n: getattr(simulation, n) for n in profile_step.PATCHED}
+
+    def broken(*args):
+        raise RuntimeError("a failing kernel")
+
+    cfg, s = profile_step.bench_step.warmed_state(400, 0.01)
+    monkeypatch.setattr(simulation, "pair_forces", broken)
+    before["pair_forces"] = broken
+    with pytest.raises(RuntimeError, match="a failing kernel"):
+        profile_step.profile(cfg, s, 5, 1)
+    assert {n: getattr(simulation, n) for n in profile_step.PATCHED} == before
 
 
 def test_the_profile_writes_its_table(tmp_path, capsys):

@@ -391,6 +391,20 @@ def test_a_process_that_cannot_see_its_namespaces_uses_no_server(tmp_path, monke
     monkeypatch.setattr(os, "listdir", hidden)
     with pytest.raises(OSError):
         serving.identity()
+    monkeypatch.setattr(os, "listdir", listdir)
+    serving.identity()  # readable again
+    real_open = open
+
+    def no_cgroup(path, *args, **kw):
+        if str(path) == "/proc/self/cgroup":
+            raise PermissionError(13, "Permission denied", str(path))
+        return real_open(path, *args, **kw)
+
+    monkeypatch.setattr("builtins.open", no_cgroup)
+    with pytest.raises(OSError):
+        serving.identity()
+    monkeypatch.setattr("builtins.open", real_open)
+    monkeypatch.setattr(os, "listdir", hidden)
     monkeypatch.setenv("SPHLAB_SERVER", "auto")
     monkeypatch.setenv("SPHLAB_SERVER_DIR", str(tmp_path / "srv"))
     monkeypatch.delenv("SLURM_JOB_ID", raising=False)

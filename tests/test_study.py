@@ -1,6 +1,7 @@
 """sphlab.study: points, labels, the kinds registry, DAG-time checks, threads; the one
 frame-scatter helper."""
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -105,10 +106,24 @@ def test_mixing_needs_two_fluids():
 
 
 def test_resolved_points_and_threads():
+    """N of a point is its plan's particle slots: the initial particles (max_particles
+    does not count without sources), or the capacity of a scenario with sources."""
+    from sphlab.load import load_config
+    from sphlab.plan import make_plan
+
     resolved = study.check_study({"s": _sweep(set_={"particles.max_particles": 4000})})
-    assert [r.n_estimate for r in resolved["s"].values()] == [4000, 4000]
-    resolved = study.check_study({"s": _sweep()})
-    assert {r.n_estimate for r in resolved["s"].values()} == {100}
+    plan = make_plan(load_config(DAM, ["particles.n_particles=100", "time.t_end=0.01"]))
+    assert {r.n_estimate for r in resolved["s"].values()} == {len(plan.particles)}
+    assert abs(len(plan.particles) - 100) < 20
+    for scenario, cap, key, value in (("tunnel", None, "tunnel.inflow_speed", 1.0),
+                                      ("jet", 5000, "jet.angle", -20.0)):
+        spec = {"config": str(ROOT / "config" / "scenarios" / f"{scenario}.yaml"),
+                "set": {"time.t_end": 0.01, "particles.max_particles": cap},
+                "grid": {"a": {"key": key, "values": [value]}}}
+        (r,) = study.check_study({"j": spec})["j"].values()
+        plan = make_plan(load_config(spec["config"], study.run_overrides(spec, f"a~{value}")))
+        assert r.n_estimate == plan.n_capacity == (cap or int(1.5 * plan.n_initial))
+        assert r.n_estimate > plan.n_initial, scenario
     assert study.run_threads(2500, 10000) == 1
     assert study.run_threads(10000, 10000) == 1
     assert study.run_threads(10001, 10000) == 2
@@ -126,8 +141,8 @@ def test_work_and_priority_from_the_plan():
     for p, r in resolved.items():
         plan = make_plan(load_config(spec["config"], study.run_overrides(spec, p)))
         assert r.particle_steps == r.n_estimate * plan.n_steps > 0
-    small = study.ResolvedPoint("s", "a", "dam_break", 100, 10**6)
-    large = study.ResolvedPoint("s", "b", "dam_break", 32000, 3 * 10**9)
+    small = study.ResolvedPoint("s", "a", "dam_break", 100, 10**6, 3e8)
+    large = study.ResolvedPoint("s", "b", "dam_break", 32000, 3 * 10**9, 3e8)
     assert study.priority_of(large) > study.priority_of(small) == 6.0
 
 
@@ -147,9 +162,17 @@ def test_job_memory_and_time_from_the_plan():
     assert study.run_memory_mb(study.ResolvedPoint("s", "b", "dam_break", 100, 1, 3e8)) == 1000
     # 6e10 particle-steps at 1e6 a second: 1000 minutes, plus 5
     assert study.run_minutes(point, 1, 1e6) == 1005
-    assert study.run_minutes(point, 3, 1e6) == 505  # 1 + 2 x 0.5 threads' worth
+    # Amdahl with a serial third: 2 threads 1.5x, 3 threads 1 / (1/3 + 2/9) = 1.8x
+    assert study.run_minutes(point, 2, 1e6) == 5 + 667
+    assert study.run_minutes(point, 3, 1e6) == 5 + 556
+    assert study.run_minutes(point, 1000, 1e6) == 5 + 334  # never more than 3x
     assert study.run_minutes(point, 1, 1e6, max_minutes=240) == 240
-    assert study.run_minutes(study.ResolvedPoint("s", "c", "dam_break", 100, 1), 1, 1e6) == 6
+    assert isinstance(study.run_minutes(point, 1, 1e6, max_minutes=240.0), int)
+    tiny = study.ResolvedPoint("s", "c", "dam_break", 100, 1, 3e8)
+    assert study.run_minutes(tiny, 1, 1e6) == 6
+    # attempts: the first does 235 minutes of work, each later one 235 more (5 to start)
+    assert study.run_attempts(point, 1, 1e6, 240) == math.ceil(1000 / 235) == 5
+    assert study.run_attempts(point, 1, 1e6, None) == study.run_attempts(tiny, 1, 1e6, 240) == 1
 
 
 def test_derived_quantities_fail_at_dag_time():
@@ -236,7 +259,7 @@ def test_snapshot_grid_and_movie_draw_ten_fluids(tmp_path):
 
 
 def test_count_steps_is_the_plans_and_loads_no_kernel(tmp_path):
-    """count_steps (what the workflow calls at DAG time) gives make_plan's n_steps for
+    """count_steps (run_size, what the workflow calls at DAG time) gives make_plan's n_steps for
     every scenario and neither compiles nor loads a kernel."""
     import subprocess
     import sys

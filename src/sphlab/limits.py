@@ -49,7 +49,7 @@ class Limits:
 
     def check_particles(self, n: float, key: str) -> None:
         """Refuse a particle count whose memory alone would pass ``max_memory``."""
-        need = BASE_MEMORY + BYTES_PER_PARTICLE * n
+        need = memory_need(n, 0)
         if not need <= self.max_memory:
             raise ConfigError(key, n, f"a run that fits in memory: about {_gb(need)} for "
                               f"{n:.3g} particles, above the limit {_gb(self.max_memory)} "

@@ -2,7 +2,7 @@
 
 :func:`make_plan` asks the scenario for its initial state, boundary, obstacles, sources
 and buffers, resolves h, the bins, dt and the number of steps and checks them against the
-limits (numpy only; :func:`count_steps` stops here), then sets the masses (the mass rule)
+limits (numpy only; :func:`run_size` stops here), then sets the masses (the mass rule)
 and freezes the result in a :class:`RunPlan`. The time loop
 (:func:`sphlab.simulation.run`) reads only the plan; nothing asks the config or the
 scenario registry again. Each boundary variant comes with its own advance kernel

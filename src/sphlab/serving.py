@@ -106,12 +106,11 @@ def package_files() -> list:
     return out
 
 
-def _read(path: str) -> str:
-    try:
-        with open(path) as f:
-            return f.read()
-    except OSError:
-        return ""
+def _read_or_raise(path: str) -> str:
+    """The text of a /proc file the identity needs; OSError if it cannot be read (two
+    processes that cannot read it would look alike: then there is no server)."""
+    with open(path) as f:
+        return f.read()
 
 
 _STATUS_FIELDS = ("NoNewPrivs", "Seccomp", "CapEff", "CapBnd")
@@ -121,14 +120,13 @@ def _confinement() -> list:
     """The namespaces (mount, pid, user, ...) this process lives in and its privilege
     limits: a process in a sandbox must not hand its run to one outside it. Raises
     OSError when they cannot be read (a sandbox that hides /proc/self/ns or
-    /proc/self/status): two such processes would look alike, so there is no server."""
+    /proc/self/status; see :func:`_read_or_raise`)."""
     names = sorted(os.listdir("/proc/self/ns"))
     if not names:
         raise OSError("/proc/self/ns lists no namespace")
     ns = [[name, os.readlink(f"/proc/self/ns/{name}")] for name in names]
-    with open("/proc/self/status") as f:
-        status = [line for line in f.read().splitlines()
-                  if line.split(":")[0] in _STATUS_FIELDS]
+    status = [line for line in _read_or_raise("/proc/self/status").splitlines()
+              if line.split(":")[0] in _STATUS_FIELDS]
     return [ns, status]
 
 
@@ -165,7 +163,7 @@ def identity() -> dict:
         "uid": os.getuid(),
         "gid": os.getgid(),
         "groups": sorted(os.getgroups()),
-        "cgroup": _read("/proc/self/cgroup"),
+        "cgroup": _read_or_raise("/proc/self/cgroup"),
         "affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
         else [],
         "nice": os.getpriority(os.PRIO_PROCESS, 0),

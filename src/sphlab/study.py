@@ -288,22 +288,15 @@ class ResolvedPoint:
     sweep: str
     point: str
     scenario: str
-    n_estimate: int  # particles (the capacity for scenarios with sources)
+    n_estimate: int  # the plan's particle slots (initial particles, or capacity with sources)
     particle_steps: int  # n_estimate x the plan's number of steps: the run's work
-    memory_bytes: float = 0.0  # what the run is allowed for (sphlab.limits.memory_need)
+    memory_bytes: float  # what the run is allowed for (sphlab.limits.memory_need)
 
 
 def priority_of(point: ResolvedPoint) -> float:
     """The Snakemake priority of a run: log10 of its particle-steps (2 decimals), so the
     runs with the most work start first (longest first) and the small ones fill in."""
     return round(math.log10(max(point.particle_steps, 1)), 2)
-
-
-def estimated_particles(cfg) -> int:
-    """N of a run before it runs: ``particles.max_particles`` when set (the capacity of a
-    scenario with sources), else ``particles.n_particles`` (the target count)."""
-    p = cfg.particles
-    return int(p.max_particles if p.max_particles else p.n_particles)
 
 
 def run_threads(n: int, particles_per_thread: int, max_threads: int | None = None) -> int:
@@ -318,9 +311,10 @@ def run_threads(n: int, particles_per_thread: int, max_threads: int | None = Non
 # on top of the run's particle-steps at the study's rate.
 MIN_JOB_MB = 1000
 START_MINUTES = 5
-# a thread beyond the first counts as this much of one (2 threads gave 1.25-1.8x one on
-# the machines measured, docs/performance.md)
-EXTRA_THREAD_SHARE = 0.5
+# the serial share of a run for its threads' speed-up (Amdahl: 1 / (s + (1 - s) / t)):
+# 1/3 gives 1.5x at 2 threads (measured 1.25-1.8x, docs/performance.md) and never more
+# than 3x, as nothing above two threads was measured
+SERIAL_SHARE = 1 / 3
 
 
 def run_memory_mb(point: ResolvedPoint) -> int:
@@ -333,12 +327,30 @@ def run_memory_mb(point: ResolvedPoint) -> int:
 def run_minutes(point: ResolvedPoint, threads: int, particle_steps_per_second: float,
                 max_minutes: int | None = None) -> int:
     """runtime (minutes) of the run's job: START_MINUTES plus its particle-steps at
-    ``particle_steps_per_second`` a thread (each thread beyond the first counted as
-    EXTRA_THREAD_SHARE of one), rounded up; at most ``max_minutes`` (a partition's
-    limit: the run then goes on from its checkpoint in the job's next attempt)."""
-    rate = particle_steps_per_second * (1 + EXTRA_THREAD_SHARE * (max(threads, 1) - 1))
-    minutes = START_MINUTES + math.ceil(point.particle_steps / rate / 60)
-    return min(minutes, max_minutes) if max_minutes else minutes
+    ``particle_steps_per_second`` for one thread, sped up by Amdahl's law with
+    SERIAL_SHARE for ``threads``, rounded up; at most ``max_minutes`` (a partition's
+    limit: the run then goes on from its checkpoint in the job's next attempt, so it
+    needs :func:`run_attempts` attempts)."""
+    return min(_run_minutes(point, threads, particle_steps_per_second),
+               int(max_minutes) if max_minutes else math.inf)
+
+
+def _run_minutes(point: ResolvedPoint, threads: int, particle_steps_per_second: float) -> int:
+    t = max(threads, 1)
+    speedup = 1 / (SERIAL_SHARE + (1 - SERIAL_SHARE) / t)
+    return START_MINUTES + math.ceil(point.particle_steps / (particle_steps_per_second
+                                                             * speedup) / 60)
+
+
+def run_attempts(point: ResolvedPoint, threads: int, particle_steps_per_second: float,
+                 max_minutes: int | None = None) -> int:
+    """Attempts the run's job needs when each may take at most ``max_minutes``: every
+    attempt after the first resumes from the checkpoint and pays START_MINUTES again."""
+    minutes = _run_minutes(point, threads, particle_steps_per_second)
+    if not max_minutes or minutes <= max_minutes:
+        return 1
+    per_attempt = max(int(max_minutes) - START_MINUTES, 1)
+    return math.ceil((minutes - START_MINUTES) / per_attempt)
 
 
 def resolve_point(sweep: str, spec: Mapping[str, Any], point: str):
@@ -400,10 +412,9 @@ def check_sweep(sweep: str, spec: Mapping[str, Any]) -> dict[str, ResolvedPoint]
         if len(cfg.fluids) < kind.min_fluids:
             raise StudyError(sweep, p, "fluids", [f.name for f in cfg.fluids],
                              f"at least {kind.min_fluids} fluids (kind {name})")
-        n = estimated_particles(cfg)
         size = plan_size(sweep, p, cfg)
-        out[p] = ResolvedPoint(sweep, p, cfg.scenario, n, n * size.n_steps,
-                               size.memory_bytes)
+        out[p] = ResolvedPoint(sweep, p, cfg.scenario, size.n_capacity,
+                               size.n_capacity * size.n_steps, size.memory_bytes)
     return out
 
 

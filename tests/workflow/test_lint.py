@@ -43,29 +43,59 @@ def test_slurm_profile_dry_run(tmp_path):
     assert "simulate" in proc.stdout + proc.stderr
 
 
-def test_a_large_run_asks_slurm_for_its_memory_and_time(tmp_path):
-    """A simulation job's mem_mb and runtime come from its run's plan: a run of 1M
-    particles asks for its memory estimate (not a fixed 2 GB), and job_resources sets the
-    rate and caps the minutes."""
-    study = tmp_path / "big.yaml"
-    study.write_text(
-        "job_resources: {particle_steps_per_second: 1000, max_runtime: 400}\n"
-        "threads: {max: 1}\n"
-        "sweeps:\n  big:\n    config: config/scenarios/dam_break.yaml\n"
-        "    set: {time.t_end: 0.0001, time.dt: 0.00001}\n"
-        "    grid: {n: {key: particles.n_particles, values: [2000, 2000000]}}\n")
+def _simulate_resources(out: str) -> dict:
+    """{point: (mem_mb, runtime)} of the `rule simulate:` jobs of a dry run's output."""
+    jobs = {}
+    for block in out.split("rule simulate:")[1:]:
+        block = block.split("\n\n")[0]
+        point = re.search(r"point=(\S+)", block).group(1)
+        resources = re.search(r"resources: (.*)", block).group(1)
+        jobs[point] = (int(re.search(r"mem_mb=(\d+)", resources).group(1)),
+                       int(re.search(r"runtime=(\d+)", resources).group(1)))
+    return jobs
+
+
+def _slurm_dry_run(tmp_path, study_text):
+    study = tmp_path / "study.yaml"
+    study.write_text(study_text)
     proc = subprocess.run([_tool("snakemake"), "--profile", "config/profiles/slurm", "-n",
                            "--configfile", str(study), "--config",
                            f"results={tmp_path / 'results'}", "--nolock"], cwd=ROOT,
                           capture_output=True, text=True)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-3000:]
-    jobs = {m.group(1): (int(m.group(2)), int(m.group(3))) for m in re.finditer(
-        r"point=(n~\d+).*?\n\s+priority.*?\n\s+resources: (?=.*mem_mb=(\d+))(?=.*runtime=(\d+))",
-        out)}
-    # 2,000 particles: the floor of 1000 MB; 10 steps x 2,000 at 1000 a second: 20 s -> 1 + 5
+    return out
+
+
+BIG = ("sweeps:\n  big:\n    config: config/scenarios/dam_break.yaml\n"
+       "    set: {time.t_end: 0.0001, time.dt: 0.00001}\n"
+       "    grid: {n: {key: particles.n_particles, values: [2000, 2000000]}}\n"
+       "threads: {max: 1}\n")
+
+
+def test_a_large_run_asks_slurm_for_its_memory_and_time(tmp_path):
+    """A simulation job's mem_mb and runtime come from its run's plan: a run of 2M
+    particles asks for its memory estimate (not a fixed 2 GB), and job_resources sets the
+    rate and caps the minutes."""
+    out = _slurm_dry_run(tmp_path, BIG + "job_resources: {particle_steps_per_second: 1000, "
+                                         "max_runtime: 400}\n")
+    jobs = _simulate_resources(out)
+    # 2,000 particles: the floor of 1000 MB; 10 steps x about 2,000 at 1000 a second:
+    # 20 s -> 1 minute + 5
     assert jobs["n~2000"] == (1000, 6)
     # 2M particles: 250 MB + 1.5 kB each + the bins, over 3 GB; 2e7 particle-steps at 1000
     # a second is 334 minutes + 5, under the cap of 400
     mem, minutes = jobs["n~2000000"]
-    assert 3000 < mem < 4000 and minutes == 5 + math.ceil(2e7 / 1000 / 60)
+    assert 3000 < mem < 4000 and abs(minutes - (5 + 2e7 / 1000 / 60)) < 2
+    assert "attempts of at most" not in out
+
+
+def test_a_run_the_time_cap_splits_is_named_with_the_retries_it_needs(tmp_path):
+    """max_runtime 100: the 2M run needs 339 minutes, 4 attempts of 100 (each resuming
+    and starting again): named at DAG time with the --retries it needs."""
+    out = _slurm_dry_run(tmp_path, BIG + "job_resources: {particle_steps_per_second: 1000, "
+                                         "max_runtime: 100}\n")
+    assert _simulate_resources(out)["n~2000000"][1] == 100
+    assert ("sweeps.big, point n~2000000: needs 4 attempts of at most 100 minutes "
+            "(job_resources.max_runtime): run with --retries 3 or more") in out
+    assert "point n~2000:" not in out

@@ -11,6 +11,7 @@ from sphlab.study import (
     kind_of,
     points as sweep_points,
     priority_of,
+    run_attempts,
     run_memory_mb,
     run_minutes,
     run_overrides,
@@ -43,6 +44,32 @@ except StudyError as err:
     raise WorkflowError(f"bad study: {err}") from None
 
 POINTS = {name: sweep_points(spec) for name, spec in SWEEPS.items()}
+
+
+def _say_attempts():
+    """Say at DAG time which runs job_resources.max_runtime splits over several attempts
+    (each resuming from the checkpoint): --retries must allow them, or the run stops
+    unfinished (the SLURM profile sets retries: 2)."""
+    res, thr = config["job_resources"], config["threads"]
+    cap = res.get("max_runtime")
+    if not cap:
+        return
+    for sweep, resolved in RESOLVED.items():
+        for point, run in resolved.items():
+            threads = run_threads(
+                run.n_estimate, thr["particles_per_thread"], thr.get("max")
+            )
+            need = run_attempts(run, threads, res["particle_steps_per_second"], cap)
+            if need > 1:
+                print(
+                    f"sphlab: sweeps.{sweep}, point {point}: needs {need} attempts of at "
+                    f"most {cap} minutes (job_resources.max_runtime): run with --retries "
+                    f"{need - 1} or more, or it stops unfinished",
+                    file=sys.stderr,
+                )
+
+
+_say_attempts()
 
 
 wildcard_constraints:
