@@ -241,6 +241,9 @@ def test_a_stopped_run_whose_client_is_killed_ends(srv, tmp_path):
     env, folder = srv
     proc, run = _served_job(env, tmp_path / "k.nc", "20")
     n = len(served_runs(folder))
+    # stopped once it writes (its signal handlers are set by then; a run stopped and
+    # killed before that dies of the signal, exit -15, before it has written anything)
+    _until(lambda: list(tmp_path.glob("*k.nc*")), "the run did not start writing", 60)
     os.kill(proc.pid, signal.SIGTSTP)
     _until(lambda: _state(run) == "T", "the run was not stopped")
     proc.kill()  # Ctrl-Z, then kill -9 %1: the run must not stay stopped for ever
