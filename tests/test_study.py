@@ -141,8 +141,8 @@ def test_work_and_priority_from_the_plan():
     for p, r in resolved.items():
         plan = make_plan(load_config(spec["config"], study.run_overrides(spec, p)))
         assert r.particle_steps == r.n_estimate * plan.n_steps > 0
-    small = study.ResolvedPoint("s", "a", "dam_break", 100, 10**6, 3e8)
-    large = study.ResolvedPoint("s", "b", "dam_break", 32000, 3 * 10**9, 3e8)
+    small = study.ResolvedPoint("s", "a", "dam_break", 100, 10**6, 3e8, 0.0)
+    large = study.ResolvedPoint("s", "b", "dam_break", 32000, 3 * 10**9, 3e8, 0.0)
     assert study.priority_of(large) > study.priority_of(small) == 6.0
 
 
@@ -157,9 +157,9 @@ def test_job_memory_and_time_from_the_plan():
     for p, r in study.check_study({"s": spec})["s"].items():
         plan = make_plan(load_config(spec["config"], study.run_overrides(spec, p)))
         assert r.memory_bytes == memory_need(plan.n_capacity, plan.grid.n_bins) > 0
-    point = study.ResolvedPoint("s", "a", "dam_break", 10**6, 6 * 10**10, 1.75e9 + 1)
+    point = study.ResolvedPoint("s", "a", "dam_break", 10**6, 6 * 10**10, 1.75e9 + 1, 0.0)
     assert study.run_memory_mb(point) == 1800
-    assert study.run_memory_mb(study.ResolvedPoint("s", "b", "dam_break", 100, 1, 3e8)) == 1000
+    assert study.run_memory_mb(study.ResolvedPoint("s", "b", "dam_break", 100, 1, 3e8, 0.0)) == 1000
     # 6e10 particle-steps at 1e6 a second: 1000 minutes, plus 5
     assert study.run_minutes(point, 1, 1e6) == 1005
     # Amdahl with a serial third: 2 threads 1.5x, 3 threads 1 / (1/3 + 2/9) = 1.8x
@@ -168,11 +168,42 @@ def test_job_memory_and_time_from_the_plan():
     assert study.run_minutes(point, 1000, 1e6) == 5 + 334  # never more than 3x
     assert study.run_minutes(point, 1, 1e6, max_minutes=240) == 240
     assert isinstance(study.run_minutes(point, 1, 1e6, max_minutes=240.0), int)
-    tiny = study.ResolvedPoint("s", "c", "dam_break", 100, 1, 3e8)
+    tiny = study.ResolvedPoint("s", "c", "dam_break", 100, 1, 3e8, 0.0)
     assert study.run_minutes(tiny, 1, 1e6) == 6
     # attempts: the first does 235 minutes of work, each later one 235 more (5 to start)
     assert study.run_attempts(point, 1, 1e6, 240) == math.ceil(1000 / 235) == 5
     assert study.run_attempts(point, 1, 1e6, None) == study.run_attempts(tiny, 1, 1e6, 240) == 1
+
+
+def test_record_size_is_what_a_reader_loads(tmp_path):
+    """record_bytes of a point: the run record's data as loaded in memory (plus at most
+    64 kB for coordinates and attributes), which the analysis and movie jobs size by."""
+    import os
+    import subprocess
+    import sys
+
+    import sphlab
+
+    spec = _sweep(set_={"particles.n_particles": 300, "time.t_end": 0.05,
+                        "time.save_every": 5}, grid={"b": {"key": "walls.beta",
+                                                           "values": [0.5]}})
+    (r,) = study.check_study({"s": spec})["s"].values()
+    out = tmp_path / "r.nc"
+    sets = [a for kv in study.run_overrides(spec, "b~0.5") for a in ("--set", kv)]
+    subprocess.run([sys.executable, "-m", "sphlab", "run", DAM, "-o", str(out), "--quiet",
+                    *sets], check=True, env={**os.environ, "SPHLAB_SERVER": "off"})
+    with sphlab.open_run(out) as ds:
+        loaded = ds.load().nbytes
+    assert loaded <= r.record_bytes < loaded + 64e3
+
+
+def test_reader_jobs_memory_and_time():
+    """Jobs that load whole records: 300 MB + 2.5x the largest record, at least the
+    floor; 5 minutes + the records at 5 MB/s, at least the floor."""
+    assert study.reader_memory_mb(1.39e9, 2000) == 3800  # the study's N = 31,752 record
+    assert study.reader_memory_mb(1e6, 2000) == 2000
+    assert study.reader_minutes(1.57e9, 20) == 20  # 5 + 1.57e9 / 5e6 / 60 = 5 + 6
+    assert study.reader_minutes(30e9, 20) == 5 + 100
 
 
 def test_derived_quantities_fail_at_dag_time():

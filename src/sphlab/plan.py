@@ -33,7 +33,7 @@ from sphlab.config import ObstacleConfig, SimConfig
 from sphlab.grid import MAX_BINS, Grid, make_grid
 from sphlab.integrate import default_dt, semi_implicit_euler
 from sphlab.kernels import advance_in_box, count_violations
-from sphlab.limits import Limits, memory_need
+from sphlab.limits import Limits, memory_need, output_bytes
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import Particles
 from sphlab.physics import compute_density, scale_by_mass
@@ -180,11 +180,18 @@ class RunSize:
     n_steps: int
     n_capacity: int  # particle slots (more than the initial particles with sources)
     n_bins: int
+    save_every: int
 
     @property
     def memory_bytes(self) -> float:
         """The memory the run is allowed for (:func:`sphlab.limits.memory_need`)."""
         return memory_need(self.n_capacity, self.n_bins)
+
+    @property
+    def record_bytes(self) -> float:
+        """The size of its finished record, uncompressed: what a reader that loads it
+        holds in memory (:func:`sphlab.limits.output_bytes`)."""
+        return output_bytes(self.n_steps, self.save_every, self.n_capacity)
 
 
 def run_size(cfg: SimConfig, limits: Limits | None = None) -> RunSize:
@@ -193,7 +200,7 @@ def run_size(cfg: SimConfig, limits: Limits | None = None) -> RunSize:
     cap, steps, memory, output size), but without the mass rule: no kernel is loaded or
     compiled, so the workflow can call it for every point while Snakemake builds the DAG."""
     lay = _layout(cfg, limits or Limits(), None)
-    return RunSize(lay.n_steps, lay.n_capacity, lay.grid.n_bins)
+    return RunSize(lay.n_steps, lay.n_capacity, lay.grid.n_bins, cfg.time.save_every)
 
 
 def count_steps(cfg: SimConfig, limits: Limits | None = None) -> int:

@@ -291,6 +291,7 @@ class ResolvedPoint:
     n_estimate: int  # the plan's particle slots (initial particles, or capacity with sources)
     particle_steps: int  # n_estimate x the plan's number of steps: the run's work
     memory_bytes: float  # what the run is allowed for (sphlab.limits.memory_need)
+    record_bytes: float  # its record, uncompressed (sphlab.limits.output_bytes)
 
 
 def priority_of(point: ResolvedPoint) -> float:
@@ -351,6 +352,30 @@ def run_attempts(point: ResolvedPoint, threads: int, particle_steps_per_second: 
         return 1
     per_attempt = max(int(max_minutes) - START_MINUTES, 1)
     return math.ceil((minutes - START_MINUTES) / per_attempt)
+
+
+# The jobs that load whole run records (a sweep's analysis, a run's movie) hold about
+# READER_FACTOR x the record in memory at their peak, on top of READER_BASE: measured
+# with a record of 1.39 GB (N = 31,752, 1,069 frames), the analysis peaked at 2.96 GB
+# and the movie at 2.39 GB (docs/performance.md). Their time: READER_START minutes plus
+# the records at READER_BYTES_PER_SECOND (the analysis read 50 MB/s there, the movie 22).
+READER_BASE = 300e6
+READER_FACTOR = 2.5
+READER_START = 5
+READER_BYTES_PER_SECOND = 5e6
+
+
+def reader_memory_mb(record_bytes: float, floor_mb: int) -> int:
+    """mem_mb of a job that loads records of up to ``record_bytes`` one at a time: READER_BASE
+    + READER_FACTOR x the record, in MB rounded up to a hundred, at least ``floor_mb``."""
+    return max(floor_mb, math.ceil((READER_BASE + READER_FACTOR * record_bytes) / 1e8) * 100)
+
+
+def reader_minutes(total_bytes: float, floor_minutes: int) -> int:
+    """runtime (minutes) of a job that loads ``total_bytes`` of records: READER_START plus
+    the bytes at READER_BYTES_PER_SECOND, rounded up, at least ``floor_minutes``."""
+    return max(floor_minutes,
+               READER_START + math.ceil(total_bytes / READER_BYTES_PER_SECOND / 60))
 
 
 def resolve_point(sweep: str, spec: Mapping[str, Any], point: str):
@@ -414,7 +439,8 @@ def check_sweep(sweep: str, spec: Mapping[str, Any]) -> dict[str, ResolvedPoint]
                              f"at least {kind.min_fluids} fluids (kind {name})")
         size = plan_size(sweep, p, cfg)
         out[p] = ResolvedPoint(sweep, p, cfg.scenario, size.n_capacity,
-                               size.n_capacity * size.n_steps, size.memory_bytes)
+                               size.n_capacity * size.n_steps, size.memory_bytes,
+                               size.record_bytes)
     return out
 
 

@@ -1,6 +1,5 @@
 """The workflow is lint-clean (snakemake --lint) and snakefmt-formatted."""
 
-import math
 import re
 import shutil
 import subprocess
@@ -45,14 +44,7 @@ def test_slurm_profile_dry_run(tmp_path):
 
 def _simulate_resources(out: str) -> dict:
     """{point: (mem_mb, runtime)} of the `rule simulate:` jobs of a dry run's output."""
-    jobs = {}
-    for block in out.split("rule simulate:")[1:]:
-        block = block.split("\n\n")[0]
-        point = re.search(r"point=(\S+)", block).group(1)
-        resources = re.search(r"resources: (.*)", block).group(1)
-        jobs[point] = (int(re.search(r"mem_mb=(\d+)", resources).group(1)),
-                       int(re.search(r"runtime=(\d+)", resources).group(1)))
-    return jobs
+    return {p: (r["mem_mb"], r["runtime"]) for p, r in _resources_of(out, "simulate").items()}
 
 
 def _slurm_dry_run(tmp_path, study_text):
@@ -68,9 +60,22 @@ def _slurm_dry_run(tmp_path, study_text):
 
 
 BIG = ("sweeps:\n  big:\n    config: config/scenarios/dam_break.yaml\n"
-       "    set: {time.t_end: 0.0001, time.dt: 0.00001}\n"
+       "    set: {time.t_end: 0.0001, time.dt: 0.00001, time.save_every: 1}\n"
        "    grid: {n: {key: particles.n_particles, values: [2000, 2000000]}}\n"
+       "    movie: all\n"
        "threads: {max: 1}\n")
+
+
+def _resources_of(out: str, rule: str) -> dict:
+    """{point or '': {resource: value}} of the jobs of one rule in a dry run's output."""
+    jobs = {}
+    for block in out.split(f"rule {rule}:")[1:]:
+        block = block.split("\n\n")[0]
+        point = re.search(r"point=(\S+)", block)
+        resources = re.search(r"resources: (.*)", block).group(1)
+        jobs[point.group(1) if point else ""] = {
+            k: int(v) for k, v in re.findall(r"(mem_mb|runtime)=(\d+)", resources)}
+    return jobs
 
 
 def test_a_large_run_asks_slurm_for_its_memory_and_time(tmp_path):
@@ -88,6 +93,12 @@ def test_a_large_run_asks_slurm_for_its_memory_and_time(tmp_path):
     mem, minutes = jobs["n~2000000"]
     assert 3000 < mem < 4000 and abs(minutes - (5 + 2e7 / 1000 / 60)) < 2
     assert "attempts of at most" not in out
+    # the jobs that load whole records: 11 frames of 2M particles, about 950 MB: the
+    # analysis 300 MB + 2.5x that; the movie its floor of 3000 MB
+    analysis = _resources_of(out, "analyse_big")[""]
+    assert 2600 <= analysis["mem_mb"] <= 2800 and analysis["runtime"] == 20
+    movies = _resources_of(out, "movie")
+    assert movies["n~2000000"]["mem_mb"] == movies["n~2000"]["mem_mb"] == 3000
 
 
 def test_a_run_the_time_cap_splits_is_named_with_the_retries_it_needs(tmp_path):

@@ -17,8 +17,7 @@ for _sweep in SWEEPS:
         conda:
             "../envs/sphlab.yaml"
         resources:
-            mem_mb=2000,
-            runtime=20,
+            **analyse_resources(_sweep),
         params:
             dims=list(SWEEPS[_sweep]["grid"]),
             points=points(_sweep),

@@ -11,6 +11,8 @@ from sphlab.study import (
     kind_of,
     points as sweep_points,
     priority_of,
+    reader_memory_mb,
+    reader_minutes,
     run_attempts,
     run_memory_mb,
     run_minutes,
@@ -111,6 +113,29 @@ def simulate_runtime(wildcards, threads):
         res["particle_steps_per_second"],
         res.get("max_runtime"),
     )
+
+
+def analyse_resources(sweep):
+    """mem_mb and runtime of a sweep's analysis, which loads its records one by one: the
+    largest decides the memory, all of them the time (study.reader_memory_mb, _minutes).
+    """
+    records = [run.record_bytes for run in RESOLVED[sweep].values()]
+    return {
+        "mem_mb": reader_memory_mb(max(records), 2000),
+        "runtime": reader_minutes(sum(records), 20),
+    }
+
+
+def movie_mem_mb(wildcards):
+    """mem_mb of a run's movie, which loads its record (study.reader_memory_mb)."""
+    return reader_memory_mb(
+        RESOLVED[wildcards.sweep][wildcards.point].record_bytes, 3000
+    )
+
+
+def movie_runtime(wildcards):
+    """runtime (minutes) of a run's movie (study.reader_minutes)."""
+    return reader_minutes(RESOLVED[wildcards.sweep][wildcards.point].record_bytes, 15)
 
 
 def simulate_priority(wildcards):

@@ -16,8 +16,8 @@ rule movie:
     conda:
         "../envs/sphlab.yaml"
     resources:
-        mem_mb=3000,
-        runtime=15,
+        mem_mb=movie_mem_mb,
+        runtime=movie_runtime,
     params:
         fps=config["movies"]["fps"],
         max_frames=config["movies"]["max_frames"],
