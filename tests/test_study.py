@@ -141,8 +141,8 @@ def test_work_and_priority_from_the_plan():
     for p, r in resolved.items():
         plan = make_plan(load_config(spec["config"], study.run_overrides(spec, p)))
         assert r.particle_steps == r.n_estimate * plan.n_steps > 0
-    small = study.ResolvedPoint("s", "a", "dam_break", 100, 10**6, 3e8, 0.0)
-    large = study.ResolvedPoint("s", "b", "dam_break", 32000, 3 * 10**9, 3e8, 0.0)
+    small = study.ResolvedPoint("s", "a", "dam_break", 100, 10**6, 3e8, 0.0, 1)
+    large = study.ResolvedPoint("s", "b", "dam_break", 32000, 3 * 10**9, 3e8, 0.0, 1)
     assert study.priority_of(large) > study.priority_of(small) == 6.0
 
 
@@ -157,9 +157,10 @@ def test_job_memory_and_time_from_the_plan():
     for p, r in study.check_study({"s": spec})["s"].items():
         plan = make_plan(load_config(spec["config"], study.run_overrides(spec, p)))
         assert r.memory_bytes == memory_need(plan.n_capacity, plan.grid.n_bins) > 0
-    point = study.ResolvedPoint("s", "a", "dam_break", 10**6, 6 * 10**10, 1.75e9 + 1, 0.0)
+    point = study.ResolvedPoint("s", "a", "dam_break", 10**6, 6 * 10**10, 1.75e9 + 1, 0.0, 1)
     assert study.run_memory_mb(point) == 1800
-    assert study.run_memory_mb(study.ResolvedPoint("s", "b", "dam_break", 100, 1, 3e8, 0.0)) == 1000
+    small = study.ResolvedPoint("s", "b", "dam_break", 100, 1, 3e8, 0.0, 1)
+    assert study.run_memory_mb(small) == 1000
     # 6e10 particle-steps at 1e6 a second: 1000 minutes, plus 5
     assert study.run_minutes(point, 1, 1e6) == 1005
     # Amdahl with a serial third: 2 threads 1.5x, 3 threads 1 / (1/3 + 2/9) = 1.8x
@@ -168,33 +169,42 @@ def test_job_memory_and_time_from_the_plan():
     assert study.run_minutes(point, 1000, 1e6) == 5 + 334  # never more than 3x
     assert study.run_minutes(point, 1, 1e6, max_minutes=240) == 240
     assert isinstance(study.run_minutes(point, 1, 1e6, max_minutes=240.0), int)
-    tiny = study.ResolvedPoint("s", "c", "dam_break", 100, 1, 3e8, 0.0)
+    tiny = study.ResolvedPoint("s", "c", "dam_break", 100, 1, 3e8, 0.0, 1)
     assert study.run_minutes(tiny, 1, 1e6) == 6
     # attempts: the first does 235 minutes of work, each later one 235 more (5 to start)
     assert study.run_attempts(point, 1, 1e6, 240) == math.ceil(1000 / 235) == 5
     assert study.run_attempts(point, 1, 1e6, None) == study.run_attempts(tiny, 1, 1e6, 240) == 1
 
 
-def test_record_size_is_what_a_reader_loads(tmp_path):
-    """record_bytes of a point: the run record's data as loaded in memory (plus at most
-    64 kB for coordinates and attributes), which the analysis and movie jobs size by."""
+@pytest.mark.parametrize("scenario, sets, key, value", [
+    ("dam_break", {"particles.n_particles": 300, "time.t_end": 0.05, "time.save_every": 5},
+     "walls.beta", 0.5),
+    ("tunnel", {"time.t_end": 0.01, "time.save_every": 3}, "tunnel.inflow_speed", 1.0),
+])
+def test_record_size_is_what_a_reader_loads(tmp_path, scenario, sets, key, value):
+    """record_bytes of a point is the run record as loaded in memory (every variable and
+    coordinate), plus RECORD_BYTES_FIXED: what the analysis and movie jobs size by. A
+    scenario with sources records every particle slot of its plan in every frame."""
     import os
     import subprocess
     import sys
 
     import sphlab
+    from sphlab.limits import RECORD_BYTES_FIXED
 
-    spec = _sweep(set_={"particles.n_particles": 300, "time.t_end": 0.05,
-                        "time.save_every": 5}, grid={"b": {"key": "walls.beta",
-                                                           "values": [0.5]}})
+    config = str(ROOT / "config" / "scenarios" / f"{scenario}.yaml")
+    spec = {"config": config, "set": sets, "grid": {"a": {"key": key, "values": [value]}}}
     (r,) = study.check_study({"s": spec})["s"].values()
     out = tmp_path / "r.nc"
-    sets = [a for kv in study.run_overrides(spec, "b~0.5") for a in ("--set", kv)]
-    subprocess.run([sys.executable, "-m", "sphlab", "run", DAM, "-o", str(out), "--quiet",
-                    *sets], check=True, env={**os.environ, "SPHLAB_SERVER": "off"})
+    args = [a for kv in study.run_overrides(spec, f"a~{value}") for a in ("--set", kv)]
+    subprocess.run([sys.executable, "-m", "sphlab", "run", config, "-o", str(out),
+                    "--quiet", *args], check=True, env={**os.environ, "SPHLAB_SERVER": "off"})
     with sphlab.open_run(out) as ds:
-        loaded = ds.load().nbytes
-    assert loaded <= r.record_bytes < loaded + 64e3
+        loaded = ds.load()
+    assert r.record_bytes - RECORD_BYTES_FIXED == loaded.nbytes
+    assert loaded.sizes["particle"] == r.n_estimate
+    if scenario == "tunnel":
+        assert int(loaded["n_active"][0]) < r.n_estimate  # the slots, not the particles
 
 
 def test_reader_jobs_memory_and_time():
@@ -204,6 +214,18 @@ def test_reader_jobs_memory_and_time():
     assert study.reader_memory_mb(1e6, 2000) == 2000
     assert study.reader_minutes(1.57e9, 20) == 20  # 5 + 1.57e9 / 5e6 / 60 = 5 + 6
     assert study.reader_minutes(30e9, 20) == 5 + 100
+    assert study.reader_minutes(1e6, 20, 600_000) == 5 + 101  # 6000 s of frames + 0.2 s
+    # a movie adds 2 MB and 0.5 s + 10 us a particle per frame, at most max_frames of them
+    run = study.ResolvedPoint("s", "m", "dam_break", 31752, 0, 0.0, 1.39e9, 1069)
+    assert study.movie_memory_mb(run, 120, 3000) == math.ceil((3e8 + 2.5 * 1.39e9
+                                                             + 120 * 2e6) / 1e8) * 100
+    assert study.movie_memory_mb(run, 3000, 3000) == math.ceil((3e8 + 2.5 * 1.39e9
+                                                              + 1069 * 2e6) / 1e8) * 100
+    draw = 120 * (0.5 + 1e-5 * 31752)
+    assert study.movie_minutes(run, 120, 15) == max(15, 5 + 5 + math.ceil(draw / 60))
+    small = study.ResolvedPoint("s", "n", "dam_break", 100, 0, 0.0, 1e5, 10)
+    assert study.movie_memory_mb(small, 120, 3000) == 3000
+    assert study.movie_minutes(small, 120, 15) == 15
 
 
 def test_derived_quantities_fail_at_dag_time():

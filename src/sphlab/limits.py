@@ -26,7 +26,10 @@ BASE_MEMORY = 250e6  # bytes: interpreter, numba, numpy, netCDF
 BYTES_PER_PARTICLE = 1500.0  # particle arrays, search buffers, scratch, frame copy
 BYTES_PER_BIN = 8.0  # the sort's bin starts (int64) when the particles reach every bin
 RECORD_BYTES_PER_PARTICLE_FRAME = 41.0  # x, y, u, v, rho (f8) + active (i1)
-RECORD_BYTES_PER_PARTICLE = 25.0  # mass, rho0, fluid, fixed, ids
+# mass, rho0 (f8), fluid (i4), fixed (i1), bin_position (i8), the particle coordinate (i4)
+RECORD_BYTES_PER_PARTICLE = 33.0
+RECORD_BYTES_PER_FRAME = 56.0  # time, step, g_x, g_y, n_active, mass_in, mass_out (8 B)
+RECORD_BYTES_FIXED = 64e3  # attributes and headroom
 
 
 def physical_memory() -> float:
@@ -98,9 +101,12 @@ def n_frames(n_steps: int, save_every: int) -> int:
 
 
 def output_bytes(n_steps: int, save_every: int, n_capacity: int) -> float:
-    """Size of a finished record (bytes, before compression)."""
-    return (RECORD_BYTES_PER_PARTICLE_FRAME * n_frames(n_steps, save_every) * n_capacity
-            + RECORD_BYTES_PER_PARTICLE * n_capacity + 64e3)
+    """Size of a finished record (bytes, before compression): its variables as loaded
+    in memory, plus RECORD_BYTES_FIXED."""
+    frames = n_frames(n_steps, save_every)
+    return (RECORD_BYTES_PER_PARTICLE_FRAME * frames * n_capacity
+            + RECORD_BYTES_PER_PARTICLE * n_capacity + RECORD_BYTES_PER_FRAME * frames
+            + RECORD_BYTES_FIXED)
 
 
 def _free_bytes(path: Path) -> float:

@@ -33,7 +33,7 @@ from sphlab.config import ObstacleConfig, SimConfig
 from sphlab.grid import MAX_BINS, Grid, make_grid
 from sphlab.integrate import default_dt, semi_implicit_euler
 from sphlab.kernels import advance_in_box, count_violations
-from sphlab.limits import Limits, memory_need, output_bytes
+from sphlab.limits import Limits, memory_need, n_frames, output_bytes
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import Particles
 from sphlab.physics import compute_density, scale_by_mass
@@ -186,6 +186,11 @@ class RunSize:
     def memory_bytes(self) -> float:
         """The memory the run is allowed for (:func:`sphlab.limits.memory_need`)."""
         return memory_need(self.n_capacity, self.n_bins)
+
+    @property
+    def n_frames(self) -> int:
+        """Frames its finished record holds (:func:`sphlab.limits.n_frames`)."""
+        return n_frames(self.n_steps, self.save_every)
 
     @property
     def record_bytes(self) -> float:

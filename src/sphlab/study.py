@@ -292,6 +292,7 @@ class ResolvedPoint:
     particle_steps: int  # n_estimate x the plan's number of steps: the run's work
     memory_bytes: float  # what the run is allowed for (sphlab.limits.memory_need)
     record_bytes: float  # its record, uncompressed (sphlab.limits.output_bytes)
+    n_frames: int  # frames of its finished record
 
 
 def priority_of(point: ResolvedPoint) -> float:
@@ -358,11 +359,13 @@ def run_attempts(point: ResolvedPoint, threads: int, particle_steps_per_second: 
 # READER_FACTOR x the record in memory at their peak, on top of READER_BASE: measured
 # with a record of 1.39 GB (N = 31,752, 1,069 frames), the analysis peaked at 2.96 GB
 # and the movie at 2.39 GB (docs/performance.md). Their time: READER_START minutes plus
-# the records at READER_BYTES_PER_SECOND (the analysis read 50 MB/s there, the movie 22).
+# the records at READER_BYTES_PER_SECOND (the analysis read 50 MB/s there) and
+# READER_FRAME_SECONDS a frame (the analysis spends 1.4-3 ms a frame at N = 2k-8k).
 READER_BASE = 300e6
 READER_FACTOR = 2.5
 READER_START = 5
 READER_BYTES_PER_SECOND = 5e6
+READER_FRAME_SECONDS = 0.01
 
 
 def reader_memory_mb(record_bytes: float, floor_mb: int) -> int:
@@ -371,11 +374,36 @@ def reader_memory_mb(record_bytes: float, floor_mb: int) -> int:
     return max(floor_mb, math.ceil((READER_BASE + READER_FACTOR * record_bytes) / 1e8) * 100)
 
 
-def reader_minutes(total_bytes: float, floor_minutes: int) -> int:
-    """runtime (minutes) of a job that loads ``total_bytes`` of records: READER_START plus
-    the bytes at READER_BYTES_PER_SECOND, rounded up, at least ``floor_minutes``."""
-    return max(floor_minutes,
-               READER_START + math.ceil(total_bytes / READER_BYTES_PER_SECOND / 60))
+def reader_minutes(total_bytes: float, floor_minutes: int, frames: int = 0) -> int:
+    """runtime (minutes) of a job that loads ``total_bytes`` of records holding ``frames``
+    frames in all: READER_START plus the bytes at READER_BYTES_PER_SECOND and
+    READER_FRAME_SECONDS a frame, rounded up, at least ``floor_minutes``."""
+    seconds = total_bytes / READER_BYTES_PER_SECOND + READER_FRAME_SECONDS * frames
+    return max(floor_minutes, READER_START + math.ceil(seconds / 60))
+
+
+# A movie also keeps its frames (a 640 x 480 RGB image, 0.92 MB, for the MP4, a half-size
+# copy for the GIF and the GIF's stacked array) and draws each: about 0.15 s a frame at
+# N = 2k-8k; the 120 frames of N = 31,752 took 63 s with the record's load.
+MOVIE_FRAME_BYTES = 2e6
+MOVIE_FRAME_SECONDS = 0.5
+MOVIE_PARTICLE_FRAME_SECONDS = 1e-5
+
+
+def movie_memory_mb(point: ResolvedPoint, max_frames: int, floor_mb: int) -> int:
+    """mem_mb of the run's movie of at most ``max_frames`` frames: its record as for any
+    reader (:func:`reader_memory_mb`) and MOVIE_FRAME_BYTES a frame."""
+    frames = min(max_frames, point.n_frames)
+    need = READER_BASE + READER_FACTOR * point.record_bytes + MOVIE_FRAME_BYTES * frames
+    return max(floor_mb, math.ceil(need / 1e8) * 100)
+
+
+def movie_minutes(point: ResolvedPoint, max_frames: int, floor_minutes: int) -> int:
+    """runtime (minutes) of the run's movie: its record's load (:func:`reader_minutes`)
+    and, per frame, MOVIE_FRAME_SECONDS + MOVIE_PARTICLE_FRAME_SECONDS a particle."""
+    frames = min(max_frames, point.n_frames)
+    draw = frames * (MOVIE_FRAME_SECONDS + MOVIE_PARTICLE_FRAME_SECONDS * point.n_estimate)
+    return max(floor_minutes, reader_minutes(point.record_bytes, 0) + math.ceil(draw / 60))
 
 
 def resolve_point(sweep: str, spec: Mapping[str, Any], point: str):
@@ -440,7 +468,7 @@ def check_sweep(sweep: str, spec: Mapping[str, Any]) -> dict[str, ResolvedPoint]
         size = plan_size(sweep, p, cfg)
         out[p] = ResolvedPoint(sweep, p, cfg.scenario, size.n_capacity,
                                size.n_capacity * size.n_steps, size.memory_bytes,
-                               size.record_bytes)
+                               size.record_bytes, size.n_frames)
     return out
 
 

@@ -93,12 +93,33 @@ def test_a_large_run_asks_slurm_for_its_memory_and_time(tmp_path):
     mem, minutes = jobs["n~2000000"]
     assert 3000 < mem < 4000 and abs(minutes - (5 + 2e7 / 1000 / 60)) < 2
     assert "attempts of at most" not in out
-    # the jobs that load whole records: 11 frames of 2M particles, about 950 MB: the
-    # analysis 300 MB + 2.5x that; the movie its floor of 3000 MB
+
+
+def test_the_jobs_that_load_records_ask_for_them(tmp_path):
+    """A sweep's analysis asks for its largest record's memory and all its records'
+    time, a movie for its record and frames (sphlab.study.reader_*, movie_*): here two
+    runs of 1M and 2M particles, 101 frames, records of about 4.2 and 8.3 GB."""
+    from sphlab import study
+
+    out = _slurm_dry_run(tmp_path, BIG.replace("time.t_end: 0.0001", "time.t_end: 0.001")
+                         .replace("[2000, 2000000]", "[1000000, 2000000]"))
+    resolved = study.check_study({"big": {
+        "config": "config/scenarios/dam_break.yaml",
+        "set": {"time.t_end": 0.001, "time.dt": 0.00001, "time.save_every": 1},
+        "grid": {"n": {"key": "particles.n_particles", "values": [1000000, 2000000]}}}})
+    runs = resolved["big"]
+    small, large = runs["n~1000000"], runs["n~2000000"]
+    assert large.n_frames == 101 and large.record_bytes > 1.9 * small.record_bytes > 7e9
     analysis = _resources_of(out, "analyse_big")[""]
-    assert 2600 <= analysis["mem_mb"] <= 2800 and analysis["runtime"] == 20
+    assert analysis == {"mem_mb": study.reader_memory_mb(large.record_bytes, 2000),
+                        "runtime": study.reader_minutes(large.record_bytes
+                                                        + small.record_bytes, 20, 202)}
+    assert analysis["mem_mb"] > 20000 and analysis["runtime"] > 40  # max, and the sum
     movies = _resources_of(out, "movie")
-    assert movies["n~2000000"]["mem_mb"] == movies["n~2000"]["mem_mb"] == 3000
+    for point, run in runs.items():
+        assert movies[point] == {"mem_mb": study.movie_memory_mb(run, 120, 3000),
+                                 "runtime": study.movie_minutes(run, 120, 15)}
+    assert movies["n~2000000"]["mem_mb"] > movies["n~1000000"]["mem_mb"] > 10000
 
 
 def test_a_run_the_time_cap_splits_is_named_with_the_retries_it_needs(tmp_path):

@@ -9,6 +9,8 @@ from sphlab.study import (
     check_study,
     figures_of,
     kind_of,
+    movie_memory_mb,
+    movie_minutes,
     points as sweep_points,
     priority_of,
     reader_memory_mb,
@@ -119,23 +121,24 @@ def analyse_resources(sweep):
     """mem_mb and runtime of a sweep's analysis, which loads its records one by one: the
     largest decides the memory, all of them the time (study.reader_memory_mb, _minutes).
     """
-    records = [run.record_bytes for run in RESOLVED[sweep].values()]
+    runs = RESOLVED[sweep].values()
+    records = [run.record_bytes for run in runs]
     return {
         "mem_mb": reader_memory_mb(max(records), 2000),
-        "runtime": reader_minutes(sum(records), 20),
+        "runtime": reader_minutes(sum(records), 20, sum(run.n_frames for run in runs)),
     }
 
 
 def movie_mem_mb(wildcards):
-    """mem_mb of a run's movie, which loads its record (study.reader_memory_mb)."""
-    return reader_memory_mb(
-        RESOLVED[wildcards.sweep][wildcards.point].record_bytes, 3000
-    )
+    """mem_mb of a run's movie: its record and its frames (study.movie_memory_mb)."""
+    run = RESOLVED[wildcards.sweep][wildcards.point]
+    return movie_memory_mb(run, config["movies"]["max_frames"], 3000)
 
 
 def movie_runtime(wildcards):
-    """runtime (minutes) of a run's movie (study.reader_minutes)."""
-    return reader_minutes(RESOLVED[wildcards.sweep][wildcards.point].record_bytes, 15)
+    """runtime (minutes) of a run's movie (study.movie_minutes)."""
+    run = RESOLVED[wildcards.sweep][wildcards.point]
+    return movie_minutes(run, config["movies"]["max_frames"], 15)
 
 
 def simulate_priority(wildcards):
