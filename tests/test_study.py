@@ -2,6 +2,7 @@
 frame-scatter helper."""
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -226,6 +227,21 @@ def test_reader_jobs_memory_and_time():
     small = study.ResolvedPoint("s", "n", "dam_break", 100, 0, 0.0, 1e5, 10)
     assert study.movie_memory_mb(small, 120, 3000) == 3000
     assert study.movie_minutes(small, 120, 15) == 15
+
+
+def test_a_retried_reader_asks_for_more_memory():
+    """Attempt k of a reader job (Snakemake's ``attempt``) asks k times the first: a job
+    killed for its memory is not retried with the same request."""
+    assert study.reader_memory_mb(1.39e9, 2000, 2) == 2 * 3800
+    assert study.reader_memory_mb(1e6, 2000, 3) == 3 * 2000
+    small = study.ResolvedPoint("s", "n", "dam_break", 100, 0, 0.0, 1e5, 10)
+    assert study.movie_memory_mb(small, 120, 3000, 2) == 6000
+    for bad in (0, -1, 1.5, True, "2"):
+        said = re.escape(f"attempt: got {bad!r}; expected an integer")
+        with pytest.raises(ValueError, match=said):
+            study.reader_memory_mb(1e6, 2000, bad)
+        with pytest.raises(ValueError, match="attempt: got"):
+            study.movie_memory_mb(small, 120, 3000, bad)
 
 
 def test_derived_quantities_fail_at_dag_time():

@@ -368,10 +368,19 @@ READER_BYTES_PER_SECOND = 5e6
 READER_FRAME_SECONDS = 0.01
 
 
-def reader_memory_mb(record_bytes: float, floor_mb: int) -> int:
+def reader_memory_mb(record_bytes: float, floor_mb: int, attempt: int = 1) -> int:
     """mem_mb of a job that loads records of up to ``record_bytes`` one at a time: READER_BASE
-    + READER_FACTOR x the record, in MB rounded up to a hundred, at least ``floor_mb``."""
-    return max(floor_mb, math.ceil((READER_BASE + READER_FACTOR * record_bytes) / 1e8) * 100)
+    + READER_FACTOR x the record, in MB rounded up to a hundred, at least ``floor_mb``;
+    ``attempt`` times that in the job's attempt number ``attempt`` (a reader killed for
+    its memory is retried with more)."""
+    need = max(floor_mb, math.ceil((READER_BASE + READER_FACTOR * record_bytes) / 1e8) * 100)
+    return need * _attempt(attempt)
+
+
+def _attempt(attempt: int) -> int:
+    if isinstance(attempt, bool) or not isinstance(attempt, int) or attempt < 1:
+        raise ValueError(f"attempt: got {attempt!r}; expected an integer >= 1")
+    return attempt
 
 
 def reader_minutes(total_bytes: float, floor_minutes: int, frames: int = 0) -> int:
@@ -390,12 +399,14 @@ MOVIE_FRAME_SECONDS = 0.5
 MOVIE_PARTICLE_FRAME_SECONDS = 1e-5
 
 
-def movie_memory_mb(point: ResolvedPoint, max_frames: int, floor_mb: int) -> int:
+def movie_memory_mb(point: ResolvedPoint, max_frames: int, floor_mb: int,
+                    attempt: int = 1) -> int:
     """mem_mb of the run's movie of at most ``max_frames`` frames: its record as for any
-    reader (:func:`reader_memory_mb`) and MOVIE_FRAME_BYTES a frame."""
+    reader (:func:`reader_memory_mb`, ``attempt`` times in attempt ``attempt``) and
+    MOVIE_FRAME_BYTES a frame."""
     frames = min(max_frames, point.n_frames)
     need = READER_BASE + READER_FACTOR * point.record_bytes + MOVIE_FRAME_BYTES * frames
-    return max(floor_mb, math.ceil(need / 1e8) * 100)
+    return max(floor_mb, math.ceil(need / 1e8) * 100) * _attempt(attempt)
 
 
 def movie_minutes(point: ResolvedPoint, max_frames: int, floor_minutes: int) -> int:

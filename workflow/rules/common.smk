@@ -119,20 +119,23 @@ def simulate_runtime(wildcards, threads):
 
 def analyse_resources(sweep):
     """mem_mb and runtime of a sweep's analysis, which loads its records one by one: the
-    largest decides the memory, all of them the time (study.reader_memory_mb, _minutes).
-    """
+    largest decides the memory (more in each retry), all of them the time
+    (study.reader_memory_mb, _minutes)."""
     runs = RESOLVED[sweep].values()
-    records = [run.record_bytes for run in runs]
+    largest = max(run.record_bytes for run in runs)
     return {
-        "mem_mb": reader_memory_mb(max(records), 2000),
-        "runtime": reader_minutes(sum(records), 20, sum(run.n_frames for run in runs)),
+        "mem_mb": lambda wildcards, attempt: reader_memory_mb(largest, 2000, attempt),
+        "runtime": reader_minutes(
+            sum(run.record_bytes for run in runs), 20, sum(run.n_frames for run in runs)
+        ),
     }
 
 
-def movie_mem_mb(wildcards):
-    """mem_mb of a run's movie: its record and its frames (study.movie_memory_mb)."""
+def movie_mem_mb(wildcards, attempt):
+    """mem_mb of a run's movie: its record and its frames, more in each retry
+    (study.movie_memory_mb)."""
     run = RESOLVED[wildcards.sweep][wildcards.point]
-    return movie_memory_mb(run, config["movies"]["max_frames"], 3000)
+    return movie_memory_mb(run, config["movies"]["max_frames"], 3000, attempt)
 
 
 def movie_runtime(wildcards):
