@@ -18,8 +18,8 @@ module; a miss (a kernel not
 yet compiled on this machine) refreshes as numba does, with SciPy's BLAS hidden
 (:func:`skip_scipy_blas`; sphlab's kernels use no BLAS: no ``np.dot`` or ``np.linalg``
 in jitted code). The machine code run is the same either way, so results are
-bit-identical. Only the ``sphlab run`` command calls them; the library (``import
-sphlab``) leaves numba as it is.
+bit-identical. Only the ``sphlab run`` command and the workflow's DAG-time check of the
+study call them; the library (``import sphlab``) leaves numba as it is.
 """
 
 from __future__ import annotations

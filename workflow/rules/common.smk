@@ -21,6 +21,7 @@ from sphlab.study import (
     run_overrides,
     run_threads,
 )
+from sphlab.startup import lean_cache_loads
 
 RESULTS = config["results"]
 
@@ -42,6 +43,9 @@ SWEEPS = config["sweeps"]
 
 # Every point of every sweep resolved with sphlab's config loader before the DAG is built:
 # a bad key, type or range fails `snakemake -n` here, naming sweep, point, key and value.
+# The plans call one cached kernel: loaded as `sphlab run` loads its kernels, without
+# numba's full target refresh (sphlab.startup).
+lean_cache_loads()
 try:
     RESOLVED = check_study(SWEEPS)
 except StudyError as err:
