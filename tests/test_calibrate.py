@@ -40,7 +40,8 @@ def test_measured_once_then_read_from_the_cache(cache, monkeypatch):
     assert _choose(m) == "slow" and m.calls == 1
     assert _choose(m) == "slow" and m.calls == 1  # remembered in the process
     entry = json.loads(cache.read_text())[calibrate.cpu_key()]["thing"]
-    assert entry == {"choice": "slow", "fast_s": 1.0, "slow_s": 2.0}
+    assert entry == {"choice": "slow", "fast_s": 1.0, "slow_s": 2.0,
+                     "choices": ["fast", "slow"]}
     monkeypatch.setattr(calibrate, "_memo", {})  # a new process reads the file
     m2 = Measure("fast")
     assert _choose(m2) == "slow" and m2.calls == 0
@@ -59,7 +60,11 @@ def test_other_cpus_and_other_choices_are_kept(cache, monkeypatch):
 
 
 @pytest.mark.parametrize("content", ["{not json", "[1, 2]", '{"KEY": 3}', '{"KEY": {"thing": 3}}',
-                                     '{"KEY": {"thing": {"choice": "x"}}}'])
+                                     '{"KEY": {"thing": {"choice": "x"}}}',
+                                     # chosen among other choices (an older sphlab's)
+                                     '{"KEY": {"thing": {"choice": "fast"}}}',
+                                     '{"KEY": {"thing": {"choice": "fast", "choices": '
+                                     '["fast", "medium"]}}}'])
 def test_a_broken_or_foreign_cache_is_measured_again(cache, content):
     cache.parent.mkdir(parents=True)
     cache.write_text(content.replace("KEY", calibrate.cpu_key()))
@@ -134,29 +139,35 @@ def test_the_search_follows_the_override(cache, monkeypatch):
 
     monkeypatch.setattr(nb, "calibrate_search", lambda: pytest.fail("measured"))
     grid = make_grid(0, 1, 0, 1, 0.1)
-    for value, compress in (("plain", False), ("block", True)):
+    for value in nb.SEARCH_PATHS:
         monkeypatch.setenv(nb.SEARCH_ENV, value)
         assert nb.search_path() == value
-        assert nb.NeighborSearch(grid, 0.1, 10).compress is compress
-    assert nb.NeighborSearch(grid, 0.1, 10, compress=False).compress is False
+        assert nb.NeighborSearch(grid, 0.1, 10).path == value
+    assert nb.NeighborSearch(grid, 0.1, 10, path="plain").path == "plain"
+    with pytest.raises(ValueError, match="path: got 'fast'; expected one of block, lut, plain"):
+        nb.NeighborSearch(grid, 0.1, 10, path="fast")
 
 
 def test_the_search_follows_the_measurement(cache, monkeypatch):
     import sphlab.neighbors as nb
 
     monkeypatch.delenv(nb.SEARCH_ENV, raising=False)
-    monkeypatch.setattr(nb, "calibrate_search", lambda: {"choice": "plain"})
-    assert nb.search_path() == "plain"
-    assert json.loads(cache.read_text())[calibrate.cpu_key()]["search"] == {"choice": "plain"}
+    monkeypatch.setattr(nb, "calibrate_search", lambda paths: {"choice": "lut"})
+    assert nb.search_path() == "lut"
+    assert json.loads(cache.read_text())[calibrate.cpu_key()]["search"] == {
+        "choice": "lut", "choices": list(nb.SEARCH_PATHS)}
 
 
-def test_without_the_compress_plain_and_block_refused(cache, monkeypatch):
+def test_without_the_compress_lut_and_plain_measured_and_block_refused(cache, monkeypatch):
     import sphlab.neighbors as nb
 
     monkeypatch.setattr(nb, "_blocks_compile", lambda: False)
-    monkeypatch.setattr(nb, "calibrate_search", lambda: pytest.fail("measured"))
+    measured = []
+    monkeypatch.setattr(nb, "calibrate_search",
+                        lambda paths: measured.append(paths) or {"choice": "plain"})
     monkeypatch.delenv(nb.SEARCH_ENV, raising=False)
-    assert nb.search_path() == "plain"
+    assert nb.available_paths() == ("lut", "plain")
+    assert nb.search_path() == "plain" and measured == [("lut", "plain")]
     monkeypatch.setenv(nb.SEARCH_ENV, "block")
     with pytest.raises(ValueError, match="LLVM >= 19"):
         nb.search_path()
@@ -170,5 +181,7 @@ def test_a_real_measurement_is_a_valid_entry():
     threads = numba.get_num_threads()
     entry = nb.calibrate_search(n=2000, rounds=1, builds=1)
     assert entry["choice"] in nb.SEARCH_PATHS
-    assert entry["block_s"] > 0 and entry["plain_s"] > 0 and entry["n"] > 1000
+    times = {p: entry[f"{p}_s"] for p in nb.SEARCH_PATHS}
+    assert min(times.values()) > 0 and entry["n"] > 1000
+    assert entry["choice"] == min(times, key=times.get)  # the fastest
     assert numba.get_num_threads() == threads  # restored after timing on one thread

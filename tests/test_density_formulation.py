@@ -11,7 +11,7 @@ import reference
 
 import sphlab
 from sphlab.grid import make_grid
-from sphlab.neighbors import NeighborSearch
+from sphlab.neighbors import SEARCH_PATHS, NeighborSearch
 from sphlab.plan import density_step, make_plan
 from sphlab.simulation import run
 
@@ -33,10 +33,10 @@ class Frames:
         self.frames.append((t, particles.copy()))
 
 
-def _density_of(name, x, y, m, h, compress=None):
+def _density_of(name, x, y, m, h, path=None):
     """rho of positions x, y (any order) by the run loop's density step ``name``."""
     n = x.size
-    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, path)
     order = search.sort(x, y).copy()
     rho = np.empty(n)
     density_step(name, n)(search, x[order], y[order], m[order], rho)
@@ -46,16 +46,16 @@ def _density_of(name, x, y, m, h, compress=None):
 
 
 @pytest.mark.parametrize("seed", range(3))
-@pytest.mark.parametrize("compress", [False, True])
-def test_number_density_against_all_pairs_reference(seed, compress):
+@pytest.mark.parametrize("path", SEARCH_PATHS)
+def test_number_density_against_all_pairs_reference(seed, path):
     """rho_k = m_k [4/(pi h^2) + 4/(pi h^8) sum_j (h^2 - r^2)^3] from the loop's step equals
     the all-pairs reference to round-off, with masses spanning a factor 10 (two fluids),
-    for both ways the search takes its candidates."""
+    for every way the search takes its candidates (its paths)."""
     rng = np.random.default_rng(seed)
     h, n = 0.06, 900
     x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
     m = np.where(rng.random(n) < 0.5, 1.0, 10.0) * rng.uniform(0.9, 1.1, n)
-    got = _density_of("number_density", x, y, m, h, compress)
+    got = _density_of("number_density", x, y, m, h, path)
     assert np.allclose(got, reference.number_density(x, y, m, h), rtol=1e-13, atol=0)
     # and it is not Eq. 2: with unequal masses the two differ
     assert not np.allclose(got, reference.density(x, y, m, h), rtol=1e-3)

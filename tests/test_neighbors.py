@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
-
-from sphlab.grid import make_grid
 from reference import brute_force_neighbors
 
-from sphlab.neighbors import NeighborSearch, find_neighbors
+from sphlab.grid import make_grid
+from sphlab.neighbors import SEARCH_PATHS, NeighborSearch, find_neighbors
 
 
 def _as_lists(offsets, ids):
@@ -32,11 +31,11 @@ def _random_points(rng, n, box, h):
     return np.clip(x, xmin, xmax), np.clip(y, ymin, ymax)
 
 
-def _uniform_sorted(rng, h, n, compress):
+def _uniform_sorted(rng, h, n, path):
     """n uniform points in the unit box, a search over them and the points in bin order:
     (search, x, y, x sorted, y sorted)."""
     x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
-    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, path)
     order = search.sort(x, y).copy()
     return search, x, y, x[order], y[order]
 
@@ -47,14 +46,14 @@ def _uniform_sorted(rng, h, n, compress):
     [((0, 1, 0, 1), 0.1, 400), ((0, 1, 0, 1), 0.25, 300), ((-1, 2, 0.5, 1.2), 0.07, 800),
      ((0, 1, 0, 1), 2.0, 50), ((0, 1, 0, 1), 0.3333333333333333, 200)],
 )
-@pytest.mark.parametrize("compress", [False, True])
+@pytest.mark.parametrize("path", SEARCH_PATHS)
 @pytest.mark.parametrize("table", [False, True])
-def test_neighbor_lists_equal_brute_force(seed, box, h, n, compress, table):
-    """Both ways of appending the hits (plain, vector compress) and both sorts (over every
+def test_neighbor_lists_equal_brute_force(seed, box, h, n, path, table):
+    """Every search path (block, lut, plain) and both sorts (over every
     bin, over the table of bins near the particles) give the exact lists."""
     rng = np.random.default_rng(seed)
     x, y = _random_points(rng, n, box, h)
-    offsets, ids = find_neighbors(x, y, make_grid(*box, h), h, compress, table)
+    offsets, ids = find_neighbors(x, y, make_grid(*box, h), h, path, table)
     expected = brute_force_neighbors(x, y, h)
     got = _as_lists(offsets, ids)
     assert len(got) == len(expected)
@@ -75,12 +74,12 @@ def test_neighbors_strict_inequality_and_symmetry():
     assert 0 not in lists[0]
 
 
-@pytest.mark.parametrize("compress", [False, True])
-def test_neighbor_search_reuses_buffers_and_grows(compress):
+@pytest.mark.parametrize("path", SEARCH_PATHS)
+def test_neighbor_search_reuses_buffers_and_grows(path):
     """Second call: all 500 particles in one bin, so more than _BUF candidates each."""
     rng = np.random.default_rng(3)
     h = 0.2
-    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, 500, compress)
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, 500, path)
     for spread in (1.0, 0.05):  # second call: everything clumped, many more neighbours
         x = rng.uniform(0, spread, 500)
         y = rng.uniform(0, spread, 500)
@@ -115,9 +114,9 @@ def test_crowded_particle_gets_its_exact_list():
     assert offsets[centre + 1] - offsets[centre] == 16
 
 
-@pytest.mark.parametrize("compress", [False, True])
+@pytest.mark.parametrize("path", SEARCH_PATHS)
 @pytest.mark.parametrize("size", [0, 1, 7])
-def test_overflowing_chunk_regions_grow_and_give_the_same_lists(size, compress, monkeypatch):
+def test_overflowing_chunk_regions_grow_and_give_the_same_lists(size, path, monkeypatch):
     """The search writes each chunk's lists into a region sized from the last search; a
     region too small for a particle's candidates makes the search grow it and start
     again. Tiny regions (all chunks overflow, several times) give the same lists and
@@ -126,11 +125,11 @@ def test_overflowing_chunk_regions_grow_and_give_the_same_lists(size, compress, 
 
     rng = np.random.default_rng(11)
     h, n = 0.05, 3000
-    ref, x, y, xs, ys = _uniform_sorted(rng, h, n, compress)
+    ref, x, y, xs, ys = _uniform_sorted(rng, h, n, path)
     mass = rng.uniform(0.5, 2.0, n)
     rho_ref = np.empty(n)
     off_ref, ids_ref = (a.copy() for a in ref.build(xs, ys, mass, rho_ref))
-    small = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
+    small = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, path)
     small.sort(x, y)
     small.region = np.arange(nb._CHUNKS + 1, dtype=np.int64) * size
     calls = []
@@ -146,9 +145,9 @@ def test_overflowing_chunk_regions_grow_and_give_the_same_lists(size, compress, 
         assert np.array_equal(np.sort(a), b)
 
 
-@pytest.mark.parametrize("compress", [False, True])
+@pytest.mark.parametrize("path", SEARCH_PATHS)
 @pytest.mark.parametrize("seed", range(4))
-def test_density_of_the_search_pass_equals_the_list_density(seed, compress):
+def test_density_of_the_search_pass_equals_the_list_density(seed, path):
     """build() sums Eq. 2 while it searches (non-neighbours add an exact 0): bit-identical
     to compute_density on the lists it returns, with per-particle masses."""
     from sphlab.physics import compute_density
@@ -157,7 +156,7 @@ def test_density_of_the_search_pass_equals_the_list_density(seed, compress):
     h, n = 0.08, 600
     x, y = _random_points(rng, n, (0, 1, 0, 1), h)
     m = rng.uniform(0.5, 2.0, n)
-    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
+    search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, path)
     order = search.sort(x, y).copy()
     xs, ys, ms = x[order], y[order], m[order]
     rho_search = np.empty(n)
@@ -230,20 +229,20 @@ def _candidates(search, n):
     return nc
 
 
-@pytest.mark.parametrize("compress", [False, True])
-def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(compress, monkeypatch):
+@pytest.mark.parametrize("path", SEARCH_PATHS)
+def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(path, monkeypatch):
     """Before each particle the search needs room for all its candidates (+ LANES with
-    the compress: a block writes LANES ids from the list's end). Regions of exactly that
+    the block paths: a block writes LANES ids from the list's end). Regions of exactly that
     size are enough (one pass, the same lists); one entry less in one chunk makes it
     start again (same lists)."""
     import sphlab.neighbors as nb
 
     rng = np.random.default_rng(4)
     h, n = 0.05, 2000
-    ref, _, _, xs, ys = _uniform_sorted(rng, h, n, compress)
+    ref, _, _, xs, ys = _uniform_sorted(rng, h, n, path)
     off_ref, ids_ref = (a.copy() for a in ref.build(xs, ys))
     nc = _candidates(ref, n)
-    if compress:
+    if path != "plain":
         nc = nc + nb.LANES
     need = np.zeros(nb._CHUNKS, dtype=np.int64)
     for c in range(nb._CHUNKS):
@@ -256,7 +255,7 @@ def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(compress
         size = need.copy()
         if c_short is not None:
             size[c_short] -= 1
-        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
+        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, path)
         search.sort(xs, ys)
         search._set_regions(size)
         calls.clear()
@@ -266,7 +265,7 @@ def test_chunk_regions_of_exactly_the_needed_size_fit_one_less_does_not(compress
 
 
 def test_both_ways_of_appending_give_identical_lists_and_densities():
-    """compress=True and False: the same offsets, ids and densities, bit for bit, on a
+    """Every search path: the same offsets, ids and densities, bit for bit, on a
     clumped configuration (crowded bins, more than _BUF candidates) and a uniform one."""
     rng = np.random.default_rng(12)
     h, n = 0.04, 4000
@@ -274,14 +273,14 @@ def test_both_ways_of_appending_give_identical_lists_and_densities():
     for x, y in ((rng.uniform(0, 1, n), rng.uniform(0, 1, n)), (clump[0], clump[1])):
         m = rng.uniform(0.5, 2.0, n)
         out = []
-        for compress in (False, True):
-            search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
+        for path in SEARCH_PATHS:
+            search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, path)
             order = search.sort(x, y).copy()
             rho = np.empty(n)
             off, ids = search.build(x[order], y[order], m[order], rho)
             out.append((order, off.copy(), ids.copy(), rho))
-        for a, b in zip(*out):
-            assert np.array_equal(a, b)
+        for same in zip(*out):
+            assert all(np.array_equal(same[0], other) for other in same[1:])
         assert out[0][1][-1] > 0
 
 
@@ -313,9 +312,9 @@ def test_one_search_reused_while_the_number_of_finite_particles_changes():
             assert np.array_equal(np.sort(a), b)
 
 
-@pytest.mark.parametrize("compress", [False, True])
+@pytest.mark.parametrize("path", SEARCH_PATHS)
 @pytest.mark.parametrize("table", [None, False])
-def test_sparse_box_lists_and_densities_equal_brute_force(compress, table):
+def test_sparse_box_lists_and_densities_equal_brute_force(path, table):
     """A cluster in a box of 25 bins per particle, moved across it (the table of bins
     moves and grows with it; also sorted over every bin): the brute-force lists, and the
     Eq. 2 densities of the lists."""
@@ -325,7 +324,7 @@ def test_sparse_box_lists_and_densities_equal_brute_force(compress, table):
     h, n = 0.004, 600
     grid = make_grid(0, 1.6, 0, 0.16, h)
     assert grid.n_bins > 20 * n
-    search = NeighborSearch(grid, h, n, compress, table)
+    search = NeighborSearch(grid, h, n, path, table)
     assert search.table == (table is None)
     for x0, width in ((0.0, 0.05), (1.5, 0.1), (0.7, 0.9)):
         x = rng.uniform(x0, x0 + width, n)

@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
 import reference
-
-from sphlab.grid import make_grid
-from sphlab.neighbors import NeighborSearch, find_neighbors
 from support import compute_forces
 
+from sphlab.grid import make_grid
+from sphlab.neighbors import SEARCH_PATHS, NeighborSearch, find_neighbors
 from sphlab.physics import compute_density
 
 
@@ -167,8 +166,8 @@ def test_particle_factors_and_the_density_check():
 @pytest.mark.parametrize("seed", range(3))
 def test_every_copy_of_eq2_agrees(seed):
     """Eq. 2 is written three times: compute_density over lists, the plain search pass and
-    the 8-candidate LLVM block of the search (sphlab.simd). All three give the same bits,
-    and agree with the all-pairs reference to round-off."""
+    the 8-candidate LLVM block of the search (sphlab.simd, on the paths block and lut).
+    All give the same bits, and agree with the all-pairs reference to round-off."""
     from sphlab.grid import make_grid
     from sphlab.neighbors import NeighborSearch
 
@@ -177,8 +176,8 @@ def test_every_copy_of_eq2_agrees(seed):
     x, y = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
     m = rng.uniform(0.5, 2.0, n)
     results = []
-    for compress in (False, True):  # the plain appends, the vector block
-        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, compress)
+    for path in SEARCH_PATHS:  # the vector blocks (compress, lookup table), plain appends
+        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, n, path)
         order = search.sort(x, y).copy()
         xs, ys, ms = x[order], y[order], m[order]
         rho = np.empty(n)
@@ -189,5 +188,5 @@ def test_every_copy_of_eq2_agrees(seed):
         back[order] = rho
         results.append(back)
         assert np.array_equal(rho, lists)
-    assert np.array_equal(results[0], results[1])
+    assert all(np.array_equal(results[0], other) for other in results[1:])
     assert np.allclose(results[0], reference.density(x, y, m, h), rtol=1e-13, atol=0)

@@ -3,15 +3,23 @@ import pytest
 from numba import njit
 from numba.core.errors import TypingError
 
-from sphlab.simd import LANES, search_block8, target_has_fast_blocks
+from sphlab.simd import LANES, search_block8, search_block8_lut
 
 # No cache=True here: numba's cache would not see an edit of sphlab/simd.py, and these
 # tests must run the intrinsic as it is now.
 
 
 @njit
-def _block(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+def _compress(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
     return search_block8(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+
+
+@njit
+def _lut(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    return search_block8_lut(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+
+
+BLOCKS = {"compress": _compress, "lut": _lut}  # the two ways of packing the hits' ids
 
 
 def _expected(x, y, mass, a, n, k, xk, yk, h2, s):
@@ -28,7 +36,8 @@ def _expected(x, y, mass, a, n, k, xk, yk, h2, s):
 
 
 @pytest.mark.parametrize("seed", range(8))
-def test_block_equals_a_plain_loop(seed):
+@pytest.mark.parametrize("pack", BLOCKS)
+def test_block_equals_a_plain_loop(seed, pack):
     """Hits, their ids in order and the density sum, bit for bit; k inside or outside
     the block; runs shorter and longer than a block; nothing written past pos + 8."""
     rng = np.random.default_rng(seed)
@@ -45,7 +54,7 @@ def test_block_equals_a_plain_loop(seed):
         s0 = float(rng.uniform(0, 1e-3))
         pos = int(rng.integers(0, 5))
         dst = np.full(pos + LANES + 3, sentinel, dtype=np.uint32)
-        hits, s = _block(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s0)
+        hits, s = BLOCKS[pack](x, y, mass, a, n, k, xk, yk, h2, dst, pos, s0)
         ids, s_ref = _expected(x, y, mass, a, n, k, xk, yk, h2, s0)
         assert hits == len(ids)
         assert list(dst[pos:pos + hits]) == ids
@@ -53,18 +62,20 @@ def test_block_equals_a_plain_loop(seed):
         assert np.all(dst[:pos] == sentinel) and np.all(dst[pos + LANES:] == sentinel)
 
 
-def test_block_at_the_end_of_the_arrays_reads_only_its_lanes():
+@pytest.mark.parametrize("pack", BLOCKS)
+def test_block_at_the_end_of_the_arrays_reads_only_its_lanes(pack):
     """A run that ends where the arrays end: the lanes past n are not loaded."""
     x = np.array([0.0, 0.01, 0.02, 0.03, 0.5])
     y = np.zeros(5)
     mass = np.ones(5)
     dst = np.zeros(LANES, dtype=np.uint32)
-    hits, s = _block(x, y, mass, 2, 3, 2, 0.02, 0.0, 0.0004, dst, 0, 0.0)  # j = 2, 3, 4
+    hits, s = BLOCKS[pack](x, y, mass, 2, 3, 2, 0.02, 0.0, 0.0004, dst, 0, 0.0)  # j = 2, 3, 4
     assert hits == 1 and dst[0] == 3  # 2 is k itself, 4 is too far
     assert s == (0.0004 - 0.01**2) ** 3
 
 
-def test_block_on_unaligned_arrays():
+@pytest.mark.parametrize("pack", BLOCKS)
+def test_block_on_unaligned_arrays(pack):
     """numba types unaligned arrays as aligned; the block assumes no alignment."""
     rng = np.random.default_rng(5)
     raw = bytearray(8 * 3 * 12 + 4)
@@ -72,15 +83,16 @@ def test_block_on_unaligned_arrays():
     assert not x.flags.aligned
     x[:], y[:], mass[:] = rng.uniform(0, 0.1, 12), rng.uniform(0, 0.1, 12), 1.0
     dst = np.ndarray(8, np.uint32, bytearray(34), 2)
-    hits, s = _block(x, y, mass, 2, 8, 5, x[5], y[5], 0.05**2, dst, 0, 0.0)
+    hits, s = BLOCKS[pack](x, y, mass, 2, 8, 5, x[5], y[5], 0.05**2, dst, 0, 0.0)
     ids, s_ref = _expected(x, y, mass, 2, 8, 5, x[5], y[5], 0.05**2, 0.0)
     assert (hits, s) == (len(ids), s_ref) and list(dst[:hits]) == ids
 
 
-def test_block_with_no_candidates_changes_nothing():
+@pytest.mark.parametrize("pack", BLOCKS)
+def test_block_with_no_candidates_changes_nothing(pack):
     x = np.zeros(8)
     dst = np.zeros(8, dtype=np.uint32)
-    assert _block(x, x, x, 0, 0, 99, 0.0, 0.0, 1.0, dst, 0, 0.25) == (0, 0.25)
+    assert BLOCKS[pack](x, x, x, 0, 0, 99, 0.0, 0.0, 1.0, dst, 0, 0.25) == (0, 0.25)
 
 
 @pytest.mark.parametrize("args, message", [
@@ -93,40 +105,38 @@ def test_block_with_no_candidates_changes_nothing():
     ((np.zeros(8), np.zeros(8), np.zeros(8), np.zeros(8, np.int32)),
      "dst must be a 1-D C-contiguous uint32"),
 ])
-def test_block_refuses_other_arrays(args, message):
+@pytest.mark.parametrize("pack", BLOCKS)
+def test_block_refuses_other_arrays(args, message, pack):
     x, y, mass, dst = args
     with pytest.raises(TypingError, match=message):
-        _block(x, y, mass, 0, 1, 0, 0.0, 0.0, 1.0, dst, 0, 0.0)
+        BLOCKS[pack](x, y, mass, 0, 1, 0, 0.0, 0.0, 1.0, dst, 0, 0.0)
 
 
-def test_block_refuses_a_read_only_destination_and_non_float_scalars():
+@pytest.mark.parametrize("pack", BLOCKS)
+def test_block_refuses_a_read_only_destination_and_non_float_scalars(pack):
     dst = np.zeros(8, np.uint32)
     dst.flags.writeable = False
     z = np.zeros(8)
     with pytest.raises(TypingError, match="dst must be writable"):
-        _block(z, z, z, 0, 1, 0, 0.0, 0.0, 1.0, dst, 0, 0.0)
+        BLOCKS[pack](z, z, z, 0, 1, 0, 0.0, 0.0, 1.0, dst, 0, 0.0)
     with pytest.raises(TypingError, match="s must be a float64"):
-        _block(z, z, z, 0, 1, 0, 0.0, 0.0, 1.0, np.zeros(8, np.uint32), 0, 1)
+        BLOCKS[pack](z, z, z, 0, 1, 0, 0.0, 0.0, 1.0, np.zeros(8, np.uint32), 0, 1)
     with pytest.raises(TypingError, match="a must be an integer"):
-        _block(z, z, z, 0.5, 1, 0, 0.0, 0.0, 1.0, np.zeros(8, np.uint32), 0, 0.0)
+        BLOCKS[pack](z, z, z, 0.5, 1, 0, 0.0, 0.0, 1.0, np.zeros(8, np.uint32), 0, 0.0)
 
 
-def test_fast_blocks_follow_numba_cpu_features(monkeypatch):
-    from numba.core import config
-
-    for features, expected in (("+avx2,+avx512f,+avx512vl,+fma", True),
-                               ("-avx2,+avx512f,+avx512vl", True),
-                               ("+avx2,+fma", False),  # AVX2 only: measured no faster
-                               ("+avx2,+avx512f,-avx512vl,+sse4.2", False),
-                               ("+sse4.2,+neon", False)):
-        monkeypatch.setattr(config, "CPU_FEATURES", features)
-        assert target_has_fast_blocks() is expected, features
-
-
-def test_fast_blocks_need_an_llvm_with_the_generic_compress(monkeypatch):
-    import llvmlite.binding as llvm
-    from numba.core import config
-
-    monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,+avx512f,+avx512vl,+fma")
-    monkeypatch.setattr(llvm, "llvm_version_info", (14, 0, 6))
-    assert not target_has_fast_blocks()
+@pytest.mark.parametrize("pack", BLOCKS)
+def test_every_hit_pattern_is_packed_in_order(pack):
+    """All 256 patterns of hits in a full block: the ids a + (the hit lanes, ascending)
+    and the sum of their terms (each hit at distance h/2, each miss at 2h)."""
+    a, h = 5, 0.1
+    for m in range(1 << LANES):
+        hit = [(m >> i) & 1 for i in range(LANES)]
+        x = np.zeros(a + LANES + 2)
+        x[a:a + LANES] = [0.5 * h if b else 2 * h for b in hit]
+        y, mass = np.zeros_like(x), np.ones_like(x)
+        dst = np.full(LANES, 99, dtype=np.uint32)
+        hits, s = BLOCKS[pack](x, y, mass, a, LANES, 0, 0.0, 0.0, h * h, dst, 0, 0.0)
+        ids = [a + i for i in range(LANES) if hit[i]]
+        assert hits == len(ids) and list(dst[:hits]) == ids, m
+        assert s == _expected(x, y, mass, a, LANES, 0, 0.0, 0.0, h * h, 0.0)[1]

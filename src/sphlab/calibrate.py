@@ -8,7 +8,7 @@ name and features of the CPU that LLVM compiles for, and the numba and llvmlite 
 (:func:`cpu_key`); later processes read the file.
 
 sphlab has one such choice: the neighbour search's way of taking its candidates
-(:func:`sphlab.neighbors.search_path`, override ``SPHLAB_SEARCH=block|plain|auto``); the
+(:func:`sphlab.neighbors.search_path`, override ``SPHLAB_SEARCH=block|lut|plain|auto``); the
 other kernels are plain numba loops that LLVM compiles for the host.
 ``python -m sphlab.calibrate`` prints this CPU's entries.
 
@@ -121,9 +121,10 @@ def choose(name: str, choices: tuple[str, ...], measure: Callable[[], dict],
 
     The environment variable ``env`` wins when set to one of them (``auto`` or unset:
     measure). Else the entry of this CPU (:func:`cpu_key`) in the cache file
-    (:func:`cache_path`), or, if there is none (or it is broken), ``measure()``, which
-    returns {"choice": one of choices, ...any numbers worth keeping}; its result is
-    cached for the next process. Remembered in this process too.
+    (:func:`cache_path`), or, if there is none (or it is broken, or it chose among other
+    choices than these), ``measure()``, which returns {"choice": one of choices, ...any
+    numbers worth keeping}; its result is cached for the next process with the choices
+    it chose among. Remembered in this process too.
     """
     value = setting(env, choices)
     if value != "auto":
@@ -133,11 +134,13 @@ def choose(name: str, choices: tuple[str, ...], measure: Callable[[], dict],
         path = cache_path()
         entry = _read(path).get(key, {})
         got = entry.get(name) if isinstance(entry, dict) else None
-        if not (isinstance(got, dict) and got.get("choice") in choices):
+        if not (isinstance(got, dict) and got.get("choice") in choices
+                and got.get("choices") == list(choices)):
             got = measure()
             if got.get("choice") not in choices:
                 raise ValueError(f"measuring {name!r} chose {got.get('choice')!r}, "
                                  f"not one of {choices}")
+            got = {**got, "choices": list(choices)}
             _write(path, key, name, got)
         _memo[key, name] = got["choice"]
     return _memo[key, name]

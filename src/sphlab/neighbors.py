@@ -14,13 +14,15 @@ O(number of bins); otherwise over every bin.
 
 The simulation keeps its particle arrays in bin order (:meth:`NeighborSearch.sort`
 returns the permutation; the caller applies it), so :meth:`NeighborSearch.build` scans
-contiguous memory, without branches on the distance test. Two ways to take the runs give
-the same lists bit for bit: blocks of eight consecutive candidates at once
-(:func:`sphlab.simd.search_block8`: masked contiguous loads, one vector compress of the
-hits), or the three runs joined end to end and taken in two loops, the distances and
-density terms (vectorised by LLVM, with gathers), then branch-free appends. Which one a
-CPU runs is measured once per CPU and cached (:func:`search_path`; override
-SPHLAB_SEARCH=block|plain|auto). Fixed chunks of particles append their lists to their
+contiguous memory, without branches on the distance test. Three ways to take the runs
+(the search paths) give the same lists bit for bit: blocks of eight consecutive
+candidates at once, their hits packed by one vector compress
+(:func:`sphlab.simd.search_block8`, ``block``) or by a lookup table of hit lanes
+(:func:`sphlab.simd.search_block8_lut`, ``lut``), both with masked contiguous loads; or
+the three runs joined end to end and taken in two loops, the distances and density terms
+(vectorised by LLVM, with gathers), then branch-free appends (``plain``). Which one a CPU
+runs is measured once per CPU and cached (:func:`search_path`; override
+SPHLAB_SEARCH=block|lut|plain|auto). Fixed chunks of particles append their lists to their
 own regions of one buffer, which are then joined. The measurements behind these choices
 are in docs/performance.md. The neighbours of k are
 ``ids[offsets[k]:offsets[k + 1]]`` in the order of the (bin-sorted) arrays: that order
@@ -41,7 +43,7 @@ from numba import njit, prange
 from sphlab.calibrate import choose
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort, make_grid, table_sort
 from sphlab.physics import density_constants, density_pair
-from sphlab.simd import LANES, search_block8
+from sphlab.simd import LANES, search_block8, search_block8_lut
 
 # Above this many bins a particle, the counting sort runs over the table of bins near the
 # particles (sphlab.grid.table_sort), below it over every bin (sphlab.grid.counting_sort):
@@ -91,12 +93,15 @@ def _merge_runs(adj, n_adj, ny, runs, n_runs):
 
 _BUF = 128  # candidates per block of the two-loop search (a particle may have more blocks)
 _UBUF = np.uint64(_BUF)
-_ULANES = np.uint64(LANES)  # candidates per block of search_block8 (with compress=True)
+_ULANES = np.uint64(LANES)  # candidates per block of search_block8 (paths block and lut)
+# the search paths, as _collect_neighbors takes them (its `pack` argument)
+SEARCH_PATHS = ("block", "lut", "plain")
+PACK = {"block": 1, "lut": 2, "plain": 0}
 
 
 @njit(parallel=True, cache=True)
 def _collect_neighbors(x, y, h, bins, nx, ny, base, bin_start, region, gapped, chunk_end,
-                       offsets, mass, rho, compress):
+                       offsets, mass, rho, pack):
     """One pass over the candidates (arrays in bin order), in _CHUNKS fixed chunks of
     particles: chunk c writes its lists one after another into its own region
     gapped[region[c]:region[c + 1]], the list of k from offsets[k]; chunk_end[c] is where
@@ -108,15 +113,16 @@ def _collect_neighbors(x, y, h, bins, nx, ny, base, bin_start, region, gapped, c
 
     The candidates of k are its (up to) three column runs, in order: column c's run
     starts at bin_start[base[c] + row] (the table of :func:`sphlab.grid.table_sort`;
-    base[c] may be negative: the sum wraps in unsigned arithmetic). Two ways to take
-    them, which give the same lists and densities, bit for bit:
+    base[c] may be negative: the sum wraps in unsigned arithmetic). Three ways to take
+    them (``pack``, PACK of the path :func:`search_path` measured fastest), which give the
+    same lists and densities, bit for bit:
 
-    - compress=True (where it measured faster, :func:`search_path`):
-      each run in blocks of eight consecutive candidates, each block at once with
-      :func:`sphlab.simd.search_block8` (masked contiguous loads, the hits packed with
-      one vector compress). A block writes 8 ids from the list's current end, so a
-      particle needs room for its candidates + 8.
-    - compress=False: the runs joined end to end, per particle two loops: the first
+    - pack 1 (block) or 2 (lut): each run in blocks of eight consecutive candidates, each
+      block at once with :func:`sphlab.simd.search_block8` (the hits packed with one
+      vector compress) or :func:`sphlab.simd.search_block8_lut` (packed by a lookup
+      table), masked contiguous loads either way. A block writes 8 ids from the list's
+      current end, so a particle needs room for its candidates + 8.
+    - pack 0 (plain): the runs joined end to end, per particle two loops: the first
       computes every candidate's hit flag, id and density term into small buffers (LLVM
       vectorises it: gathers and 4-wide arithmetic), the second appends branch-free (every
       candidate is written, the position advances only on a hit) and sums the terms.
@@ -174,19 +180,23 @@ def _collect_neighbors(x, y, h, bins, nx, ny, base, bin_start, region, gapped, c
                 a2 = np.uint64(bin_start[first + lo])
                 n2 = np.uint64(bin_start[first + hi + _U1]) - a2
             n_real = n0 + n1 + n2
-            if o + n_real + (_ULANES if compress else _U0) > room:
+            if o + n_real + (_ULANES if pack else _U0) > room:
                 chunk_end[chunk] = -1
                 break
             c = o
             s = 0.0
-            if compress:
+            if pack:
                 for r in range(np.int64(nr)):
                     a = a0 if r == 0 else (a1 if r == 1 else a2)
                     m = n0 if r == 0 else (n1 if r == 1 else n2)
                     done = _U0
                     while True:  # one block for a run of up to eight candidates
-                        hits, s = search_block8(x, y, mass, a + done, m - done, k, xk, yk, h2,
-                                                gapped, c, s)
+                        if pack == 2:
+                            hits, s = search_block8_lut(x, y, mass, a + done, m - done, k, xk,
+                                                        yk, h2, gapped, c, s)
+                        else:
+                            hits, s = search_block8(x, y, mass, a + done, m - done, k, xk,
+                                                    yk, h2, gapped, c, s)
                         c += hits
                         done += _ULANES
                         if done >= m:
@@ -262,17 +272,16 @@ class NeighborSearch:
 
     Per step: ``order = sort(x, y)`` (bins by Eq. 1 + a counting sort), the caller reorders
     its arrays with ``order``, then ``offsets, ids = build(x, y, mass, rho)`` on the
-    reordered arrays (with the density of Eq. 2 from the same pass). compress: take the
-    candidates in blocks of eight with the vector compress (see
-    :func:`_collect_neighbors`); None (default): as measured for this CPU
-    (:func:`search_path`). Results are the same,
-    bit for bit, either way (for finite masses: the plain way adds m_j x 0 for
+    reordered arrays (with the density of Eq. 2 from the same pass). path: the way the
+    search takes its candidates, one of SEARCH_PATHS (see :func:`_collect_neighbors`);
+    None (default): as measured for this CPU (:func:`search_path`). Results are the same,
+    bit for bit, on every path (for finite masses: the plain way adds m_j x 0 for
     non-neighbours, NaN for an infinite mass). table: sort over the table of bins near the
     particles (True) or over every bin (False); None (default): the table above
     TABLE_ABOVE_BINS_PER_PARTICLE bins a particle. The same order and lists either way.
     """
 
-    def __init__(self, grid: Grid, h: float, n: int, compress: bool | None = None,
+    def __init__(self, grid: Grid, h: float, n: int, path: str | None = None,
                  table: bool | None = None):
         if n >= 2**32:
             raise ValueError(f"{n} particles; the neighbour ids are uint32 (< 2**32)")
@@ -284,7 +293,10 @@ class NeighborSearch:
             raise ValueError(f"bins of {grid.dx} x {grid.dy} are smaller than h = {h}")
         self.grid = grid
         self.h = float(h)
-        self.compress = search_path() == "block" if compress is None else bool(compress)
+        if path is not None and path not in SEARCH_PATHS:
+            raise ValueError(f"path: got {path!r}; expected one of {', '.join(SEARCH_PATHS)}"
+                             " or None")
+        self.path = search_path() if path is None else path
         self.bins = np.empty(n, dtype=np.uint32)  # 0-based bins (uint32: less to move)
         # the starts of the bins (+ the 'nowhere' bin): column c's row r is entry
         # base[c] + r, of every bin (c ny + r) or of the table of bins near the particles,
@@ -381,7 +393,7 @@ class NeighborSearch:
                 x, y, self.h, self.sorted_bins[:n], self.grid.nx, self.grid.ny, self.base,
                 self.bin_start,
                 self.region, self.gapped, self.chunk_end, self.offsets[: n + 1], mass[:n],
-                rho[:n], self.compress)
+                rho[:n], PACK[self.path])
             full = self.chunk_end < 0
             if not full.any():
                 break
@@ -398,18 +410,18 @@ class NeighborSearch:
         return self.offsets[: n + 1], self.ids[:total]
 
 
-def find_neighbors(x, y, grid: Grid, h: float, compress: bool | None = None,
+def find_neighbors(x, y, grid: Grid, h: float, path: str | None = None,
                    table: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Neighbour lists (offsets, ids) of positions x, y (m) in their given order.
 
     Same binned search as the simulation, mapped back to the caller's particle ids:
-    the neighbours of k are ids[offsets[k]:offsets[k + 1]]. compress, table: as for
+    the neighbours of k are ids[offsets[k]:offsets[k + 1]]. path, table: as for
     :class:`NeighborSearch`.
     """
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
     n = x.shape[0]
-    search = NeighborSearch(grid, h, n, compress, table)
+    search = NeighborSearch(grid, h, n, path, table)
     order = search.sort(x, y).copy()
     s_off, s_ids = search.build(x[order], y[order])
     n_finite = search.n_finite  # a particle with a non-finite position has no neighbours
@@ -424,7 +436,6 @@ def find_neighbors(x, y, grid: Grid, h: float, compress: bool | None = None,
 
 
 SEARCH_ENV = "SPHLAB_SEARCH"
-SEARCH_PATHS = ("block", "plain")
 
 
 def _blocks_compile() -> bool:
@@ -434,34 +445,41 @@ def _blocks_compile() -> bool:
     return tuple(llvm.llvm_version_info) >= (19,)
 
 
+def available_paths() -> tuple[str, ...]:
+    """The search paths this process can compile: SEARCH_PATHS, without ``block`` where
+    numba's LLVM is older than 19 (no vector compress)."""
+    return SEARCH_PATHS if _blocks_compile() else tuple(p for p in SEARCH_PATHS
+                                                         if p != "block")
+
+
 def search_path() -> str:
-    """``block`` or ``plain``, the way :class:`NeighborSearch` takes its candidates by
-    default: SPHLAB_SEARCH if set to one of them, else the faster on this CPU, measured
-    once by :func:`calibrate_search` and cached (:func:`sphlab.calibrate.choose`).
-    Without the compress (LLVM < 19): plain."""
-    if not _blocks_compile():
-        check_search_setting()
-        return "plain"
-    return choose("search", SEARCH_PATHS, calibrate_search, SEARCH_ENV)
+    """The way :class:`NeighborSearch` takes its candidates by default, one of
+    :func:`available_paths`: SPHLAB_SEARCH if set to one of them, else the fastest on this
+    CPU, measured once by :func:`calibrate_search` and cached
+    (:func:`sphlab.calibrate.choose`)."""
+    check_search_setting()
+    paths = available_paths()
+    return choose("search", paths, lambda: calibrate_search(paths=paths), SEARCH_ENV)
 
 
 def check_search_setting() -> None:
     """Raise ValueError, naming SPHLAB_SEARCH, if it is set to what this process cannot
-    use (not block, plain or auto; block where numba's LLVM is older than 19)."""
+    use (not block, lut, plain or auto; block where numba's LLVM is older than 19)."""
     from sphlab.calibrate import setting
 
     if setting(SEARCH_ENV, SEARCH_PATHS) == "block" and not _blocks_compile():
         raise ValueError(f"{SEARCH_ENV}: got 'block'; it needs numba's LLVM >= 19 (its "
-                         "vector compress): expected plain or auto")
+                         "vector compress): expected lut, plain or auto")
 
 
-def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3) -> dict:
-    """Time both ways of the search on the same disordered state: a lattice of about n
+def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3,
+                     paths: tuple[str, ...] = SEARCH_PATHS) -> dict:
+    """Time the search ``paths`` on the same disordered state: a lattice of about n
     particles in the unit box, every particle moved by up to half a spacing (seeded), at
     the default h = 1.3 x spacing, so about half the candidate tests are hits, as in a
     moving fluid. One thread (on a shared machine two threads wait on each other's time
-    slices: measured 4x noisier), interleaved rounds, best of each; about 0.2 s.
-    Returns {"choice": "block" | "plain", "block_s": ..., "plain_s": ..., ...}."""
+    slices: measured 4x noisier), interleaved rounds, best of each; about 0.3 s.
+    Returns {"choice": the fastest path, "<path>_s": its best seconds a build, ...}."""
     import numba
 
     side = max(8, round(n**0.5))
@@ -475,17 +493,17 @@ def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3) -> dict:
     m = np.ones(x.size)
     rho = np.empty(x.size)
     searches = {}
-    for path in SEARCH_PATHS:
-        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, x.size, compress=path == "block")
+    for path in paths:
+        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, x.size, path)
         order = search.sort(x, y).copy()
         searches[path] = (search, x[order].copy(), y[order].copy())
         search.build(*searches[path][1:], m, rho)  # compile or load, size the buffers
-    best = {path: float("inf") for path in SEARCH_PATHS}
+    best = {path: float("inf") for path in paths}
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
         for _ in range(rounds):
-            for path in SEARCH_PATHS:
+            for path in paths:
                 search, xs, ys = searches[path]
                 t0 = time.perf_counter()
                 for _ in range(builds):
@@ -493,6 +511,6 @@ def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3) -> dict:
                 best[path] = min(best[path], (time.perf_counter() - t0) / builds)
     finally:
         numba.set_num_threads(threads)
-    return {"choice": "block" if best["block"] < best["plain"] else "plain",
-            "block_s": best["block"], "plain_s": best["plain"], "n": int(x.size),
+    return {"choice": min(paths, key=best.__getitem__),
+            **{f"{path}_s": best[path] for path in paths}, "n": int(x.size),
             "threads": 1, "measured": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}

@@ -10,15 +10,22 @@ unspecified values); the terms are added to s one after the other in candidate o
 the sum is the one of a plain loop over the candidates (a non-hit adds nothing). Returns
 (number of hits, new s).
 
+Two ways to pack the ids, the same lanes either way:
+
+- :func:`search_block8`: LLVM's generic ``llvm.experimental.vector.compress`` (LLVM >=
+  19). With AVX-512 (F, VL) it is one register ``vpcompressd``; compiled for AVX2 only,
+  LLVM expands it through memory, lane by lane.
+- :func:`search_block8_lut`: a lookup table. The candidates are consecutive, so the hits'
+  ids are a + (the lane numbers of the hits): the 8-bit hit mask picks a row of a
+  constant table of 256 rows of 8 lane numbers (8 kB), added to a. Any LLVM and any CPU
+  with vector registers.
+
 The loads are LLVM's masked loads of eight consecutive values (lanes at or past n are not
-read, so a block may end where the arrays end); the packing is LLVM's generic
-``llvm.experimental.vector.compress`` (LLVM >= 19), then one plain vector store; emitted
-through numba's intrinsic API (``numba.extending.intrinsic`` with llvmlite's IR
-builder). With AVX-512 (F, VL) the packing is one register ``vpcompressd``; compiled
-for AVX2 only, masked loads become ``vmaskmovpd`` and LLVM expands the compress through
-memory. :func:`target_has_fast_blocks` tells from the feature flags where it should pay;
-the search itself chooses by measurement (:mod:`sphlab.calibrate`; the measurements are
-in docs/performance.md).
+read, so a block may end where the arrays end; with AVX2 they become ``vmaskmovpd``),
+then one plain vector store; emitted through numba's intrinsic API
+(``numba.extending.intrinsic`` with llvmlite's IR builder). Which way (or the plain
+appends) a CPU runs is measured, not deduced from its features (:mod:`sphlab.calibrate`;
+the measurements are in docs/performance.md).
 
 No bounds are checked (it is meant for hot loops): x, y, mass must hold a + min(n, 8)
 entries, dst at least pos + 8. x, y, mass are 1-D C-contiguous float64; dst is a
@@ -32,29 +39,13 @@ other modules: clear the ``__pycache__`` directories after changing it.
 
 from __future__ import annotations
 
-import llvmlite.binding as llvm
 from llvmlite import ir
 from numba import types
-from numba.core import config
 from numba.core.errors import TypingError
 from numba.extending import intrinsic
 
-LANES = 8  # candidates per block of search_block8 (eight 32-bit ids per compress)
-
-
-def target_has_fast_blocks() -> bool:
-    """Whether :func:`search_block8` pays on the CPU that numba compiles for (numba's own
-    choice: NUMBA_CPU_FEATURES if set, else the host's): it needs AVX-512 F and VL (native
-    masked loads and compress; with AVX2 only it is no faster than the plain appends) and
-    an LLVM with the generic compress (LLVM >= 19). Elsewhere the search uses its plain
-    appends."""
-    if tuple(llvm.llvm_version_info) < (19,):
-        return False
-    features = config.CPU_FEATURES
-    if features is None:
-        features = llvm.get_host_cpu_features().flatten()
-    enabled = {f[1:] for f in features.split(",") if f.startswith("+")}
-    return {"avx512f", "avx512vl"} <= enabled
+LANES = 8  # candidates per block (eight 32-bit ids per vector)
+LUT_NAME = "sphlab_hit_lanes8"  # the lookup table's LLVM global
 
 
 def _declare(module: ir.Module, fnty: ir.FunctionType, name: str) -> ir.Function:
@@ -72,11 +63,7 @@ def _check_array(name: str, ty, dtype, writable: bool = False) -> None:
         raise TypingError(f"search_block8: {name} must be writable, got {ty}")
 
 
-@intrinsic
-def search_block8(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
-    """One block of up to 8 candidates a .. a + min(n, 8) - 1: appends the hits' ids to
-    dst[pos:] (8 lanes written), adds their density terms to s in candidate order;
-    returns (hits as uint64, s)."""
+def _block_signature(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
     for name, ty in (("x", x), ("y", y), ("mass", mass)):
         _check_array(name, ty, types.float64)
     _check_array("dst", dst, types.uint32, writable=True)
@@ -86,8 +73,33 @@ def search_block8(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
     for name, ty in (("xk", xk), ("yk", yk), ("h2", h2), ("s", s)):
         if ty != types.float64:
             raise TypingError(f"search_block8: {name} must be a float64, got {ty}")
-    sig = types.Tuple((types.uint64, types.float64))(x, y, mass, a, n, k, xk, yk, h2, dst,
+    return types.Tuple((types.uint64, types.float64))(x, y, mass, a, n, k, xk, yk, h2, dst,
                                                       pos, s)
+
+
+def _hit_lanes(module: ir.Module) -> ir.GlobalVariable:
+    """The lookup table of :func:`search_block8_lut`, declared once per LLVM module: row m
+    holds the numbers of the set bits of m in ascending order, then zeros."""
+    table = module.globals.get(LUT_NAME)
+    if table is not None:
+        return table
+    vi32 = ir.VectorType(ir.IntType(32), LANES)
+    rows = []
+    for m in range(1 << LANES):
+        lanes = [i for i in range(LANES) if m >> i & 1]
+        rows.append(ir.Constant(vi32, lanes + [0] * (LANES - len(lanes))))
+    ty = ir.ArrayType(vi32, 1 << LANES)
+    table = ir.GlobalVariable(module, ty, LUT_NAME)
+    table.initializer = ir.Constant(ty, rows)
+    table.global_constant = True
+    table.linkage = "internal"
+    table.align = 32
+    return table
+
+
+def _block_codegen(pack: str):
+    """The code of one block; ``pack`` ('compress' or 'lut') says how the hits' ids are
+    packed (the module docstring)."""
 
     def codegen(context, builder, signature, args):
         x_v, y_v, m_v, a_v, n_v, k_v, xk_v, yk_v, h2_v, dst_v, pos_v, s_v = args
@@ -129,16 +141,39 @@ def search_block8(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
         total = s_v
         for i in range(LANES):  # in candidate order
             total = builder.fadd(total, builder.extract_element(term, ir.Constant(i32, i)))
-        compress = _declare(builder.module, ir.FunctionType(vi32, [vi32, mask_ty, vi32]),
-                            f"llvm.experimental.vector.compress.v{LANES}i32")
-        packed = builder.call(compress, [builder.trunc(j, vi32), hit,
-                                         ir.Constant(vi32, ir.Undefined)])
+        mask_bits = ir.IntType(LANES)
+        bits = builder.bitcast(hit, mask_bits)
+        if pack == "compress":
+            compress = _declare(builder.module, ir.FunctionType(vi32, [vi32, mask_ty, vi32]),
+                                f"llvm.experimental.vector.compress.v{LANES}i32")
+            packed = builder.call(compress, [builder.trunc(j, vi32), hit,
+                                             ir.Constant(vi32, ir.Undefined)])
+        else:  # the hits' lane numbers from the table, + a
+            row = builder.gep(_hit_lanes(builder.module),
+                              [ir.Constant(i64, 0), builder.zext(bits, i64)])
+            packed = builder.add(splat(builder.trunc(a_v, i32), vi32),
+                                 builder.load(row, align=32))
         builder.store(packed, builder.bitcast(builder.gep(dst_p, [pos_v]), vi32.as_pointer()),
                       align=1)
-        mask_bits = ir.IntType(LANES)
         popcount = _declare(builder.module, ir.FunctionType(mask_bits, [mask_bits]),
                             f"llvm.ctpop.i{LANES}")
-        count = builder.zext(builder.call(popcount, [builder.bitcast(hit, mask_bits)]), i64)
+        count = builder.zext(builder.call(popcount, [bits]), i64)
         return context.make_tuple(builder, signature.return_type, [count, total])
 
-    return sig, codegen
+    return codegen
+
+
+@intrinsic
+def search_block8(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    """One block of up to 8 candidates a .. a + min(n, 8) - 1: appends the hits' ids to
+    dst[pos:] (8 lanes written, packed by the vector compress), adds their density terms
+    to s in candidate order; returns (hits as uint64, s)."""
+    sig = _block_signature(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+    return sig, _block_codegen("compress")
+
+
+@intrinsic
+def search_block8_lut(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    """As :func:`search_block8`, the ids packed by the lookup table of hit lanes."""
+    sig = _block_signature(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+    return sig, _block_codegen("lut")
