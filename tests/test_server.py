@@ -122,7 +122,7 @@ def test_a_bad_search_setting_is_named(tmp_path):
     env = {**os.environ, "SPHLAB_SERVER": "off", "SPHLAB_SEARCH": "fastest"}
     bad = sphlab_run(env, ["-o", str(tmp_path / "s.nc"), *SMALL, "--quiet"])
     assert bad.returncode == 2
-    assert "SPHLAB_SEARCH: got 'fastest'; expected block, plain or auto" in bad.stderr
+    assert "SPHLAB_SEARCH: got 'fastest'; expected block, lut, plain or auto" in bad.stderr
     assert not (tmp_path / "s.nc").exists()
 
 
