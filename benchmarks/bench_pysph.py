@@ -8,7 +8,7 @@ Optional, not a CI step: PySPH 1.0b2 builds from source (Cython + C++, 5-11 minu
 
     python3 -m venv /work/pysph-venv
     /work/pysph-venv/bin/pip install "numpy<2.3" cython mako setuptools wheel cyarray \\
-        compyle pytools beaker h5py
+        compyle pytools beaker h5py matplotlib  # matplotlib: the example's post-processing
     /work/pysph-venv/bin/pip install --no-build-isolation pysph==1.0b2
 
 What is timed is each whole command, start-up included, in interleaved rounds (best of
