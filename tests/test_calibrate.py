@@ -104,7 +104,7 @@ def test_a_bad_override_is_named(cache, monkeypatch):
 
 
 def test_a_measurement_outside_the_choices_is_refused(cache):
-    with pytest.raises(ValueError, match="chose 'medium'"):
+    with pytest.raises(ValueError, match="chose 'medium'; expected one of fast, slow"):
         _choose(Measure("medium"))
     assert not cache.exists()
 
@@ -168,6 +168,11 @@ def test_without_the_compress_lut_and_plain_measured_and_block_refused(cache, mo
     monkeypatch.delenv(nb.SEARCH_ENV, raising=False)
     assert nb.available_paths() == ("lut", "plain")
     assert nb.search_path() == "plain" and measured == [("lut", "plain")]
+    from sphlab.grid import make_grid
+
+    with pytest.raises(ValueError, match="path: got 'block'; expected one of lut, plain or "
+                                         "None .block needs numba's LLVM >= 19"):
+        nb.NeighborSearch(make_grid(0, 1, 0, 1, 0.1), 0.1, 10, path="block")
     monkeypatch.setenv(nb.SEARCH_ENV, "block")
     with pytest.raises(ValueError, match="LLVM >= 19"):
         nb.search_path()

@@ -20,6 +20,7 @@ def _lut(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
 
 
 BLOCKS = {"compress": _compress, "lut": _lut}  # the two ways of packing the hits' ids
+NAMES = {"compress": "search_block8", "lut": "search_block8_lut"}  # as their errors say
 
 
 def _expected(x, y, mass, a, n, k, xk, yk, h2, s):
@@ -108,7 +109,7 @@ def test_block_with_no_candidates_changes_nothing(pack):
 @pytest.mark.parametrize("pack", BLOCKS)
 def test_block_refuses_other_arrays(args, message, pack):
     x, y, mass, dst = args
-    with pytest.raises(TypingError, match=message):
+    with pytest.raises(TypingError, match=f"{NAMES[pack]}: {message}"):
         BLOCKS[pack](x, y, mass, 0, 1, 0, 0.0, 0.0, 1.0, dst, 0, 0.0)
 
 
@@ -140,3 +141,31 @@ def test_every_hit_pattern_is_packed_in_order(pack):
         ids = [a + i for i in range(LANES) if hit[i]]
         assert hits == len(ids) and list(dst[:hits]) == ids, m
         assert s == _expected(x, y, mass, a, LANES, 0, 0.0, 0.0, h * h, 0.0)[1]
+
+
+def test_without_the_compress_the_block_packs_by_the_table(monkeypatch):
+    """An LLVM older than 19 has no vector compress: search_block8 then emits the table's
+    packing (no compress in its IR), with the same hits, ids and sum."""
+    import sphlab.simd as simd
+
+    monkeypatch.setattr(simd, "has_compress", lambda: False)
+
+    @njit
+    def block(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+        return search_block8(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+
+    rng = np.random.default_rng(3)
+    x, y, mass = rng.uniform(0, 0.1, 20), rng.uniform(0, 0.1, 20), rng.uniform(1, 2, 20)
+    dst = np.zeros(LANES, np.uint32)
+    # integer types no other test passes: numba keeps an intrinsic's code per argument
+    # types, so this one is generated afresh, with the patched has_compress
+    a, n, k, pos = (np.uint16(v) for v in (4, 8, 6, 0))
+    hits, s = block(x, y, mass, a, n, k, x[6], y[6], 0.05**2, dst, pos, 0.0)
+    ids, s_ref = _expected(x, y, mass, 4, 8, 6, x[6], y[6], 0.05**2, 0.0)
+    assert (hits, s) == (len(ids), s_ref) and list(dst[:hits]) == ids
+    (ir_text,) = block.inspect_llvm().values()
+    assert "vector.compress" not in ir_text and simd.LUT_NAME in ir_text
+    monkeypatch.undo()
+    _compress(x, y, mass, np.int8(4), 8, 6, x[6], y[6], 0.05**2, dst, 0, 0.0)
+    ir_compress = "".join(_compress.inspect_llvm().values())
+    assert "vector.compress" in ir_compress  # this LLVM has it: the default packing

@@ -138,8 +138,8 @@ def choose(name: str, choices: tuple[str, ...], measure: Callable[[], dict],
                 and got.get("choices") == list(choices)):
             got = measure()
             if got.get("choice") not in choices:
-                raise ValueError(f"measuring {name!r} chose {got.get('choice')!r}, "
-                                 f"not one of {choices}")
+                raise ValueError(f"measuring {name!r} chose {got.get('choice')!r}; "
+                                 f"expected one of {', '.join(choices)}")
             got = {**got, "choices": list(choices)}
             _write(path, key, name, got)
         _memo[key, name] = got["choice"]

@@ -43,7 +43,7 @@ from numba import njit, prange
 from sphlab.calibrate import choose
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort, make_grid, table_sort
 from sphlab.physics import density_constants, density_pair
-from sphlab.simd import LANES, search_block8, search_block8_lut
+from sphlab.simd import LANES, has_compress, search_block8, search_block8_lut
 
 # Above this many bins a particle, the counting sort runs over the table of bins near the
 # particles (sphlab.grid.table_sort), below it over every bin (sphlab.grid.counting_sort):
@@ -293,9 +293,11 @@ class NeighborSearch:
             raise ValueError(f"bins of {grid.dx} x {grid.dy} are smaller than h = {h}")
         self.grid = grid
         self.h = float(h)
-        if path is not None and path not in SEARCH_PATHS:
-            raise ValueError(f"path: got {path!r}; expected one of {', '.join(SEARCH_PATHS)}"
-                             " or None")
+        if path is not None and path not in available_paths():
+            raise ValueError(f"path: got {path!r}; expected one of "
+                             f"{', '.join(available_paths())} or None"
+                             + (" (block needs numba's LLVM >= 19, its vector compress)"
+                                if path == "block" else ""))
         self.path = search_path() if path is None else path
         self.bins = np.empty(n, dtype=np.uint32)  # 0-based bins (uint32: less to move)
         # the starts of the bins (+ the 'nowhere' bin): column c's row r is entry
@@ -440,9 +442,7 @@ SEARCH_ENV = "SPHLAB_SEARCH"
 
 def _blocks_compile() -> bool:
     """Whether numba's LLVM has the generic vector compress of search_block8 (>= 19)."""
-    import llvmlite.binding as llvm
-
-    return tuple(llvm.llvm_version_info) >= (19,)
+    return has_compress()
 
 
 def available_paths() -> tuple[str, ...]:
@@ -473,8 +473,9 @@ def check_search_setting() -> None:
 
 
 def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3,
-                     paths: tuple[str, ...] = SEARCH_PATHS) -> dict:
-    """Time the search ``paths`` on the same disordered state: a lattice of about n
+                     paths: tuple[str, ...] | None = None) -> dict:
+    """Time the search ``paths`` (default: :func:`available_paths`) on the same
+    disordered state: a lattice of about n
     particles in the unit box, every particle moved by up to half a spacing (seeded), at
     the default h = 1.3 x spacing, so about half the candidate tests are hits, as in a
     moving fluid. One thread (on a shared machine two threads wait on each other's time
@@ -482,6 +483,7 @@ def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3,
     Returns {"choice": the fastest path, "<path>_s": its best seconds a build, ...}."""
     import numba
 
+    paths = available_paths() if paths is None else paths
     side = max(8, round(n**0.5))
     s = 1.0 / side
     g = (np.arange(side) + 0.5) * s

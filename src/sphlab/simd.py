@@ -13,8 +13,10 @@ the sum is the one of a plain loop over the candidates (a non-hit adds nothing).
 Two ways to pack the ids, the same lanes either way:
 
 - :func:`search_block8`: LLVM's generic ``llvm.experimental.vector.compress`` (LLVM >=
-  19). With AVX-512 (F, VL) it is one register ``vpcompressd``; compiled for AVX2 only,
-  LLVM expands it through memory, lane by lane.
+  19; :func:`has_compress`). With AVX-512 (F, VL) it is one register ``vpcompressd``;
+  compiled for AVX2 only, LLVM expands it through memory, lane by lane. With an older
+  LLVM it packs by the table below, so that kernels calling it still compile (the search
+  does not offer its path ``block`` there).
 - :func:`search_block8_lut`: a lookup table. The candidates are consecutive, so the hits'
   ids are a + (the lane numbers of the hits): the 8-bit hit mask picks a row of a
   constant table of 256 rows of 8 lane numbers (8 kB), added to a. Any LLVM and any CPU
@@ -39,6 +41,7 @@ other modules: clear the ``__pycache__`` directories after changing it.
 
 from __future__ import annotations
 
+import llvmlite.binding as llvm
 from llvmlite import ir
 from numba import types
 from numba.core.errors import TypingError
@@ -48,31 +51,38 @@ LANES = 8  # candidates per block (eight 32-bit ids per vector)
 LUT_NAME = "sphlab_hit_lanes8"  # the lookup table's LLVM global
 
 
+def has_compress() -> bool:
+    """Whether numba's LLVM has the generic vector compress (LLVM >= 19)."""
+    return tuple(llvm.llvm_version_info) >= (19,)
+
+
 def _declare(module: ir.Module, fnty: ir.FunctionType, name: str) -> ir.Function:
     """The LLVM function ``name`` of ``module``, declared on first use."""
     fn = module.globals.get(name)
     return fn if fn is not None else ir.Function(module, fnty, name)
 
 
-def _check_array(name: str, ty, dtype, writable: bool = False) -> None:
+def _check_array(fn: str, name: str, ty, dtype, writable: bool = False) -> None:
     ok = isinstance(ty, types.Array) and ty.dtype == dtype and ty.ndim == 1 and ty.layout == "C"
     if not ok:
-        raise TypingError(f"search_block8: {name} must be a 1-D C-contiguous {dtype} "
+        raise TypingError(f"{fn}: {name} must be a 1-D C-contiguous {dtype} "
                           f"array, got {ty}")
     if writable and not ty.mutable:
-        raise TypingError(f"search_block8: {name} must be writable, got {ty}")
+        raise TypingError(f"{fn}: {name} must be writable, got {ty}")
 
 
-def _block_signature(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+def _block_signature(fn, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    """The signature of the block intrinsic ``fn``, or a TypingError naming it and the
+    argument that does not fit."""
     for name, ty in (("x", x), ("y", y), ("mass", mass)):
-        _check_array(name, ty, types.float64)
-    _check_array("dst", dst, types.uint32, writable=True)
+        _check_array(fn, name, ty, types.float64)
+    _check_array(fn, "dst", dst, types.uint32, writable=True)
     for name, ty in (("a", a), ("n", n), ("k", k), ("pos", pos)):
         if not isinstance(ty, types.Integer):
-            raise TypingError(f"search_block8: {name} must be an integer, got {ty}")
+            raise TypingError(f"{fn}: {name} must be an integer, got {ty}")
     for name, ty in (("xk", xk), ("yk", yk), ("h2", h2), ("s", s)):
         if ty != types.float64:
-            raise TypingError(f"search_block8: {name} must be a float64, got {ty}")
+            raise TypingError(f"{fn}: {name} must be a float64, got {ty}")
     return types.Tuple((types.uint64, types.float64))(x, y, mass, a, n, k, xk, yk, h2, dst,
                                                       pos, s)
 
@@ -93,6 +103,7 @@ def _hit_lanes(module: ir.Module) -> ir.GlobalVariable:
     table.initializer = ir.Constant(ty, rows)
     table.global_constant = True
     table.linkage = "internal"
+    table.unnamed_addr = True
     table.align = 32
     return table
 
@@ -150,7 +161,7 @@ def _block_codegen(pack: str):
                                              ir.Constant(vi32, ir.Undefined)])
         else:  # the hits' lane numbers from the table, + a
             row = builder.gep(_hit_lanes(builder.module),
-                              [ir.Constant(i64, 0), builder.zext(bits, i64)])
+                              [ir.Constant(i64, 0), builder.zext(bits, i64)], inbounds=True)
             packed = builder.add(splat(builder.trunc(a_v, i32), vi32),
                                  builder.load(row, align=32))
         builder.store(packed, builder.bitcast(builder.gep(dst_p, [pos_v]), vi32.as_pointer()),
@@ -168,12 +179,12 @@ def search_block8(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
     """One block of up to 8 candidates a .. a + min(n, 8) - 1: appends the hits' ids to
     dst[pos:] (8 lanes written, packed by the vector compress), adds their density terms
     to s in candidate order; returns (hits as uint64, s)."""
-    sig = _block_signature(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
-    return sig, _block_codegen("compress")
+    sig = _block_signature("search_block8", x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+    return sig, _block_codegen("compress" if has_compress() else "lut")
 
 
 @intrinsic
 def search_block8_lut(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
     """As :func:`search_block8`, the ids packed by the lookup table of hit lanes."""
-    sig = _block_signature(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+    sig = _block_signature("search_block8_lut", x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
     return sig, _block_codegen("lut")
