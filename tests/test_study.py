@@ -327,8 +327,8 @@ def test_snapshot_grid_and_movie_draw_ten_fluids(tmp_path):
     assert len(frames) == 1 and frames[0].ndim == 3
 
 
-def test_count_steps_is_the_plans_and_loads_no_kernel(tmp_path):
-    """count_steps (run_size, what the workflow calls at DAG time) gives make_plan's n_steps for
+def test_run_size_is_the_plans_and_loads_no_kernel(tmp_path):
+    """run_size (what the workflow calls at DAG time) gives make_plan's n_steps for
     every scenario and neither compiles nor loads a kernel."""
     import subprocess
     import sys
@@ -336,9 +336,9 @@ def test_count_steps_is_the_plans_and_loads_no_kernel(tmp_path):
     code = (
         "import glob\n"
         "from sphlab.load import load_config\n"
-        "from sphlab.plan import count_steps\n"
+        "from sphlab.plan import run_size\n"
         "from sphlab import grid, neighbors, kernels\n"
-        "n = {f: count_steps(load_config(f, ['time.t_end=0.01'])) "
+        "n = {f: run_size(load_config(f, ['time.t_end=0.01'])).n_steps "
         "for f in sorted(glob.glob('config/scenarios/*.yaml'))}\n"
         "print(n)\n"
         "loaded = [d for m in (grid, neighbors, kernels) for d in vars(m).values()\n"

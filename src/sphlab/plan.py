@@ -208,11 +208,6 @@ def run_size(cfg: SimConfig, limits: Limits | None = None) -> RunSize:
     return RunSize(lay.n_steps, lay.n_capacity, lay.grid.n_bins, cfg.time.save_every)
 
 
-def count_steps(cfg: SimConfig, limits: Limits | None = None) -> int:
-    """The number of steps of the run of ``cfg`` (:func:`run_size`)."""
-    return run_size(cfg, limits).n_steps
-
-
 def make_plan(cfg: SimConfig, limits: Limits | None = None,
               output: str | None = None) -> RunPlan:
     """Resolve ``cfg`` into a :class:`RunPlan`.

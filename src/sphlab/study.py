@@ -323,7 +323,12 @@ def run_memory_mb(point: ResolvedPoint) -> int:
     """mem_mb of the run's job: the memory the run is allowed for (the estimate its own
     memory limit checks, 1.5-2.2x the peak measured), in MB rounded up to a hundred,
     at least MIN_JOB_MB."""
-    return max(MIN_JOB_MB, math.ceil(point.memory_bytes / 1e8) * 100)
+    return _job_mb(point.memory_bytes, MIN_JOB_MB)
+
+
+def _job_mb(need_bytes: float, floor_mb: int) -> int:
+    """``need_bytes`` in MB, rounded up to a hundred, at least ``floor_mb``."""
+    return max(floor_mb, math.ceil(need_bytes / 1e8) * 100)
 
 
 def run_minutes(point: ResolvedPoint, threads: int, particle_steps_per_second: float,
@@ -373,8 +378,7 @@ def reader_memory_mb(record_bytes: float, floor_mb: int, attempt: int = 1) -> in
     + READER_FACTOR x the record, in MB rounded up to a hundred, at least ``floor_mb``;
     ``attempt`` times that in the job's attempt number ``attempt`` (a reader killed for
     its memory is retried with more)."""
-    need = max(floor_mb, math.ceil((READER_BASE + READER_FACTOR * record_bytes) / 1e8) * 100)
-    return need * _attempt(attempt)
+    return _job_mb(READER_BASE + READER_FACTOR * record_bytes, floor_mb) * _attempt(attempt)
 
 
 def _attempt(attempt: int) -> int:
@@ -406,7 +410,7 @@ def movie_memory_mb(point: ResolvedPoint, max_frames: int, floor_mb: int,
     MOVIE_FRAME_BYTES a frame."""
     frames = min(max_frames, point.n_frames)
     need = READER_BASE + READER_FACTOR * point.record_bytes + MOVIE_FRAME_BYTES * frames
-    return max(floor_mb, math.ceil(need / 1e8) * 100) * _attempt(attempt)
+    return _job_mb(need, floor_mb) * _attempt(attempt)
 
 
 def movie_minutes(point: ResolvedPoint, max_frames: int, floor_minutes: int) -> int:

@@ -58,15 +58,13 @@ def _say_attempts():
     """Say at DAG time which runs job_resources.max_runtime splits over several attempts
     (each resuming from the checkpoint): --retries must allow them, or the run stops
     unfinished (the SLURM profile sets retries: 2)."""
-    res, thr = config["job_resources"], config["threads"]
+    res = config["job_resources"]
     cap = res.get("max_runtime")
     if not cap:
         return
     for sweep, resolved in RESOLVED.items():
         for point, run in resolved.items():
-            threads = run_threads(
-                run.n_estimate, thr["particles_per_thread"], thr.get("max")
-            )
+            threads = _threads_of(run)
             need = run_attempts(run, threads, res["particle_steps_per_second"], cap)
             if need > 1:
                 print(
@@ -75,6 +73,13 @@ def _say_attempts():
                     f"{need - 1} or more, or it stops unfinished",
                     file=sys.stderr,
                 )
+
+
+def _threads_of(run):
+    """ceil(N / threads.particles_per_thread) numba threads for a resolved run (at most
+    threads.max)."""
+    thr = config["threads"]
+    return run_threads(run.n_estimate, thr["particles_per_thread"], thr.get("max"))
 
 
 _say_attempts()
@@ -99,10 +104,7 @@ def set_arguments(wildcards):
 def simulate_threads(wildcards):
     """ceil(N / threads.particles_per_thread) numba threads, N from the resolved config;
     Snakemake caps it by --cores (and threads.max caps it on a cluster)."""
-    n = RESOLVED[wildcards.sweep][wildcards.point].n_estimate
-    return run_threads(
-        n, config["threads"]["particles_per_thread"], config["threads"].get("max")
-    )
+    return _threads_of(RESOLVED[wildcards.sweep][wildcards.point])
 
 
 def simulate_mem_mb(wildcards):
