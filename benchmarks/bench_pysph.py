@@ -12,7 +12,11 @@ Optional, not a CI step: PySPH 1.0b2 builds from source (Cython + C++, 5-11 minu
     /work/pysph-venv/bin/pip install --no-build-isolation pysph==1.0b2
 
 What is timed is each whole command, start-up included, in interleaved rounds (best of
-each; the machine is shared):
+each; the machine is shared). sphlab's commands are timed twice: each in a process of its
+own (SPHLAB_SERVER=off: numba imported and the kernels loaded by the command itself) and
+handed to a warm server (SPHLAB_SERVER=auto with a server directory of its own, started
+by an untimed first run: what a user's command gets after the first run on a machine).
+The server's log must show every timed run served, or the benchmark fails.
 
 - PySPH: ``pysph run dam_break_2d --openmp --tf 0.7`` (its example as shipped: a 1 m x
   2 m column, dx = 0.03, in a 4 m x 4 m tank of 4 layers of boundary particles).
@@ -142,6 +146,48 @@ def compare(t, xf):
     return T, Z, raw, shifted, surge
 
 
+def _timed_rounds(args, venv: Path, work: Path, envs: dict) -> dict:
+    """Best wall time of each whole command over interleaved rounds: PySPH, then each
+    sphlab N in its own process and served. The untimed first runs compile PySPH's
+    generated code, fill numba's cache, start the server and count each N's steps."""
+    import netCDF4
+
+    run_pysph(venv, work)
+    plans = {}
+    for n in args.sphlab_n:
+        probe = work / f"probe_{n}.nc"
+        timed(sphlab_cmd(n, probe, 10**9), work, envs["own"])
+        with netCDF4.Dataset(probe) as ds:
+            n_steps = int(ds.n_steps)
+        plans[n] = (n_steps, max(1, n_steps // 70))  # ~70 frames for the front curve
+    timed(sphlab_cmd(args.sphlab_n[0], work / "probe_server.nc", 10**9), work,
+          envs["served"])
+    deadline = time.monotonic() + 120
+    while not list((work / "servers").glob("*.sock")):
+        if time.monotonic() > deadline:
+            raise SystemExit("bench_pysph: no sphlab server started within 120 s")
+        time.sleep(0.1)
+    best = {"pysph": math.inf, **{(n, e): math.inf for n in args.sphlab_n for e in envs}}
+    for r in range(args.rounds):
+        best["pysph"] = min(best["pysph"], run_pysph(venv, work))
+        for n in args.sphlab_n:
+            for e, env in envs.items():
+                out = work / f"s{n}_{e}.nc"
+                best[n, e] = min(best[n, e], timed(sphlab_cmd(n, out, plans[n][1]), work, env))
+        print(f"round {r + 1}: best so far (s) {best}; load {os.getloadavg()}", flush=True)
+    import xarray as xr
+
+    for n in args.sphlab_n:  # the two ways must give the same positions, bit for bit
+        with xr.open_dataset(work / f"s{n}_own.nc", decode_times=False) as a, \
+                xr.open_dataset(work / f"s{n}_served.nc", decode_times=False) as b:
+            for name in ("x", "y", "u", "v", "rho"):
+                if not np.array_equal(a[name].values, b[name].values, equal_nan=True):
+                    raise SystemExit(f"bench_pysph: N = {n}: '{name}' differs between the "
+                                     "run in its own process and the served run")
+        os.replace(work / f"s{n}_own.nc", work / f"s{n}.nc")
+    return best
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pysph-venv", default="/work/pysph-venv")
@@ -159,35 +205,30 @@ def main(argv=None):
         load_before = f.read().split()[:3]
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    # every sphlab command in a process of its own, start-up included (no warm server)
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "SPHLAB_SERVER": "off",
-           "NUMBA_NUM_THREADS": str(args.threads), "OMP_NUM_THREADS": str(args.threads)}
+    threads = {"NUMBA_NUM_THREADS": str(args.threads), "OMP_NUM_THREADS": str(args.threads)}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        # first runs: PySPH compiles its generated code, sphlab fills numba's cache
-        run_pysph(venv, work)
-        plans = {}
-        for n in args.sphlab_n:
-            probe = work / f"probe_{n}.nc"
-            timed(sphlab_cmd(n, probe, 10**9), work, env)
-            import netCDF4
-
-            with netCDF4.Dataset(probe) as ds:
-                n_steps = int(ds.n_steps)
-            plans[n] = (n_steps, max(1, n_steps // 70))  # ~70 frames for the front curve
-        best = {"pysph": math.inf, **{n: math.inf for n in args.sphlab_n}}
-        for r in range(args.rounds):
-            best["pysph"] = min(best["pysph"], run_pysph(venv, work))
-            for n in args.sphlab_n:
-                best[n] = min(best[n], timed(sphlab_cmd(n, work / f"s{n}.nc", plans[n][1]),
-                                             work, env))
-            print(f"round {r + 1}: best so far (s) {best}; load {os.getloadavg()}",
-                  flush=True)
+        base = {**os.environ, "PYTHONPATH": str(ROOT / "src"), **threads}
+        envs = {"own": {**base, "SPHLAB_SERVER": "off"},  # start-up in the command itself
+                "served": {**base, "SPHLAB_SERVER": "auto",
+                           "SPHLAB_SERVER_DIR": str(work / "servers")}}
+        try:
+            best = _timed_rounds(args, venv, work, envs)
+        finally:
+            subprocess.run([sys.executable, "-m", "sphlab", "server", "stop"],
+                           env=envs["served"], stdout=subprocess.DEVNULL)
+        served = sum(" exit 0 " in line for p in (work / "servers").glob("*.log")
+                     for line in p.read_text().splitlines())
+        n_timed = args.rounds * len(args.sphlab_n)
+        if served < n_timed:
+            raise SystemExit(f"bench_pysph: the server's log shows {served} runs served, "
+                             f"fewer than the {n_timed} timed as served")
         with open("/proc/loadavg") as f:
             load_after = f.read().split()[:3]
         d = pysph_fronts(venv, work)
         p_xf = front(d["x"].T, d["y"].T, d["t"], 0.03)
-        results = {"pysph": {"wall_s": best["pysph"], "steps": int(d["count"][-1]),
+        results = {"pysph": {"wall_s": best["pysph"], "served_s": None,
+                             "steps": int(d["count"][-1]),
                              "particles": int(d["x"].shape[1] + d["n_boundary"]),
                              "fluid": int(d["x"].shape[1]), "curve": compare(d["t"], p_xf)}}
         import xarray as xr
@@ -197,7 +238,8 @@ def main(argv=None):
                 ds = ds.load()
             xf = front(ds["x"].values, ds["y"].values, ds["time"].values,
                        float(ds.attrs["spacing"]))
-            results[n] = {"wall_s": best[n], "steps": int(ds.attrs["n_steps"]),
+            results[n] = {"wall_s": best[n, "own"], "served_s": best[n, "served"],
+                          "steps": int(ds.attrs["n_steps"]),
                           "particles": int(ds.sizes["particle"]),
                           "fluid": int(ds.sizes["particle"]),
                           "curve": compare(ds["time"].values, xf)}
@@ -206,17 +248,26 @@ def main(argv=None):
     lines = [f"# Whole commands: PySPH `dam_break_2d --openmp --tf {TF}` vs sphlab, same tank",
              "", f"CPU: {model}; {os.cpu_count()} cores; {args.threads} threads each; load "
              f"average before/after: {' '.join(load_before)} / {' '.join(load_after)}; best of "
-             f"{args.rounds} interleaved rounds of each whole command (start-up included).", "",
-             "| code | particles (fluid) | steps | wall time (s) | sphlab speed-up | RMS Z raw |"
-             " RMS Z shifted +0.175 |", "|---|---:|---:|---:|---:|---:|---:|"]
+             f"{args.rounds} interleaved rounds of each whole command (start-up included); "
+             "sphlab in a process of its own and handed to a warm server (after the first "
+             "run on a machine).", "",
+             "| code | particles (fluid) | steps | wall time (s) | speed-up | wall time, served "
+             "(s) | speed-up, served | RMS Z raw | RMS Z shifted +0.175 |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    t_pysph = results["pysph"]["wall_s"]
     for key, r in results.items():
         label = "PySPH 1.0b2 (WCSPH)" if key == "pysph" else f"sphlab N={key}"
-        sp = results["pysph"]["wall_s"] / r["wall_s"]
+        sp = t_pysph / r["wall_s"]
+        served = r["served_s"]
+        sp_served = None if served is None else t_pysph / served
         raw, shifted = r["curve"][2], r["curve"][3]
         lines.append(f"| {label} | {r['particles']} ({r['fluid']}) | {r['steps']} | "
-                     f"{r['wall_s']:.2f} | {sp:.1f}x | {raw['rms']:.3f} | {shifted['rms']:.3f} |")
+                     f"{r['wall_s']:.2f} | {sp:.1f}x | "
+                     + ("- | - | " if served is None else f"{served:.2f} | {sp_served:.1f}x | ")
+                     + f"{raw['rms']:.3f} | {shifted['rms']:.3f} |")
         rows.append({"code": label, "particles": r["particles"], "fluid": r["fluid"],
                      "steps": r["steps"], "wall_s": r["wall_s"], "speedup": sp,
+                     "served_wall_s": served, "served_speedup": sp_served,
                      "rms_Z_raw": raw["rms"], "rms_Z_shifted": shifted["rms"],
                      "n_points": raw["n"]})
     text = "\n".join(lines) + "\n"
