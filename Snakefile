@@ -1,7 +1,9 @@
 # sphlab study: `snakemake -j2` runs the default study; `--configfile my_study.yaml` runs
 # the sweeps of my_study.yaml instead (README: "Your own study").
-import yaml
+from snakemake.exceptions import WorkflowError
 from snakemake.utils import min_version, validate
+
+from sphlab.study import StudyFileError, check_config_files, with_study_file
 
 min_version("9.0")
 
@@ -10,10 +12,20 @@ configfile: "config/config.yaml"
 
 
 # config/config.yaml has no sweeps: a --configfile that has them replaces the default
-# study; otherwise the sweeps come from the `study` file (config/studies/default.yaml).
-if "sweeps" not in config:
-    with open(config.get("study", "config/studies/default.yaml")) as fh:
-        config["sweeps"] = (yaml.safe_load(fh) or {}).get("sweeps")
+# study; otherwise the sweeps (and any other setting) come from the `study` file
+# (config/studies/default.yaml), beneath the --configfile and --config values. Every file
+# is read strictly: a key given twice, or a sweep in two files, is refused.
+try:
+    _layers = check_config_files(list(workflow.overwrite_configfiles))
+    if "sweeps" not in config:
+        _study = config.get("study", "config/studies/default.yaml")
+        _merged = with_study_file(
+            config, _study, _layers, workflow.config_settings.overwrite_config
+        )
+        config.clear()
+        config.update(_merged)
+except StudyFileError as _err:
+    raise WorkflowError(f"bad study: {_err}") from None
 
 
 validate(config, "config/schema.yaml")

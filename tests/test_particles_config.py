@@ -43,6 +43,21 @@ def test_overrides_nested_lists_and_yaml11_numbers():
         apply_override(data, "novalue")
 
 
+def test_an_index_into_a_list_the_file_leaves_out_sets_one_entry_of_its_default():
+    data = {"scenario": "dam_break"}
+    apply_override(data, "forcing.shake_amplitude.0=3")
+    apply_override(data, "physics.gravity.0=1.5")
+    cfg = sphlab.config_from_dict(data)
+    assert list(cfg.forcing.shake_amplitude) == [3.0, 0.0]
+    assert list(cfg.physics.gravity) == [1.5, -9.81]
+    with pytest.raises(ConfigError, match=r"forcing.gravity_after.2: got '2'; expected an "
+                       r"index \(0 to 1\)"):
+        apply_override(data, "forcing.gravity_after.2=1")
+    apply_override(data, "dam_break.nothing.0=1")  # not a list: a section, refused by name
+    with pytest.raises(ConfigError, match="dam_break.nothing"):
+        sphlab.config_from_dict(data)
+
+
 def test_two_fluid_layout_needs_two_fluids():
     with pytest.raises(ConfigError) as err:
         sphlab.load_config(None, ["dam_break.layout=top_bottom"])

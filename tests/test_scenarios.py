@@ -51,3 +51,43 @@ def test_bad_balloon_config(override, key):
     with pytest.raises(sphlab.ConfigError) as err:
         sphlab.load_config(str(ROOT / "config/scenarios/balloon.yaml"), [override])
     assert err.value.path == key
+
+
+@pytest.mark.parametrize("name", sphlab.scenario_names())
+@pytest.mark.parametrize("sets", [["particles.n_particles=300"], ["particles.n_particles=4321"],
+                                  ["particles.spacing=0.013"]])
+def test_the_spacing_hook_is_the_states_spacing(name, sets):
+    """Every scenario declares its spacing without building its state, and the state it
+    builds has exactly that spacing (the plan checks h, bins and steps from the hook
+    before it allocates)."""
+    cfg_file = ROOT / "config" / "scenarios" / f"{name}.yaml"
+    extra = ["jet.rate=200"] if name == "jet" else []
+    cfg = sphlab.load_config(str(cfg_file), [*sets, *extra])
+    scenario = get_scenario(cfg.scenario)
+    s = scenario.spacing(cfg)
+    assert s is not None, f"{name} declares its spacing"
+    assert s == scenario.make_initial_state(cfg).spacing
+
+
+def test_a_huge_run_is_refused_before_its_particles_exist(monkeypatch):
+    """2e9 particles need 3e9 bins of h: refused from the spacing alone, naming the key."""
+    from sphlab.limits import Limits
+    from sphlab.plan import run_size
+    from sphlab.spec import ConfigError
+
+    scenario = get_scenario("dam_break")
+
+    def no_state(cfg):
+        raise AssertionError("the initial state was built")
+
+    monkeypatch.setattr(type(scenario), "make_initial_state", lambda self, cfg: no_state(cfg))
+    cfg = sphlab.load_config(str(ROOT / "config/scenarios/dam_break.yaml"),
+                             ["particles.n_particles=2000000000"])
+    with pytest.raises(ConfigError) as info:
+        run_size(cfg, Limits(max_memory=float("inf"), check_disk=False))
+    assert info.value.path == "domain" and "bins" in info.value.expected
+    cfg = sphlab.load_config(str(ROOT / "config/scenarios/dam_break.yaml"),
+                             ["particles.n_particles=1000", "time.dt=1e-9", "time.t_end=1"])
+    with pytest.raises(ConfigError, match="steps") as info:
+        run_size(cfg, Limits(max_memory=float("inf"), check_disk=False))
+    assert info.value.path == "time.dt"

@@ -63,7 +63,7 @@ def test_bad_point_names_sweep_point_key_value_expected(where, key, value, expec
         spec = _sweep(set_={key: value},
                       grid={"kappa": {"key": "physics.kappa", "values": [10.0, 100.0]}})
     else:
-        spec = _sweep(grid={"b": {"key": key, "values": [0.5, value]}})
+        spec = _sweep(grid={"b": {"key": key, "values": [value, 0.75]}})
     with pytest.raises(study.StudyError) as info:
         study.check_study({"ok": _sweep(), "broken": spec})
     err = info.value
@@ -354,3 +354,60 @@ def test_run_size_is_the_plans_and_loads_no_kernel(tmp_path):
     assert len(steps) >= 6
     for f, n in steps.items():
         assert make_plan(load_config(f, ["time.t_end=0.01"])).n_steps == n > 0
+
+
+@pytest.mark.parametrize("grid, key, expected", [
+    ({"mu": {"key": "physics.mu", "values": [0.1, 0.1, 1.0]}}, "grid.mu.values",
+     "distinct values (0.1 and 0.1 are both the point mu~0.1)"),
+    ({"mu": {"key": "physics.mu", "values": [100, 100.0]}}, "grid.mu.values",
+     "distinct values (100 and 100.0 are both the point mu~100.0)"),
+    ({"a": {"key": "physics.mu", "values": [0.1]}, "b": {"key": "physics.mu", "values": [1.0]}},
+     "grid.b.key", "a key no other grid parameter sweeps (grid.a sweeps it)"),
+    ({"layout": {"key": "dam_break.layout", "values": ["top/bottom"]}}, "grid.layout.values",
+     "values without '/' or '~'"),
+])
+def test_a_grid_that_would_run_a_point_twice_or_split_its_path_is_refused(grid, key, expected):
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"s": _sweep(grid=grid)})
+    assert info.value.key == key and info.value.point is None
+    assert str(info.value).startswith(f"sweeps.s: {key}: got ") and expected in str(info.value)
+
+
+def test_study_files_are_read_strictly(tmp_path):
+    twice = tmp_path / "twice.yaml"
+    twice.write_text("sweeps:\n  s1: {grid: {}}\n  s2: {}\n  s1: {config: x}\n")
+    with pytest.raises(study.StudyFileError, match=r"twice.yaml, line 4: key 's1' given twice "
+                       r"in one mapping \(first on line 2\)"):
+        study.read_yaml(str(twice))
+    grid = tmp_path / "grid.yaml"
+    grid.write_text("grid:\n  mu: {key: physics.mu, values: [1]}\n"
+                    "  mu: {key: walls.beta, values: [0.5]}\n")
+    with pytest.raises(study.StudyFileError, match="line 3: key 'mu' given twice"):
+        study.read_yaml(str(grid))
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("sweeps: [\n")
+    with pytest.raises(study.StudyFileError, match="bad.yaml: not valid YAML"):
+        study.read_yaml(str(bad))
+    a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    a.write_text("sweeps:\n  s1: {grid: {mu: {key: physics.mu, values: [1]}}}\n")
+    b.write_text("results: elsewhere\nsweeps:\n  s1: {grid: {beta: {key: walls.beta, "
+                 "values: [0.5]}}}\n")
+    with pytest.raises(study.StudyFileError, match=r"b.yaml: sweeps.s1: also in .*a.yaml"):
+        study.check_config_files([str(a), str(b)])
+    assert study.check_config_files([str(a)]) == [yaml.safe_load(a.read_text())]
+
+
+def test_a_study_file_gives_its_settings_beneath_the_command_line(tmp_path):
+    path = tmp_path / "mine.yaml"
+    path.write_text("results: from_study\nmovies: {fps: 5}\nsweeps:\n  s: {config: c}\n")
+    base = {"results": "results", "movies": {"fps": 20, "max_frames": 120}, "study": "x"}
+    merged = study.with_study_file(base, str(path), [], {})
+    assert merged["results"] == "from_study" and merged["sweeps"] == {"s": {"config": "c"}}
+    assert merged["movies"] == {"fps": 5, "max_frames": 120}
+    assert base["results"] == "results"  # the input is not changed
+    cli = study.with_study_file({**base, "results": "cli"}, str(path), [{"movies": {"fps": 9}}],
+                                {"results": "cli"})
+    assert cli["results"] == "cli" and cli["movies"]["fps"] == 9
+    with pytest.raises(study.StudyFileError, match=r"study: got '.*nope.yaml'; expected a "
+                       "readable study file"):
+        study.with_study_file(base, str(tmp_path / "nope.yaml"), [], {})

@@ -58,15 +58,20 @@ class Limits:
                               f"{n:.3g} particles, above the limit {_gb(self.max_memory)} "
                               "(raise it with --max-memory-gb)")
 
-    def check_run(self, *, n_steps: int, n_capacity: int, n_bins: int, save_every: int,
-                  steps_key: str, steps_value, dt_origin: str = "",
-                  output: str | os.PathLike | None = None) -> None:
-        """Refuse too many steps, too much memory or too large a record."""
+    def check_steps(self, n_steps: int, steps_key: str, steps_value,
+                    dt_origin: str = "") -> None:
+        """Refuse a run of more than ``max_steps`` steps."""
         if n_steps > self.max_steps:
             raise ConfigError(steps_key, steps_value,
                               f"a run of at most {self.max_steps:,} steps (this one needs "
                               f"{n_steps:.4g}, with dt from {dt_origin}; raise the limit "
                               "with --max-steps)")
+
+    def check_run(self, *, n_steps: int, n_capacity: int, n_bins: int, save_every: int,
+                  steps_key: str, steps_value, dt_origin: str = "",
+                  output: str | os.PathLike | None = None) -> None:
+        """Refuse too many steps, too much memory or too large a record."""
+        self.check_steps(n_steps, steps_key, steps_value, dt_origin)
         need = memory_need(n_capacity, n_bins)
         if need > self.max_memory:
             raise ConfigError("particles.n_particles", n_capacity,

@@ -150,9 +150,31 @@ def apply_override(data: dict[str, Any], item: str) -> None:
             return
         child = node.get(part)
         if child is None:
-            child = [{"name": "water", "rho0": 1000.0}] if part == "fluids" else {}
+            nxt = parts[depth + 1]
+            if part == "fluids":
+                child = [{"name": "water", "rho0": 1000.0}]
+            elif nxt.isascii() and nxt.isdigit():  # an entry of a list the file leaves out
+                child = _default_list(data, parts[: depth + 1])
+            else:
+                child = {}
             node[part] = child
         node = child
+
+
+def _default_list(data: Mapping[str, Any], parts: list[str]) -> list | dict:
+    """A copy of the default value at the dotted key ``parts`` when it is a list (so
+    that ``forcing.shake_amplitude.0=3`` sets one entry of the default list), else an
+    empty section."""
+    scenario = data.get("scenario")
+    try:
+        node: Any = config_from_dict({"scenario": scenario} if scenario else {}).to_dict()
+    except ConfigError:
+        return {}
+    for part in parts:
+        if not isinstance(node, dict) or part not in node:
+            return {}
+        node = node[part]
+    return list(node) if isinstance(node, list) else {}
 
 
 def _check_size(value: Any, where: str, limit: int = MAX_NODES) -> None:

@@ -257,6 +257,9 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None) -> _Layout:
                         beta=cfg.walls.beta,
                         r_max=cfg.params.r_max if scenario.boundary == "circle" else 0.0,
                         open_left=scenario.open_sides[0], open_right=scenario.open_sides[1])
+    spacing = scenario.spacing(cfg)
+    if spacing is not None:  # h, bins, dt and steps checked before any particle exists
+        _resolution(cfg, limits, (xmin, xmax, ymin, ymax), spacing)
     obstacle_cfgs = tuple(cfg.obstacles) + tuple(scenario.obstacles(cfg))
     obstacles = None
     if obstacle_cfgs:
@@ -270,10 +273,38 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None) -> _Layout:
                               "obstacles that leave some fluid outside them: every fluid "
                               "particle of the initial state starts inside one")
     p = state.particles
-    h = resolve_h(cfg, state.spacing)
-    if not h > state.spacing:
+    h, grid, dt, dt_origin, n_steps = _resolution(cfg, limits, (xmin, xmax, ymin, ymax),
+                                                  state.spacing)
+    n0 = len(p)
+    cap = n0
+    if sources:
+        cap = cfg.particles.max_particles or int(1.5 * n0)
+        if cap < n0:
+            raise ConfigError("particles.max_particles", cap,
+                              f">= the {n0} particles of the initial state")
+    limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
+                     save_every=cfg.time.save_every, output=output, **_steps_key(cfg),
+                     dt_origin=dt_origin)
+    return _Layout(boundary=boundary, obstacles=obstacles, state=state, sources=sources,
+                   h=h, grid=grid, dt=dt, n_steps=n_steps, n_capacity=cap)
+
+
+def _steps_key(cfg: SimConfig) -> dict[str, Any]:
+    """The key (and value) that sets the number of steps, for messages."""
+    if cfg.time.dt is not None:
+        return {"steps_key": "time.dt", "steps_value": cfg.time.dt}
+    return {"steps_key": "time.t_end", "steps_value": cfg.time.t_end}
+
+
+def _resolution(cfg: SimConfig, limits: Limits, box: tuple[float, float, float, float],
+                spacing: float) -> tuple[float, Grid, float, str, int]:
+    """(h, grid, dt, where dt comes from, steps) from the initial spacing, each checked:
+    h > spacing, at most MAX_BINS bins, at least one step, at most limits.max_steps."""
+    xmin, xmax, ymin, ymax = box
+    h = resolve_h(cfg, spacing)
+    if not h > spacing:
         raise ConfigError("particles.h", h, f"a smoothing length > the initial spacing "
-                          f"{state.spacing:.6g} m (else the lattice has no neighbours)")
+                          f"{spacing:.6g} m (else the lattice has no neighbours)")
     grid = make_grid(xmin, xmax, ymin, ymax, h)
     if grid.n_bins > MAX_BINS:
         raise ConfigError("domain", [xmin, xmax, ymin, ymax],
@@ -286,20 +317,8 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None) -> _Layout:
                           f"at least one time step, dt = {dt:.6g} s")
     steps = cfg.time.t_end / dt - 1e-9
     n_steps = math.ceil(steps) if steps < 2**62 else 2**62
-    n0 = len(p)
-    cap = n0
-    if sources:
-        cap = cfg.particles.max_particles or int(1.5 * n0)
-        if cap < n0:
-            raise ConfigError("particles.max_particles", cap,
-                              f">= the {n0} particles of the initial state")
-    limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
-                     save_every=cfg.time.save_every, output=output,
-                     steps_key="time.dt" if cfg.time.dt is not None else "time.t_end",
-                     steps_value=cfg.time.dt if cfg.time.dt is not None else cfg.time.t_end,
-                     dt_origin=dt_origin)
-    return _Layout(boundary=boundary, obstacles=obstacles, state=state, sources=sources,
-                   h=h, grid=grid, dt=dt, n_steps=n_steps, n_capacity=cap)
+    limits.check_steps(n_steps, **_steps_key(cfg), dt_origin=dt_origin)
+    return h, grid, dt, dt_origin, n_steps
 
 
 def density_step(name: str, n_capacity: int) -> Callable:

@@ -31,6 +31,86 @@ from typing import Any
 
 SEP = "~"  # Paramspace's separator between a parameter's name and its value
 
+# ------------------------------------------------------------------------ study files
+
+
+class StudyFileError(ValueError):
+    """A study or config file that cannot be read as written: names the file, the line
+    and the key."""
+
+
+def read_yaml(path: str) -> Any:
+    """The YAML file at ``path``, refusing a key given twice in one mapping (PyYAML, and
+    so Snakemake, would keep the last one silently: a second sweep of the same name
+    replacing the first, a second grid entry of the same name its twin)."""
+    import yaml
+
+    class _Strict(yaml.SafeLoader):
+        pass
+
+    def _mapping(loader, node, deep=False):
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            key = loader.construct_object(key_node, deep=deep)
+            line = key_node.start_mark.line + 1
+            if key in seen:
+                raise StudyFileError(f"{path}, line {line}: key {key!r} given twice in one "
+                                     f"mapping (first on line {seen[key]}); expected each "
+                                     "key once")
+            seen[key] = line
+        return loader.construct_mapping(node, deep=deep)
+
+    _Strict.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+    with open(path) as fh:
+        try:
+            return yaml.load(fh, Loader=_Strict)
+        except yaml.YAMLError as err:
+            raise StudyFileError(f"{path}: not valid YAML ({err})") from None
+
+
+def check_config_files(paths: list[str]) -> list[Any]:
+    """Parse each --configfile strictly (:func:`read_yaml`) and refuse a sweep named in
+    two of them (Snakemake would merge the two into one sweep of both grids). Returns the
+    parsed files, in order."""
+    parsed, where = [], {}
+    for path in paths:
+        data = read_yaml(path) or {}
+        parsed.append(data)
+        for name in (data.get("sweeps") or {}) if isinstance(data, Mapping) else ():
+            if name in where:
+                raise StudyFileError(f"{path}: sweeps.{name}: also in {where[name]}; "
+                                     "expected each sweep in one config file")
+            where[name] = path
+    return parsed
+
+
+def with_study_file(config: dict, path: str, layers: list[Any],
+                    overrides: Mapping[str, Any]) -> dict:
+    """The config with the study file at ``path`` read in: its ``sweeps`` and every other
+    setting it gives (``results``, ``movies``, ...), above config/config.yaml but below
+    the --configfile ``layers`` and the --config ``overrides`` (so a command line still
+    wins)."""
+    import copy
+
+    from snakemake.utils import update_config
+
+    try:
+        data = read_yaml(path) or {}
+    except OSError as err:
+        raise StudyFileError(f"study: got {path!r}; expected a readable study file "
+                             f"({err.strerror})") from None
+    if not isinstance(data, Mapping):
+        raise StudyFileError(f"{path}: got a {type(data).__name__}; expected a mapping "
+                             "with sweeps:")
+    merged = copy.deepcopy(config)
+    update_config(merged, copy.deepcopy(dict(data)))
+    for layer in [*layers, overrides]:
+        if isinstance(layer, Mapping):
+            update_config(merged, copy.deepcopy(dict(layer)))
+    merged["sweeps"] = data.get("sweeps")
+    return merged
+
+
 # ------------------------------------------------------------------------ points
 
 
@@ -439,6 +519,35 @@ def resolve_point(sweep: str, spec: Mapping[str, Any], point: str):
                          f"a readable scenario config ({err.strerror})") from None
 
 
+def check_grid(sweep: str, grid: Mapping[str, Mapping[str, Any]]) -> None:
+    """Each grid parameter sweeps its own config key, over values that make distinct
+    parts of a run's path (``name~value``, as Paramspace writes them): a repeated value
+    (also ``100`` and ``100.0``, both ``name~100.0`` in a column of floats) would be one
+    run twice, and ``/`` or ``~`` in a value would split its path."""
+    owner: dict[str, str] = {}
+    for name, entry in grid.items():
+        key = entry["key"]
+        if key in owner:
+            raise StudyError(sweep, None, f"grid.{name}.key", key,
+                             f"a key no other grid parameter sweeps (grid.{owner[key]} "
+                             "sweeps it)")
+        owner[key] = name
+        values = list(entry["values"])
+        parts = points({"grid": {name: entry}})  # the column alone renders as in the grid
+        seen: dict[str, Any] = {}
+        for value, part in zip(values, parts, strict=True):
+            text = part.split(SEP, 1)[1]
+            if "/" in text or SEP in text:
+                raise StudyError(sweep, None, f"grid.{name}.values", value,
+                                 f"values without '/' or '{SEP}' (they separate the parts "
+                                 "of a run's path)")
+            if text in seen:
+                raise StudyError(sweep, None, f"grid.{name}.values", values,
+                                 f"distinct values ({seen[text]!r} and {value!r} are both "
+                                 f"the point {part})")
+            seen[text] = value
+
+
 def check_sweep(sweep: str, spec: Mapping[str, Any]) -> dict[str, ResolvedPoint]:
     """Resolve every point of one sweep and check what its kind needs."""
     name = spec.get("kind", "generic")
@@ -446,6 +555,7 @@ def check_sweep(sweep: str, spec: Mapping[str, Any]) -> dict[str, ResolvedPoint]
         raise StudyError(sweep, None, "kind", name, f"one of {sorted(KINDS)}")
     kind = KINDS[name]
     grid = spec["grid"]
+    check_grid(sweep, grid)
     keys = [g["key"] for g in grid.values()]
     for key in kind.grid_keys:
         if key not in keys:

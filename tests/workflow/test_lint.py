@@ -47,11 +47,11 @@ def _simulate_resources(out: str) -> dict:
     return {p: (r["mem_mb"], r["runtime"]) for p, r in _resources_of(out, "simulate").items()}
 
 
-def _slurm_dry_run(tmp_path, study_text):
+def _slurm_dry_run(tmp_path, study_text, *extra):
     study = tmp_path / "study.yaml"
     study.write_text(study_text)
     proc = subprocess.run([_tool("snakemake"), "--profile", "config/profiles/slurm", "-n",
-                           "--configfile", str(study), "--config",
+                           *extra, "--configfile", str(study), "--config",
                            f"results={tmp_path / 'results'}", "--nolock"], cwd=ROOT,
                           capture_output=True, text=True)
     out = proc.stdout + proc.stderr
@@ -131,3 +131,15 @@ def test_a_run_the_time_cap_splits_is_named_with_the_retries_it_needs(tmp_path):
     assert ("sweeps.big, point n~2000000: needs 4 attempts of at most 100 minutes "
             "(job_resources.max_runtime): run with --retries 3 or more") in out
     assert "point n~2000:" not in out
+
+
+def test_the_attempts_said_follow_the_threads_snakemake_gives(tmp_path):
+    """A 2M-particle run with threads.max 8: one thread in a dry run without --cores (4
+    attempts of 100 minutes, as its runtime says), eight with --cores 16 (fewer
+    attempts, the same as that job's runtime)."""
+    text = BIG.replace("threads: {max: 1}", "threads: {particles_per_thread: 10000, max: 8}")
+    text += "job_resources: {particle_steps_per_second: 1000, max_runtime: 100}\n"
+    one = _slurm_dry_run(tmp_path, text)
+    assert "point n~2000000: needs 4 attempts" in one
+    eight = _slurm_dry_run(tmp_path, text, "--cores", "16")
+    assert "NUMBA_NUM_THREADS=8" in eight and "point n~2000000: needs 2 attempts" in eight

@@ -181,3 +181,44 @@ def test_readme_study_end_to_end(tmp_path):
     assert len(movies) == len(spec["movie"])
     assert all(m.stat().st_size > 1000 for m in movies)
     assert not (results / "runs" / "kappa_mu").exists()
+
+
+def test_a_key_given_twice_or_a_sweep_in_two_files_fails_at_dry_run(tmp_path):
+    """PyYAML (and so Snakemake) would keep the last of two equal keys, and Snakemake
+    would merge a sweep given in two config files: both are refused, naming the file."""
+    sweep = ("    config: config/scenarios/dam_break.yaml\n"
+             "    set: {particles.n_particles: 100, time.t_end: 0.01}\n"
+             "    grid:\n      beta: {key: walls.beta, values: [0.5]}\n")
+    twice = tmp_path / "twice.yaml"
+    twice.write_text("sweeps:\n  s1:\n" + sweep + "  s1:\n" + sweep)
+    results = tmp_path / "results"
+    code, text = _dry_run(twice, results)
+    assert code != 0 and "twice.yaml, line 7: key 's1' given twice" in text, text[-2000:]
+    other = tmp_path / "other.yaml"
+    other.write_text("sweeps:\n  s1:\n" + sweep)
+    first = tmp_path / "first.yaml"
+    first.write_text("sweeps:\n  s1:\n" + sweep)
+    code, text = _dry_run([first, other], results)
+    assert code != 0 and "other.yaml: sweeps.s1: also in" in text, text[-2000:]
+    assert not results.exists()
+
+
+def test_a_study_file_given_as_study_brings_its_own_settings(tmp_path):
+    """`--config study=<file>` reads the file's sweeps and its other settings (here
+    results and movies), beneath the command line's."""
+    mine = tmp_path / "mine"
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump({"results": str(mine), "sweeps": {"s1": {
+        "config": "config/scenarios/dam_break.yaml",
+        "set": {"particles.n_particles": 100, "time.t_end": 0.01},
+        "grid": {"beta": {"key": "walls.beta", "values": [0.5, 1.0]}}}}}))
+    proc = subprocess.run([_snakemake(), "-n", "--config", f"study={path}", "--nolock"],
+                          cwd=ROOT, capture_output=True, text=True)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text[-2000:]
+    assert f"{mine}/runs/s1/beta~0.5.nc" in text and _job_counts(text)["simulate"] == 2
+    override = tmp_path / "cli"
+    proc = subprocess.run([_snakemake(), "-n", "--config", f"study={path}",
+                           f"results={override}", "--nolock"], cwd=ROOT,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and f"{override}/runs/s1/beta~1.0.nc" in proc.stdout

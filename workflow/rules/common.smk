@@ -64,7 +64,7 @@ def _say_attempts():
         return
     for sweep, resolved in RESOLVED.items():
         for point, run in resolved.items():
-            threads = _threads_of(run)
+            threads = _job_threads(_threads_of(run))
             need = run_attempts(run, threads, res["particle_steps_per_second"], cap)
             if need > 1:
                 print(
@@ -73,6 +73,17 @@ def _say_attempts():
                     f"{need - 1} or more, or it stops unfinished",
                     file=sys.stderr,
                 )
+
+
+def _job_threads(threads):
+    """The threads Snakemake gives a job that asks for ``threads``: capped by
+    --max-threads and by --cores (a dry run without --cores takes 1), as it caps them, so
+    that the attempts said here are those of the jobs' runtimes."""
+    cores = workflow.global_resources.get("_cores")
+    for cap in (workflow.resource_settings.max_threads, getattr(cores, "value", cores)):
+        if isinstance(cap, int):
+            threads = min(threads, cap)
+    return threads
 
 
 def _threads_of(run):

@@ -25,6 +25,16 @@ class InitialState:
     fixed_mass_factor: float = 1.0  # mass of a fixed particle relative to a fluid one
 
 
+def lattice_spacing(width: float, height: float, n_particles: int | None,
+                    spacing: float | None) -> float:
+    """The spacing of :func:`rectangle_lattice` (m), without the lattice: s = spacing, or
+    sqrt(width height / n) when spacing is None, then fitted to the columns,
+    s = width / max(1, round(width / s))."""
+    if spacing is None:
+        spacing = math.sqrt(width * height / n_particles)
+    return width / max(1, round(width / spacing))
+
+
 def rectangle_lattice(x0: float, y0: float, width: float, height: float,
                       n_particles: int | None, spacing: float | None):
     """Cell-centred square lattice filling a rectangle.
@@ -34,10 +44,8 @@ def rectangle_lattice(x0: float, y0: float, width: float, height: float,
     max(1, round(width / s)) and s = width / n_x; rows n_y = max(1, round(height / s)).
     Returns (x, y, s) with points at (x0 + (i + 1/2) s, y0 + (j + 1/2) s).
     """
-    if spacing is None:
-        spacing = math.sqrt(width * height / n_particles)
-    nx = max(1, round(width / spacing))
-    s = width / nx
+    s = lattice_spacing(width, height, n_particles, spacing)
+    nx = max(1, round(width / s))
     ny = max(1, round(height / s))
     i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy")
     x = x0 + (i.reshape(-1) + 0.5) * s

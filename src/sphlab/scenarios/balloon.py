@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphlab.particles import Particles
-from sphlab.scenarios._lattice import InitialState, rectangle_lattice
+from sphlab.scenarios._lattice import InitialState, lattice_spacing, rectangle_lattice
 from sphlab.scenarios.base import Scenario
 from sphlab.spec import ConfigError, spec
 
@@ -56,12 +56,20 @@ class Balloon(Scenario):
             raise ConfigError(f"{path}.balloon_fluid", p.balloon_fluid,
                               f"an index into `fluids` (below {len(cfg.fluids)})")
 
-    def make_initial_state(self, cfg) -> InitialState:
+    def spacing(self, cfg) -> float:
+        """sqrt((pool + disc area) / N) (or particles.spacing), fitted to the pool's
+        columns when there is a pool."""
         p: Params = cfg.params
         d = cfg.domain
         pool_area = p.pool_depth * d.width
         disc_area = math.pi * p.r**2
         s = cfg.particles.spacing or math.sqrt((pool_area + disc_area) / cfg.particles.n_particles)
+        return lattice_spacing(d.width, p.pool_depth, None, s) if p.pool_depth > 0 else s
+
+    def make_initial_state(self, cfg) -> InitialState:
+        p: Params = cfg.params
+        d = cfg.domain
+        s = self.spacing(cfg)
         xs, ys, fluid, us, vs = [], [], [], [], []
         if p.pool_depth > 0:
             px, py, s = rectangle_lattice(d.xmin, d.ymin, d.width, p.pool_depth, None, s)

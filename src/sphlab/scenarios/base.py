@@ -17,6 +17,7 @@ check(cfg)          scenario-specific validation             nothing to check
 fluids_used(cfg)    how many of ``fluids`` it places         1
 box(cfg)            hashing box (xmin, xmax, ymin, ymax)     the config's ``domain``
 make_initial_state  particles, spacing, fluid areas          (required)
+spacing(cfg)        the initial spacing, without the state   None (known from the state)
 obstacles(cfg)      obstacles it places itself               none
 make_sources(cfg,   sources seeding particles                none
   spacing)
@@ -58,6 +59,12 @@ class Scenario:
         """Particles (positions, velocities, rho0, fluid, fixed), the lattice spacing and
         the area of each fluid; masses are set later by the mass rule."""
         raise NotImplementedError(f"scenario {self.name!r} has no make_initial_state")
+
+    def spacing(self, cfg) -> float | None:
+        """The lattice spacing (m) :meth:`make_initial_state` will use, found without
+        building the state, so that the plan checks h, the bins, dt and the steps before
+        it allocates particles; None: known only from the state (checked after it)."""
+        return None
 
     def obstacles(self, cfg) -> tuple:
         """Obstacles (:class:`~sphlab.config.ObstacleConfig`) the scenario places itself,

@@ -47,16 +47,25 @@ class Circle(Scenario):
             raise ConfigError(f"{path}.fill_level", p.fill_level,
                               f"a height between -r_max and r_max ({p.r_max})")
 
-    def make_initial_state(self, cfg) -> InitialState:
+    def spacing(self, cfg) -> float:
+        """sqrt(fluid area / N) (or particles.spacing), the area of the fluid region
+        sampled on a fine grid."""
+        if cfg.particles.spacing:
+            return cfg.particles.spacing
         p: Params = cfg.params
         r = p.r_max
         slope = math.tan(math.radians(p.tilt))
-        # area of the fluid region, for the lattice spacing: sample it on a fine grid
         fine = np.linspace(-r, r, 801)
         fx, fy = np.meshgrid(fine, fine)
         inside = (fx**2 + fy**2 < r * r) & (fy < p.fill_level + slope * fx)
         area = inside.mean() * (2 * r) ** 2
-        s = cfg.particles.spacing or math.sqrt(area / cfg.particles.n_particles)
+        return math.sqrt(area / cfg.particles.n_particles)
+
+    def make_initial_state(self, cfg) -> InitialState:
+        p: Params = cfg.params
+        r = p.r_max
+        slope = math.tan(math.radians(p.tilt))
+        s = self.spacing(cfg)
         g = np.arange(-r + s / 2, r, s)
         gx, gy = np.meshgrid(g, g)
         gx, gy = gx.ravel(), gy.ravel()

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphlab.particles import Particles
-from sphlab.scenarios._lattice import InitialState, rectangle_lattice
+from sphlab.scenarios._lattice import InitialState, lattice_spacing, rectangle_lattice
 from sphlab.scenarios.base import Scenario
 from sphlab.spec import ConfigError, spec
 
@@ -55,6 +55,11 @@ class DamBreak(Scenario):
             raise ConfigError(
                 f"{path}.layout", p.layout, "'single' unless `fluids` lists two fluids"
             )
+
+    def spacing(self, cfg) -> float:
+        p: Params = cfg.params
+        return lattice_spacing(p.width, p.height, cfg.particles.n_particles,
+                               cfg.particles.spacing)
 
     def make_initial_state(self, cfg) -> InitialState:
         """The column on a cell-centred square lattice, at rest."""

@@ -16,7 +16,7 @@ import numpy as np
 
 from sphlab.boundaries.sources import Source
 from sphlab.particles import Particles
-from sphlab.scenarios._lattice import InitialState, rectangle_lattice
+from sphlab.scenarios._lattice import InitialState, lattice_spacing, rectangle_lattice
 from sphlab.scenarios.base import Scenario
 from sphlab.spec import ConfigError, spec
 
@@ -71,9 +71,15 @@ class Jet(Scenario):
             raise ConfigError("particles.max_particles", None,
                               "a cap on the number of particles for a jet")
 
-    def make_initial_state(self, cfg) -> InitialState:
+    def spacing(self, cfg) -> float:
+        """The pool's lattice spacing, or the jet's (no pool)."""
         p, d = cfg.params, cfg.domain
         s = _spacing(cfg)
+        return lattice_spacing(d.width, p.pool_depth, None, s) if p.pool_depth > 0 else s
+
+    def make_initial_state(self, cfg) -> InitialState:
+        p, d = cfg.params, cfg.domain
+        s = self.spacing(cfg)
         gap = row_gap(cfg, s)
         if gap < 0.5 * s:
             per_row = max(1, round(p.width / s))

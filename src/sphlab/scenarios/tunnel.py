@@ -24,7 +24,7 @@ import numpy as np
 from sphlab.boundaries.sources import Source
 from sphlab.config import ObstacleConfig
 from sphlab.particles import Particles
-from sphlab.scenarios._lattice import InitialState
+from sphlab.scenarios._lattice import InitialState, lattice_spacing
 from sphlab.scenarios.base import Scenario
 from sphlab.spec import ConfigError, spec
 
@@ -62,13 +62,19 @@ class Tunnel(Scenario):
             raise ConfigError(f"{path}.cylinder_y", p.cylinder_y,
                               f"a centre keeping the cylinder inside ({d.ymin}, {d.ymax})")
 
-    def make_initial_state(self, cfg) -> InitialState:
+    def spacing(self, cfg) -> float:
+        """sqrt(fluid area / N) (or particles.spacing), fitted to the tunnel's columns."""
         p: Params = cfg.params
         d = cfg.domain
         area = d.width * d.height - math.pi * p.cylinder_r**2
-        s = cfg.particles.spacing or math.sqrt(area / cfg.particles.n_particles)
+        return lattice_spacing(d.width, d.height, None,
+                               cfg.particles.spacing or math.sqrt(area / cfg.particles.n_particles))
+
+    def make_initial_state(self, cfg) -> InitialState:
+        p: Params = cfg.params
+        d = cfg.domain
+        s = self.spacing(cfg)
         nx = max(1, round(d.width / s))
-        s = d.width / nx
         ny = max(1, round(d.height / s))
         gx, gy = np.meshgrid(d.xmin + (np.arange(nx) + 0.5) * s, d.ymin + (np.arange(ny) + 0.5) * s)
         gx, gy = gx.ravel(), gy.ravel()
