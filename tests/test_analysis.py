@@ -180,6 +180,55 @@ def test_sweep_dataset_keeps_units_and_has_no_gaps_from_other_runs():
     assert sw["time"].attrs["units"] == "s"
 
 
+def _record_with_series(times, g_x, n_active, mass_in, **attrs):
+    """A run record with the per-frame series a real record carries as coordinates."""
+    nt = len(times)
+    ds = _record(np.full((2, nt), 0.5), np.full((2, nt), 0.5), times=times, **attrs)
+    series = {"step": ("1", "time step number", np.arange(nt) * 50),
+              "g_x": ("m s-2", "external acceleration along x at t", g_x),
+              "n_active": ("1", "number of particles (active slots)", n_active),
+              "mass_in": ("kg m-1", "mass emitted by sources since t = 0", mass_in)}
+    for name, (units, long_name, values) in series.items():
+        ds = ds.assign_coords({name: ("time", np.asarray(values))})
+        ds[name].attrs = {"units": units, "long_name": long_name}
+    return ds
+
+
+def test_sweep_dataset_keeps_each_runs_per_frame_series():
+    """g_x, n_active, mass_in (coordinates on time in a run's analysis) are each run's
+    own in the sweep, on (swept dims, frame), NaN after a run's last frame, with their
+    units; the swept coordinate names the config key it set."""
+    still = _record_with_series([0.0, 0.1, 0.2], [0.0, 0.0, 0.0], [10, 10, 10],
+                                [0.0, 0.0, 0.0])
+    shaken = _record_with_series([0.0, 0.1], [0.0, 1.5], [10, 12], [0.0, 0.4])
+    shaken.attrs.update(status="unstable", unstable_step=100)
+    runs = [A.analyse_run(still), A.analyse_run(shaken)]
+    assert {"step", "g_x", "n_active", "mass_in"} <= set(runs[1].coords)
+    grid = {"shake": {"key": "forcing.shake_amplitude.0", "values": [0.0, 3.0],
+                      "unit": "m s-2"}}
+    sw = A.sweep_dataset(runs, [(0.0,), (3.0,)], ["shake"], grid)
+    for name in ("step", "g_x", "n_active", "mass_in", "time", "kinetic"):
+        assert sw[name].dims == ("shake", "frame"), name
+        assert sw[name].attrs["units"] == runs[1][name].attrs["units"], name
+        assert sw[name].attrs["long_name"] == runs[1][name].attrs["long_name"], name
+    assert np.allclose(sw["g_x"].sel(shake=3.0).values[:2], [0.0, 1.5])
+    assert np.isnan(sw["g_x"].sel(shake=3.0).values[2])  # padded after its last frame
+    assert np.allclose(sw["g_x"].sel(shake=0.0).values, 0.0)
+    assert np.allclose(sw["n_active"].sel(shake=3.0).values[:2], [10, 12])
+    assert np.allclose(sw["mass_in"].sel(shake=3.0).values[:2], [0.0, 0.4])
+    assert np.allclose(sw["step"].sel(shake=0.0).values, runs[0]["step"].values)
+    assert sw["shake"].attrs == {"long_name": "forcing.shake_amplitude.0 (swept)",
+                                 "units": "m s-2"}
+
+
+def test_sweep_dataset_swept_coordinate_without_a_unit_has_its_key():
+    runs = [A.analyse_run(_record(np.full((2, 2), 0.5), np.full((2, 2), 0.5), mu=mu))
+            for mu in (0.1, 1.0)]
+    sw = A.sweep_dataset(runs, [(0.1,), (1.0,)], ["mu"],
+                         {"mu": {"key": "physics.mu", "values": [0.1, 1.0]}})
+    assert sw["mu"].attrs == {"long_name": "physics.mu (swept)"}
+
+
 def test_predicted_kappa_limit():
     assert A.predicted_kappa_limit(0.02, 1e-4) == pytest.approx(200.0**2)
     assert A.predicted_mu_limit(0.02, 1e-4) == pytest.approx(1000 * 4e-4 / 1e-3)

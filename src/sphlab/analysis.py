@@ -42,6 +42,8 @@ Definitions (also in the report):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -480,28 +482,43 @@ def compare_with_experiment(T_sim, Z_sim, T_exp, Z_exp, shift: float = 0.0) -> d
             "n": int(inside.sum()), "diff": diff}
 
 
-def sweep_dataset(analyses: list[xr.Dataset], keys: list[tuple], dims: list[str]
-                  ) -> xr.Dataset:
+def sweep_dataset(analyses: list[xr.Dataset], keys: list[tuple], dims: list[str],
+                  grid: Mapping[str, Mapping[str, Any]] | None = None) -> xr.Dataset:
     """Stack per-run analyses into one Dataset with the swept parameters as dimensions
     (e.g. kinetic energy on (kappa, mu, frame)).
 
     Each run keeps its own frames: the dimension ``frame`` counts a run's saved frames and
-    ``time`` (s) is a coordinate on (swept dims..., frame). A run is padded with NaN only
+    every per-frame quantity of a run, the data and the coordinates of its analysis alike
+    (``time`` (s), ``step``, ``g_x``, ``g_y``, ``n_active``, ``mass_in``, ``mass_out``),
+    is on (swept dims..., frame) with that run's own values. A run is padded with NaN only
     after its last frame (the outer join is over frame numbers, where a run really has no
     frame), so a stable run's curve has no gaps from other runs' failure times, and runs
-    with different time steps (a resolution series) share one Dataset. Every variable
+    with different time steps (a resolution series) share one Dataset; an integer series
+    (``step``, ``n_active``) becomes float where padding puts NaN into it. Every variable
     keeps its units and long name; ``status`` and ``fail_step`` hold each run's outcome.
+
+    ``grid`` is the sweep's grid (name -> entry with ``key`` and optionally ``unit``, as
+    in the study config): each swept coordinate gets the long name ``"<key> (swept)"``
+    and, when its grid entry gives a ``unit``, that unit. Run records carry parameters as
+    bare numbers, so a swept coordinate whose grid entry has no ``unit`` has no units
+    attribute (and without ``grid``, its long name is ``"<name> (swept)"``).
     """
-    pieces = []
+    pieces, per_frame = [], {}
     for an in analyses:
         piece = an.drop_vars([v for v in an.data_vars if "fluid" in an[v].dims])
         piece = piece.drop_dims([d for d in ("fluid",) if d in piece.dims])
-        piece = piece.drop_vars([c for c in ("step",) if c in piece.coords])
         n_frames = piece.sizes["time"]
         piece = piece.assign_coords(frame=("time", np.arange(n_frames)))
-        piece = piece.swap_dims({"time": "frame"}).reset_coords("time")
-        pieces.append(piece)
-    attrs = {name: dict(pieces[0][name].attrs) for name in pieces[0].variables}
+        piece = piece.swap_dims({"time": "frame"})
+        # every coordinate on the frames is data of this run: stacked as such, each run
+        # keeps its own series instead of the first run's
+        series = [c for c in piece.coords if c not in piece.indexes]
+        per_frame.update(dict.fromkeys(series))
+        pieces.append(piece.reset_coords(series))
+    attrs = {}
+    for piece in pieces:
+        for name in piece.variables:
+            attrs.setdefault(name, dict(piece[name].attrs))
     index = pd.MultiIndex.from_tuples(keys, names=dims)
     stacked = xr.concat(pieces, dim="run", data_vars="all", coords="minimal",
                         compat="override", join="outer", combine_attrs="drop_conflicts")
@@ -516,15 +533,23 @@ def sweep_dataset(analyses: list[xr.Dataset], keys: list[tuple], dims: list[str]
                                   "long_name": "step at which the run became unstable (-1: ok)"}
     stacked = stacked.assign_coords(
         xr.Coordinates.from_pandas_multiindex(index, "run")).unstack("run")
-    stacked = stacked.set_coords("time")
+    stacked = stacked.set_coords([name for name in per_frame if name in stacked])
+    stacked = stacked.transpose(*dims, "frame")
     stacked["time"].attrs = {"units": "s", "long_name": "simulated time"}
     stacked["frame"].attrs = {"units": "1", "long_name": "saved frame of the run"}
+    for dim in dims:
+        entry = (grid or {}).get(dim) or {}
+        stacked[dim].attrs = {"long_name": f"{entry.get('key', dim)} (swept)"}
+        if entry.get("unit"):
+            stacked[dim].attrs["units"] = str(entry["unit"])
     stacked.attrs = {"title": "sphlab sweep", "swept_dims": ",".join(dims)}
     return stacked
 
 
-def sweep_outputs(paths: list[str], points: list[str], dims: list[str], sweep: str):
-    """(tidy DataFrame with one row per run, Dataset on the swept dims) of one sweep."""
+def sweep_outputs(paths: list[str], points: list[str], dims: list[str], sweep: str,
+                  grid: Mapping[str, Mapping[str, Any]] | None = None):
+    """(tidy DataFrame with one row per run, Dataset on the swept dims) of one sweep;
+    ``grid`` is the sweep's grid, for the attributes of the swept coordinates."""
     rows, analyses, keys = [], [], []
     for path, point in zip(paths, points):
         with xr.open_dataset(path, decode_times=False) as an:
@@ -536,7 +561,7 @@ def sweep_outputs(paths: list[str], points: list[str], dims: list[str], sweep: s
     table = pd.DataFrame(rows)
     # grid parameters first; a swept parameter keeps the name of its grid entry
     table = table.loc[:, ~table.columns.duplicated()]
-    return table, sweep_dataset(analyses, keys, dims)
+    return table, sweep_dataset(analyses, keys, dims, grid)
 
 
 def validate_against_experiment(paths, points, surge_csv, height_csv, shift_T: float):

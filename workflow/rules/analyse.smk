@@ -20,6 +20,7 @@ for _sweep in SWEEPS:
             **analyse_resources(_sweep),
         params:
             dims=list(SWEEPS[_sweep]["grid"]),
+            grid=SWEEPS[_sweep]["grid"],
             points=points(_sweep),
             sweep=_sweep,
         script:

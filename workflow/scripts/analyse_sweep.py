@@ -18,7 +18,8 @@ for run, out in zip(sm.input.runs, sm.output.analyses, strict=True):
     sphlab.write_dataset(an, out)
     print(f"analysed {run}: status {an.attrs.get('status')}", flush=True)
 table, stacked = sphlab.analysis.sweep_outputs(
-    list(sm.output.analyses), list(sm.params.points), list(sm.params.dims), sm.params.sweep)
+    list(sm.output.analyses), list(sm.params.points), list(sm.params.dims), sm.params.sweep,
+    dict(sm.params.grid))
 sphlab.write_csv(table, sm.output.csv)
 sphlab.write_dataset(stacked, sm.output.nc)
 print(table.to_string())
