@@ -327,6 +327,42 @@ def test_snapshot_grid_and_movie_draw_ten_fluids(tmp_path):
     assert len(frames) == 1 and frames[0].ndim == 3
 
 
+def test_metric_figure_ok_line_has_only_the_stable_runs():
+    """One swept parameter: the 'ok' line joins the stable runs only; an unstable run is
+    its own marked series, at its value if finite, else at the axis bottom."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from sphlab import plotting
+
+    grid = {"dt": {"key": "time.dt", "values": [0.1, 0.001, 0.02, 0.05, 0.2]}}
+    summary = pd.DataFrame({"dt": [0.1, 0.001, 0.02, 0.05, 0.2],
+                            "status": ["unstable", "ok", "unstable", "ok", "unstable"],
+                            "energy_ratio_end": [5.6, 1.05, 16.2, 1.1, np.nan]})
+    data = study.SweepData("dts", {"grid": grid}, [], [], {"metric": "energy_ratio_end"},
+                           summary=summary)
+    fig = plotting.fig_metric(data)
+    lines = {line.get_label(): line for line in fig.axes[0].get_lines()}
+    ok = lines["ok"]
+    assert np.allclose(ok.get_xdata(), [0.001, 0.05])  # in order of dt, stable runs only
+    assert np.allclose(ok.get_ydata(), [1.05, 1.1])
+    stopped = lines["unstable (value where it stopped)"]
+    assert stopped.get_linestyle() == "None"
+    assert np.allclose(stopped.get_xdata(), [0.1, 0.02])
+    assert np.allclose(stopped.get_ydata(), [5.6, 16.2])
+    no_value = lines["unstable, no finite value (marked at the axis bottom)"]
+    assert no_value.get_linestyle() == "None"
+    assert np.allclose(no_value.get_xdata(), [0.2])
+    assert np.isfinite(no_value.get_ydata()).all()
+    legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert legend == ["ok", "unstable (value where it stopped)",
+                      "unstable, no finite value (marked at the axis bottom)"]
+    plt.close(fig)
+
+
 def test_run_size_is_the_plans_and_loads_no_kernel(tmp_path):
     """run_size (what the workflow calls at DAG time) gives make_plan's n_steps for
     every scenario and neither compiles nor loads a kernel."""

@@ -768,7 +768,12 @@ def fig_snapshots(data):
 
 def fig_metric(data):
     """The chosen metric of every run: against the parameter (one swept parameter), or a
-    heat map over the two (unstable runs crossed out)."""
+    heat map over the two (unstable runs crossed out).
+
+    Against one parameter, the line "ok" joins the stable runs only (in order of the
+    parameter when it is a number); the unstable runs are their own unjoined series,
+    crosses at the value where they stopped, and triangles at the bottom of the axes
+    for those whose metric is not finite."""
     plt = _plt()
     metric = data.options["metric"]
     t = data.summary
@@ -780,10 +785,21 @@ def fig_metric(data):
         values = t[d].to_numpy()
         numeric = np.issubdtype(values.dtype, np.number)
         x = values if numeric else np.arange(values.size)
-        ax.plot(x, t[metric], "o-", color=OKABE_ITO[0], label="ok")
-        if bad.any():
-            ax.plot(x[bad], t[metric].to_numpy()[bad], "X", ms=10, color=OKABE_ITO[3],
+        y = t[metric].to_numpy(dtype=float)
+        order = np.argsort(x, kind="stable") if numeric else np.arange(x.size)
+        ok = order[~bad[order]]
+        if ok.size:
+            ax.plot(x[ok], y[ok], "o-", color=OKABE_ITO[0], label="ok")
+        stopped = bad & np.isfinite(y)
+        if stopped.any():
+            ax.plot(x[stopped], y[stopped], "X", ls="none", ms=10, color=OKABE_ITO[3],
                     label="unstable (value where it stopped)")
+        no_value = bad & ~np.isfinite(y)
+        if no_value.any():
+            # no value to place it at: x in data, y a fixed fraction of the axes' height
+            ax.plot(x[no_value], np.full(no_value.sum(), 0.04), "v", ls="none", ms=9,
+                    color=OKABE_ITO[3], transform=ax.get_xaxis_transform(), clip_on=False,
+                    label="unstable, no finite value (marked at the axis bottom)")
         if not numeric:
             ax.set_xticks(x, [str(v) for v in values])
         ax.set_xlabel(f"{d} ({data.spec['grid'][d]['key']})")
