@@ -1,5 +1,7 @@
 """Analysis functions on hand-made run records with known answers."""
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -346,6 +348,78 @@ def test_energy_axes_turn_logarithmic_when_values_span_decades():
     assert plotting.spans_decades([1.0, 2.0, 5e5])
     assert not plotting.spans_decades([1.0, 2.0, 50.0])
     assert not plotting.spans_decades([np.nan, 0.0, -3.0, 4.0])
+
+
+def test_run_summary_has_the_mass_rule_and_energy_check_of_the_record():
+    ds = _record(np.full((2, 3), 0.5), np.full((2, 3), 0.5), mass_rule="seed",
+                 energy_check="off")
+    row = A.run_summary(A.analyse_run(ds))
+    assert (row["mass_rule"], row["energy_check"]) == ("seed", "off")
+
+
+def _methods(tmp_path, rows):
+    """The real report template filled from a study summary of ``rows`` (one generic
+    sweep per distinct ``sweep``), written under tmp_path/elsewhere/analysis/."""
+    from sphlab import report
+
+    root = Path(__file__).resolve().parents[1]
+    summary = pd.DataFrame(rows)
+    summary["h"], summary["spacing"] = 0.013, 0.01
+    folder = tmp_path / "elsewhere" / "analysis"
+    folder.mkdir(parents=True)
+    sweeps = []
+    for name, grp in summary.groupby("sweep", sort=False):
+        path = folder / name / "summary.csv"
+        path.parent.mkdir()
+        grp.to_csv(path, index=False)
+        grid = {"beta": {"key": "walls.beta", "values": grp["beta"].tolist()}}
+        sweeps.append({"name": name, "spec": {"kind": "generic", "grid": grid}, "summary": path})
+    summary.to_csv(folder / "summary.csv", index=False)
+    sections = tmp_path / "sections"
+    sections.mkdir()
+    (sections / "generic.md").write_text("$generic_sentences\n")
+    out = report.build_report(root / "report" / "template.md", tmp_path / "r.md",
+                              summary_csv=folder / "summary.csv", sweeps=sweeps,
+                              settings={}, sections_dir=sections)
+    text = out.read_text()
+    return " ".join(text[:text.index("Definitions used below")].split()), folder
+
+
+def test_report_methods_state_the_runs_mass_rule_and_energy_check(tmp_path):
+    """Seed masses and no energy check: the Methods say so, not the defaults; the
+    numbers are said to come from the analysis folder the study really used."""
+    rows = [{"sweep": "walls", "point": f"beta~{b}", "beta": b, "status": "ok",
+             "energy_ratio_end": r, "mass_rule": "seed", "energy_check": "off"}
+            for b, r in ((0.5, 1.03), (1.0, 1.16))]
+    text, folder = _methods(tmp_path, rows)
+    assert "normalised so the mean initial density" not in text
+    assert "In every run masses are the seed's m = rho0 A / N" in text
+    assert "`particles.mass: seed`" in text
+    assert "exceeds `stability.max_energy_growth`" not in text
+    assert "No run checks the total energy" in text
+    assert "can only decay" not in text
+    assert "not energy-conserving" in text
+    assert "E(t_end)/E(0) from 1.03 to 1.16" in text
+    assert f"read from `{folder}/*`" in text and "`results/analysis/*`" not in text
+
+
+def test_report_methods_list_settings_that_differ_per_sweep(tmp_path):
+    rows = [{"sweep": "dam", "point": f"beta~{b}", "beta": b, "status": s,
+             "energy_ratio_end": r, "mass_rule": "normalize",
+             "energy_check": "on (max growth 1.5, every 10 steps)"}
+            for b, s, r in ((0.5, "ok", 1.05), (0.75, "ok", 1.12), (1.0, "unstable", 1.6))]
+    rows += [{"sweep": "shaken", "point": "beta~0.75", "beta": 0.75, "status": "ok",
+              "energy_ratio_end": 3.0, "mass_rule": "seed",
+              "energy_check": "off (time-dependent forcing)"}]
+    text, _ = _methods(tmp_path, rows)
+    assert ("In `dam` masses are normalised so the mean initial density of each fluid "
+            "equals its rho0 (`particles.mass: normalize`); in `shaken` masses are the "
+            "seed's m = rho0 A / N") in text
+    assert "exceeds `stability.max_energy_growth` x its initial value" in text
+    assert "on (max growth 1.5, every 10 steps) in `dam`" in text
+    assert "off (time-dependent forcing) in `shaken`" in text
+    # the measured ratios: stable runs in a closed box without forcing only
+    assert "E(t_end)/E(0) from 1.05 to 1.12" in text
 
 
 def test_report_counts_and_changes_read_as_english():

@@ -384,7 +384,8 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
     keep = ("scenario", "boundary", "circle_r_max", "circle_fill_level", "circle_tilt",
             "kappa", "mu", "beta", "h", "dt", "spacing", "N", "status",
             "unstable_step", "unstable_reason", "fluid_names", "fluid_rho0", "domain", "g",
-            "dam_break_width", "dam_break_height", "dam_break_layout", "save_every")
+            "dam_break_width", "dam_break_height", "dam_break_layout", "save_every",
+            "mass_rule", "energy_check")
     out.attrs = {k: ds.attrs[k] for k in keep if k in ds.attrs}
     out.attrs.update(extra_attrs)
     out.attrs["density"] = _formulation(ds)
@@ -441,6 +442,9 @@ def run_summary(an: xr.Dataset) -> dict:
         **_flux_summary(an),
         "spacing": an.attrs.get("spacing"),
         "density": an.attrs.get("density", "seed"),
+        # the record's own words: particles.mass, and whether the energy check ran
+        "mass_rule": str(an.attrs.get("mass_rule", "")),
+        "energy_check": str(an.attrs.get("energy_check", "")),
         **two_layer_summary(an),
     }
 

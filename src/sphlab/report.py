@@ -473,6 +473,84 @@ def _h_factor_text(summary: pd.DataFrame) -> str:
     return " or ".join(_fmt(f) for f in factors) or "n/a"
 
 
+MASS_RULES = {
+    "normalize": "masses are normalised so the mean initial density of each fluid equals "
+                 "its rho0 (`particles.mass: normalize`)",
+    "seed": "masses are the seed's m = rho0 A / N (A the area a fluid fills, N its "
+            "particle count; `particles.mass: seed`), so a fluid's mean initial density is "
+            "not set to its rho0",
+}
+
+
+def _where(summary: pd.DataFrame, column: str) -> dict[str, list[str]]:
+    """Each value of ``column`` (a setting the run records state) -> where it holds: the
+    sweeps all of whose runs have it, and single runs (`sweep` point) of a sweep whose
+    runs differ. An absent column or value is ''."""
+    values = (summary[column].fillna("").astype(str) if column in summary
+              else pd.Series("", index=summary.index))
+    sweeps = summary["sweep"] if "sweep" in summary else pd.Series("", index=summary.index)
+    points = summary["point"] if "point" in summary else pd.Series("", index=summary.index)
+    out: dict[str, list[str]] = {}
+    for sweep in dict.fromkeys(sweeps):
+        mine = (sweeps == sweep).to_numpy()
+        if values[mine].nunique() == 1:
+            out.setdefault(values[mine].iloc[0], []).append(f"`{sweep}`")
+        else:
+            for point, value in zip(points[mine], values[mine], strict=True):
+                out.setdefault(value, []).append(f"`{sweep}` {point}")
+    return out
+
+
+def _in(places: list[str], n_settings: int) -> str:
+    return "in every run" if n_settings == 1 else "in " + ", ".join(places)
+
+
+def _mass_rule_text(summary: pd.DataFrame) -> str:
+    """The mass rule of the runs, as their records state it (``mass_rule``)."""
+    where = _where(summary, "mass_rule")
+    parts = []
+    for rule, places in where.items():
+        said = (MASS_RULES.get(rule, f"the mass rule is `{rule}`") if rule
+                else "the mass rule is not recorded")
+        parts.append(f"{_in(places, len(where))} {said}")
+    text = "; ".join(parts)
+    return text[:1].upper() + text[1:] + "."
+
+
+def _closed_unforced(check: str) -> bool:
+    """A run whose energy is checked or was unchecked by choice (``energy_check`` 'on
+    (...)' or 'off'), not one where forcing, sources or open sides switched the check off
+    (sphlab.plan writes 'off (<reason>)' then): its energy has no work done on it."""
+    return check == "off" or check.startswith("on")
+
+
+def _energy_text(summary: pd.DataFrame) -> str:
+    """The energy criterion as the runs applied it (``energy_check`` of their records) and
+    E(t_end)/E(0) of the stable runs in a closed box without forcing."""
+    where = _where(summary, "energy_check")
+    checked = any(check.startswith("on") for check in where)
+    listing = "; ".join(f"{check or 'not recorded'} {_in(places, len(where))}"
+                        for check, places in where.items())
+    if checked:
+        text = ("Where the energy check is on, a run is also unstable when its total energy "
+                "(kinetic + potential + internal, checked every `stability.energy_every` "
+                "steps) exceeds `stability.max_energy_growth` x its initial value. The run "
+                f"records' `energy_check`: {listing}.")
+    else:
+        text = f"No run checks the total energy (the run records' `energy_check`: {listing})."
+    text += " The method is not energy-conserving: the total energy can grow as well as decay"
+    text += (", and the energy check flags only growth beyond `stability.max_energy_growth` x "
+             "E(0)." if checked else ".")
+    if {"status", "energy_ratio_end", "energy_check"} <= set(summary.columns):
+        closed = summary[(summary["status"] == "ok")
+                         & summary["energy_check"].fillna("").astype(str).map(_closed_unforced)]
+        ratio = closed["energy_ratio_end"].dropna()
+        if len(ratio):
+            text += (f" The {plural(len(ratio), 'stable run')} in a closed box without forcing "
+                     f"end with E(t_end)/E(0) from {_fmt(ratio.min())} to {_fmt(ratio.max())}.")
+    return text
+
+
 def build_report(template: str | Path, out: str | Path, *, summary_csv, sweeps: list[dict],
                  settings: dict, sections_dir: str | Path | None = None) -> Path:
     """Fill ``template`` and write ``out`` (Markdown) atomically.
@@ -493,6 +571,9 @@ def build_report(template: str | Path, out: str | Path, *, summary_csv, sweeps: 
         "n_unstable": (f"{n_bad} of them unstable" if n_bad else "none of them unstable"),
         "provenance": provenance_line(settings.get("provenance")),
         "h_factor": _h_factor_text(summary),
+        "mass_rule": _mass_rule_text(summary),
+        "energy_check": _energy_text(summary),
+        "analysis_dir": str(Path(summary_csv).parent),
         "gate_shift": _fmt(settings.get("gate_shift_T", float("nan"))),
         "figdir": figdir,
     }
