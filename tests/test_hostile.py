@@ -97,6 +97,12 @@ RUN_CASES = [
     ("steps-limit", ["-o", "o.nc", "--max-steps", "3"], 2, ["--max-steps"]),
     ("bad-limit", ["-o", "o.nc", "--max-steps", "0"], 2, ["--max-steps"]),
     ("bad-threads", ["-o", "o.nc", "--threads", "0"], 2, ["--threads"]),
+    ("spacing-named-with-its-value", ["-o", "o.nc", "--set", "particles.spacing=1e-9"], 2,
+     ["particles.spacing: got 1e-09", "1e+18 particles"]),
+    ("steps-counted-beyond-int", ["-o", "o.nc", "--set", "time.dt=1e-300"], 2,
+     ["time.dt", "needs 1e+300"]),
+    ("huge-int-in-set", ["-o", "o.nc", "--set", "physics.kappa=" + "9" * 5000], 2,
+     ["physics.kappa", "cannot read"]),
 ]
 
 
@@ -134,6 +140,12 @@ CONFIG_FILES = [
     ("huge-polygon-value", ("obstacles:\n  - {type: polygon, points: ["
                             + ", ".join(f"[{i}, {i % 7}]" for i in range(3000))
                             + "]}\n").encode(), ["obstacles[0]", "..."]),
+    ("nested-5000-deep", ("physics: " + "[" * 5000 + "]" * 5000 + "\n").encode(),
+     ["cfg.yaml", "nested"]),
+    ("nested-100-deep", ("physics: " + "[" * 100 + "]" * 100 + "\n").encode(),
+     ["cfg.yaml", "nested more than 64"]),
+    ("int-of-5000-digits", ("particles: {n_particles: " + "9" * 5000 + "}\n").encode(),
+     ["cfg.yaml", "cannot read"]),
 ]
 
 
@@ -293,3 +305,53 @@ def test_signals_always_stop_the_run(tmp_path):
 def test_sighup_stops_the_run(tmp_path):
     code, left = _trial(tmp_path, signal.SIGHUP, False, random.Random(3))
     assert code == 128 + signal.SIGHUP and left == []
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "directory", "too-large"])
+def test_a_config_that_is_not_an_ordinary_file_is_refused_unread(kind, scratch):
+    """/dev/zero would be read without end and a FIFO would block: both are refused at
+    once, as is a directory and a file above the size cap."""
+    from sphlab.load import MAX_CONFIG_BYTES
+
+    name = {"fifo": "cfg.fifo", "device": "/dev/zero", "directory": "adir",
+            "too-large": "big.yaml"}[kind]
+    if kind == "fifo":
+        os.mkfifo(scratch / name)
+    elif kind == "directory":
+        (scratch / name).mkdir()
+    elif kind == "too-large":
+        (scratch / name).write_bytes(b"# " + b"x" * MAX_CONFIG_BYTES + b"\n")
+    before = snapshot_tree(scratch)
+    proc = sphlab("run", name, "-o", "o.nc", *TINY, cwd=scratch, timeout=60)
+    words = {"too-large": ["big.yaml", "bytes"], "directory": ["adir"]}.get(
+        kind, [name, "not a regular file"])
+    check_refused(proc, 2, *words)
+    assert snapshot_tree(scratch) == before
+
+
+def test_a_source_too_fast_to_emit_is_refused_and_a_fast_one_is_recorded(tmp_path):
+    """An inflow of 1e300 m/s would need more rows in one step than a float can count
+    (the emission loop never ended): refused, naming the key. At 50 m/s the run breaks
+    the CFL limit and is recorded as unstable."""
+    tunnel = str(ROOT / "config" / "scenarios" / "tunnel.yaml")
+    small = ["--set", "particles.n_particles=200", "--set", "time.t_end=0.05"]
+    proc = sphlab("run", tunnel, "-o", "t.nc", *small, "--set", "tunnel.inflow_speed=1e300",
+                  cwd=tmp_path, timeout=60)
+    check_refused(proc, 2, "tunnel.inflow_speed: got 1e+300", "particle slots")
+    assert not list(tmp_path.iterdir())
+    proc = sphlab("run", tunnel, "-o", "t.nc", *small, "--set", "tunnel.inflow_speed=50",
+                  cwd=tmp_path, timeout=120)
+    assert proc.returncode == 3 and "cfl" in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("suffix", [".partial", ".checkpoint"])
+def test_a_config_named_as_a_side_file_of_the_output_is_kept(suffix, scratch):
+    """A run writes (and removes) <output>.partial and <output>.checkpoint: a config of
+    that name is one of its inputs, so the run is refused and the config kept."""
+    name = "o.nc" + suffix
+    (scratch / name).write_text(Path(CONFIG).read_text())
+    before = snapshot_tree(scratch)
+    proc = sphlab("run", name, "-o", "o.nc", *TINY, "--set", "time.checkpoint_every=100",
+                  cwd=scratch)
+    check_refused(proc, 2, repr(name), "inputs")
+    assert snapshot_tree(scratch) == before

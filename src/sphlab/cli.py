@@ -193,11 +193,13 @@ def _run(args, flag) -> int:
         print("sphlab: run: --extend takes the record's own config; give no CONFIG and no "
               "--resume", file=sys.stderr)
         return EXIT_USAGE
+    from sphlab.checkpoint import CHECKPOINT_SUFFIX, PARTIAL_SUFFIX
     from sphlab.paths import OutputPathError, check_output
 
     out = args.output if args.output is not None else args.extend
     try:
-        check_output(out, [args.config] if args.extend is None else [])
+        check_output(out, [args.config] if args.extend is None else [],
+                     beside=(CHECKPOINT_SUFFIX, PARTIAL_SUFFIX))
     except OutputPathError as exc:
         print(f"sphlab: {exc}", file=sys.stderr)
         return EXIT_USAGE

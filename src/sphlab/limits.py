@@ -50,17 +50,20 @@ class Limits:
     max_output: float = 50e9
     check_disk: bool = True
 
-    def check_particles(self, n: float, key: str) -> None:
-        """Refuse a particle count whose memory alone would pass ``max_memory``."""
+    def check_particles(self, n: float, key: str, value=None) -> None:
+        """Refuse a particle count whose memory alone would pass ``max_memory``; the
+        message names ``key`` with its ``value`` (default: n)."""
         need = memory_need(n, 0)
         if not need <= self.max_memory:
-            raise ConfigError(key, n, f"a run that fits in memory: about {_gb(need)} for "
+            raise ConfigError(key, n if value is None else value,
+                              f"a run that fits in memory: about {_gb(need)} for "
                               f"{n:.3g} particles, above the limit {_gb(self.max_memory)} "
                               "(raise it with --max-memory-gb)")
 
-    def check_steps(self, n_steps: int, steps_key: str, steps_value,
+    def check_steps(self, n_steps: float, steps_key: str, steps_value,
                     dt_origin: str = "") -> None:
-        """Refuse a run of more than ``max_steps`` steps."""
+        """Refuse a run of more than ``max_steps`` steps (``n_steps`` may be the exact
+        t_end / dt, beyond what an integer step count holds)."""
         if n_steps > self.max_steps:
             raise ConfigError(steps_key, steps_value,
                               f"a run of at most {self.max_steps:,} steps (this one needs "

@@ -14,6 +14,8 @@ laughs").
 from __future__ import annotations
 
 import dataclasses
+import os
+import stat
 from collections.abc import Mapping
 from typing import Any
 
@@ -25,6 +27,8 @@ from sphlab.spec import ConfigError, build, public_keys, to_plain
 
 #: most values (scalars, list items, mapping entries) a config may expand to
 MAX_NODES = 1_000_000
+MAX_DEPTH = 64  # sections and lists nested deeper than this are refused
+MAX_CONFIG_BYTES = 10_000_000  # a config file larger than this is refused unread
 
 
 def config_from_dict(data: Mapping[str, Any] | None) -> SimConfig:
@@ -81,11 +85,20 @@ def config_from_dict(data: Mapping[str, Any] | None) -> SimConfig:
 def read_yaml(path: str) -> dict[str, Any]:
     """The top-level mapping of a YAML config file (empty file: {})."""
     try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
+        # non-blocking: a FIFO opens at once and is refused below instead of waiting
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+        with os.fdopen(fd, "rb") as fh:
+            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+                raise ConfigError(str(path), "<not a regular file>",
+                                  "a config file (a regular file, not a device, pipe or "
+                                  "directory)")
+            raw = fh.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
         raise ConfigError(str(path), "<unreadable file>",
                           f"a readable config file ({exc.strerror})") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(str(path), f"<more than {MAX_CONFIG_BYTES:,} bytes>",
+                          "a config file of ordinary size")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -96,6 +109,12 @@ def read_yaml(path: str) -> dict[str, Any]:
     except yaml.YAMLError as exc:
         raise ConfigError(str(path), "<unparsable YAML>",
                           f"valid YAML ({' '.join(str(exc).split())[:200]})") from None
+    except RecursionError:
+        raise ConfigError(str(path), "<YAML nested too deep to parse>",
+                          f"a config nested at most {MAX_DEPTH} deep") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        raise ConfigError(str(path), "<a value Python cannot read>",
+                          f"ordinary values ({' '.join(str(exc).split())[:200]})") from None
     if loaded is None:
         loaded = {}
     if not isinstance(loaded, dict):
@@ -129,6 +148,9 @@ def apply_override(data: dict[str, Any], item: str) -> None:
         value = yaml.safe_load(raw) if raw.strip() else None
     except yaml.YAMLError:
         value = raw
+    except (RecursionError, ValueError) as exc:
+        raise ConfigError(key, "<a value Python cannot read>",
+                          f"an ordinary value ({' '.join(str(exc).split())[:200]})") from None
     _check_size(value, key)
     node: Any = data
     parts = key.split(".")
@@ -178,21 +200,25 @@ def _default_list(data: Mapping[str, Any], parts: list[str]) -> list | dict:
 
 
 def _check_size(value: Any, where: str, limit: int = MAX_NODES) -> None:
-    """Refuse a value that expands (YAML aliases included) to more than ``limit`` nodes.
+    """Refuse a value that expands (YAML aliases included) to more than ``limit`` nodes,
+    or that nests deeper than MAX_DEPTH.
 
     The walk stops as soon as the count passes the limit, so it is cheap however large
     the expansion would be."""
     count = 0
-    stack = [value]
+    stack = [(value, 0)]
     while stack:
-        node = stack.pop()
+        node, depth = stack.pop()
         count += 1
         if count > limit:
             raise ConfigError(where, "<a value expanding to more than "
                               f"{limit:,} entries>", "a config of ordinary size (YAML "
                               "aliases that expand this far are refused)")
+        if depth > MAX_DEPTH:
+            raise ConfigError(where, f"<a value nested more than {MAX_DEPTH} deep>",
+                              "a config of ordinary depth")
         if isinstance(node, dict):
-            stack.extend(node.keys())
-            stack.extend(node.values())
+            stack.extend((k, depth + 1) for k in node.keys())
+            stack.extend((v, depth + 1) for v in node.values())
         elif isinstance(node, list | tuple):
-            stack.extend(node)
+            stack.extend((v, depth + 1) for v in node)

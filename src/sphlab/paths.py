@@ -32,8 +32,11 @@ def _kind(mode: int) -> str:
 
 
 def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (),
-                 option: str = "-o/--output") -> Path:
-    """The output ``path`` as a Path, or OutputPathError saying why it must not be written."""
+                 option: str = "-o/--output", beside: Iterable[str] = ()) -> Path:
+    """The output ``path`` as a Path, or OutputPathError saying why it must not be
+    written. ``beside``: suffixes of the files the command also writes (or removes) next
+    to it (:func:`sibling`), which must not be one of the inputs either."""
+    inputs = [inp for inp in inputs if inp is not None]
     text = os.fspath(path)
     if not text.strip():
         raise OutputPathError(f"{option}: got an empty path; expected a file path")
@@ -53,15 +56,16 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
         raise OutputPathError(f"{option}: {text!r} is {_kind(st.st_mode)}; expected a regular "
                               "file path (it is left untouched)")
     for inp in inputs:
-        if inp is None:
-            continue
-        try:
-            same = st is not None and os.path.samefile(p, inp)
-        except OSError:
-            same = False
-        if same or os.path.abspath(p) == os.path.abspath(inp):
+        if _same(p, inp):
             raise OutputPathError(f"{option}: {text!r} is one of the command's inputs; "
                                   "expected a different file")
+    for suffix in beside:
+        side = sibling(p, suffix)
+        for inp in inputs:
+            if _same(side, inp):
+                raise OutputPathError(f"{option}: the command writes {str(side)!r} next to "
+                                      f"{text!r}, and that is one of its inputs; expected "
+                                      "an output whose side files are not inputs")
     parent = p.parent if str(p.parent) else Path(".")
     probe = parent
     while not probe.exists() and probe != probe.parent:
@@ -72,6 +76,16 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
         raise OutputPathError(f"{option}: cannot write in {str(probe)!r} (permission denied "
                               "or a read-only file system)")
     return p
+
+
+def _same(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """Whether a and b name the same file (through any link) or the same path."""
+    try:
+        if os.path.samefile(a, b):
+            return True
+    except OSError:
+        pass
+    return os.path.abspath(a) == os.path.abspath(b)
 
 
 def sibling(path: str | os.PathLike, suffix: str, hidden: bool = False) -> Path:

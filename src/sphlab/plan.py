@@ -282,11 +282,27 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None) -> _Layout:
         if cap < n0:
             raise ConfigError("particles.max_particles", cap,
                               f">= the {n0} particles of the initial state")
+        for src in sources:
+            _check_emission(src, dt, cap)
     limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
                      save_every=cfg.time.save_every, output=output, **_steps_key(cfg),
                      dt_origin=dt_origin)
     return _Layout(boundary=boundary, obstacles=obstacles, state=state, sources=sources,
                    h=h, grid=grid, dt=dt, n_steps=n_steps, n_capacity=cap)
+
+
+def _check_emission(src: Source, dt: float, cap: int) -> None:
+    """Refuse a source that would emit more particles in one step than the run has
+    slots (its rows would all be skipped, and the count of rows due would not be a
+    number a step can hold). A source fast enough to break the CFL limit, but not this,
+    runs, and the run records it as unstable."""
+    per_step = src.speed * dt / src.row_gap * src.row_size
+    if not per_step <= cap:
+        fastest = cap * src.row_gap / (dt * src.row_size)
+        raise ConfigError(src.speed_key, src.speed,
+                          f"a speed of at most {fastest:.4g} m/s: at dt = {dt:.4g} s the "
+                          f"source would emit {per_step:.4g} particles a step, more than the "
+                          f"run's {cap} particle slots")
 
 
 def _steps_key(cfg: SimConfig) -> dict[str, Any]:
@@ -317,7 +333,7 @@ def _resolution(cfg: SimConfig, limits: Limits, box: tuple[float, float, float, 
                           f"at least one time step, dt = {dt:.6g} s")
     steps = cfg.time.t_end / dt - 1e-9
     n_steps = math.ceil(steps) if steps < 2**62 else 2**62
-    limits.check_steps(n_steps, **_steps_key(cfg), dt_origin=dt_origin)
+    limits.check_steps(max(n_steps, steps), **_steps_key(cfg), dt_origin=dt_origin)
     return h, grid, dt, dt_origin, n_steps
 
 
@@ -348,16 +364,17 @@ def density_step(name: str, n_capacity: int) -> Callable:
     return number_density
 
 
-def _particle_estimate(cfg: SimConfig, box_area: float) -> tuple[float, str]:
-    """(an upper estimate of N, the key that sets it), before the initial state exists."""
+def _particle_estimate(cfg: SimConfig, box_area: float) -> tuple[float, str, Any]:
+    """(an upper estimate of N, the key that sets it, that key's value), before the
+    initial state exists."""
     pc = cfg.particles
     if pc.spacing is not None:
-        n, key = box_area / pc.spacing**2, "particles.spacing"
+        n, key, value = box_area / pc.spacing**2, "particles.spacing", pc.spacing
     else:
-        n, key = float(pc.n_particles), "particles.n_particles"
+        n, key, value = float(pc.n_particles), "particles.n_particles", pc.n_particles
     if pc.max_particles is not None and pc.max_particles > n:
-        n, key = float(pc.max_particles), "particles.max_particles"
-    return n, key
+        n, key, value = float(pc.max_particles), "particles.max_particles", pc.max_particles
+    return n, key, value
 
 
 def _time_step(cfg: SimConfig, h: float, height: float) -> tuple[float, str]:

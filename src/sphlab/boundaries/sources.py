@@ -34,6 +34,7 @@ class Source:
     fluid: int
     spacing: float
     row_gap: float
+    speed_key: str = "sources"  # the config key that sets its speed (for messages)
     travelled: float = 0.0
     n_emitted: int = 0
     n_skipped: int = 0
@@ -49,6 +50,11 @@ class Source:
     @property
     def speed(self) -> float:
         return math.hypot(self.u, self.v)
+
+    @property
+    def row_size(self) -> int:
+        """Particles in one emitted row."""
+        return len(self._row)
 
     def rows_due(self, dt: float) -> list[float]:
         """Advance by dt; the distances (from the nozzle) of the rows to emit now."""

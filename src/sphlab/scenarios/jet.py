@@ -104,4 +104,5 @@ class Jet(Scenario):
         half = 0.5 * p.width
         return [Source(x0=p.x - half * tx, y0=p.y - half * ty, x1=p.x + half * tx,
                        y1=p.y + half * ty, u=p.speed * math.cos(ang), v=p.speed * math.sin(ang),
-                       fluid=p.jet_fluid, spacing=spacing, row_gap=row_gap(cfg, spacing))]
+                       fluid=p.jet_fluid, spacing=spacing, row_gap=row_gap(cfg, spacing),
+                       speed_key="jet.speed")]

@@ -106,7 +106,7 @@ class Tunnel(Scenario):
         d = cfg.domain
         u = cfg.params.inflow_speed
         return [Source(x0=d.xmin, y0=d.ymin, x1=d.xmin, y1=d.ymax, u=u, v=0.0, fluid=0,
-                       spacing=spacing, row_gap=spacing)]
+                       spacing=spacing, row_gap=spacing, speed_key="tunnel.inflow_speed")]
 
     def buffers(self, cfg, h: float):
         """The inlet zone x < xmin + 3 h moves at (U, 0); no outlet zone (x_out = inf)."""
