@@ -12,6 +12,11 @@ A finished record keeps its end state too (:func:`end_state_attrs`,
 :func:`state_from_record`): the position of each particle in the kernels' order after the
 last step (variable ``bin_position``) and the counters (attribute ``restart_state``), so
 ``sphlab run --extend run.nc --set time.t_end=...`` continues it as if it had run longer.
+Extending reads only the attributes, ``bin_position``, the static variables and the last
+frame (memory: one frame), and checks every other frame readable one block at a time.
+An extension with ``time.checkpoint_every`` is checkpointed and resumed as a run is; its
+checkpoint names the record it extends (``origin``), so a checkpoint of a run is not taken
+for one of an extension, or the other way round.
 """
 
 from __future__ import annotations
@@ -40,6 +45,11 @@ RESUMABLE_CHANGES = ("time.checkpoint_every",)
 
 class CheckpointError(ValueError):
     """A checkpoint or record that cannot be resumed from (corrupt, foreign, mismatched)."""
+
+
+class RecordError(ValueError):
+    """A run record that cannot be extended (missing, unreadable, incomplete); the message
+    names the file and says what is wrong."""
 
 
 def _comparable_config(cfg_dict: dict) -> dict:
@@ -72,12 +82,15 @@ def _apply_counters(state: RunState, c: dict) -> None:
 
 
 def save(path: str | os.PathLike, plan: RunPlan, state: RunState,
-         elapsed: float = 0.0) -> Path:
+         elapsed: float = 0.0, origin: dict | None = None) -> Path:
     """Write the checkpoint of ``state`` (taken at the top of ``state.step``; ``elapsed``
-    wall seconds since the state's ``wall_seconds`` were counted) atomically."""
+    wall seconds since the state's ``wall_seconds`` were counted) atomically. ``origin``
+    describes the record an extension continues (None for a run)."""
     path = Path(path)
     meta = {"format": FORMAT, "config": _comparable_config(plan.cfg.to_dict()),
             "n_capacity": plan.n_capacity, **_counters(state, elapsed)}
+    if origin is not None:
+        meta["origin"] = origin
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
              **{name: getattr(state.particles, name) for name in STATE_FIELDS})
@@ -92,32 +105,96 @@ def save(path: str | os.PathLike, plan: RunPlan, state: RunState,
     return path
 
 
-def load(path: str | os.PathLike, plan: RunPlan) -> RunState:
+def load(path: str | os.PathLike, plan: RunPlan, origin: dict | None = None) -> RunState:
     """The state saved in checkpoint ``path``, checked against ``plan`` (same config up to
-    :data:`RESUMABLE_CHANGES`, same capacity); CheckpointError otherwise."""
+    :data:`RESUMABLE_CHANGES`, same capacity) and ``origin`` (None for a run, the extended
+    record's description for an extension); CheckpointError otherwise."""
     try:
+        if os.path.getsize(path) == 0:
+            raise CheckpointError(f"{path}: the checkpoint is empty (0 bytes); remove it "
+                                  "and its partial record to start afresh")
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(bytes(z["meta"]).decode())
             arrays = {name: np.array(z[name]) for name in STATE_FIELDS}
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, UnicodeDecodeError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
+            UnicodeDecodeError) as exc:
+        if isinstance(exc, CheckpointError):
+            raise
         raise CheckpointError(f"{path}: not a readable sphlab checkpoint ({exc})") from None
-    if meta.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: format {meta.get('format')!r}; expected {FORMAT!r}")
-    if meta["config"] != _comparable_config(plan.cfg.to_dict()):
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        got = meta.get("format") if isinstance(meta, dict) else meta
+        raise CheckpointError(f"{path}: format {got!r}; expected {FORMAT!r}")
+    if meta.get("config") != _comparable_config(plan.cfg.to_dict()):
         raise CheckpointError(f"{path}: made for another config (only "
                               f"{', '.join(RESUMABLE_CHANGES)} may change on resume); "
                               "remove it to start afresh")
+    if meta.get("origin") != origin:
+        made = "an extension of a record" if meta.get("origin") is not None else "a run"
+        want = "an extension of a record" if origin is not None else "a run"
+        if meta.get("origin") is not None and origin is not None:
+            made, want = "an extension of another record", "this extension"
+        raise CheckpointError(f"{path}: made for {made}, not for {want}; remove it "
+                              "to start afresh")
     n = plan.n_capacity
-    if meta["n_capacity"] != n or any(a.shape != (n,) for a in arrays.values()):
-        raise CheckpointError(f"{path}: holds {meta['n_capacity']} particles; the run has {n}")
-    if not 0 <= meta["step"] <= plan.n_steps:
-        raise CheckpointError(f"{path}: step {meta['step']} outside 0..{plan.n_steps}")
+    if meta.get("n_capacity") != n or any(a.shape != (n,) for a in arrays.values()):
+        raise CheckpointError(f"{path}: holds {meta.get('n_capacity')} particles; the run "
+                              f"has {n}")
+    step = meta.get("step")
+    if not isinstance(step, int) or not 0 <= step <= plan.n_steps:
+        raise CheckpointError(f"{path}: step {step!r} outside 0..{plan.n_steps}")
     particles = plan.particles.copy()
     for name, a in arrays.items():
         setattr(particles, name, a.astype(getattr(particles, name).dtype, copy=False))
     state = RunState(particles=particles, sources=plan.new_sources())
-    _apply_counters(state, meta)
+    try:
+        _apply_counters(state, meta)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: its counters are incomplete or not numbers "
+                              f"({type(exc).__name__}: {exc})") from None
     return state
+
+
+#: values read at once when checking a record readable (8 MB of float64)
+_BLOCK_VALUES = 2**20
+
+
+def unreadable(path: str | os.PathLike, n_frames: int | None = None) -> str:
+    """Why the netCDF file ``path`` cannot be read in full ('' if it can): every attribute
+    and every variable is read once, the variables along ``time`` for their first
+    ``n_frames`` entries (all when None) a block of frames at a time, so that memory stays
+    at about 8 MB whatever the record's size. A corrupt compressed chunk (zlib checks
+    each one) or broken metadata is found here rather than by a later reader."""
+    import netCDF4
+
+    name = None
+    try:
+        with netCDF4.Dataset(path, "r") as ds:
+            ds.set_auto_mask(False)
+            for key in ds.ncattrs():
+                ds.getncattr(key)
+            size = ds.dimensions["time"].size if "time" in ds.dimensions else 0
+            n = size if n_frames is None else min(n_frames, size)
+            for var in ds.variables.values():
+                name = var.name  # named in the message if reading it fails
+                var.set_var_chunk_cache(size=0)  # each chunk is read once: no cache
+                for key in var.ncattrs():
+                    var.getncattr(key)
+                if "time" not in var.dimensions:
+                    var[...]
+                    continue
+                axis = var.dimensions.index("time")
+                per_frame = max(1, int(np.prod([d for i, d in enumerate(var.shape)
+                                                if i != axis])))
+                block = max(1, _BLOCK_VALUES // per_frame)
+                for start in range(0, n, block):
+                    index = [slice(None)] * var.ndim
+                    index[axis] = slice(start, min(n, start + block))
+                    var[tuple(index)]
+    except (OSError, RuntimeError, ValueError, KeyError, TypeError, IndexError,
+            UnicodeDecodeError, MemoryError) as exc:
+        where = f" (variable {name!r})" if name is not None else ""
+        return f"{str(exc) or type(exc).__name__}{where}"
+    return ""
 
 
 def end_state_attrs(state: RunState) -> tuple[np.ndarray, str]:
@@ -128,33 +205,76 @@ def end_state_attrs(state: RunState) -> tuple[np.ndarray, str]:
     return position, json.dumps(_counters(state))
 
 
-def state_from_record(ds, plan: RunPlan) -> RunState:
-    """The end state of a finished record (an xarray Dataset), to continue it under
-    ``plan`` (the same run with a later t_end): positioned after the sort and frame of its
-    last step."""
-    if "bin_position" not in ds or "restart_state" not in ds.attrs:
-        raise CheckpointError("the record has no end state (bin_position, restart_state); "
-                              "it was written by an older sphlab or did not finish")
-    counters = json.loads(ds.attrs["restart_state"])
+def state_from_record(ds, plan: RunPlan, where: str = "the record") -> RunState:
+    """The end state of a finished record (an open ``netCDF4.Dataset``), to continue it
+    under ``plan`` (the same run with a later t_end): positioned after the sort and frame
+    of its last step. Only the static variables, ``bin_position`` and the last frame are
+    read. RecordError (naming ``where``) when the record lacks or garbles any of them."""
+    ds.set_auto_mask(False)
+    attrs = set(ds.ncattrs())
+    if "bin_position" not in ds.variables or "restart_state" not in attrs:
+        raise RecordError(f"{where} has no end state (bin_position, restart_state); it was "
+                          "written by an older sphlab or did not finish")
+    text = ds.getncattr("restart_state")
+    try:
+        counters = json.loads(text) if isinstance(text, str) else None
+    except ValueError as exc:
+        raise RecordError(f"{where}: its attribute 'restart_state' is not valid JSON "
+                          f"({exc})") from None
+    if not isinstance(counters, dict):
+        raise RecordError(f"{where}: its attribute 'restart_state' is {_show(text)}; "
+                          "expected a JSON object of the run's counters")
     n = plan.n_capacity
-    position = ds["bin_position"].values.astype(np.int64)
-    if position.shape != (n,) or sorted(position.tolist()) != list(range(n)):
-        raise CheckpointError(f"bin_position is not a permutation of the {n} particles")
-    order = np.empty(n, dtype=np.int64)
-    order[position] = np.arange(n)  # order[i] = record index at kernel position i
-    last = {name: ds[name].isel(time=-1).values for name in ("x", "y", "u", "v")}
-    last["active"] = (ds["active"].isel(time=-1).values if "active" in ds
-                      else np.ones(n, dtype=np.int8))
-    p: Particles = plan.particles.copy()
-    for name in STATE_FIELDS:
-        src = last.get(name)
-        if src is None:
-            src = ds[name].values if name in ds and name != "id" else getattr(p, name)
-        if name == "id":
-            src = np.arange(n)
-        setattr(p, name, np.ascontiguousarray(np.asarray(src)[order]).astype(
-            getattr(p, name).dtype))
+    missing = [v for v in ("x", "y", "u", "v") if v not in ds.variables]
+    if missing:
+        raise RecordError(f"{where} lacks the variables {missing}")
+    n_frames = ds.dimensions["time"].size if "time" in ds.dimensions else 0
+    if n_frames < 1:
+        raise RecordError(f"{where} has no saved frames")
+    if "particle" not in ds.dimensions or ds.dimensions["particle"].size != n:
+        got = ds.dimensions["particle"].size if "particle" in ds.dimensions else None
+        raise RecordError(f"{where} holds {got} particles; its config makes {n}")
+
+    def read(name, last=False):
+        var = ds[name]
+        want = ("particle", "time") if last else ("particle",)
+        if var.dimensions != want:
+            raise RecordError(f"{where}: variable {name!r} has dimensions {var.dimensions}; "
+                              f"expected {want}")
+        return np.asarray(var[:, n_frames - 1] if last else var[:])
+
+    try:
+        position = read("bin_position").astype(np.int64)
+        if np.sort(position).tolist() != list(range(n)):
+            raise RecordError(f"{where}: bin_position is not a permutation of the {n} "
+                              "particles")
+        order = np.empty(n, dtype=np.int64)
+        order[position] = np.arange(n)  # order[i] = record index at kernel position i
+        last = {name: read(name, last=True) for name in ("x", "y", "u", "v")}
+        last["active"] = (read("active", last=True) if "active" in ds.variables
+                          else np.ones(n, dtype=np.int8))
+        p: Particles = plan.particles.copy()
+        for name in STATE_FIELDS:
+            src = last.get(name)
+            if src is None:
+                src = (read(name) if name in ds.variables and name != "id"
+                       else getattr(p, name))
+            if name == "id":
+                src = np.arange(n)
+            setattr(p, name, np.ascontiguousarray(np.asarray(src)[order]).astype(
+                getattr(p, name).dtype))
+    except (OSError, RuntimeError) as exc:  # netCDF: a chunk that does not decompress
+        raise RecordError(f"{where} cannot be read ({exc})") from None
     state = RunState(particles=p, sources=plan.new_sources(), frame_written=True)
-    _apply_counters(state, counters)
-    state.n_frames = ds.sizes["time"]
+    try:
+        _apply_counters(state, counters)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RecordError(f"{where}: its attribute 'restart_state' lacks a counter or has "
+                          f"one that is not a number ({type(exc).__name__}: {exc})") from None
+    state.n_frames = n_frames
     return state
+
+
+def _show(value) -> str:
+    text = repr(value.item() if isinstance(value, np.generic) else value)
+    return text if len(text) <= 120 else text[:117] + "..."

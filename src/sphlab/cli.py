@@ -5,7 +5,8 @@ Exit codes of sphlab run: 0 the run finished with status ok; 3 the run became
 unstable (the file is written, with status = unstable); 2 bad config or usage (nothing
 written); 1 any other error (nothing written); 130 interrupted (Ctrl-C), 143 terminated
 (SIGTERM) and 129 hung up (SIGHUP): nothing written, except a checkpoint for --resume
-after SIGTERM or SIGHUP when time.checkpoint_every is set. Exit codes of sphlab compile:
+after SIGTERM or SIGHUP when time.checkpoint_every is set, and after any of them in a run
+(or extension) resumed from a checkpoint. Exit codes of sphlab compile:
 0 every kernel ready (a kernel whose recorded signature no longer fits is skipped with
 a warning), 1 an unreadable signature file or a compiling process that died, 2 usage,
 130/143/129 stopped (its processes are ended at once).
@@ -57,7 +58,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", help="output netCDF file (run.nc); with --extend, "
                    "default: the extended record itself")
     r.add_argument("--resume", action="store_true",
-                   help="continue from OUTPUT.checkpoint if there is one (else start afresh)")
+                   help="continue from OUTPUT.checkpoint if there is one (else start "
+                        "afresh); also for --extend")
     r.add_argument("--extend", metavar="RUN.nc",
                    help="continue a finished run record to a later time.t_end (--set)")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -189,9 +191,9 @@ def _run(args, flag) -> int:
     if args.extend is None and args.output is None:
         print("sphlab: run: -o/--output is required (except with --extend)", file=sys.stderr)
         return EXIT_USAGE
-    if args.extend is not None and (args.config or args.resume):
-        print("sphlab: run: --extend takes the record's own config; give no CONFIG and no "
-              "--resume", file=sys.stderr)
+    if args.extend is not None and args.config:
+        print("sphlab: run: --extend takes the record's own config; give no CONFIG",
+              file=sys.stderr)
         return EXIT_USAGE
     from sphlab.paths import OutputPathError, check_output
 
@@ -220,7 +222,7 @@ def _run(args, flag) -> int:
     except ValueError as exc:
         print(f"sphlab: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    from sphlab.checkpoint import CheckpointError
+    from sphlab.checkpoint import CheckpointError, RecordError
     from sphlab.load import load_config
     from sphlab.runner import Stopped, extend, simulate
     from sphlab.signals import WORDS
@@ -230,7 +232,8 @@ def _run(args, flag) -> int:
     try:
         if args.extend is not None:
             result = extend(args.extend, args.overrides, out, progress=progress,
-                            command=command, stop=flag, limits=_limits(args))
+                            command=command, stop=flag, resume=args.resume,
+                            limits=_limits(args))
         else:
             cfg = load_config(args.config, args.overrides)
             if flag():
@@ -239,6 +242,9 @@ def _run(args, flag) -> int:
                               resume=args.resume, limits=_limits(args))
     except ConfigError as exc:
         print(f"sphlab: config error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except RecordError as exc:
+        print(f"sphlab: --extend: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except CheckpointError as exc:
         print(f"sphlab: cannot resume: {exc}", file=sys.stderr)

@@ -12,6 +12,7 @@ import datetime as _dt
 import json
 import os
 import shutil
+import stat
 import sys
 import tempfile
 from collections.abc import Callable
@@ -19,7 +20,7 @@ from pathlib import Path
 
 from sphlab import __version__, checkpoint, provenance
 from sphlab.config import SimConfig
-from sphlab.io import RunWriter, file_mode, open_run
+from sphlab.io import RunWriter, file_mode
 from sphlab.limits import Limits
 from sphlab.load import config_from_dict
 from sphlab.paths import sibling, temp_prefix
@@ -138,44 +139,64 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
     An unstable run is still written, with ``status = "unstable"``; the result says so.
     ``stop()`` (e.g. a :class:`sphlab.signals.StopFlag`) is asked between steps; a stopped
     run raises :class:`Stopped`, keeping a checkpoint when ``time.checkpoint_every`` is set
-    and the signal was SIGTERM or SIGHUP. ``resume`` continues from that checkpoint when
-    there is one (and starts afresh when there is none). ``limits`` bound the work
-    (:class:`sphlab.limits.Limits`; the defaults when None).
+    and the signal was SIGTERM or SIGHUP, or (any signal) when the run was resumed from a
+    checkpoint. ``resume`` continues from that checkpoint when there is one (and starts
+    afresh when there is none). ``limits`` bound the work (:class:`sphlab.limits.Limits`;
+    the defaults when None).
     """
     path = Path(path)
     plan = make_plan(cfg, limits, output=path)
     ckpt = sibling(path, checkpoint.CHECKPOINT_SUFFIX)
     partial = sibling(path, checkpoint.PARTIAL_SUFFIX)
     keep = plan.checkpoint_every is not None
-    if resume and ckpt.exists():
+    resumed = resume and os.path.lexists(ckpt)
+    if resumed:
         state = checkpoint.load(ckpt, plan)
-        if not partial.exists():
-            raise checkpoint.CheckpointError(f"{ckpt}: its partial record {partial} is gone")
-        with _critical(stop):
-            try:
-                writer = RunWriter.reopen(path, partial, state.n_frames)
-                _register(stop, writer.tmp, ckpt)
-            except (OSError, RuntimeError, ValueError, KeyError) as exc:
-                raise checkpoint.CheckpointError(
-                    f"{partial}: the partial record does not open ({exc}); remove it and "
-                    f"{ckpt.name} to start afresh") from None
-            now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-            writer.set_attrs({"history": f"{writer.ds.getncattr('history')}\n{now} resumed "
-                              f"at step {state.step} by {command or ' '.join(sys.argv)}"})
+        writer = _reopen_partial(path, partial, ckpt, state, stop, command)
     else:
         state = initial_state(plan)
         with _critical(stop):
             writer = RunWriter(path, plan.particles, run_attributes(
                 plan, command or " ".join(sys.argv)), partial=partial if keep else None)
             _register(stop, writer.tmp, ckpt if keep else None)
+    return _drive(plan, writer, state, progress, stop,
+                  _saver(plan, writer, ckpt, stop) if keep or resumed else None,
+                  ckpt if keep or resumed else None, resumed=resumed)
+
+
+def _saver(plan: RunPlan, writer: RunWriter, ckpt: Path, stop, origin: dict | None = None):
+    """The checkpoint callback: the partial record flushed, then the state saved."""
 
     def save_checkpoint(s: RunState, elapsed: float) -> None:
         with _critical(stop):
             writer.sync()
-            checkpoint.save(ckpt, plan, s, elapsed)
+            checkpoint.save(ckpt, plan, s, elapsed, origin=origin)
 
-    return _drive(plan, writer, state, progress, stop, save_checkpoint if keep else None,
-                  ckpt if keep else None)
+    return save_checkpoint
+
+
+def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop,
+                    command: str | None) -> RunWriter:
+    """The partial record of checkpoint ``ckpt``, checked readable up to the frames the
+    checkpoint counts and reopened to continue at ``state``. The files are not registered
+    for removal by a repeated signal: they hold the work of an earlier invocation."""
+    if not os.path.lexists(partial):
+        raise checkpoint.CheckpointError(f"{ckpt}: its partial record {partial} is gone")
+    again = f"remove it and {ckpt.name} to start afresh"
+    problem = checkpoint.unreadable(partial, state.n_frames)
+    if problem:
+        raise checkpoint.CheckpointError(f"{partial}: the partial record cannot be read "
+                                         f"({problem}); {again}")
+    with _critical(stop):
+        try:
+            writer = RunWriter.reopen(path, partial, state.n_frames)
+        except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
+            raise checkpoint.CheckpointError(
+                f"{partial}: the partial record does not open ({exc}); {again}") from None
+        now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+        writer.set_attrs({"history": f"{writer.ds.getncattr('history')}\n{now} resumed "
+                          f"at step {state.step} by {command or ' '.join(sys.argv)}"})
+    return writer
 
 
 def _register(stop, *paths) -> None:
@@ -188,52 +209,154 @@ def _register(stop, *paths) -> None:
 def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (),
            out: str | os.PathLike | None = None,
            progress: Callable[[int, int], None] | None = None,
-           command: str | None = None, *, stop=None,
+           command: str | None = None, *, stop=None, resume: bool = False,
            limits: Limits | None = None) -> RunResult:
     """Continue the finished run ``record`` under its own config with ``overrides`` (only
     ``time.t_end`` and ``time.checkpoint_every`` may change), into ``out`` (default: the
-    record itself, replaced atomically). Every earlier frame is kept."""
+    record itself, replaced atomically). Every earlier frame is kept.
+
+    Only the record's attributes, static variables, ``bin_position`` and last frame are
+    loaded; the other frames are checked readable a block at a time and copied as bytes.
+    With ``time.checkpoint_every`` the extension is built in ``out.partial`` and
+    checkpointed to ``out.checkpoint`` as a run is (:func:`simulate`), and ``resume``
+    continues it from there. A record that is missing, unreadable or lacks what an
+    extension needs raises :class:`sphlab.checkpoint.RecordError` naming it."""
+    record = Path(record)
+    out = Path(out) if out is not None else record
+    ds = _open_record(record)
+    try:
+        cfg, old_cfg, recorded = _record_config(ds, record, overrides)
+        _check_extension(old_cfg, cfg.to_dict())
+        if not cfg.time.t_end > recorded["t_end"]:
+            raise ConfigError("time.t_end", cfg.time.t_end,
+                              f"a time after the record's t_end = {recorded['t_end']} s")
+        plan = make_plan(cfg, limits, output=out)
+        if plan.dt != recorded["dt"]:
+            raise ConfigError("time.t_end", cfg.time.t_end, "the record's dt")
+        n_frames = ds.dimensions["time"].size if "time" in ds.dimensions else 0
+        origin = {"t_end": recorded["t_end"], "n_steps": int(recorded["n_steps"]),
+                  "n_frames": int(n_frames)}
+        ckpt = sibling(out, checkpoint.CHECKPOINT_SUFFIX)
+        partial = sibling(out, checkpoint.PARTIAL_SUFFIX)
+        keep = plan.checkpoint_every is not None
+        resumed = resume and os.path.lexists(ckpt)
+        state = None if resumed else checkpoint.state_from_record(ds, plan, repr(str(record)))
+    finally:
+        ds.close()
+    if resumed:
+        state = checkpoint.load(ckpt, plan, origin=origin)
+        writer = _reopen_partial(out, partial, ckpt, state, stop, command)
+    else:
+        state.step = int(recorded["n_steps"])
+        problem = checkpoint.unreadable(record)
+        if problem:
+            raise checkpoint.RecordError(f"{str(record)!r} cannot be read in full "
+                                         f"({problem}); expected a readable run record")
+        if keep:
+            tmp = str(partial)
+        else:
+            fd, tmp = tempfile.mkstemp(prefix=temp_prefix(out), suffix=".tmp", dir=out.parent)
+            os.close(fd)
+        _register(stop, tmp, ckpt if keep else None)
+        try:
+            shutil.copyfile(record, tmp)
+            os.chmod(tmp, file_mode())
+            with _critical(stop):
+                writer = RunWriter.reopen(out, tmp, state.n_frames)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        attrs = run_attributes(plan, command)
+        with _critical(stop):
+            writer.set_attrs({k: attrs[k] for k in ("t_end", "n_steps", "config",
+                                                    "energy_check")})
+            writer.set_attrs({"history": f"{writer.ds.getncattr('history')}\n"
+                              + attrs["history"].replace("created", "extended")})
+    return _drive(plan, writer, state, progress, stop,
+                  _saver(plan, writer, ckpt, stop, origin) if keep or resumed else None,
+                  ckpt if keep or resumed else None, resumed=resumed)
+
+
+def _open_record(record: Path):
+    """The run record to extend, open for reading (netCDF4), or RecordError saying why
+    it cannot be."""
+    import netCDF4
+
+    where = repr(str(record))
+    expected = "expected a finished sphlab run record (.nc)"
+    try:
+        st = os.stat(record)
+    except FileNotFoundError:
+        raise checkpoint.RecordError(f"{where}: no such file; {expected}") from None
+    except OSError as exc:
+        raise checkpoint.RecordError(f"{where}: cannot be opened ({exc.strerror}); "
+                                     f"{expected}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise checkpoint.RecordError(f"{where} is a directory; {expected}")
+    if not stat.S_ISREG(st.st_mode):
+        raise checkpoint.RecordError(f"{where} is not a regular file; {expected}")
+    if st.st_size == 0:
+        raise checkpoint.RecordError(f"{where} is empty (0 bytes); {expected}")
+    try:
+        return netCDF4.Dataset(record, "r")
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise checkpoint.RecordError(f"{where} is not a readable netCDF file ({exc}); "
+                                     f"{expected}") from None
+
+
+def _record_config(ds, record: Path, overrides) -> tuple[SimConfig, dict, dict]:
+    """(config with ``overrides``, the record's own config as a mapping, its t_end, dt and
+    n_steps) of the open record ``ds``; RecordError when the record garbles them."""
+    import numpy as np
     import yaml
 
-    from sphlab.load import apply_override
+    from sphlab.load import _check_size, apply_override
 
-    record = Path(record)
-    with open_run(record) as ds:
-        if ds.attrs.get("status") != "ok":
-            raise ConfigError("--extend", str(record), "a finished run with status ok (got "
-                              f"status {ds.attrs.get('status')!r})")
-        old = yaml.safe_load(ds.attrs["config"])
-        data = json.loads(json.dumps(old))
-        for item in overrides:
-            apply_override(data, item)
-        cfg = config_from_dict(data)
-        _check_extension(old, cfg.to_dict())
-        if not cfg.time.t_end > float(ds.attrs["t_end"]):
-            raise ConfigError("time.t_end", cfg.time.t_end,
-                              f"a time after the record's t_end = {ds.attrs['t_end']} s")
-        plan = make_plan(cfg, limits, output=out if out is not None else record)
-        if plan.dt != float(ds.attrs["dt"]):
-            raise ConfigError("time.t_end", cfg.time.t_end, "the record's dt")
-        state = checkpoint.state_from_record(ds.load(), plan)
-        state.step = int(ds.attrs["n_steps"])
-    out = Path(out) if out is not None else record
-    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(out), suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    _register(stop, tmp)
+    where = repr(str(record))
     try:
-        shutil.copyfile(record, tmp)
-        os.chmod(tmp, file_mode())
-        with _critical(stop):
-            writer = RunWriter.reopen(out, tmp, state.n_frames)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    attrs = run_attributes(plan, command)
-    with _critical(stop):
-        writer.set_attrs({k: attrs[k] for k in ("t_end", "n_steps", "config", "energy_check")})
-        writer.set_attrs({"history": f"{writer.ds.getncattr('history')}\n"
-                          + attrs["history"].replace("created", "extended")})
-    return _drive(plan, writer, state, progress, stop, None, None)
+        attrs = {key: ds.getncattr(key) for key in ds.ncattrs()}
+    except (OSError, RuntimeError, ValueError, UnicodeDecodeError) as exc:
+        raise checkpoint.RecordError(f"{where}: its attributes cannot be read ({exc})") from None
+    if attrs.get("status") != "ok":
+        raise ConfigError("--extend", str(record), "a finished run with status ok (got "
+                          f"status {checkpoint._show(attrs.get('status'))})")
+    if "config" not in attrs:
+        raise checkpoint.RecordError(f"{where} lacks the attribute 'config' (the run's "
+                                     "config as YAML); expected a record written by sphlab run")
+    text = attrs["config"]
+    if not isinstance(text, str):
+        raise checkpoint.RecordError(f"{where}: its attribute 'config' is "
+                                     f"{checkpoint._show(text)}; expected the run's config "
+                                     "as YAML text")
+    try:
+        old = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise checkpoint.RecordError(f"{where}: its attribute 'config' is not valid YAML "
+                                     f"({' '.join(str(exc).split())[:200]})") from None
+    if not isinstance(old, dict):
+        raise checkpoint.RecordError(f"{where}: its attribute 'config' is "
+                                     f"{checkpoint._show(old)}; expected a YAML mapping")
+    try:
+        _check_size(old, "config")
+        old = json.loads(json.dumps(old))
+        config_from_dict(json.loads(json.dumps(old)))
+    except (ConfigError, TypeError, ValueError) as exc:
+        raise checkpoint.RecordError(f"{where}: its attribute 'config' is not a valid "
+                                     f"config ({exc})") from None
+    recorded = {}
+    for key in ("t_end", "dt", "n_steps"):
+        value = np.atleast_1d(attrs.get(key))
+        if (key not in attrs or value.dtype.kind not in "iuf" or value.size != 1
+                or not np.isfinite(value[0])):
+            raise checkpoint.RecordError(f"{where}: its attribute {key!r} is "
+                                         f"{checkpoint._show(attrs.get(key))}; expected a "
+                                         "number")
+        recorded[key] = value[0].item()
+    recorded["t_end"], recorded["dt"] = float(recorded["t_end"]), float(recorded["dt"])
+    data = json.loads(json.dumps(old))
+    for item in overrides:
+        apply_override(data, item)
+    return config_from_dict(data), old, recorded
 
 
 def _check_extension(old: dict, new: dict) -> None:
@@ -252,14 +375,18 @@ def _check_extension(old: dict, new: dict) -> None:
 
 
 def _drive(plan: RunPlan, writer: RunWriter, state: RunState, progress, stop,
-           save_checkpoint, ckpt: Path | None) -> RunResult:
-    """Run the loop into ``writer`` and finish the record (or keep/discard it when stopped)."""
+           save_checkpoint, ckpt: Path | None, resumed: bool = False) -> RunResult:
+    """Run the loop into ``writer`` and finish the record (or keep/discard it when stopped).
+
+    A stopped run keeps its partial record and a fresh checkpoint after SIGTERM or
+    SIGHUP, and after any signal when it was itself resumed from a checkpoint (the work of
+    the earlier invocations is never thrown away by a Ctrl-C)."""
     try:
         result = run(plan, _GuardedSink(writer, stop), state=state, progress=progress,
                      stop=stop, checkpoint=save_checkpoint)
         if result.status == "stopped":
             signum = getattr(stop, "signum", 0)
-            if ckpt is not None and signum in _KEEP_ON:
+            if ckpt is not None and (signum in _KEEP_ON or resumed):
                 with _critical(stop):
                     save_checkpoint(state, result.wall_seconds - state.wall_seconds)
                     writer.suspend()
