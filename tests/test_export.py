@@ -151,4 +151,4 @@ def test_interrupted_export_leaves_no_partial_file(dam_run, tmp_path, monkeypatc
     monkeypatch.setattr(meshio.vtu, "write", flaky)
     with pytest.raises(KeyboardInterrupt):
         export_vtk(dam_run, out)
-    assert out.is_dir() and list(out.iterdir()) == []  # nothing moved in, temp dir gone
+    assert not out.exists()  # nothing moved in, temp dir gone, the directory it made too

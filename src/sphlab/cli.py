@@ -314,46 +314,40 @@ def _progress(args):
     return progress, bar
 
 
-#: what every sphlab run record has, checked before a command reads it
-_RECORD_VARIABLES = ("x", "y", "u", "v", "rho", "fluid", "time")
-_RECORD_NUMBERS = ("dt", "h", "spacing", "n_steps", "save_every", "kappa", "mu", "beta")
-
-
-def _record_problem(path: str) -> str:
-    """Why ``path`` is not a readable sphlab run record ('' if it is one)."""
-    import netCDF4
-    import numpy as np
+def _input_problem(path: str) -> str:
+    """Why the record ``path`` given to info, snapshot or export cannot even be opened
+    ('' if it is a regular file): missing, a directory, a FIFO, ... (a usage error)."""
+    import stat
 
     try:
-        with netCDF4.Dataset(path) as ds:
-            missing = [v for v in _RECORD_VARIABLES if v not in ds.variables]
-            if missing:
-                return f"it lacks the variables {missing}"
-            attrs = ds.__dict__
-            for key in _RECORD_NUMBERS:
-                value = np.atleast_1d(attrs.get(key, None))
-                if key not in attrs or value.dtype.kind not in "iuf" or value.size != 1:
-                    return f"its attribute {key!r} is missing or not a number"
-            domain = np.atleast_1d(attrs.get("domain", None))
-            if domain.dtype.kind not in "iuf" or domain.size != 4:
-                return "its attribute 'domain' is not four numbers"
-    except (OSError, RuntimeError, ValueError, KeyError, TypeError) as exc:
-        return str(exc) or type(exc).__name__
+        st = os.stat(path)
+    except FileNotFoundError:
+        return f"no such file {path!r}"
+    except OSError as exc:
+        return f"cannot open {path!r} ({exc.strerror})"
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        return f"{path!r} is {kind}; expected a run record file (run.nc)"
     return ""
 
 
 def _info(args) -> int:
-    from sphlab.io import summarize
+    from sphlab.io import record_problem, summarize
 
-    if not os.path.isfile(args.file):
-        print(f"sphlab: info: no such file {args.file!r}", file=sys.stderr)
+    problem = _input_problem(args.file)
+    if problem:
+        print(f"sphlab: info: {problem}", file=sys.stderr)
         return EXIT_USAGE
-    problem = _record_problem(args.file)
+    problem = record_problem(args.file, "info")
     if problem:
         print(f"sphlab: info: {args.file!r} is not a sphlab run record ({problem})",
               file=sys.stderr)
         return EXIT_ERROR
-    text = summarize(args.file)
+    try:
+        text = summarize(args.file)
+    except (OSError, RuntimeError) as exc:  # a damaged chunk, found only when read
+        print(f"sphlab: info: cannot read {args.file!r}: {exc}", file=sys.stderr)
+        return EXIT_ERROR
     try:
         print(text, flush=True)
     except BrokenPipeError:  # `sphlab info run.nc | head -c1`: the reader left, as with cat
@@ -361,16 +355,27 @@ def _info(args) -> int:
     return EXIT_OK
 
 
+#: the figure formats of sphlab snapshot
+_SNAPSHOT_SUFFIXES = (".png", ".pdf")
+
+
 def _snapshot(args) -> int:
-    from sphlab.io import open_run, write_atomically
+    from sphlab.io import make_dirs, open_run, record_problem, remove_made_dirs, write_atomically
     from sphlab.plotting import plot_snapshots
 
-    if not os.path.isfile(args.file):
-        print(f"sphlab: snapshot: no such file {args.file!r}", file=sys.stderr)
+    problem = _input_problem(args.file)
+    if problem:
+        print(f"sphlab: snapshot: {problem}", file=sys.stderr)
         return EXIT_USAGE
-    if not args.output.lower().endswith((".png", ".pdf")):
-        print(f"sphlab: snapshot: --output {args.output!r}; expected a .png or .pdf path",
+    name = Path(args.output).name
+    if name.lower() in _SNAPSHOT_SUFFIXES:  # '.png' is a hidden name with no extension
+        print(f"sphlab: snapshot: --output {args.output!r} has no name before the "
+              "extension; expected a file name ending in .png or .pdf (e.g. fig.png)",
               file=sys.stderr)
+        return EXIT_USAGE
+    if Path(args.output).suffix.lower() not in _SNAPSHOT_SUFFIXES:
+        print(f"sphlab: snapshot: --output {args.output!r}; expected a file name ending in "
+              ".png or .pdf (e.g. fig.png)", file=sys.stderr)
         return EXIT_USAGE
     bad = [t for t in args.times if not (math.isfinite(t) and t >= 0)]
     if bad:
@@ -384,12 +389,17 @@ def _snapshot(args) -> int:
     except OutputPathError as exc:
         print(f"sphlab: snapshot: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    problem = _record_problem(args.file)
+    problem = record_problem(args.file, "snapshot")
     if problem:
         print(f"sphlab: snapshot: {args.file!r} is not a sphlab run record ({problem})",
               file=sys.stderr)
         return EXIT_ERROR
-    with open_run(args.file) as ds:
+    try:
+        ds = open_run(args.file)
+    except (OSError, RuntimeError, ValueError, TypeError) as exc:  # xarray's CF decoding
+        print(f"sphlab: snapshot: cannot read {args.file!r}: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    with ds:
         if not ds.sizes.get("time"):
             print(f"sphlab: snapshot: {args.file!r} has no saved frames", file=sys.stderr)
             return EXIT_ERROR
@@ -398,22 +408,30 @@ def _snapshot(args) -> int:
             if t > t_last:
                 print(f"sphlab: snapshot: t = {t:g} s is after the last saved frame "
                       f"(t = {t_last:g} s); that frame is shown", file=sys.stderr)
-        # written next to the target, then renamed: never a half-written figure
+        # written next to the target, then renamed: never a half-written figure; missing
+        # parent directories are made, and removed again if the figure is not written
+        made = []
         try:
+            made = make_dirs(Path(args.output).parent)
             write_atomically(args.output, lambda tmp: plot_snapshots(
                 ds, args.times, tmp, color_by=args.color_by), suffix=Path(args.output).suffix)
         except OSError as exc:
+            remove_made_dirs(made)
             print(f"sphlab: snapshot: cannot write {args.output!r}: "
                   f"{_write_failure(args.output, exc)}", file=sys.stderr)
             return EXIT_ERROR
+        except BaseException:
+            remove_made_dirs(made)
+            raise
     return EXIT_OK
 
 
 def _export(args) -> int:
     from sphlab.export import ExportError, export_vtk
 
-    if not os.path.isfile(args.file):
-        print(f"sphlab: export: no such file {args.file!r}", file=sys.stderr)
+    problem = _input_problem(args.file)
+    if problem:
+        print(f"sphlab: export: {problem}", file=sys.stderr)
         return EXIT_USAGE
     try:
         pvd = export_vtk(args.file, args.output)
@@ -422,6 +440,9 @@ def _export(args) -> int:
         return EXIT_USAGE if exc.usage else EXIT_ERROR
     except OSError as exc:
         print(f"sphlab: export: cannot write {args.output!r}: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except RuntimeError as exc:  # netCDF: a damaged chunk, found only when read
+        print(f"sphlab: export: cannot read {args.file!r}: {exc}", file=sys.stderr)
         return EXIT_ERROR
     print(f"sphlab: wrote {pvd} (open it in ParaView or VisIt)", file=sys.stderr)
     return EXIT_OK

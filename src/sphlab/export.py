@@ -25,11 +25,17 @@ value with the netCDF record; pyevtk only writes. meshio has no ``.pvd`` writer,
 standard library's ElementTree. Values are stored in binary (base64, zlib-compressed
 blocks, VTK's own format), in the record's dtypes: nothing is rounded.
 
-Output: the directory is made if missing; an existing path that is not a directory is
-refused (:class:`ExportError`). Every file is first written into a hidden temporary
-directory inside the output directory and moved into place only when complete, the
-``.pvd`` last, so an interrupted export leaves no half-written file (at most some
-complete ``.vtu`` files of the new export beside an older ``.pvd``). Frame files of an
+Input: the record's dimensions, the dimensions (in order) and dtypes of every variable
+exported are checked first (:func:`sphlab.io.check_record`); a bad record is refused.
+
+Output: the directory is made if missing (and removed again, with the parents made, if
+the export fails or is interrupted); an empty path, an existing path that is not a
+directory, and a file to be written that is the input record (through any link) or not a
+regular file are refused (:class:`ExportError`) before anything is written. Every file
+is first written into a hidden temporary directory inside the output directory and moved
+into place only when complete, the ``.pvd`` last, so an interrupted export leaves no
+half-written file (at most some complete ``.vtu`` files of the new export beside an
+older ``.pvd``). Frame files of an
 earlier export of the same name that the new one does not have are removed.
 """
 
@@ -38,6 +44,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import stat
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -45,9 +52,20 @@ from pathlib import Path
 import netCDF4
 import numpy as np
 
-from sphlab.io import file_mode
+from sphlab.io import (
+    RECORD_LAYOUT,
+    RECORD_VARIABLES,
+    RecordError,
+    check_record,
+    check_variable,
+    file_mode,
+    make_dirs,
+    open_record,
+    remove_made_dirs,
+)
+from sphlab.paths import NAME_MAX, temp_prefix
 
-REQUIRED = ("x", "y", "u", "v", "time")
+REQUIRED = RECORD_VARIABLES["export"]
 
 
 #: record variables that describe the run's bookkeeping, not the particles
@@ -112,33 +130,112 @@ def _write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
     ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
 
 
+def _targets_problem(run: Path, out_dir: Path, names: list[str]) -> str:
+    """Why export must not write the files ``names`` into ``out_dir`` ('' if it may): one
+    of them exists and is not a regular file, or is the record being exported (the same
+    file through any link), or a name is longer than the file system allows."""
+    too_long = [n for n in names if len(os.fsencode(n)) > NAME_MAX]
+    if too_long:
+        return (f"the record's name makes the file name {too_long[0]!r} "
+                f"({len(os.fsencode(too_long[0]))} bytes); expected at most {NAME_MAX} "
+                "(rename the record)")
+    if not out_dir.is_dir():
+        return ""
+    src = os.stat(run)
+    for name in names:
+        target = out_dir / name
+        try:
+            st = os.stat(target)
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            return f"cannot use {str(target)!r} ({exc.strerror})"
+        if (st.st_dev, st.st_ino) == (src.st_dev, src.st_ino):
+            return (f"{str(target)!r} is the input record {str(run)!r}, which export would "
+                    "overwrite; expected an output directory without it (or rename the "
+                    "record)")
+        if not stat.S_ISREG(st.st_mode):
+            return (f"{str(target)!r} exists and is not a regular file; expected a file "
+                    "export may replace (it is left untouched)")
+    return ""
+
+
+def _out_dir_problem(out_dir: str) -> str:
+    """Why ``out_dir`` cannot be the output directory ('' if it can, made if missing)."""
+    if not out_dir.strip():
+        return "--output: got an empty path; expected a directory path"
+    path = Path(out_dir)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        return f"--output: cannot use {out_dir!r} ({exc.strerror})"
+    if st is not None and not stat.S_ISDIR(st.st_mode):
+        return f"--output {out_dir!r} exists and is not a directory"
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        return f"--output {out_dir!r}: {str(probe)!r} is not a directory"
+    if probe.exists() and not os.access(probe, os.W_OK | os.X_OK):
+        return (f"--output {out_dir!r}: cannot write in {str(probe)!r} (permission denied "
+                "or a read-only file system)")
+    return ""
+
+
+def _check_exported(ds: netCDF4.Dataset) -> None:
+    """RecordError unless every per-particle variable that export copies is numeric and
+    on (particle) or (particle, time), the layout :data:`sphlab.io.RECORD_LAYOUT` gives."""
+    for name, var in ds.variables.items():
+        dims = tuple(var.dimensions)
+        if "particle" not in dims or name in _NOT_EXPORTED:
+            continue
+        if name in RECORD_LAYOUT:
+            check_variable(ds, name, *RECORD_LAYOUT[name])
+        elif "time" in dims:  # a frame variable: (particle, time), as the record writes
+            check_variable(ds, name, ("particle", "time"), "iuf", "a float or integer type")
+        elif dims == ("particle",):
+            check_variable(ds, name, dims, "iuf", "a float or integer type")
+        # other layouts, e.g. (particle, k), are not exported
+
+
 def export_vtk(run: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
     """Write the frames of run record ``run`` as ``.vtu`` files and a ``.pvd`` series
     into ``out_dir`` (see the module docstring); return the ``.pvd`` path.
 
-    Raises :class:`ExportError` for an output path that exists and is not a directory
-    (``usage=True``) or an input that is not a sphlab run record.
+    Raises :class:`ExportError` for an output path that is empty or exists and is not a
+    directory, or a file export would write that is the record itself or not a regular
+    file (``usage=True``; nothing is written), or an input that is not a sphlab run
+    record (its dimensions, variables and dtypes are checked before anything is
+    written). A directory that export makes is removed again if the export then fails
+    or is interrupted; one that existed is never removed.
     """
     import meshio
 
+    problem = _out_dir_problem(os.fspath(out_dir))
+    if problem:
+        raise ExportError(problem, usage=True)
     run, out_dir = Path(run), Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ExportError(f"--output {str(out_dir)!r} exists and is not a directory",
-                          usage=True)
     try:
-        ds = netCDF4.Dataset(run, "r")
-    except OSError as exc:
-        raise ExportError(f"{str(run)!r} is not a netCDF file ({exc})") from exc
+        ds = open_record(run)
+    except RecordError as exc:
+        raise ExportError(f"{str(run)!r} is not a sphlab run record ({exc})") from None
     with ds:
-        ds.set_auto_mask(False)
-        missing = [v for v in REQUIRED if v not in ds.variables]
-        if missing or "particle" not in ds.dimensions or "time" not in ds.dimensions:
-            raise ExportError(f"{str(run)!r} is not a sphlab run record "
-                              f"(it lacks {missing or ['the particle/time dimensions']})")
+        try:
+            check_record(ds, "export")
+            _check_exported(ds)
+        except RecordError as exc:
+            raise ExportError(f"{str(run)!r} is not a sphlab run record ({exc})") from None
         n = ds.dimensions["particle"].size
         n_frames = ds.dimensions["time"].size
         if n_frames == 0:
             raise ExportError(f"{str(run)!r} has no saved frames")
+        stem = run.stem
+        names = [frame_name(stem, i, n_frames) for i in range(n_frames)]
+        problem = _targets_problem(run, out_dir, [*names, f"{stem}.pvd"])
+        if problem:
+            raise ExportError(problem, usage=True)
         frame_vars = [name for name, var in ds.variables.items()
                       if var.dimensions == ("particle", "time")
                       and name not in ("x", "y", "u", "v")]
@@ -146,14 +243,14 @@ def export_vtk(run: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
                   if var.dimensions == ("particle",) and name not in _NOT_EXPORTED}
         cells = [meshio.CellBlock("vertex", np.arange(n, dtype=np.int64).reshape(-1, 1))]
         has_step = "step" in ds.variables
-        stem = run.stem
-        out_dir.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.export.", suffix=".tmp", dir=out_dir))
+        made = make_dirs(out_dir)
+        tmp = None
         try:
+            tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(out_dir / f"{stem}.export"),
+                                        suffix=".tmp", dir=out_dir))
             entries = []
-            for i in range(n_frames):
+            for i, name in enumerate(names):
                 mesh = _frame_mesh(ds, i, static, frame_vars, cells)
-                name = frame_name(stem, i, n_frames)
                 meshio.vtu.write(str(tmp / name), mesh, binary=True, compression="zlib")
                 t = float(ds["time"][i])
                 _add_field_data(tmp / name, t, ds["step"][i] if has_step else None)
@@ -165,12 +262,18 @@ def export_vtk(run: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
             for _, name in entries:  # the frames first, the series that lists them last
                 os.replace(tmp / name, out_dir / name)
             os.replace(tmp / f"{stem}.pvd", out_dir / f"{stem}.pvd")
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+        except BaseException:
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
+            remove_made_dirs(made)  # only those export made, and only while empty
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
     keep = {name for _, name in entries}
+    src = os.stat(run)
     pattern = re.compile(rf"{re.escape(stem)}_\d{{4,}}\.vtu")
     for old in out_dir.iterdir():
         if pattern.fullmatch(old.name) and old.name not in keep and old.is_file():
-            old.unlink()
+            st = old.stat()
+            if (st.st_dev, st.st_ino) != (src.st_dev, src.st_ino):
+                old.unlink()
     return out_dir / f"{stem}.pvd"
-

@@ -310,6 +310,29 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], None],
     return path
 
 
+def make_dirs(path: str | os.PathLike) -> list[Path]:
+    """Make directory ``path`` and its missing parents; return the ones made, deepest
+    first, for :func:`remove_made_dirs` should the command then fail."""
+    path = Path(path)
+    made = []
+    probe = path
+    while not os.path.lexists(probe) and probe != probe.parent:
+        made.append(probe)
+        probe = probe.parent
+    path.mkdir(parents=True, exist_ok=True)
+    return made
+
+
+def remove_made_dirs(made: list[Path]) -> None:
+    """Remove the directories :func:`make_dirs` made, deepest first, each only while it is
+    empty (a directory that existed before, or holds anyone's file, is kept)."""
+    for folder in made:
+        try:
+            folder.rmdir()
+        except OSError:
+            break
+
+
 def write_dataset(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     """Write an analysis Dataset to netCDF atomically (no fill value on coordinates)."""
     encoding = {name: {"_FillValue": None} for name in ds.coords}
@@ -327,6 +350,178 @@ def open_run(path: str | os.PathLike, *, decode_times: bool = False) -> xr.Datas
     import xarray as xr
 
     return xr.open_dataset(path, decode_times=decode_times)
+
+
+class RecordError(ValueError):
+    """A file that a command cannot read as a sphlab run record; the message says why,
+    naming the variable or attribute, what it holds and what was expected."""
+
+
+#: (dimensions in order, dtype kinds, expected in words) of the variables that readers use
+RECORD_LAYOUT: dict[str, tuple[tuple[str, ...], str, str]] = {
+    "time": (("time",), "iuf", "a float or integer type (s)"),
+    "step": (("time",), "iu", "an integer type"),
+    "x": (("particle", "time"), "iuf", "a float or integer type (m)"),
+    "y": (("particle", "time"), "iuf", "a float or integer type (m)"),
+    "u": (("particle", "time"), "iuf", "a float or integer type (m s-1)"),
+    "v": (("particle", "time"), "iuf", "a float or integer type (m s-1)"),
+    "rho": (("particle", "time"), "iuf", "a float or integer type (kg m-3)"),
+    "active": (("particle", "time"), "iu", "an integer type (0/1)"),
+    "particle": (("particle",), "iu", "an integer type (ids)"),
+    "mass": (("particle",), "iuf", "a float or integer type (kg m-1)"),
+    "rho0": (("particle",), "iuf", "a float or integer type (kg m-3)"),
+    "fluid": (("particle",), "iu", "an integer type (fluid ids)"),
+    "fixed": (("particle",), "iu", "an integer type (0/1)"),
+}
+#: the variables each reading command needs (present, of the layout above)
+RECORD_VARIABLES = {
+    "info": ("x", "y", "u", "v", "rho", "fluid", "time", "rho0"),
+    "snapshot": ("x", "y", "u", "v", "rho", "fluid", "time"),
+    "export": ("x", "y", "u", "v", "time"),
+}
+#: global attributes that info and snapshot read: one finite number each
+RECORD_NUMBERS = ("dt", "h", "spacing", "n_steps", "save_every", "kappa", "mu", "beta")
+
+
+def _shown(value, limit: int = 120) -> str:
+    """``value`` for a message: its repr (arrays as lists), cut to ``limit`` characters."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    elif isinstance(value, np.generic):
+        value = value.item()
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def dtype_kind(var) -> str:
+    """The numpy kind of a netCDF4 variable's type ('U' for variable-length strings, '?'
+    for a type numpy has no kind for: vlen or enum types)."""
+    if var.dtype is str:
+        return "U"
+    try:
+        return np.dtype(var.dtype).kind
+    except TypeError:
+        return "?"
+
+
+def _type_name(var) -> str:
+    return "str" if var.dtype is str else str(getattr(var.dtype, "name", var.dtype))
+
+
+def check_variable(ds: netCDF4.Dataset, name: str, dims: tuple[str, ...], kinds: str,
+                   expected: str) -> None:
+    """RecordError unless variable ``name`` of ``ds`` has dimensions ``dims`` (in that
+    order) and a dtype of one of ``kinds``."""
+    var = ds.variables[name]
+    if tuple(var.dimensions) != dims:
+        raise RecordError(f"its variable {name!r} has the dimensions {tuple(var.dimensions)}; "
+                          f"expected {dims}")
+    if dtype_kind(var) not in kinds:
+        raise RecordError(f"its variable {name!r} is of type {_type_name(var)}; expected "
+                          f"{expected}")
+
+
+def _numbers(attrs: dict, key: str, size: int, what: str) -> np.ndarray:
+    """Global attribute ``key`` as ``size`` finite numbers, else RecordError naming it."""
+    if key not in attrs:
+        raise RecordError(f"it lacks the attribute {key!r}; expected {what}")
+    value = np.atleast_1d(attrs[key])
+    if value.dtype.kind not in "iuf" or value.size != size or not np.isfinite(value).all():
+        raise RecordError(f"its attribute {key!r} is {_shown(attrs[key])}; expected {what}")
+    return value.astype(np.float64)
+
+
+def _obstacles_problem(text) -> str:
+    """Why the ``obstacles`` attribute cannot be drawn ('' if it can)."""
+    import json
+
+    try:
+        obstacles = json.loads(text or "[]") if isinstance(text, str) else None
+    except ValueError:
+        obstacles = None
+    if not isinstance(obstacles, list):
+        return "a JSON list of obstacles"
+    need = {"disc": ("x", "y", "r"), "rectangle": ("xmin", "xmax", "ymin", "ymax")}
+    for ob in obstacles:
+        if not isinstance(ob, dict) or ob.get("type") not in ("disc", "rectangle", "polygon"):
+            return "obstacles of type 'disc', 'rectangle' or 'polygon'"
+        if ob["type"] == "polygon":
+            try:
+                points = np.asarray(ob.get("points"), dtype=np.float64)
+            except (TypeError, ValueError):
+                points = np.empty(0)
+            if points.ndim != 2 or points.shape[1] != 2 or len(points) < 3:
+                return "polygon obstacles with at least three [x, y] points"
+        elif not all(isinstance(ob.get(k), int | float) and not isinstance(ob.get(k), bool)
+                     for k in need[ob["type"]]):
+            return f"{ob['type']} obstacles with the numbers {list(need[ob['type']])}"
+    return ""
+
+
+def check_record(ds: netCDF4.Dataset, command: str) -> None:
+    """RecordError unless ``ds`` is a run record that ``command`` (``info``, ``snapshot``
+    or ``export``) can read: the particle and time dimensions, the variables it reads
+    with their dimensions (names and order) and dtypes, and the global attributes it
+    reads. Export's other per-particle variables are checked by :mod:`sphlab.export`."""
+    for dim in ("particle", "time"):
+        if dim not in ds.dimensions:
+            raise RecordError(f"it has no dimension {dim!r}; expected the dimensions "
+                              "('particle', 'time')")
+    need = RECORD_VARIABLES[command]
+    missing = [v for v in need if v not in ds.variables]
+    if missing:
+        raise RecordError(f"it lacks the variables {missing}")
+    for name in need + tuple(v for v in ("step",) if command == "export"):
+        if name in ds.variables:
+            check_variable(ds, name, *RECORD_LAYOUT[name])
+    if command == "export":
+        return
+    attrs = {k: ds.getncattr(k) for k in ds.ncattrs()}
+    for key in RECORD_NUMBERS:
+        _numbers(attrs, key, 1, "a finite number")
+    xmin, xmax, ymin, ymax = _numbers(attrs, "domain", 4,
+                                      "four finite numbers [xmin, xmax, ymin, ymax] (m)")
+    if not (xmin < xmax and ymin < ymax):
+        raise RecordError(f"its attribute 'domain' is {_shown(attrs['domain'])}; expected "
+                          "[xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax (m)")
+    if command == "info":
+        _numbers(attrs, "g", 2, "two finite numbers [g_x, g_y] (m s-2)")
+    if command == "snapshot":
+        if attrs.get("boundary") == "circle" and "circle_r_max" in attrs:
+            r = _numbers(attrs, "circle_r_max", 1, "a finite number > 0 (m)")
+            if not r[0] > 0:
+                raise RecordError(f"its attribute 'circle_r_max' is {_shown(r[0])}; "
+                                  "expected a finite number > 0 (m)")
+        if "obstacles" in attrs:
+            problem = _obstacles_problem(attrs["obstacles"])
+            if problem:
+                raise RecordError(f"its attribute 'obstacles' is {_shown(attrs['obstacles'])}"
+                                  f"; expected {problem}")
+
+
+def open_record(path: str | os.PathLike) -> netCDF4.Dataset:
+    """``path`` opened with netCDF4 (read only, no masking), or RecordError saying why it
+    cannot be: empty, not netCDF, unreadable."""
+    try:
+        if os.path.getsize(path) == 0:
+            raise RecordError("it is an empty file (0 bytes)")
+        ds = netCDF4.Dataset(path, "r")
+    except OSError as exc:
+        raise RecordError(f"it is not a readable netCDF file ({exc.strerror or exc})") from None
+    ds.set_auto_mask(False)
+    return ds
+
+
+def record_problem(path: str | os.PathLike, command: str) -> str:
+    """Why ``path`` is not a run record that ``command`` can read ('' if it is one)."""
+    try:
+        with open_record(path) as ds:
+            check_record(ds, command)
+    except RecordError as exc:
+        return str(exc)
+    except (OSError, RuntimeError, ValueError, KeyError, TypeError) as exc:
+        return f"it cannot be read ({str(exc) or type(exc).__name__})"
+    return ""
 
 
 def summarize(path: str | os.PathLike) -> str:
