@@ -121,8 +121,9 @@ properties:
             times:
               type: array
               minItems: 1
+              maxItems: 16
               items: {type: number, minimum: 0}
-              description: times (s) of the snapshots
+              description: times (s) of the snapshots (one panel each, at most 16)
         movie:
           description: grid points that get a movie ("all", or a list of paths like beta~0.75)
           default: []

@@ -355,3 +355,28 @@ def test_a_config_named_as_a_side_file_of_the_output_is_kept(suffix, scratch):
                   cwd=scratch)
     check_refused(proc, 2, repr(name), "inputs")
     assert snapshot_tree(scratch) == before
+
+
+@pytest.mark.parametrize("double", [False, True])
+def test_a_stopped_run_removes_the_directories_it_made(tmp_path, double):
+    """`-o new/sub/run.nc` makes new/sub; a run stopped by SIGINT (once, or twice: the
+    at-once exit) leaves neither; a finished one keeps them."""
+    out = tmp_path / "new" / "sub" / "run.nc"
+    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", CONFIG, "-o", str(out),
+                             "--threads", "1", "--quiet", "--set", "particles.n_particles=200",
+                             "--set", "time.save_every=1", "--set", "time.t_end=2"],
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (out.parent.exists() and any(p.name.endswith(".tmp")
+                                           for p in out.parent.iterdir())):
+        assert time.time() < deadline and proc.poll() is None, "the run never started"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    if double:
+        time.sleep(0.005)
+        proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert not (tmp_path / "new").exists()
+    done = sphlab("run", CONFIG, "-o", str(out), *TINY, cwd=tmp_path)
+    assert done.returncode == 0 and out.exists(), done.stderr

@@ -286,3 +286,27 @@ def test_a_failed_export_removes_the_directories_it_made(fault, records, tmp_pat
         assert main(["export", str(records / "run.nc"), "-o", str(folder)]) == code
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "mine"]
     assert [p.name for p in kept.iterdir()] == ["notes.txt"] and list(empty.iterdir()) == []
+
+
+def test_snapshot_refuses_more_times_than_panels(tmp_path):
+    """251 times took 3.5 minutes for a figure 550 inches wide: refused at once, with
+    the count and the cap; 16 times (the cap) are drawn."""
+    from sphlab.cli import MAX_SNAPSHOT_TIMES
+
+    record = tmp_path / "r.nc"
+    run = subprocess.run([sys.executable, "-m", "sphlab", "run", str(ROOT / "config" /
+                          "scenarios" / "dam_break.yaml"), "-o", str(record), "--quiet",
+                          "--set", "particles.n_particles=100", "--set", "time.t_end=0.01"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    times = [str(0.001 * i) for i in range(MAX_SNAPSHOT_TIMES + 1)]
+    proc = subprocess.run([sys.executable, "-m", "sphlab", "snapshot", str(record), "-o",
+                           str(tmp_path / "f.png"), "--times", *times],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert f"--times: got {MAX_SNAPSHOT_TIMES + 1} times; expected at most 16" in proc.stderr
+    assert not (tmp_path / "f.png").exists()
+    proc = subprocess.run([sys.executable, "-m", "sphlab", "snapshot", str(record), "-o",
+                           str(tmp_path / "f.png"), "--times", *times[:-1]],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and (tmp_path / "f.png").stat().st_size > 0, proc.stderr

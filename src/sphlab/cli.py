@@ -365,6 +365,7 @@ def _info(args) -> int:
 
 #: the figure formats of sphlab snapshot
 _SNAPSHOT_SUFFIXES = (".png", ".pdf")
+MAX_SNAPSHOT_TIMES = 16  # panels of a snapshot figure (one row)
 
 
 def _snapshot(args) -> int:
@@ -389,6 +390,10 @@ def _snapshot(args) -> int:
     if bad:
         print(f"sphlab: snapshot: --times: got {bad[0]}; expected finite times >= 0 (s)",
               file=sys.stderr)
+        return EXIT_USAGE
+    if len(args.times) > MAX_SNAPSHOT_TIMES:
+        print(f"sphlab: snapshot: --times: got {len(args.times)} times; expected at most "
+              f"{MAX_SNAPSHOT_TIMES} (one panel each, in one row)", file=sys.stderr)
         return EXIT_USAGE
     from sphlab.paths import OutputPathError, check_output
 

@@ -150,18 +150,43 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
     partial = sibling(path, checkpoint.PARTIAL_SUFFIX)
     keep = plan.checkpoint_every is not None
     resumed = resume and os.path.lexists(ckpt)
-    if resumed:
-        state = checkpoint.load(ckpt, plan)
-        writer = _reopen_partial(path, partial, ckpt, state, stop, command)
-    else:
-        state = initial_state(plan)
-        with _critical(stop):
-            writer = RunWriter(path, plan.particles, run_attributes(
-                plan, command or " ".join(sys.argv)), partial=partial if keep else None)
-            _register(stop, writer.tmp, ckpt if keep else None)
-    return _drive(plan, writer, state, progress, stop,
-                  _saver(plan, writer, ckpt, stop) if keep or resumed else None,
-                  ckpt if keep or resumed else None, resumed=resumed)
+    made = _missing_dirs(path.parent)  # made by the writer; removed again if nothing is written
+    try:
+        if resumed:
+            state = checkpoint.load(ckpt, plan)
+            writer = _reopen_partial(path, partial, ckpt, state, stop, command)
+        else:
+            state = initial_state(plan)
+            with _critical(stop):
+                writer = RunWriter(path, plan.particles, run_attributes(
+                    plan, command or " ".join(sys.argv)), partial=partial if keep else None)
+                _register(stop, writer.tmp, ckpt if keep else None, *made[::-1])
+        return _drive(plan, writer, state, progress, stop,
+                      _saver(plan, writer, ckpt, stop) if keep or resumed else None,
+                      ckpt if keep or resumed else None, resumed=resumed)
+    except BaseException:
+        _remove_empty(made)
+        raise
+
+
+def _missing_dirs(folder: Path) -> list[Path]:
+    """The directories of ``folder`` that do not exist yet, outermost first."""
+    missing = []
+    folder = Path(os.path.abspath(folder))
+    while not folder.exists() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    return missing[::-1]
+
+
+def _remove_empty(dirs: list[Path]) -> None:
+    """Remove the directories a command made, innermost first, while they are empty
+    (one that holds a kept checkpoint stays)."""
+    for d in reversed(dirs):
+        try:
+            d.rmdir()
+        except OSError:
+            return
 
 
 def _saver(plan: RunPlan, writer: RunWriter, ckpt: Path, stop, origin: dict | None = None):

@@ -46,13 +46,17 @@ class StopFlag:
         return self.signum != 0
 
     def remove_on_abort(self, *paths) -> None:
-        """Files to remove if a repeated signal ends the command at once."""
+        """Files (and empty directories, after them) to remove if a repeated signal
+        ends the command at once."""
         self._abort_paths.extend(os.fspath(p) for p in paths)
 
     def _stop_now(self) -> None:
-        for path in self._abort_paths:
+        for path in self._abort_paths:  # files, then the directories made for them
             try:
-                os.unlink(path)
+                if os.path.isdir(path) and not os.path.islink(path):
+                    os.rmdir(path)
+                else:
+                    os.unlink(path)
             except OSError:
                 pass
         words = WORDS.get(self.signum, "stopped")
