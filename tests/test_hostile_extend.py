@@ -370,3 +370,22 @@ def test_resume_without_checkpoint_every_removes_the_checkpoint(tmp_path):
     simulate(_cfg(), out, resume=True)
     _assert_same_frames(full, out)
     assert sorted(os.listdir(tmp_path)) == ["full.nc", "run.nc"]
+
+
+def test_a_repeated_signal_names_the_checkpoint_it_leaves(tmp_path):
+    """The at-once exit of a second signal removes what this invocation made and names
+    the earlier invocation's checkpoint and partial record it leaves for --resume."""
+    made, kept = tmp_path / "made.tmp", tmp_path / "run.nc.checkpoint"
+    made.write_text("x")
+    kept.write_text("y")
+    code = ("import signal, sys\n"
+            "from sphlab.signals import StopFlag\n"
+            "flag = StopFlag()\n"
+            f"flag.remove_on_abort({str(made)!r})\n"
+            f"flag.keep_on_abort({str(kept)!r})\n"
+            "flag.signum = signal.SIGINT\n"
+            "flag._stop_now()\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 128 + signal.SIGINT
+    assert f"no output written; {kept} kept for --resume" in proc.stderr
+    assert not made.exists() and kept.exists()

@@ -207,6 +207,9 @@ def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop
     for removal by a repeated signal: they hold the work of an earlier invocation."""
     if not os.path.lexists(partial):
         raise checkpoint.CheckpointError(f"{ckpt}: its partial record {partial} is gone")
+    keep = getattr(stop, "keep_on_abort", None)
+    if keep is not None:  # a repeated signal leaves them, and says so
+        keep(ckpt, partial)
     again = f"remove it and {ckpt.name} to start afresh"
     problem = checkpoint.unreadable(partial, state.n_frames)
     if problem:

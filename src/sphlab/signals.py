@@ -41,6 +41,7 @@ class StopFlag:
         self._deferred = False
         self._previous: dict[int, object] = {}
         self._abort_paths: list[str] = []
+        self._kept_paths: list[str] = []
 
     def __call__(self) -> bool:
         return self.signum != 0
@@ -49,6 +50,11 @@ class StopFlag:
         """Files (and empty directories, after them) to remove if a repeated signal
         ends the command at once."""
         self._abort_paths.extend(os.fspath(p) for p in paths)
+
+    def keep_on_abort(self, *paths) -> None:
+        """Files a repeated signal leaves in place (an earlier invocation's checkpoint),
+        named in its message."""
+        self._kept_paths.extend(os.fspath(p) for p in paths)
 
     def _stop_now(self) -> None:
         for path in self._abort_paths:  # files, then the directories made for them
@@ -60,7 +66,10 @@ class StopFlag:
             except OSError:
                 pass
         words = WORDS.get(self.signum, "stopped")
-        os.write(2, f"sphlab: {words} (twice); stopped at once, no output written\n".encode())
+        kept = (f"; {', '.join(self._kept_paths)} kept for --resume" if self._kept_paths
+                else "")
+        os.write(2, f"sphlab: {words} (twice); stopped at once, no output written{kept}\n"
+                 .encode())
         os._exit(128 + self.signum)
 
     def _handle(self, signum, frame) -> None:
