@@ -1,6 +1,8 @@
 """Helpers the tests share: thin conveniences around sphlab kernels (not oracles; the
 independent reference is tests/reference.py)."""
 
+import signal
+
 import numpy as np
 
 from sphlab.boundaries.obstacles import count_inside_moving
@@ -28,3 +30,29 @@ def count_inside(x, y, discs, verts, offsets):
 def particles_from_structured(arr: np.ndarray) -> Particles:
     """The inverse of Particles.as_structured."""
     return Particles(**{name: np.ascontiguousarray(arr[name]) for name in VARIABLES})
+
+
+def check_refused(proc, code, *words):
+    """A CLI run refused as promised: exit ``code``, no traceback, one line on stderr
+    holding every word, its values cut short (under 600 characters)."""
+    assert proc.returncode == code, (proc.returncode, proc.stderr)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert len(lines[0]) < 600, "the message shows values truncated"
+
+
+class StopAt:
+    """A stop flag that turns true at the top of the k-th step it is asked about."""
+
+    def __init__(self, k: int, signum: int = signal.SIGTERM):
+        self.k, self.calls, self.signum_when = k, 0, signum
+        self.signum = 0
+
+    def __call__(self) -> bool:
+        self.calls += 1
+        if self.calls > self.k:
+            self.signum = self.signum_when
+        return bool(self.signum)

@@ -12,6 +12,7 @@ from pathlib import Path
 import netCDF4
 import numpy as np
 import pytest
+from support import StopAt
 
 import sphlab
 from sphlab.checkpoint import CheckpointError, sibling
@@ -29,20 +30,6 @@ CASES = {
         "particles.n_particles=300", "fluids=[{name: light, rho0: 1000}, {name: heavy, rho0: "
         "2000}]", "dam_break.layout=top_bottom", "time.t_end=0.15", "time.save_every=4"]),
 }
-
-
-class StopAt:
-    """A stop flag that turns true at the top of the k-th step it is asked about."""
-
-    def __init__(self, k: int, signum: int = signal.SIGTERM):
-        self.k, self.calls, self.signum_when = k, 0, signum
-        self.signum = 0
-
-    def __call__(self) -> bool:
-        self.calls += 1
-        if self.calls > self.k:
-            self.signum = self.signum_when
-        return bool(self.signum)
 
 
 def _cfg(case, extra=()):

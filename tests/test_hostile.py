@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from support import check_refused
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = str(ROOT / "config" / "scenarios" / "dam_break.yaml")
@@ -36,16 +37,6 @@ def snapshot_tree(folder: Path) -> dict:
         data = p.read_bytes() if stat.S_ISREG(st.st_mode) and st.st_size < 2**20 else b""
         out[str(p.relative_to(folder))] = (stat.S_IFMT(st.st_mode), st.st_size, hash(data))
     return out
-
-
-def check_refused(proc, code, *words):
-    assert proc.returncode == code, (proc.returncode, proc.stderr)
-    assert "Traceback" not in proc.stderr, proc.stderr
-    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
-    assert len(lines) == 1, proc.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    assert len(lines[0]) < 600, "the message shows values truncated"
 
 
 @pytest.fixture

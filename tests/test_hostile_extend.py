@@ -18,6 +18,7 @@ from pathlib import Path
 import netCDF4
 import numpy as np
 import pytest
+from support import StopAt, check_refused
 
 import sphlab
 from sphlab.checkpoint import CheckpointError, RecordError, sibling
@@ -28,20 +29,6 @@ CONFIG = str(ROOT / "config" / "scenarios" / "dam_break.yaml")
 SETS = ["particles.n_particles=300", "time.t_end=0.15", "time.save_every=4"]
 FRAME_VARS = ("time", "step", "g_x", "g_y", "n_active", "mass_in", "mass_out", "active", "x",
               "y", "u", "v", "rho")
-
-
-class StopAt:
-    """A stop flag that turns true at the top of the k-th step it is asked about."""
-
-    def __init__(self, k: int, signum: int = signal.SIGTERM):
-        self.k, self.calls, self.signum_when = k, 0, signum
-        self.signum = 0
-
-    def __call__(self) -> bool:
-        self.calls += 1
-        if self.calls > self.k:
-            self.signum = self.signum_when
-        return bool(self.signum)
 
 
 def _cfg(extra=()):
@@ -64,16 +51,6 @@ def _assert_same_frames(a, b):
 def _sphlab(*args, cwd, timeout=120):
     return subprocess.run([sys.executable, "-m", "sphlab", *args], cwd=cwd,
                           capture_output=True, text=True, timeout=timeout)
-
-
-def _check_refused(proc, code, *words):
-    assert proc.returncode == code, (proc.returncode, proc.stderr)
-    assert "Traceback" not in proc.stderr, proc.stderr
-    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
-    assert len(lines) == 1, proc.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    assert len(lines[0]) < 600
 
 
 @pytest.fixture(scope="module")
@@ -144,7 +121,7 @@ def test_cli_extend_refuses_a_hostile_record(finished, tmp_path, damage, words):
     before = sorted(os.listdir(tmp_path))
     proc = _sphlab("run", "--extend", name, "--set", "time.t_end=0.3", "-o", "y.nc",
                    "--quiet", cwd=tmp_path)
-    _check_refused(proc, 2, "--extend", repr(name), *words)
+    check_refused(proc, 2, "--extend", repr(name), *words)
     assert "cannot write" not in proc.stderr
     assert sorted(os.listdir(tmp_path)) == before
 
@@ -228,7 +205,7 @@ def test_cli_resume_refuses_a_corrupt_partial_record(tmp_path):
     proc = _sphlab("run", CONFIG, "-o", "run.nc", "--resume", "--quiet",
                    *sum((["--set", s] for s in SETS), []), "--set", "time.checkpoint_every=60",
                    cwd=tmp_path)
-    _check_refused(proc, 2, "cannot resume", "run.nc.partial", "cannot be read")
+    check_refused(proc, 2, "cannot resume", "run.nc.partial", "cannot be read")
     assert not out.exists()
 
 
@@ -240,7 +217,7 @@ def test_cli_resume_refuses_an_empty_checkpoint(tmp_path):
     proc = _sphlab("run", CONFIG, "-o", "run.nc", "--resume", "--quiet",
                    *sum((["--set", s] for s in SETS), []), "--set", "time.checkpoint_every=60",
                    cwd=tmp_path)
-    _check_refused(proc, 2, "cannot resume", "run.nc.checkpoint", "empty")
+    check_refused(proc, 2, "cannot resume", "run.nc.checkpoint", "empty")
     assert not out.exists()
 
 

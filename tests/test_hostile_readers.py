@@ -19,6 +19,7 @@ import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
+from support import check_refused
 
 import sphlab
 from sphlab.cli import main
@@ -41,15 +42,6 @@ def tree(folder: Path) -> dict:
             if stat.S_ISLNK(st.st_mode) else b""
         out[str(p.relative_to(folder))] = (stat.S_IFMT(st.st_mode), st.st_size, data)
     return out
-
-
-def check_refused(proc, code, *words):
-    assert proc.returncode == code, (proc.returncode, proc.stderr)
-    assert "Traceback" not in proc.stderr, proc.stderr
-    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
-    assert len(lines) == 1, proc.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
 
 
 def _copy_with(src: Path, dst: Path, change) -> None:
