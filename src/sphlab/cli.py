@@ -3,7 +3,8 @@ keys.
 
 Exit codes of sphlab run: 0 the run finished with status ok; 3 the run became
 unstable (the file is written, with status = unstable); 2 bad config or usage (nothing
-written); 1 any other error (nothing written); 130 interrupted (Ctrl-C), 143 terminated
+written); 1 any other error (nothing written, except that a run which has saved a
+checkpoint keeps it, with its partial record, for --resume); 130 interrupted (Ctrl-C), 143 terminated
 (SIGTERM) and 129 hung up (SIGHUP): nothing written, except a checkpoint for --resume
 after SIGTERM or SIGHUP when time.checkpoint_every is set, and after any of them in a run
 (or extension) resumed from a checkpoint. Exit codes of sphlab compile:
@@ -226,7 +227,7 @@ def _run(args, flag) -> int:
         return EXIT_USAGE
     from sphlab.checkpoint import CheckpointError, RecordError
     from sphlab.load import load_config
-    from sphlab.runner import Stopped, extend, simulate
+    from sphlab.runner import Failed, Stopped, extend, simulate
     from sphlab.signals import WORDS
 
     progress, bar = _progress(args)
@@ -256,6 +257,14 @@ def _run(args, flag) -> int:
                 if exc.checkpoint else "; no output written")
         print(f"sphlab: {WORDS.get(exc.signum, 'stopped')}{kept}", file=sys.stderr)
         return 128 + exc.signum
+    except Failed as exc:  # the work up to the checkpoint is kept
+        err = exc.error
+        what = ("out of memory" if isinstance(err, MemoryError)
+                else f"cannot write {out!r}: {_write_failure(out, err)}")
+        print(f"sphlab: {what}; the checkpoint of step {exc.step} is kept in "
+              f"{exc.checkpoint} with the partial record {exc.partial}: once fixed, the "
+              "same command with --resume continues from there", file=sys.stderr)
+        return EXIT_ERROR
     except (OSError, RuntimeError) as exc:  # netCDF reports a full disk as a RuntimeError
         print(f"sphlab: cannot write {out!r}: {_write_failure(out, exc)}; nothing written",
               file=sys.stderr)

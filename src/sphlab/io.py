@@ -259,6 +259,16 @@ class RunWriter:
         os.replace(self.tmp, self.path)
         return self.path
 
+    def release(self) -> None:
+        """Close the partial record as far as it can be and keep it (after an error, for
+        a resume from an earlier checkpoint: its first frames are what that counts)."""
+        try:
+            if self.ds is not None:
+                self.ds.close()
+        except Exception:  # noqa: BLE001 - the error that ended the run is reported
+            pass
+        self.ds = None
+
     def abort(self) -> None:
         try:
             if self.ds is not None:

@@ -102,6 +102,20 @@ class Stopped(Exception):
         self.checkpoint = checkpoint
 
 
+class Failed(Exception):
+    """A run that failed with an error of its environment (the disk filled, memory ran
+    out) after a checkpoint was saved: the checkpoint of ``step`` and the partial record
+    are kept, for ``--resume`` once the cause is fixed. ``__cause__`` is the error."""
+
+    def __init__(self, error: BaseException, checkpoint: Path, partial: Path, step: int):
+        super().__init__(f"{type(error).__name__}: {error}")
+        self.error, self.checkpoint, self.partial, self.step = error, checkpoint, partial, step
+
+
+#: errors of the environment, after which a saved checkpoint is kept (raised as Failed)
+_ENVIRONMENT_ERRORS = (OSError, RuntimeError, MemoryError)  # netCDF: RuntimeError
+
+
 class _GuardedSink:
     """The writer's frames written inside the stop flag's critical section."""
 
@@ -161,9 +175,9 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
                 writer = RunWriter(path, plan.particles, run_attributes(
                     plan, command or " ".join(sys.argv)), partial=partial if keep else None)
                 _register(stop, writer.tmp, ckpt if keep else None, *made[::-1])
-        return _drive(plan, writer, state, progress, stop,
-                      _saver(plan, writer, ckpt, stop) if keep or resumed else None,
-                      ckpt if keep or resumed else None, resumed=resumed)
+        saver = (_Saver(plan, writer, ckpt, stop, step=state.step if resumed else None)
+                 if keep or resumed else None)
+        return _drive(plan, writer, state, progress, stop, saver, resumed=resumed)
     except BaseException:
         _remove_empty(made)
         raise
@@ -189,15 +203,21 @@ def _remove_empty(dirs: list[Path]) -> None:
             return
 
 
-def _saver(plan: RunPlan, writer: RunWriter, ckpt: Path, stop, origin: dict | None = None):
-    """The checkpoint callback: the partial record flushed, then the state saved."""
+class _Saver:
+    """The checkpoint callback: the partial record flushed, then the state saved.
+    ``step`` is the step of the checkpoint on disk that belongs to this run (the one
+    resumed from, then each one saved), None while there is none."""
 
-    def save_checkpoint(s: RunState, elapsed: float) -> None:
-        with _critical(stop):
-            writer.sync()
-            checkpoint.save(ckpt, plan, s, elapsed, origin=origin)
+    def __init__(self, plan: RunPlan, writer: RunWriter, ckpt: Path, stop,
+                 origin: dict | None = None, step: int | None = None):
+        self.plan, self.writer, self.ckpt, self.stop, self.origin = plan, writer, ckpt, stop, origin
+        self.step = step
 
-    return save_checkpoint
+    def __call__(self, s: RunState, elapsed: float) -> None:
+        with _critical(self.stop):
+            self.writer.sync()
+            checkpoint.save(self.ckpt, self.plan, s, elapsed, origin=self.origin)
+            self.step = s.step
 
 
 def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop,
@@ -300,9 +320,9 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
                                                     "energy_check")})
             writer.set_attrs({"history": f"{writer.ds.getncattr('history')}\n"
                               + attrs["history"].replace("created", "extended")})
-    return _drive(plan, writer, state, progress, stop,
-                  _saver(plan, writer, ckpt, stop, origin) if keep or resumed else None,
-                  ckpt if keep or resumed else None, resumed=resumed)
+    saver = (_Saver(plan, writer, ckpt, stop, origin, step=state.step if resumed else None)
+             if keep or resumed else None)
+    return _drive(plan, writer, state, progress, stop, saver, resumed=resumed)
 
 
 def _open_record(record: Path):
@@ -403,12 +423,18 @@ def _check_extension(old: dict, new: dict) -> None:
 
 
 def _drive(plan: RunPlan, writer: RunWriter, state: RunState, progress, stop,
-           save_checkpoint, ckpt: Path | None, resumed: bool = False) -> RunResult:
-    """Run the loop into ``writer`` and finish the record (or keep/discard it when stopped).
+           save_checkpoint: _Saver | None, resumed: bool = False) -> RunResult:
+    """Run the loop into ``writer`` and finish the record (or keep/discard it when stopped
+    or failed).
 
     A stopped run keeps its partial record and a fresh checkpoint after SIGTERM or
     SIGHUP, and after any signal when it was itself resumed from a checkpoint (the work of
-    the earlier invocations is never thrown away by a Ctrl-C)."""
+    the earlier invocations is never thrown away by a Ctrl-C). A run that fails with an
+    error once a checkpoint of it is on disk keeps that checkpoint and the partial record
+    (the frames after it are written again on resume): an error of the environment
+    (:data:`_ENVIRONMENT_ERRORS`) is raised as :class:`Failed`, any other error as itself,
+    with a note naming what is kept."""
+    ckpt = save_checkpoint.ckpt if save_checkpoint is not None else None
     try:
         result = run(plan, _GuardedSink(writer, stop), state=state, progress=progress,
                      stop=stop, checkpoint=save_checkpoint)
@@ -433,11 +459,22 @@ def _drive(plan: RunPlan, writer: RunWriter, state: RunState, progress, stop,
             })
             writer.close()
     except BaseException as exc:
-        if not (isinstance(exc, Stopped) and exc.checkpoint is not None):
+        if isinstance(exc, Stopped) and exc.checkpoint is not None:
+            raise
+        if (isinstance(exc, Exception) and not isinstance(exc, Stopped)
+                and save_checkpoint is not None and save_checkpoint.step is not None
+                and os.path.lexists(ckpt)):
             with _cleanup(stop):
-                writer.abort()
-                if ckpt is not None:
-                    ckpt.unlink(missing_ok=True)
+                writer.release()
+            if isinstance(exc, _ENVIRONMENT_ERRORS):
+                raise Failed(exc, ckpt, writer.tmp, save_checkpoint.step) from exc
+            exc.add_note(f"sphlab: the checkpoint of step {save_checkpoint.step} is kept in "
+                         f"{ckpt} with the partial record {writer.tmp} (--resume continues)")
+            raise
+        with _cleanup(stop):
+            writer.abort()
+            if ckpt is not None:
+                ckpt.unlink(missing_ok=True)
         raise
     if ckpt is not None:
         ckpt.unlink(missing_ok=True)
