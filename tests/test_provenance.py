@@ -138,3 +138,68 @@ def test_citation_and_license_agree_with_pyproject():
     assert cff["title"] and cff["message"] and cff["authors"]
     text = (ROOT / "LICENSE").read_text()
     assert text.startswith("MIT License") and "Copyright (c) 2026 sphlab developers" in text
+
+
+def test_source_digest_names_the_code_in_any_copy(tmp_path, monkeypatch):
+    """The same sources give the same SHA-256 from another place (an install without
+    git); any edit, or a file added, changes it."""
+    import hashlib
+
+    src = Path(provenance.__file__).resolve().parent
+    copy = tmp_path / "site" / "sphlab"
+    shutil.copytree(src, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    (copy / "__pycache__").mkdir()  # compiled files are not the code
+    (copy / "__pycache__" / "x.nbc").write_bytes(b"junk")
+    monkeypatch.setattr(provenance, "__file__", str(copy / "provenance.py"))
+    same = provenance.source_digest()
+    monkeypatch.undo()
+    assert same == provenance.source_digest()
+    assert re.fullmatch(r"[0-9a-f]{64}", same)
+    monkeypatch.setattr(provenance, "__file__", str(copy / "provenance.py"))
+    with open(copy / "physics.py", "a") as fh:
+        fh.write("\n# an edit\n")
+    edited = provenance.source_digest()
+    (copy / "extra.py").write_text("")
+    added = provenance.source_digest()
+    assert len({same, edited, added}) == 3
+    # an independent digest of the files, for the rule (path, content) in path order
+    h = hashlib.sha256()
+    for f in sorted([*copy.rglob("*.py"), *copy.rglob("*.json")]):
+        if "__pycache__" in f.parts:
+            continue
+        rel, data = f.relative_to(copy).as_posix().encode(), f.read_bytes()
+        h.update(len(rel).to_bytes(8, "little") + rel + len(data).to_bytes(8, "little") + data)
+    assert added == h.hexdigest()
+
+
+def test_resume_and_extend_record_their_own_provenance(tmp_path, monkeypatch):
+    """The history names the code and machine of every invocation that wrote frames."""
+    import netCDF4
+    from support import StopAt
+
+    from sphlab.runner import Stopped, extend, simulate
+
+    cfg = sphlab.load_config(None, ["particles.n_particles=100", "time.t_end=0.02",
+                                    "time.checkpoint_every=3600"])
+    out = tmp_path / "run.nc"
+    with pytest.raises(Stopped):
+        simulate(cfg, out, stop=StopAt(5))
+    real = provenance.run_provenance
+    monkeypatch.setattr(provenance, "run_provenance",
+                        lambda: {**real(), "git_commit": "f" * 40, "cpu_model": "Other CPU"})
+    simulate(cfg, out, resume=True)
+    with netCDF4.Dataset(out) as ds:
+        first_end = int(ds.getncattr("n_steps"))
+    extend(out, ["time.t_end=0.03"])
+    monkeypatch.undo()
+    with netCDF4.Dataset(out) as ds:
+        attrs = {k: ds.getncattr(k) for k in ds.ncattrs()}
+    created, resumed, extended = attrs["history"].splitlines()
+    assert "created" in created
+    assert "resumed at step 5" in resumed and "extended" in extended
+    for line in (resumed, extended):
+        assert f"git {'f' * 40}" in line and "Other CPU" in line, line
+        assert provenance.source_digest()[:16] in line and "threads" in line
+    assert f"from step {first_end} (" in extended and int(attrs["n_steps"]) > first_end
+    assert attrs["git_commit"] != "f" * 40  # the creating invocation's, kept
+    assert attrs["sphlab_source_sha256"] == provenance.source_digest()

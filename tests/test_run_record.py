@@ -139,3 +139,40 @@ def test_time_axis_in_seconds_with_open_run_and_cf_units(tmp_path):
 
     with xr.open_dataset(out) as ds:
         assert np.issubdtype(ds["time"].dtype, np.datetime64)
+
+
+def test_rho_long_name_and_comment_follow_the_density_formulation(tmp_path):
+    import netCDF4
+
+    for name, words in (("seed", "(seed Eq. 2)"), ("number_density", "number-density form")):
+        out = tmp_path / f"{name}.nc"
+        sphlab.simulate(sphlab.load_config(None, ["particles.n_particles=100",
+                                                  "time.t_end=0.005",
+                                                  f"physics.density={name}"]), out)
+        with netCDF4.Dataset(out) as ds:
+            assert words in ds["rho"].long_name, ds["rho"].long_name
+            assert words.strip("()") in ds.getncattr("comment")
+            assert ds.getncattr("density_formulation") == name
+
+
+def test_info_gives_the_particles_of_an_open_run_not_its_slots(tmp_path):
+    import netCDF4
+
+    from sphlab.io import summarize
+
+    out = tmp_path / "t.nc"
+    sphlab.simulate(sphlab.load_config(str(Path(__file__).resolve().parents[1] / "config" / "scenarios"
+                                         / "tunnel.yaml"), [
+        "particles.n_particles=400", "particles.max_particles=700", "time.t_end=0.1",
+        "time.save_every=10"]), out)
+    with netCDF4.Dataset(out) as ds:
+        n = ds["n_active"][:]
+    line = next(ln for ln in summarize(out).splitlines() if ln.startswith("  particles"))
+    assert (f"{n[0]} in the first frame, {n.min()} .. {n.max()} over the frames, in 700 "
+            "slots") in line, line
+    closed = tmp_path / "d.nc"
+    sphlab.simulate(sphlab.load_config(None, ["particles.n_particles=100",
+                                              "time.t_end=0.005"]), closed)
+    with netCDF4.Dataset(closed) as ds:
+        slots = ds.dimensions["particle"].size
+    assert f"particles     {slots}  fluids" in summarize(closed)

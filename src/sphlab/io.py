@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any
 import netCDF4
 import numpy as np
 
-from sphlab.particles import VARIABLES
+from sphlab.particles import RHO_LONG_NAME, VARIABLES
 from sphlab.paths import temp_prefix
 
 if TYPE_CHECKING:  # xarray is imported where it is used: writing a run needs only netCDF4
@@ -212,6 +212,9 @@ class RunWriter:
             dtype, units, long_name, std = VARIABLES[name]
             var = ds.createVariable(name, dtype, ("particle", "time"), chunksizes=chunk,
                                     fill_value=False, **COMPRESSION)
+            if name == "rho":
+                long_name = RHO_LONG_NAME.get(str(attrs.get("density_formulation", "seed")),
+                                              long_name)
             meta = {"units": units, "long_name": long_name, "coordinates": self._coords}
             if std:
                 meta["standard_name"] = std
@@ -551,7 +554,9 @@ def summarize(path: str | os.PathLike) -> str:
             f"  status        {a.get('status')}"
             + (f" at step {a.get('unstable_step')}: {a.get('unstable_reason')}"
                if a.get("status") != "ok" else ""),
-            f"  particles     {ds.dimensions['particle'].size}  fluids {a.get('fluid_names')}",
+            f"  particles     {_particle_counts(ds, a)}  fluids {a.get('fluid_names')}",
+            f"  density       {a.get('density_formulation', 'seed')}, rest densities "
+            f"{[float(v) for v in np.atleast_1d(a.get('fluid_rho0', []))]} kg m-3",
             f"  frames        {n_frames}  t = {t[0]:.4g} .. {t[-1]:.4g} s"
             if t.size else "  frames        0",
             f"  steps         {a.get('n_steps')} x dt = {a.get('dt'):.4g} s,"
@@ -571,6 +576,17 @@ def summarize(path: str | os.PathLike) -> str:
             if rho.size:
                 lines.append(f"  last frame    rho/rho0 in [{rho.min():.4g}, {rho.max():.4g}]")
     return "\n".join(lines)
+
+
+def _particle_counts(ds: netCDF4.Dataset, attrs: dict) -> str:
+    """The particle count of a record; for a run whose sources and open sides change it,
+    the count at the first frame, the range over the frames and the slots."""
+    slots = ds.dimensions["particle"].size
+    n_active = ds["n_active"][:] if "n_active" in ds.variables else np.zeros(0)
+    if n_active.size == 0 or (n_active.min() == n_active.max() == slots):
+        return str(slots)
+    return (f"{int(n_active[0])} in the first frame, {int(n_active.min())} .. "
+            f"{int(n_active.max())} over the frames, in {slots} slots")
 
 
 def read_experiment(path: str | os.PathLike):

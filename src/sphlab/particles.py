@@ -30,6 +30,13 @@ VARIABLES: dict[str, tuple[str, str, str, str | None]] = {
     "active": ("i1", "1", "1 while the particle slot holds a particle, else 0", None),
 }
 
+#: the long_name of rho in a record, by density formulation (``physics.density``)
+RHO_LONG_NAME = {
+    "seed": VARIABLES["rho"][2],
+    "number_density": "SPH density of the configuration (number-density form of seed "
+                      "Eq. 2: rho_k = m_k n_k, n_k the kernel sum with unit masses)",
+}
+
 #: fields carried from step to step (rho, fx, fy are recomputed every step)
 STATE_FIELDS = ("x", "y", "u", "v", "mass", "rho0", "fluid", "fixed", "id", "active")
 

@@ -9,6 +9,9 @@ netCDF global attributes (the run record) or printed in a report header:
                        ``-dirty`` when tracked files differ from it; ``"none"`` when the
                        package is not a tracked file of a git checkout (an installed
                        wheel) or git cannot be run
+``sphlab_source_sha256``  the SHA-256 of sphlab's own source files as they were run
+                       (:func:`source_digest`): it names the code in any install, with
+                       or without git, and tells a modified copy from the commit
 ``python_version``     e.g. ``3.11.9``
 ``numpy_version``, ``numba_version``, ``llvmlite_version``, ``xarray_version``,
 ``netCDF4_version``    versions from package metadata (``"none"`` if not installed)
@@ -84,6 +87,36 @@ def git_commit(source: str | os.PathLike | None = None) -> str | None:
     return head.strip() + ("-dirty" if status.strip() else "")
 
 
+def source_digest() -> str:
+    """SHA-256 (hex) of sphlab's source files (``*.py`` and ``*.json`` of the package,
+    by relative path and content, in path order): the same for the same code in any
+    install (a checkout, a wheel, a copy), different after any edit."""
+    import hashlib
+
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    files = sorted(f for pattern in ("*.py", "*.json") for f in root.rglob(pattern)
+                   if "__pycache__" not in f.parts)
+    for f in files:
+        rel = f.relative_to(root).as_posix().encode()
+        try:
+            data = f.read_bytes()
+        except OSError:
+            data = b"<unreadable>"
+        h.update(len(rel).to_bytes(8, "little") + rel + len(data).to_bytes(8, "little") + data)
+    return h.hexdigest()
+
+
+def summary(attrs: dict | None = None) -> str:
+    """One line naming the code and machine of :func:`run_provenance` (``attrs``, or this
+    process's): for the history of a record that later invocations continue (a resume, an
+    extension), whose frames may then come from other code or another machine."""
+    a = run_provenance() if attrs is None else attrs
+    return (f"sphlab {a['sphlab_version']}, git {a['git_commit']}, sources sha256 "
+            f"{str(a['sphlab_source_sha256'])[:16]}, numba {a['numba_version']}, "
+            f"{a['cpu_model']}, {a['numba_threads']} threads")
+
+
 def cpu_model() -> str:
     """The CPU's model name from /proc/cpuinfo (Linux), else what ``platform`` knows."""
     try:
@@ -135,6 +168,7 @@ def run_provenance() -> dict[str, str | int]:
     attrs: dict[str, str | int] = {
         "sphlab_version": __version__,
         "git_commit": git_commit() or "none",
+        "sphlab_source_sha256": source_digest(),
         "python_version": platform.python_version(),
     }
     for name in PACKAGES:

@@ -48,8 +48,9 @@ def run_attributes(plan: RunPlan, command: str | None = None) -> dict:
         "references": "Bindel, D., SPH notes (CS 5220, Cornell); Martin & Moyce (1952), "
         "doi:10.1098/rsta.1952.0006",
         "comment": "Each frame holds positions, velocities and the density of that "
-        "configuration (seed Eq. 2); frame n+1 follows from frame n by the seed's "
-        "Eq. 1-8 applied save_every times.",
+        "configuration (" + ("seed Eq. 2" if plan.density_name == "seed" else
+                             "the number-density form of seed Eq. 2") + "); frame n+1 "
+        "follows from frame n by the seed's Eq. 1-8 applied save_every times.",
         "sphlab_version": __version__,
         "scenario": cfg.scenario,
         "kappa": plan.kappa,
@@ -243,7 +244,8 @@ def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop
                 f"{partial}: the partial record does not open ({exc}); {again}") from None
         now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
         writer.set_attrs({"history": f"{writer.ds.getncattr('history')}\n{now} resumed "
-                          f"at step {state.step} by {command or ' '.join(sys.argv)}"})
+                          f"at step {state.step} by {command or ' '.join(sys.argv)} "
+                          f"({provenance.summary()})"})
     return writer
 
 
@@ -319,7 +321,8 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
             writer.set_attrs({k: attrs[k] for k in ("t_end", "n_steps", "config",
                                                     "energy_check")})
             writer.set_attrs({"history": f"{writer.ds.getncattr('history')}\n"
-                              + attrs["history"].replace("created", "extended")})
+                              + attrs["history"].replace("created", "extended", 1)
+                              + f" from step {state.step} ({provenance.summary(attrs)})"})
     saver = (_Saver(plan, writer, ckpt, stop, origin, step=state.step if resumed else None)
              if keep or resumed else None)
     return _drive(plan, writer, state, progress, stop, saver, resumed=resumed)
