@@ -38,14 +38,17 @@ def _cfg(case, extra=()):
 
 
 def _frames(path):
+    """The frame variables of a record (with ``serial`` where the run has sources)."""
     with netCDF4.Dataset(path) as ds:
-        return {v: np.array(ds[v][:]) for v in FRAME_VARS}, dict(ds.__dict__)
+        names = [*FRAME_VARS, *(["serial"] if "serial" in ds.variables else [])]
+        return {v: np.array(ds[v][:]) for v in names}, dict(ds.__dict__)
 
 
 def _assert_same_frames(a, b):
     fa, _ = _frames(a)
     fb, _ = _frames(b)
-    for v in FRAME_VARS:
+    assert fa.keys() == fb.keys()
+    for v in fa:
         assert fa[v].shape == fb[v].shape, v
         assert np.array_equal(fa[v], fb[v], equal_nan=True), v
 
@@ -151,7 +154,8 @@ def test_extend_equals_a_longer_run(case, tmp_path):
     fl, _ = _frames(long_)
     keep = np.isin(fe["step"], fl["step"])
     assert keep.sum() == fl["step"].size and (~keep).sum() <= 1
-    for v in FRAME_VARS:
+    assert fe.keys() == fl.keys() and ("serial" in fe) == (case == "tunnel")
+    for v in fe:
         got = fe[v][..., keep] if fe[v].ndim == 2 else fe[v][keep]
         assert np.array_equal(got, fl[v], equal_nan=True), v
     assert ae["t_end"] == 0.3 and ae["status"] == "ok" and "extended" in ae["history"]

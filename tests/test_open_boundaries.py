@@ -108,13 +108,14 @@ def test_emit_fills_free_slots_of_its_fluid_and_counts_what_it_skips():
     src = Source(x0=0.0, y0=0.2, x1=0.0, y1=0.3, u=1.0, v=0.0, fluid=0, spacing=0.05,
                  row_gap=0.05)  # 2 points a row
     mass_of_fluid, rho0_of_fluid = np.array([0.5, 0.7]), np.array([1000.0, 3000.0])
-    assert emit(src, p, 0.11, mass_of_fluid, rho0_of_fluid) == 4  # rows at 0.06 and 0.01
+    filled = emit(src, p, 0.11, mass_of_fluid, rho0_of_fluid)  # rows at 0.06 and 0.01
+    assert filled.tolist() == [0, 2, 3, 5]  # the slots filled, in the order filled
     assert np.flatnonzero(p.active).tolist() == [0, 2, 3, 5]  # fluid-0 slots only
     assert np.allclose(p.x[[0, 2, 3, 5]], [0.06, 0.06, 0.01, 0.01])
     assert np.allclose(p.y[[0, 2, 3, 5]], [0.225, 0.275, 0.225, 0.275])
     assert np.all(p.mass[[0, 2, 3, 5]] == 0.5) and np.all(p.u[[0, 2, 3, 5]] == 1.0)
     assert src.mass_emitted == pytest.approx(2.0)
-    assert emit(src, p, 0.05, mass_of_fluid, rho0_of_fluid) == 0  # no free slot left
+    assert len(emit(src, p, 0.05, mass_of_fluid, rho0_of_fluid)) == 0  # no free slot left
     assert src.n_skipped == 2 and src.n_emitted == 4
 
 

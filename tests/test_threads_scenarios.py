@@ -22,8 +22,9 @@ class Frames:
     def __init__(self):
         self.frames = []
 
-    def write_frame(self, step, t, particles, g=None, flux=None):
-        self.frames.append((particles.copy(), flux))
+    def write_frame(self, step, t, particles, g=None, flux=None, serial=None):
+        self.frames.append((particles.copy(), (flux, None if serial is None else
+                                               serial.copy())))
 
 
 def _run(path, overrides, threads):
@@ -47,7 +48,9 @@ def test_one_and_two_threads_bit_identical(name):
     r2, f2 = _run(path, overrides, 2)
     assert (r1.status, r1.step) == (r2.status, r2.step)
     assert len(f1) == len(f2) > 2
-    for (a, fa), (b, fb) in zip(f1, f2):
+    for (a, (fa, sa)), (b, (fb, sb)) in zip(f1, f2):
         assert fa == fb
+        assert (sa is None) == (sb is None) == (name not in ("jet", "tunnel"))
+        assert sa is None or np.array_equal(sa, sb)  # the particles' serial numbers
         for field in ("x", "y", "u", "v", "rho", "active"):
             assert np.array_equal(getattr(a, field), getattr(b, field), equal_nan=True), field

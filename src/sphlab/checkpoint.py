@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from sphlab.particles import STATE_FIELDS, Particles
-from sphlab.io import write_atomically
+from sphlab.io import dtype_kind, write_atomically
 from sphlab.paths import sibling
 from sphlab.plan import RunPlan
 from sphlab.simulation import RunState
@@ -67,6 +67,7 @@ def _counters(state: RunState, elapsed: float = 0.0) -> dict:
         "max_neighbors": state.max_neighbors, "wall_seconds": state.wall_seconds + elapsed,
         "sources": [[src.travelled, src.n_emitted, src.n_skipped, src.mass_emitted]
                     for src in state.sources],
+        "next_serial": None if state.serial is None else state.next_serial,
     }
 
 
@@ -79,6 +80,12 @@ def _apply_counters(state: RunState, c: dict) -> None:
     for src, (travelled, emitted, skipped, mass) in zip(state.sources, c["sources"]):
         src.travelled, src.n_emitted = float(travelled), int(emitted)
         src.n_skipped, src.mass_emitted = int(skipped), float(mass)
+    if state.serial is not None:  # the particles' serial numbers (a run with sources)
+        nxt = c["next_serial"]
+        if not isinstance(nxt, int) or nxt <= int(state.serial.max(initial=-1)):
+            raise ValueError(f"next_serial {nxt!r}: expected an integer above every "
+                             "serial number in use")
+        state.next_serial = nxt
 
 
 def save(path: str | os.PathLike, plan: RunPlan, state: RunState,
@@ -92,8 +99,9 @@ def save(path: str | os.PathLike, plan: RunPlan, state: RunState,
     if origin is not None:
         meta["origin"] = origin
     buf = io.BytesIO()
+    extra = {} if state.serial is None else {"serial": state.serial}
     np.savez(buf, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
-             **{name: getattr(state.particles, name) for name in STATE_FIELDS})
+             **{name: getattr(state.particles, name) for name in STATE_FIELDS}, **extra)
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
@@ -116,6 +124,7 @@ def load(path: str | os.PathLike, plan: RunPlan, origin: dict | None = None) -> 
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(bytes(z["meta"]).decode())
             arrays = {name: np.array(z[name]) for name in STATE_FIELDS}
+            serial = np.array(z["serial"]) if "serial" in z.files else None
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
             UnicodeDecodeError) as exc:
         if isinstance(exc, CheckpointError):
@@ -139,13 +148,21 @@ def load(path: str | os.PathLike, plan: RunPlan, origin: dict | None = None) -> 
     if meta.get("n_capacity") != n or any(a.shape != (n,) for a in arrays.values()):
         raise CheckpointError(f"{path}: holds {meta.get('n_capacity')} particles; the run "
                               f"has {n}")
+    # serial numbers: with sources (none in a checkpoint of an older sphlab, whose
+    # partial record has none either: the resume checks that they agree)
+    if serial is not None and (not plan.sources or serial.shape != (n,)
+                               or serial.dtype.kind not in "iu"):
+        raise CheckpointError(f"{path}: holds serial numbers of shape {serial.shape}, dtype "
+                              f"{serial.dtype}; expected {n} integers, and only for a run "
+                              "with sources; remove it to start afresh")
     step = meta.get("step")
     if not isinstance(step, int) or not 0 <= step <= plan.n_steps:
         raise CheckpointError(f"{path}: step {step!r} outside 0..{plan.n_steps}")
     particles = plan.particles.copy()
     for name, a in arrays.items():
         setattr(particles, name, a.astype(getattr(particles, name).dtype, copy=False))
-    state = RunState(particles=particles, sources=plan.new_sources())
+    state = RunState(particles=particles, sources=plan.new_sources(),
+                     serial=None if serial is None else serial.astype(np.int64))
     try:
         _apply_counters(state, meta)
     except (KeyError, TypeError, ValueError) as exc:
@@ -263,9 +280,15 @@ def state_from_record(ds, plan: RunPlan, where: str = "the record") -> RunState:
                 src = np.arange(n)
             setattr(p, name, np.ascontiguousarray(np.asarray(src)[order]).astype(
                 getattr(p, name).dtype))
+        serial = None  # a record of a run with sources numbers its particles (one of
+        if plan.sources and "serial" in ds.variables:  # an older sphlab does not)
+            if dtype_kind(ds["serial"]) not in "iu":
+                raise RecordError(f"{where}: variable 'serial' is not an integer type")
+            serial = read("serial", last=True).astype(np.int64)
     except (OSError, RuntimeError) as exc:  # netCDF: a chunk that does not decompress
         raise RecordError(f"{where} cannot be read ({exc})") from None
-    state = RunState(particles=p, sources=plan.new_sources(), frame_written=True)
+    state = RunState(particles=p, sources=plan.new_sources(), frame_written=True,
+                     serial=serial)
     try:
         _apply_counters(state, counters)
     except (KeyError, TypeError, ValueError) as exc:

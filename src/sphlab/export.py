@@ -7,11 +7,14 @@ frames' times (s).
 
 What each ``.vtu`` holds, taken from the record without conversion:
 
-- points: (x, y, 0) in m, one per particle slot of the record (so point i is particle i
-  in every frame, as ParaView's temporal filters expect);
+- points: (x, y, 0) in m, one per particle slot of the record (so point i is slot i in
+  every frame: particle i in a run without sources, as ParaView's temporal filters
+  expect; a run with sources refills slots, and its ``serial`` point data tells the
+  particles apart);
 - point data ``velocity``: (u, v, 0) in m s-1, a 3-component vector;
 - point data for every other (particle, time) variable of the record: ``rho``
-  (kg m-3) and, where present, ``active`` (1 while the slot holds a particle; empty
+  (kg m-3), in a run with sources ``serial`` (the particle's own number, -1 in an empty
+  slot) and, where present, ``active`` (1 while the slot holds a particle; empty
   slots of source/open-boundary runs have NaN positions and fields, as in the record:
   a Threshold on ``active`` between 1 and 1 shows only the particles);
 - point data for every (particle) variable: ``particle`` (id), ``mass`` (kg m-1),

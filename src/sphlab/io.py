@@ -90,6 +90,15 @@ def file_mode() -> int:
     return 0o666 & ~umask
 
 
+SERIAL_LONG_NAME = "serial number of the particle in the slot (-1: empty slot)"
+SERIAL_COMMENT = ("A run with sources refills the slots that particles left at an open "
+                  "side: one slot (one particle coordinate) can hold several particles "
+                  "over the run. Each particle has its own serial number, for the whole "
+                  "run: the initial particles their slot's number, emitted particles "
+                  "numbers from n_initial on, in order of emission. Follow a particle by "
+                  "its serial, not by its slot.")
+
+
 class RunWriter:
     """Stream frames of one run into ``path`` (atomically, on :meth:`close`).
 
@@ -101,7 +110,7 @@ class RunWriter:
     """
 
     def __init__(self, path: str | os.PathLike, particles, attrs: dict[str, Any],
-                 partial: str | os.PathLike | None = None):
+                 partial: str | os.PathLike | None = None, serial: bool = False):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if partial is None:  # a fresh temporary name next to the target
@@ -115,7 +124,7 @@ class RunWriter:
         self.tmp = Path(tmp)
         self.ds = None
         try:
-            self._create(particles, attrs)
+            self._create(particles, attrs, serial)
         except BaseException:
             self.abort()
             raise
@@ -149,8 +158,14 @@ class RunWriter:
         self.ds = None
         return self.tmp
 
+    @property
+    def has_serial(self) -> bool:
+        """Whether the record numbers its particles (``serial``: a run with sources)."""
+        return self._serial is not None
+
     def _bind(self) -> None:
         ds = self.ds
+        self._serial = ds["serial"] if "serial" in ds.variables else None
         self._t, self._step = ds["time"], ds["step"]
         self._g = (ds["g_x"], ds["g_y"])
         self._series = {name: ds[name] for name in ("n_active", "mass_in", "mass_out")}
@@ -168,7 +183,7 @@ class RunWriter:
         self.ds["bin_position"][:] = bin_position
         self.ds.setncatts({"restart_state": restart_state})
 
-    def _create(self, particles, attrs) -> None:
+    def _create(self, particles, attrs, serial: bool) -> None:
         n = len(particles)
         self.ds = ds = netCDF4.Dataset(self.tmp, "w", format="NETCDF4")
         ds.setncatts(_clean_attrs(attrs))
@@ -200,13 +215,20 @@ class RunWriter:
             self._series[name] = var
         chunk = (max(1, n), 1)
         # auxiliary time series are listed as coordinates: CF then reads them as data of
-        # the trajectory record rather than as separate time series features
+        # the trajectory record rather than as separate time series features; the data
+        # of the particles also name the positions x, y, their spatial coordinates
         self._coords = "time step g_x g_y n_active mass_in mass_out particle"
+        data_coords = f"{self._coords} x y"
         act = ds.createVariable("active", "i1", ("particle", "time"), chunksizes=chunk,
                                 fill_value=False, **COMPRESSION)
         act.setncatts({"units": "1", "long_name": "1 if the slot holds a particle, else 0 "
-                       "(x, y, u, v, rho are NaN then)", "coordinates": self._coords})
+                       "(x, y, u, v, rho are NaN then)", "coordinates": data_coords})
         self._active = act
+        if serial:
+            var = ds.createVariable("serial", "i8", ("particle", "time"), chunksizes=chunk,
+                                    fill_value=False, **COMPRESSION)
+            var.setncatts({"units": "1", "long_name": SERIAL_LONG_NAME,
+                           "comment": SERIAL_COMMENT, "coordinates": data_coords})
         self._frame_vars = {}
         for name in FRAME_VARIABLES:
             dtype, units, long_name, std = VARIABLES[name]
@@ -215,7 +237,8 @@ class RunWriter:
             if name == "rho":
                 long_name = RHO_LONG_NAME.get(str(attrs.get("density_formulation", "seed")),
                                               long_name)
-            meta = {"units": units, "long_name": long_name, "coordinates": self._coords}
+            meta = {"units": units, "long_name": long_name,
+                    "coordinates": self._coords if name in ("x", "y") else data_coords}
             if std:
                 meta["standard_name"] = std
             var.setncatts(meta)
@@ -236,7 +259,12 @@ class RunWriter:
         self.n_frames = 0
 
     def write_frame(self, step: int, t: float, particles, g=(np.nan, np.nan),
-                    flux=(0.0, 0.0)) -> None:
+                    flux=(0.0, 0.0), serial: np.ndarray | None = None) -> None:
+        """Append frame ``step`` at time t. ``serial`` (by slot) is required exactly when
+        the record has the variable; an empty slot is written as -1."""
+        if (serial is None) != (self._serial is None):
+            raise ValueError("write_frame: serial numbers given to a record without them, "
+                             "or missing for one with them")
         i = self.n_frames
         self._t[i] = t
         self._step[i] = step
@@ -249,6 +277,8 @@ class RunWriter:
         self._series["mass_out"][i] = flux[1]
         for name, var in self._frame_vars.items():
             var[:, i] = getattr(particles, name)
+        if serial is not None:
+            self._serial[:, i] = np.where(active != 0, serial, -1)
         self.n_frames += 1
 
     def set_attrs(self, attrs: dict[str, Any]) -> None:
@@ -380,6 +410,7 @@ RECORD_LAYOUT: dict[str, tuple[tuple[str, ...], str, str]] = {
     "v": (("particle", "time"), "iuf", "a float or integer type (m s-1)"),
     "rho": (("particle", "time"), "iuf", "a float or integer type (kg m-3)"),
     "active": (("particle", "time"), "iu", "an integer type (0/1)"),
+    "serial": (("particle", "time"), "iu", "an integer type (particle serial numbers)"),
     "particle": (("particle",), "iu", "an integer type (ids)"),
     "mass": (("particle",), "iuf", "a float or integer type (kg m-1)"),
     "rho0": (("particle",), "iuf", "a float or integer type (kg m-3)"),

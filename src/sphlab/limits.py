@@ -9,7 +9,8 @@ raise the limit (``sphlab run --max-steps / --max-memory-gb / --max-output-gb``)
 
 The estimates are measured on this code (peak resident memory of ``sphlab run``: about
 230 MB of interpreter, numba and libraries plus 1.4 kB per particle at N = 100k-400k; a
-record stores 41 bytes per particle and frame, uncompressed).
+record stores 41 bytes per particle and frame, uncompressed, 49 with the serial numbers
+of a run with sources).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ BASE_MEMORY = 250e6  # bytes: interpreter, numba, numpy, netCDF
 BYTES_PER_PARTICLE = 1500.0  # particle arrays, search buffers, scratch, frame copy
 BYTES_PER_BIN = 8.0  # the sort's bin starts (int64) when the particles reach every bin
 RECORD_BYTES_PER_PARTICLE_FRAME = 41.0  # x, y, u, v, rho (f8) + active (i1)
+RECORD_BYTES_PER_SERIAL = 8.0  # serial (i8) per particle and frame, in a run with sources
 # mass, rho0 (f8), fluid (i4), fixed (i1), bin_position (i8), the particle coordinate (i4)
 RECORD_BYTES_PER_PARTICLE = 33.0
 RECORD_BYTES_PER_FRAME = 56.0  # time, step, g_x, g_y, n_active, mass_in, mass_out (8 B)
@@ -72,7 +74,7 @@ class Limits:
 
     def check_run(self, *, n_steps: int, n_capacity: int, n_bins: int, save_every: int,
                   steps_key: str, steps_value, dt_origin: str = "",
-                  output: str | os.PathLike | None = None) -> None:
+                  output: str | os.PathLike | None = None, serial: bool = False) -> None:
         """Refuse too many steps, too much memory or too large a record."""
         self.check_steps(n_steps, steps_key, steps_value, dt_origin)
         need = memory_need(n_capacity, n_bins)
@@ -81,7 +83,7 @@ class Limits:
                               f"a run that fits in memory: about {_gb(need)} for "
                               f"{n_capacity} particles and {n_bins} bins, above the limit "
                               f"{_gb(self.max_memory)} (raise it with --max-memory-gb)")
-        size = output_bytes(n_steps, save_every, n_capacity)
+        size = output_bytes(n_steps, save_every, n_capacity, serial)
         if size > self.max_output:
             raise ConfigError("time.save_every", save_every,
                               f"a record of at most {_gb(self.max_output)} (this one: about "
@@ -108,11 +110,14 @@ def n_frames(n_steps: int, save_every: int) -> int:
     return n_steps // save_every + 1 + (n_steps % save_every != 0)
 
 
-def output_bytes(n_steps: int, save_every: int, n_capacity: int) -> float:
+def output_bytes(n_steps: int, save_every: int, n_capacity: int,
+                 serial: bool = False) -> float:
     """Size of a finished record (bytes, before compression): its variables as loaded
-    in memory, plus RECORD_BYTES_FIXED."""
+    in memory, plus RECORD_BYTES_FIXED; ``serial``: the record numbers its particles (a
+    run with sources)."""
     frames = n_frames(n_steps, save_every)
-    return (RECORD_BYTES_PER_PARTICLE_FRAME * frames * n_capacity
+    per_frame = RECORD_BYTES_PER_PARTICLE_FRAME + (RECORD_BYTES_PER_SERIAL if serial else 0)
+    return (per_frame * frames * n_capacity
             + RECORD_BYTES_PER_PARTICLE * n_capacity + RECORD_BYTES_PER_FRAME * frames
             + RECORD_BYTES_FIXED)
 

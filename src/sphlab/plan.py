@@ -181,6 +181,7 @@ class RunSize:
     n_capacity: int  # particle slots (more than the initial particles with sources)
     n_bins: int
     save_every: int
+    serial: bool = False  # the record numbers its particles (a run with sources)
 
     @property
     def memory_bytes(self) -> float:
@@ -196,7 +197,7 @@ class RunSize:
     def record_bytes(self) -> float:
         """The size of its finished record, uncompressed: what a reader that loads it
         holds in memory (:func:`sphlab.limits.output_bytes`)."""
-        return output_bytes(self.n_steps, self.save_every, self.n_capacity)
+        return output_bytes(self.n_steps, self.save_every, self.n_capacity, self.serial)
 
 
 def run_size(cfg: SimConfig, limits: Limits | None = None) -> RunSize:
@@ -205,7 +206,8 @@ def run_size(cfg: SimConfig, limits: Limits | None = None) -> RunSize:
     cap, steps, memory, output size), but without the mass rule: no kernel is loaded or
     compiled, so the workflow can call it for every point while Snakemake builds the DAG."""
     lay = _layout(cfg, limits or Limits(), None)
-    return RunSize(lay.n_steps, lay.n_capacity, lay.grid.n_bins, cfg.time.save_every)
+    return RunSize(lay.n_steps, lay.n_capacity, lay.grid.n_bins, cfg.time.save_every,
+                   bool(lay.sources))
 
 
 def make_plan(cfg: SimConfig, limits: Limits | None = None,
@@ -286,7 +288,7 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None) -> _Layout:
             _check_emission(src, dt, cap)
     limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
                      save_every=cfg.time.save_every, output=output, **_steps_key(cfg),
-                     dt_origin=dt_origin)
+                     dt_origin=dt_origin, serial=bool(sources))
     return _Layout(boundary=boundary, obstacles=obstacles, state=state, sources=sources,
                    h=h, grid=grid, dt=dt, n_steps=n_steps, n_capacity=cap)
 

@@ -174,7 +174,8 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
             state = initial_state(plan)
             with _critical(stop):
                 writer = RunWriter(path, plan.particles, run_attributes(
-                    plan, command or " ".join(sys.argv)), partial=partial if keep else None)
+                    plan, command or " ".join(sys.argv)), partial=partial if keep else None,
+                    serial=state.serial is not None)
                 _register(stop, writer.tmp, ckpt if keep else None, *made[::-1])
         saver = (_Saver(plan, writer, ckpt, stop, step=state.step if resumed else None)
                  if keep or resumed else None)
@@ -242,6 +243,12 @@ def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop
         except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
             raise checkpoint.CheckpointError(
                 f"{partial}: the partial record does not open ({exc}); {again}") from None
+        if writer.has_serial != (state.serial is not None):
+            writer.release()  # the files stay: they are the earlier work
+            raise checkpoint.CheckpointError(
+                f"{ckpt}: {'lacks' if writer.has_serial else 'has'} the particles' serial "
+                f"numbers, its partial record {'has' if writer.has_serial else 'lacks'} "
+                f"them; {again}")
         now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
         writer.set_attrs({"history": f"{writer.ds.getncattr('history')}\n{now} resumed "
                           f"at step {state.step} by {command or ' '.join(sys.argv)} "

@@ -46,8 +46,12 @@ from sphlab.plan import RunPlan
 
 
 class FrameSink(Protocol):
+    """Takes the frames of a run; ``serial`` (by record slot: the particle numbers of
+    :attr:`RunState.serial`) is passed only by a run with sources."""
+
     def write_frame(self, step: int, t: float, particles: Particles,
-                    g: tuple[float, float] = ..., flux: tuple[float, float] = ...) -> None: ...
+                    g: tuple[float, float] = ..., flux: tuple[float, float] = ...,
+                    serial: np.ndarray = ...) -> None: ...
 
 
 @dataclass
@@ -67,6 +71,12 @@ class RunState:
     n_frames: int = 0
     wall_seconds: float = 0.0  # spent by earlier parts of this run (before a resume)
     frame_written: bool = False
+    # a run with sources refills the slots that particles left: serial[k] numbers the
+    # particle in record slot k (initial ones by slot, emitted ones on from next_serial
+    # in order of emission), so that particles sharing a slot can be told apart; None
+    # for a run without sources (a slot then holds one particle all run long)
+    serial: np.ndarray | None = None
+    next_serial: int = 0
     scratch: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
 
@@ -81,8 +91,21 @@ class RunResult:
 
 
 def initial_state(plan: RunPlan) -> RunState:
-    """The state before step 0: a copy of the plan's particles and fresh sources."""
-    return RunState(particles=plan.particles.copy(), sources=plan.new_sources())
+    """The state before step 0: a copy of the plan's particles and fresh sources (and,
+    with sources, the particles' serial numbers: each initial particle its slot's)."""
+    s = RunState(particles=plan.particles.copy(), sources=plan.new_sources())
+    if plan.sources:
+        s.serial, s.next_serial = initial_serials(s.particles)
+    return s
+
+
+def initial_serials(p: Particles) -> tuple[np.ndarray, int]:
+    """(serial by record slot, the next serial) of particles before any emission: the
+    slot's own number for an occupied slot, -1 for an empty one."""
+    occupied = np.zeros(len(p), dtype=bool)
+    occupied[p.id] = p.active != 0
+    serial = np.where(occupied, np.arange(len(p)), -1).astype(np.int64)
+    return serial, int(serial.max(initial=-1)) + 1
 
 
 def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None = None,
@@ -129,8 +152,10 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
             pending = _energy_check(plan, s, x, y, u, v, mass, rho, rho0)
         last = step == n_steps or bool(pending)
         if sink is not None and (step % plan.save_every == 0 or last) and not resumed_mid:
+            extra = {} if s.serial is None else {"serial": s.serial}
             sink.write_frame(step, step * plan.dt, p.in_id_order(),
-                             g=plan.forcing.at(step * plan.dt), flux=(s.mass_in, s.mass_out))
+                             g=plan.forcing.at(step * plan.dt), flux=(s.mass_in, s.mass_out),
+                             **extra)
             s.n_frames += 1
         if progress is not None and (step % tick == 0 or last):
             progress(step, n_steps)
@@ -157,8 +182,11 @@ def _emit(plan: RunPlan, s: RunState, step: int) -> None:
         return
     for src in s.sources:
         before = src.mass_emitted
-        emit(src, s.particles, plan.dt, plan.mass_of_fluid, plan.rho0_of_fluid)
+        filled = emit(src, s.particles, plan.dt, plan.mass_of_fluid, plan.rho0_of_fluid)
         s.mass_in += src.mass_emitted - before
+        if s.serial is not None and filled.size:
+            s.serial[s.particles.id[filled]] = s.next_serial + np.arange(filled.size)
+            s.next_serial += int(filled.size)
 
 
 def _density_check(plan, mass, rho, rho0, vol, dev) -> str:

@@ -67,13 +67,15 @@ class Source:
 
 
 def emit(source: Source, p, dt: float, mass_of_fluid: np.ndarray, rho0_of_fluid: np.ndarray
-         ) -> int:
-    """Emit the rows due in this step into free slots of the source's fluid (in place)."""
+         ) -> np.ndarray:
+    """Emit the rows due in this step into free slots of the source's fluid (in place).
+    Returns the indices (into p's arrays) of the slots filled, in the order filled."""
     rows = source.rows_due(dt)
     if not rows:
-        return 0
+        return np.zeros(0, dtype=np.int64)
     direction = np.array([source.u, source.v]) / source.speed
     emitted = 0
+    filled = []
     for dist in rows:
         free = np.flatnonzero((p.active == 0) & (p.fluid == source.fluid))
         pts = source._row + dist * direction
@@ -87,7 +89,8 @@ def emit(source: Source, p, dt: float, mass_of_fluid: np.ndarray, rho0_of_fluid:
         p.rho0[slots] = rho0_of_fluid[source.fluid]
         p.fixed[slots] = False
         p.active[slots] = 1
+        filled.append(slots)
         emitted += len(pts)
         source.mass_emitted += float(mass_of_fluid[source.fluid]) * len(pts)
     source.n_emitted += emitted
-    return emitted
+    return np.concatenate(filled) if filled else np.zeros(0, dtype=np.int64)
