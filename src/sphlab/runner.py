@@ -219,6 +219,10 @@ class _Saver:
         with _critical(self.stop):
             self.writer.sync()
             checkpoint.save(self.ckpt, self.plan, s, elapsed, origin=self.origin)
+            if self.step is None:  # from now on a repeated signal keeps the work, when
+                keep = getattr(self.stop, "keep_on_abort", None)  # a single one would
+                if keep is not None:
+                    keep(self.ckpt, self.writer.tmp, signals=_KEEP_ON)
             self.step = s.step
 
 

@@ -2,7 +2,11 @@
 between steps, so that no library call (a netCDF write, say) can swallow them.
 
 The first signal only sets the flag; the run stops at the top of its next step and
-removes (or, with checkpoints, keeps) what it wrote. A second signal means "stop now":
+removes (or, with checkpoints, keeps) what it wrote. A SIGTERM or SIGHUP after a first
+SIGTERM or SIGHUP changes nothing: a batch system's stop often arrives twice (SLURM
+signals every process of a job step, and the Snakemake running the job passes it on),
+and the stop it asks for, with its last checkpoint, is already under way. Any other
+second signal (a Ctrl-C, or anything after one) means "stop now":
 outside a critical section (the writing of a frame or of the file) the command removes
 the files registered with :meth:`StopFlag.remove_on_abort` and exits at once, with no
 exception travelling through foreign code (a numba compilation, say); inside a critical
@@ -19,6 +23,8 @@ import threading
 from contextlib import contextmanager
 
 HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+#: the signals a batch system stops jobs with: one of them repeated is one stop
+BATCH_STOPS = (signal.SIGTERM, signal.SIGHUP)
 WORDS = {signal.SIGHUP: "hung up (SIGHUP)", signal.SIGINT: "interrupted",
          signal.SIGTERM: "terminated (SIGTERM)"}
 
@@ -41,7 +47,7 @@ class StopFlag:
         self._deferred = False
         self._previous: dict[int, object] = {}
         self._abort_paths: list[str] = []
-        self._kept_paths: list[str] = []
+        self._kept_paths: dict[str, frozenset | None] = {}  # path -> first signals or all
 
     def __call__(self) -> bool:
         return self.signum != 0
@@ -51,13 +57,21 @@ class StopFlag:
         ends the command at once."""
         self._abort_paths.extend(os.fspath(p) for p in paths)
 
-    def keep_on_abort(self, *paths) -> None:
-        """Files a repeated signal leaves in place (an earlier invocation's checkpoint),
-        named in its message."""
-        self._kept_paths.extend(os.fspath(p) for p in paths)
+    def keep_on_abort(self, *paths, signals=None) -> None:
+        """Files a repeated signal leaves in place (a checkpoint and its partial record),
+        named in its message, even if registered for removal: always, or only when the
+        first signal was one of ``signals``."""
+        for p in paths:
+            self._kept_paths[os.fspath(p)] = None if signals is None else frozenset(signals)
+
+    def _kept(self) -> list[str]:
+        return [p for p, sigs in self._kept_paths.items() if sigs is None or self.signum in sigs]
 
     def _stop_now(self) -> None:
+        kept = self._kept()
         for path in self._abort_paths:  # files, then the directories made for them
+            if path in kept:
+                continue
             try:
                 if os.path.isdir(path) and not os.path.islink(path):
                     os.rmdir(path)
@@ -66,8 +80,7 @@ class StopFlag:
             except OSError:
                 pass
         words = WORDS.get(self.signum, "stopped")
-        kept = (f"; {', '.join(self._kept_paths)} kept for --resume" if self._kept_paths
-                else "")
+        kept = f"; {', '.join(kept)} kept for --resume" if kept else ""
         os.write(2, f"sphlab: {words} (twice); stopped at once, no output written{kept}\n"
                  .encode())
         os._exit(128 + self.signum)
@@ -77,6 +90,9 @@ class StopFlag:
             self.signum = signum
             if not self.raise_first:
                 return
+        elif (not self.raise_first and self.signum in BATCH_STOPS
+              and signum in BATCH_STOPS):
+            return  # the batch system's stop, again: it is under way
         if self._critical:
             self._deferred = True
             return

@@ -143,3 +143,25 @@ def test_the_attempts_said_follow_the_threads_snakemake_gives(tmp_path):
     assert "point n~2000000: needs 4 attempts" in one
     eight = _slurm_dry_run(tmp_path, text, "--cores", "16")
     assert "NUMBA_NUM_THREADS=8" in eight and "point n~2000000: needs 2 attempts" in eight
+
+
+def test_slurm_profile_partition_and_account_as_the_comments_say(tmp_path):
+    """The profile's commented partition and account, uncommented as they stand with a
+    user's names, plan (names that are Python built-ins, like Penn State's account
+    'open', included: the inner quotes keep them strings)."""
+    text = (ROOT / "config" / "profiles" / "slurm" / "config.yaml").read_text()
+    lines = [ln for ln in text.splitlines() if ln.strip().startswith("# slurm_")]
+    assert [ln.split(":")[0].strip("# ") for ln in lines] == ["slurm_partition",
+                                                               "slurm_account"]
+    text = text.replace(lines[0], "  slurm_partition: \"'all'\"")
+    text = text.replace(lines[1], "  slurm_account: \"'open'\"")
+    profile = tmp_path / "profile"
+    profile.mkdir()
+    (profile / "config.yaml").write_text(text)
+    proc = subprocess.run([_tool("snakemake"), "--profile", str(profile), "-n",
+                           "--configfile", "config/quick.yaml", "--config",
+                           f"results={tmp_path / 'results'}", "--nolock"], cwd=ROOT,
+                          capture_output=True, text=True)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-2000:]
+    assert "slurm_partition=all" in out and "slurm_account=open" in out, out[-2000:]
