@@ -198,3 +198,18 @@ def test_sigterm_keeps_checkpoint_then_resume_cli(tmp_path):
     assert done.returncode == 0
     _assert_same_frames(full, out)
     assert sorted(os.listdir(tmp_path)) == ["full.nc", "run.nc"]
+
+
+def test_an_extension_adds_its_wall_time_to_the_run_s(tmp_path):
+    import json
+
+    out = tmp_path / "run.nc"
+    simulate(_cfg("dam_break"), out)
+    _, before = _frames(out)
+    assert json.loads(before["restart_state"])["wall_seconds"] == pytest.approx(
+        before["wall_seconds"], abs=2e-3)
+    extend(out, ["time.t_end=0.3"])
+    _, after = _frames(out)
+    assert after["wall_seconds"] > before["wall_seconds"] > 0
+    assert json.loads(after["restart_state"])["wall_seconds"] == pytest.approx(
+        after["wall_seconds"], abs=2e-3)

@@ -214,12 +214,13 @@ def unreadable(path: str | os.PathLike, n_frames: int | None = None) -> str:
     return ""
 
 
-def end_state_attrs(state: RunState) -> tuple[np.ndarray, str]:
+def end_state_attrs(state: RunState, elapsed: float = 0.0) -> tuple[np.ndarray, str]:
     """(bin_position, restart_state JSON) of a finished run: the kernels' order (position
-    of each record index) and the counters."""
+    of each record index) and the counters (its wall seconds: the earlier parts' and
+    ``elapsed``, this invocation's, so that an extension adds to the total)."""
     position = np.empty(len(state.particles), dtype=np.int64)
     position[state.particles.id] = np.arange(len(state.particles))
-    return position, json.dumps(_counters(state))
+    return position, json.dumps(_counters(state, elapsed))
 
 
 def state_from_record(ds, plan: RunPlan, where: str = "the record") -> RunState:

@@ -461,7 +461,8 @@ def _drive(plan: RunPlan, writer: RunWriter, state: RunState, progress, stop,
                 raise Stopped(signum, ckpt)
             raise Stopped(signum, None)
         with _critical(stop):
-            writer.write_end_state(*checkpoint.end_state_attrs(state))
+            writer.write_end_state(*checkpoint.end_state_attrs(
+                state, result.wall_seconds - state.wall_seconds))
             writer.set_attrs({
                 "status": result.status,
                 "unstable_step": result.step if result.status != "ok" else -1,
