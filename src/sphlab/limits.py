@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import os
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from sphlab.spec import ConfigError
@@ -42,13 +42,61 @@ def physical_memory() -> float:
         return math.inf
 
 
+def default_max_memory() -> float:
+    """The memory a run is allowed by default: 80 % of the machine's RAM (the rest for
+    the system), or its cgroup's limit where that is lower (:func:`cgroup_memory_limit`:
+    a SLURM job's --mem, which the workflow asks from the same estimate, or a
+    container's)."""
+    return min(0.8 * physical_memory(), cgroup_memory_limit())
+
+
+_UNLIMITED = 2.0**60  # cgroup v1 writes 'no limit' as a number near 2**63
+
+
+def cgroup_memory_limit(proc_cgroup: str = "/proc/self/cgroup",
+                        root: str = "/sys/fs/cgroup") -> float:
+    """The lowest memory limit (bytes) of this process's cgroup and its ancestors: v2
+    ``memory.max``, v1 ``memory.limit_in_bytes``; inf when there is none or it cannot be
+    read. A batch system that confines a job's memory (SLURM's task/cgroup) sets it."""
+    try:
+        with open(proc_cgroup, encoding="ascii", errors="replace") as fh:
+            lines = fh.read().splitlines()
+    except OSError:
+        return math.inf
+    found = []
+    for line in lines:
+        parts = line.split(":", 2)
+        if len(parts) != 3:
+            continue
+        hierarchy, controllers, path = parts
+        if hierarchy == "0" and controllers == "":
+            base, name = Path(root), "memory.max"  # cgroup v2 (unified)
+        elif "memory" in controllers.split(","):
+            base, name = Path(root) / "memory", "memory.limit_in_bytes"  # v1
+        else:
+            continue
+        here = base / path.lstrip("/")
+        while True:  # every ancestor's limit applies too
+            try:
+                text = (here / name).read_text().strip()
+            except OSError:
+                text = ""
+            if text.isdigit() and float(text) < _UNLIMITED:
+                found.append(float(text))
+            if here == base or base not in here.parents:
+                break
+            here = here.parent
+    return min(found, default=math.inf)
+
+
 @dataclass(frozen=True)
 class Limits:
-    """Upper bounds for one run. The defaults: 1e7 steps, 80 % of this machine's RAM, a
-    record of 50 GB; a record must also fit the free disk space."""
+    """Upper bounds for one run. The defaults: 1e7 steps, 80 % of this machine's RAM or
+    the cgroup's limit where lower (:func:`default_max_memory`), a record of 50 GB; a
+    record must also fit the free disk space."""
 
     max_steps: int = 10_000_000
-    max_memory: float = 0.8 * physical_memory()
+    max_memory: float = field(default_factory=default_max_memory)
     max_output: float = 50e9
     check_disk: bool = True
 

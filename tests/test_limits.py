@@ -1,0 +1,58 @@
+"""The memory a run may use is the machine's or, lower, its cgroup's (a SLURM job's --mem,
+a container's): read from cgroup v1 and v2 trees, every ancestor's limit counting."""
+
+import math
+
+from sphlab import limits
+
+
+def _tree(tmp_path, proc_lines, files):
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    proc = tmp_path / "cgroup"
+    proc.write_text("\n".join(proc_lines) + "\n")
+    for rel, text in files.items():
+        f = tmp_path / "sys" / rel
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text(text)
+    return str(proc), str(tmp_path / "sys")
+
+
+def test_cgroup_v2_limit_of_the_job_or_an_ancestor(tmp_path):
+    proc, root = _tree(tmp_path, ["0::/slurm/uid_1/job_7/step_0"], {
+        "slurm/uid_1/job_7/step_0/memory.max": "max\n",
+        "slurm/uid_1/job_7/memory.max": "1048576000\n",  # --mem 1000M
+        "slurm/memory.max": "68719476736\n"})
+    assert limits.cgroup_memory_limit(proc, root) == 1048576000
+
+
+def test_cgroup_v1_limit_and_no_limit(tmp_path):
+    proc, root = _tree(tmp_path, ["4:memory:/job_7", "3:cpuset:/"], {
+        "memory/job_7/memory.limit_in_bytes": "2147483648\n",
+        "memory/memory.limit_in_bytes": "9223372036854771712\n"})  # v1's 'unlimited'
+    assert limits.cgroup_memory_limit(proc, root) == 2147483648
+    proc, root = _tree(tmp_path / "b", ["4:memory:/", "0::/"], {
+        "memory/memory.limit_in_bytes": "9223372036854771712\n", "memory.max": "max\n"})
+    assert limits.cgroup_memory_limit(proc, root) == math.inf
+    assert limits.cgroup_memory_limit(str(tmp_path / "missing"), root) == math.inf
+
+
+def test_the_default_memory_limit_follows_the_cgroup(monkeypatch):
+    monkeypatch.setattr(limits, "physical_memory", lambda: 100e9)
+    monkeypatch.setattr(limits, "cgroup_memory_limit", lambda: 1e9)
+    assert limits.default_max_memory() == 1e9 == limits.Limits().max_memory
+    monkeypatch.setattr(limits, "cgroup_memory_limit", lambda: math.inf)
+    assert limits.default_max_memory() == 80e9 == limits.Limits().max_memory
+
+
+def test_a_run_fits_the_memory_the_workflow_asks_for_it():
+    """Inside a SLURM job whose --mem is the workflow's request for the run (study's
+    rounding of the run's estimate; SLURM counts MiB), the run's own memory check
+    passes."""
+    from sphlab import study
+
+    for n in (1_000, 40_000, 2_000_000):
+        need = limits.memory_need(n, 4 * n)
+        mem_mb = study._job_mb(need, study.MIN_JOB_MB)
+        limits.Limits(max_memory=mem_mb * 2**20).check_run(
+            n_steps=10, n_capacity=n, n_bins=4 * n, save_every=1, steps_key="time.t_end",
+            steps_value=1.0)
