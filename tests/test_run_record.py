@@ -176,3 +176,26 @@ def test_info_gives_the_particles_of_an_open_run_not_its_slots(tmp_path):
     with netCDF4.Dataset(closed) as ds:
         slots = ds.dimensions["particle"].size
     assert f"particles     {slots}  fluids" in summarize(closed)
+
+
+def test_info_names_a_time_dependent_forcing_and_the_obstacles(tmp_path):
+    import netCDF4
+
+    from sphlab.io import summarize
+
+    out = tmp_path / "s.nc"
+    sphlab.simulate(sphlab.load_config(str(Path(__file__).resolve().parents[1] / "config"
+                                           / "scenarios" / "showcase.yaml"),
+                                       ["particles.n_particles=300", "time.t_end=0.3"]), out)
+    with netCDF4.Dataset(out) as ds:
+        gx = ds["g_x"][:]
+        assert ds["active"].flag_meanings == "empty_slot particle"
+        assert ds["fixed"].flag_meanings == "moving fixed"
+    text = summarize(out)
+    assert f"g_x {gx.min():.4g} .. {gx.max():.4g}" in text, text
+    assert "obstacles     2: disc, polygon" in text, text
+    closed = tmp_path / "d.nc"
+    sphlab.simulate(sphlab.load_config(None, ["particles.n_particles=100",
+                                              "time.t_end=0.005"]), closed)
+    text = summarize(closed)
+    assert "obstacles     none" in text and "time-dependent" not in text

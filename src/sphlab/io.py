@@ -36,6 +36,7 @@ never leaves a truncated file behind.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import tempfile
@@ -222,7 +223,9 @@ class RunWriter:
         act = ds.createVariable("active", "i1", ("particle", "time"), chunksizes=chunk,
                                 fill_value=False, **COMPRESSION)
         act.setncatts({"units": "1", "long_name": "1 if the slot holds a particle, else 0 "
-                       "(x, y, u, v, rho are NaN then)", "coordinates": data_coords})
+                       "(x, y, u, v, rho are NaN then)", "coordinates": data_coords,
+                       "flag_values": np.array([0, 1], dtype="i1"),
+                       "flag_meanings": "empty_slot particle"})
         self._active = act
         if serial:
             var = ds.createVariable("serial", "i8", ("particle", "time"), chunksizes=chunk,
@@ -248,6 +251,9 @@ class RunWriter:
             var = ds.createVariable(name, dtype, ("particle",), fill_value=False,
                                     **COMPRESSION)
             var.setncatts({"units": units, "long_name": long_name})
+            if name == "fixed":
+                var.setncatts({"flag_values": np.array([0, 1], dtype=dtype),
+                               "flag_meanings": "moving fixed"})
             if name == "fluid":
                 names = [f for f in str(attrs.get("fluid_names", "")).split(",") if f]
                 n_fluids = max(len(names), int(particles.fluid.max(initial=-1)) + 1, 1)
@@ -594,7 +600,9 @@ def summarize(path: str | os.PathLike) -> str:
             f" save_every {a.get('save_every')}",
             f"  h             {a.get('h'):.4g} m (spacing {a.get('spacing'):.4g} m)",
             f"  kappa, mu     {a.get('kappa')}, {a.get('mu')}   beta {a.get('beta')}",
-            f"  gravity       {[float(v) for v in np.atleast_1d(a.get('g'))]} m s-2",
+            f"  gravity       {[float(v) for v in np.atleast_1d(a.get('g'))]} m s-2"
+            + _forcing_text(ds),
+            f"  obstacles     {_obstacles_text(a.get('obstacles'))}",
             f"  domain        {[float(v) for v in np.atleast_1d(a.get('domain'))]} m",
             f"  mass rule     {a.get('mass_rule')}",
             f"  sphlab        {a.get('sphlab_version')}"
@@ -607,6 +615,29 @@ def summarize(path: str | os.PathLike) -> str:
             if rho.size:
                 lines.append(f"  last frame    rho/rho0 in [{rho.min():.4g}, {rho.max():.4g}]")
     return "\n".join(lines)
+
+
+def _forcing_text(ds: netCDF4.Dataset) -> str:
+    """What the frames' g(t) spans when the forcing changes it (shaking, a switch)."""
+    if "g_x" not in ds.variables or "g_y" not in ds.variables:
+        return ""
+    gx, gy = np.asarray(ds["g_x"][:], dtype=float), np.asarray(ds["g_y"][:], dtype=float)
+    if gx.size == 0 or (np.ptp(gx) == 0 and np.ptp(gy) == 0):
+        return ""
+    return (f"; time-dependent: g_x {gx.min():.4g} .. {gx.max():.4g}, g_y {gy.min():.4g} "
+            f".. {gy.max():.4g} m s-2 over the frames")
+
+
+def _obstacles_text(text) -> str:
+    """The obstacles of a record's ``obstacles`` attribute (JSON), by type."""
+    try:
+        obs = json.loads(text) if isinstance(text, str) else []
+    except ValueError:
+        return "(unreadable)"
+    if not isinstance(obs, list) or not obs:
+        return "none"
+    kinds = [str(o.get("type", "?")) if isinstance(o, dict) else "?" for o in obs]
+    return f"{len(obs)}: {', '.join(kinds)}"
 
 
 def _particle_counts(ds: netCDF4.Dataset, attrs: dict) -> str:
