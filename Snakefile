@@ -39,6 +39,14 @@ include: "workflow/rules/movie.smk"
 include: "workflow/rules/report.smk"
 
 
+# jobs that read only tables and text: with a cluster executor they run in the
+# controller instead of waiting in the queue for seconds of work
+localrules:
+    study_summary,
+    report,
+    report_pdf,
+
+
 rule all:
     default_target: True
     input:

@@ -165,3 +165,22 @@ def test_slurm_profile_partition_and_account_as_the_comments_say(tmp_path):
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-2000:]
     assert "slurm_partition=all" in out and "slurm_account=open" in out, out[-2000:]
+
+
+def test_the_light_jobs_run_in_the_controller_on_a_cluster():
+    """study_summary, report and report_pdf (tables and text, seconds of work) are local
+    rules: a cluster executor runs them in the controller, not as queued jobs."""
+    code = (
+        "from pathlib import Path\n"
+        "from snakemake.api import SnakemakeApi\n"
+        "from snakemake.settings.types import (ConfigSettings, OutputSettings,\n"
+        "    ResourceSettings, StorageSettings)\n"
+        "with SnakemakeApi(OutputSettings()) as api:\n"
+        "    wf = api.workflow(resource_settings=ResourceSettings(),\n"
+        "        config_settings=ConfigSettings(configfiles=[Path('config/quick.yaml')]),\n"
+        "        storage_settings=StorageSettings(), snakefile=Path('Snakefile'))\n"
+        "    print(' '.join(sorted(wf._workflow._localrules)))\n")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["report", "report_pdf", "study_summary"], proc.stdout
