@@ -15,10 +15,13 @@ configfile: "config/config.yaml"
 # study; otherwise the sweeps (and any other setting) come from the `study` file
 # (config/studies/default.yaml), beneath the --configfile and --config values. Every file
 # is read strictly: a key given twice, or a sweep in two files, is refused.
+# the files the study comes from, in the order they apply (named in the report's header)
+STUDY_FILES = ["config/config.yaml", *map(str, workflow.overwrite_configfiles)]
 try:
     _layers = check_config_files(list(workflow.overwrite_configfiles))
     if "sweeps" not in config:
         _study = config.get("study", "config/studies/default.yaml")
+        STUDY_FILES.insert(1, str(_study))
         _merged = with_study_file(
             config, _study, _layers, workflow.config_settings.overwrite_config
         )

@@ -262,6 +262,7 @@ def test_report_numbers_come_from_the_tables(tmp_path):
     mx = pd.DataFrame({"point": ["density~seed/layout~top_bottom/rho_heavy~2000.0",
                                  "density~seed/layout~side_by_side/rho_heavy~2000.0"],
                        "density": ["seed", "seed"], "layout": ["top_bottom", "side_by_side"],
+                       "arrangement": ["heavy on top", "heavy right"],
                        "rho_ratio": [2.0, 2.0], "atwood": [1 / 3, 1 / 3],
                        "status": ["ok", "unstable"], "fail_kind": ["", "energy"],
                        "t_end": [2.0, 0.57], "mixing_end": [0.321, 0.1],
@@ -285,7 +286,8 @@ def test_report_numbers_come_from_the_tables(tmp_path):
     (sections / "stability.md").write_text("$stability_sentences\n")
     (sections / "walls.md").write_text("$beta_sentences\n")
     (sections / "mixing.md").write_text("$mixing_sentences\n$mixing_diverged\n$table_rt\n"
-                                        "$table_lock\n$mixing_lock_text\n")
+                                        "$table_lock\n$mixing_lock_text\n"
+                                        "$table_mixing_index\n")
     grid_km = {"kappa": {"key": "physics.kappa", "values": [10.0, 1e5]},
                "mu": {"key": "physics.mu", "values": [0.1, 1.0]}}
     sweeps = [
@@ -307,12 +309,12 @@ def test_report_numbers_come_from_the_tables(tmp_path):
                               sweeps=sweeps, settings={"figdir": "figs"},
                               sections_dir=sections)
     text = out.read_text()
-    assert "0.0812" in text and "is met for the front and met for the height" in text
+    assert "0.0812" in text and "are met for the front and met for the height" in text
     assert "2 of the 4 runs" in text and "Reason `cfl`: 2 runs, at kappa in {1e+05}" in text
     assert "Beyond the sound-speed limit c dt / h = 1 (kappa > 2.69e+04): 2 of 2 runs" in text
     assert "0.7" in text and "0.23" in text  # energy lost at beta = 0 and beta = 1
     assert "`seed`: 1 of 2 cases ran to the end" in text
-    assert "| seed | side_by_side | 1:2 | 0.57 | energy |" in text  # diverged: time, reason
+    assert "| seed | side_by_side | heavy right | 1:2 | 0.57 | energy |" in text  # diverged
     assert "0.321" in text and "0.0987" in text and "0.0234" in text  # Rayleigh-Taylor
     assert "0.45 (-10 %)" in text and "0.6 (+20 %)" in text  # Froude vs Benjamin's 1/2
     assert "U_light/U_heavy = 1.25" in text
@@ -400,7 +402,7 @@ def test_report_methods_state_the_runs_mass_rule_and_energy_check(tmp_path):
     assert "can only decay" not in text
     assert "not energy-conserving" in text
     assert "E(t_end)/E(0) from 1.03 to 1.16" in text
-    assert f"read from `{folder}/*`" in text and "`results/analysis/*`" not in text
+    assert f"analysis outputs in `{folder}/`" in text and "`results/analysis" not in text
 
 
 def test_report_methods_list_settings_that_differ_per_sweep(tmp_path):

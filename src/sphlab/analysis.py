@@ -3,12 +3,17 @@ stability, sweep tables. Inputs are xarray Datasets of :func:`sphlab.open_run` (
 
 Definitions (also in the report):
 
-* **Front position** x_f(t): the floor-level particles are binned in x into cells of width
-  ``cell`` (default 2 x the initial spacing); x_f is the right edge of the last cell of the
-  first run of cells, starting at the back wall, that each hold at least ``min_count``
-  particles. Detached spray ahead of the front does not count, and neither does a gap.
+* **Front position** x_f(t): the floor-level particles (within 4 cells of the floor) are
+  binned in x into cells of width ``cell`` (default 2 x the initial spacing); the
+  *contiguous body* is the first run of cells, starting at the back wall, that each hold at
+  least ``min_count`` particles (detached spray ahead of a gap does not count). The front
+  is the right edge of that run's last cell (``edge="cell"``, the default: it moves in
+  steps of one cell), or the foremost particle of the run plus half a spacing
+  (``edge="particle"``). :data:`FRONT_DEFINITIONS` lists the definitions every analysis
+  computes (the validation's sensitivity to the front definition).
 * **Residual column height** h(t): the same construction along y, for particles within
-  2 cells of the back wall; h is the top of the first contiguous run of cells from the floor.
+  2 cells of the back wall; h is the top of the first contiguous run of cells from the
+  floor. ``column_top`` is the highest of those particles plus half a spacing.
 * **Energies** (per unit depth, J m-1): kinetic sum m |v|^2 / 2; potential -sum m g.(x -
   x_ref) with x_ref the box corner lowest in the potential; internal sum m kappa
   [ln(rho/rho0) + rho0/rho - 1]; total = kinetic + potential + internal.
@@ -17,10 +22,21 @@ Definitions (also in the report):
   a square grid of side ``cell`` (default 4 x spacing); in each occupied cell c with
   fluid fractions p_f, S_c = -sum_f p_f ln p_f / ln F (F = number of fluids); the index is
   the particle-weighted mean of S_c: 0 when every cell holds one fluid, 1 when every
-  cell holds the fluids in equal parts.
+  cell holds the fluids in equal parts. The grid is aligned with the interface of two
+  layers, so that separated layers read 0: at the lock in x (``side_by_side``), and in y
+  at the interface level y_i(t) (``top_bottom``, every frame, so a flat interface reads 0
+  however far the layers settle); otherwise at the box corner.
 * **Two layers** (``dam_break`` with layout ``side_by_side`` or ``top_bottom``, filling the
   tank's length; the heavy fluid is the one of larger rho0, fluid 1 on a tie). The fill
   depth H is the height of the initial lattice (top row + half a spacing).
+* **Interface level** y_i(t) (``top_bottom``): the height with as many particles below it as
+  the bottom fluid has (midway between the n-th and (n+1)-th lowest particle, n the bottom
+  fluid's particles): where the interface of the same particles would lie if the fluids
+  were separated by a flat interface. It follows the layers as they settle.
+* **Centre-of-mass separation**: the heavy fluid's centre-of-mass height minus the light
+  fluid's. Its change from t = 0 is negative when the heavy fluid sinks relative to the
+  light (overturning, or a gravity current under the light fluid); a settling of both
+  layers together does not change it.
 * **Lock-exchange fronts** (``side_by_side``): the distance from the lock (the initial
   boundary between the fluids) of the heavy current's nose along the floor (heavy
   particles in the bottom quarter of H) and of the light current's nose along the top
@@ -31,12 +47,16 @@ Definitions (also in the report):
   and L - H (L: lock to end wall), the constant-speed phase between the release and the
   arrival at the wall (NaN with fewer than 4 frames there); Froude number
   Fr = U / sqrt(g' H), g' = g (rho_heavy - rho_light) / rho_heavy.
-* **Mixing-zone width** (``top_bottom``, heavy over light: Rayleigh-Taylor): the tank is cut
-  into horizontal bands 2 spacings high; W(t) is the total height of the bands holding at
-  least 3 particles whose heavy fraction lies in [0.05, 0.95]. The growth coefficient
-  alpha is the least-squares slope, through the origin, of W against 2 A g t^2 (A =
-  (rho_heavy - rho_light) / (rho_heavy + rho_light), the Atwood number) over the frames
-  with 0 < W <= H / 2 (the self-similar law W = 2 alpha A g t^2 of the turbulent stage).
+* **Mixing-zone width** W(t) (``top_bottom``): the integral width 6 sum_b f_b (1 - f_b) s of
+  the horizontally averaged heavy fraction f_b in bands b one spacing s high, aligned so
+  that a band edge lies at the interface level y_i(t). Separated layers give W = 0 exactly
+  (every band holds one fluid), however they settle; a linear heavy-fraction profile across
+  a zone of width w gives W = w. W(t) - W(0) is the growth. The growth coefficient alpha
+  of h = alpha A g t^2 (h = W / 2, the penetration on either side; A = (rho_heavy -
+  rho_light) / (rho_heavy + rho_light), the Atwood number) is the least-squares fit of
+  W / 2 = c + alpha A g t^2 (with an offset c) over the frames where the zone is resolved,
+  W - W(0) > ``RESOLVED_SPACINGS`` spacings, and has not reached H / 2; with fewer than 3
+  such frames alpha is NaN ("not resolved").
 """
 
 from __future__ import annotations
@@ -77,38 +97,81 @@ def _first_run_edge(coord, lo, cell, min_count, n_cells):
 
 
 def _extent(ds: xr.Dataset, along: str, across_limit: float, cell: float, min_count: int,
-            name: str, long_name: str) -> xr.DataArray:
+            name: str, long_name: str, edge: str = "cell") -> xr.DataArray:
     """Edge of the first contiguous run of occupied cells along x or y, from the lower wall,
-    for the particles whose other coordinate is below ``across_limit``."""
+    for the particles whose other coordinate is below ``across_limit``: the run's last
+    cell edge (``edge="cell"``) or its foremost particle + half a spacing
+    (``edge="particle"``)."""
+    if edge not in ("cell", "particle"):
+        raise ValueError(f"edge: got {edge!r}; expected 'cell' or 'particle'")
     xmin, xmax, ymin, ymax = _domain(ds)
     lo, hi = (xmin, xmax) if along == "x" else (ymin, ymax)
     n_cells = max(1, math.ceil((hi - lo) / cell))
+    half = 0.5 * float(ds.attrs["spacing"])
     moving = _moving(ds)
     coord = ds[along].values
     other = ds["y" if along == "x" else "x"].values
     out = np.full(ds.sizes["time"], np.nan)
     for i in range(ds.sizes["time"]):
         sel = moving & (other[:, i] < across_limit) & np.isfinite(coord[:, i])
-        out[i] = min(_first_run_edge(coord[sel, i], lo, cell, min_count, n_cells), hi)
+        c = coord[sel, i]
+        run_edge = _first_run_edge(c, lo, cell, min_count, n_cells)
+        if edge == "particle" and np.isfinite(run_edge):
+            inside = c[c < run_edge]
+            run_edge = float(inside.max()) + half if inside.size else np.nan
+        out[i] = min(run_edge, hi)
     return xr.DataArray(out, coords={"time": ds["time"]}, dims="time", name=name,
                         attrs={"units": "m", "long_name": long_name})
 
 
+# The front definitions every analysis computes: (variable, cell width in spacings, edge,
+# what the report calls it). The first is the declared one (``front``, Z, the figures,
+# the front speed and the validation verdict); the others measure how much the
+# comparison with experiment depends on the definition.
+FRONT_DEFINITIONS = (
+    ("front", 2.0, "cell", "cell edge, cells of 2 spacings (declared)"),
+    ("front_cells_1_5", 1.5, "cell", "cell edge, cells of 1.5 spacings"),
+    ("front_cells_3", 3.0, "cell", "cell edge, cells of 3 spacings"),
+    ("front_particles", 2.0, "particle", "foremost particle + half a spacing"),
+)
+
+
 def front_position(ds: xr.Dataset, cell: float | None = None, min_count: int = 2,
-                   floor_band: float | None = None) -> xr.DataArray:
-    """Front position x_f(t) (m): see the module docstring. NaN when nothing is on the floor."""
-    cell = cell or 2.0 * float(ds.attrs["spacing"])
-    band = floor_band if floor_band is not None else 4.0 * cell
+                   floor_band: float | None = None, edge: str = "cell") -> xr.DataArray:
+    """Front position x_f(t) (m): see the module docstring. NaN when nothing is on the floor.
+    The floor band is 4 cells of 2 spacings high whatever ``cell``, unless given."""
+    s = float(ds.attrs["spacing"])
+    cell = cell or 2.0 * s
+    band = floor_band if floor_band is not None else 8.0 * s
     return _extent(ds, "x", _domain(ds)[2] + band, cell, min_count, "front",
-                   "dam-break front position x_f")
+                   "dam-break front position x_f", edge=edge)
 
 
-def column_height(ds: xr.Dataset, cell: float | None = None, min_count: int = 2
-                  ) -> xr.DataArray:
+def front_positions(ds: xr.Dataset) -> xr.Dataset:
+    """Every front of :data:`FRONT_DEFINITIONS` (m), one variable each."""
+    s = float(ds.attrs["spacing"])
+    out = {}
+    for name, cells, edge, text in FRONT_DEFINITIONS:
+        da = front_position(ds, cell=cells * s, edge=edge)
+        da.attrs["long_name"] = f"dam-break front position x_f ({text})"
+        out[name] = da.rename(name)
+    return xr.Dataset(out)
+
+
+def column_height(ds: xr.Dataset, cell: float | None = None, min_count: int = 2,
+                  edge: str = "cell") -> xr.DataArray:
     """Residual column height h(t) (m) at the back wall: see the module docstring."""
     cell = cell or 2.0 * float(ds.attrs["spacing"])
     return _extent(ds, "y", _domain(ds)[0] + 2 * cell, cell, min_count, "height",
-                   "residual column height at x = xmin")
+                   "residual column height at x = xmin", edge=edge)
+
+
+def column_top(ds: xr.Dataset) -> xr.DataArray:
+    """Top of the column at the back wall (m): the highest particle of the contiguous column
+    within 4 spacings of the wall, plus half a spacing (not in steps of a cell)."""
+    out = column_height(ds, edge="particle").rename("column_top")
+    out.attrs = {"units": "m", "long_name": "top of the column at x = xmin (particles)"}
+    return out
 
 
 def energies(ds: xr.Dataset) -> xr.Dataset:
@@ -148,25 +211,35 @@ def compressibility(ds: xr.Dataset) -> xr.Dataset:
 
 
 def mixing_index(ds: xr.Dataset, cell: float | None = None) -> xr.DataArray:
-    """Entropy mixing index in [0, 1] against time (see the module docstring)."""
+    """Entropy mixing index in [0, 1] against time (see the module docstring): cells of
+    side ``cell`` aligned with the interface of two layers, else with the box corner."""
     xmin, xmax, ymin, ymax = _domain(ds)
     cell = cell or 4.0 * float(ds.attrs["spacing"])
     fluid = ds["fluid"].values.astype(np.int64)
     n_f = int(fluid.max()) + 1 if fluid.size else 1
-    nx = max(1, math.ceil((xmax - xmin) / cell))
-    ny = max(1, math.ceil((ymax - ymin) / cell))
     moving = _moving(ds)
     x = ds["x"].values
     y = ds["y"].values
-    out = np.full(ds.sizes["time"], np.nan)
+    nt = ds.sizes["time"]
+    x0, y0 = np.full(nt, xmin), np.full(nt, ymin)
+    layout = ds.attrs.get("dam_break_layout") if _two_layers(ds) is not None else None
+    if layout == "side_by_side":
+        x0[:] = _lock_x(ds)
+    elif layout == "top_bottom":
+        y0 = interface_level(ds).values
+    out = np.full(nt, np.nan)
     if n_f < 2:
         out[:] = 0.0
     else:
-        for i in range(ds.sizes["time"]):
+        for i in range(nt):
             ok = moving & np.isfinite(x[:, i]) & np.isfinite(y[:, i])
-            ci = np.clip(((x[ok, i] - xmin) / cell).astype(np.int64), 0, nx - 1)
-            cj = np.clip(((y[ok, i] - ymin) / cell).astype(np.int64), 0, ny - 1)
-            out[i] = entropy_index(ci * ny + cj, fluid[ok], nx * ny, n_f)
+            ci = np.floor((x[ok, i] - x0[i]) / cell).astype(np.int64)
+            cj = np.floor((y[ok, i] - y0[i]) / cell).astype(np.int64)
+            if not ci.size:
+                continue
+            _, cells = np.unique(np.stack([ci, cj]), axis=1, return_inverse=True)
+            cells = cells.ravel()
+            out[i] = entropy_index(cells, fluid[ok], int(cells.max()) + 1, n_f)
     return xr.DataArray(out, coords={"time": ds["time"]}, dims="time", name="mixing",
                         attrs={"units": "1", "long_name": "entropy mixing index"})
 
@@ -226,6 +299,39 @@ def _two_layers(ds: xr.Dataset):
     return heavy, 1 - heavy, fill
 
 
+def _lock_x(ds: xr.Dataset) -> float:
+    """The lock of a side-by-side run: midway between the two fluids' nearest initial
+    columns."""
+    fluid = ds["fluid"].values
+    moving = _moving(ds)
+    x0 = ds["x"].values[moving, 0]
+    f = fluid[moving]
+    right = 1 if x0[f == 1].mean() > x0[f == 0].mean() else 0
+    return float(0.5 * (x0[f == 1 - right].max() + x0[f == right].min()))
+
+
+def interface_level(ds: xr.Dataset) -> xr.DataArray:
+    """Interface level y_i(t) (m) of two layers one above the other: the height with as
+    many particles below it as the bottom fluid (the one lower at t = 0) has."""
+    fluid = ds["fluid"].values
+    moving = _moving(ds)
+    y = ds["y"].values
+    y0 = y[moving, 0]
+    f0 = fluid[moving]
+    bottom = 0 if np.nanmean(y0[f0 == 0]) < np.nanmean(y0[f0 == 1]) else 1
+    out = np.full(ds.sizes["time"], np.nan)
+    for i in range(ds.sizes["time"]):
+        ok = moving & np.isfinite(y[:, i])
+        ys = np.sort(y[ok, i])
+        n = int((ok & (fluid == bottom)).sum())
+        if 0 < n < ys.size:
+            out[i] = 0.5 * (ys[n - 1] + ys[n])
+    return xr.DataArray(out, coords={"time": ds["time"]}, dims="time",
+                        name="interface_level",
+                        attrs={"units": "m", "long_name": "interface level y_i: as many "
+                               "particles below it as the bottom fluid has"})
+
+
 def _run_from(coord, lo, cell, n_cells, min_count=2):
     """Edge (from lo) of the first contiguous run of cells with >= min_count points, or lo
     when the first cell has fewer."""
@@ -243,9 +349,8 @@ def lock_exchange_fronts(ds: xr.Dataset) -> xr.Dataset:
     moving = _moving(ds)
     x, y = ds["x"].values, ds["y"].values
     x0 = x[moving, 0]
-    # the lock: midway between the two fluids' nearest initial columns
     right = 1 if x0[fluid[moving] == 1].mean() > x0[fluid[moving] == 0].mean() else 0
-    lock = 0.5 * (x0[fluid[moving] == 1 - right].max() + x0[fluid[moving] == right].min())
+    lock = _lock_x(ds)
     heavy_sign = -1.0 if heavy == right else 1.0  # heavy on the right runs left (-x)
     reach = {-1.0: lock - xmin, 1.0: xmax - lock}
     out = {}
@@ -269,37 +374,84 @@ def lock_exchange_fronts(ds: xr.Dataset) -> xr.Dataset:
     return result
 
 
-def mixing_zone_width(ds: xr.Dataset) -> xr.DataArray:
-    """Rayleigh-Taylor mixing-zone width W(t) (m): see the module docstring."""
+def mixing_zone_width(ds: xr.Dataset, levels: xr.DataArray | None = None) -> xr.DataArray:
+    """Rayleigh-Taylor mixing-zone width W(t) (m): the integral width 6 sum_b f_b (1 - f_b) s
+    over bands one spacing s high with an edge at the interface level (see the module
+    docstring). ``levels``: y_i(t), computed when not given."""
     heavy, _, _ = _two_layers(ds)
-    _, _, ymin, ymax = _domain(ds)
-    band = 2.0 * float(ds.attrs["spacing"])
-    n_bands = max(1, math.ceil((ymax - ymin) / band))
+    s = float(ds.attrs["spacing"])
+    levels = interface_level(ds) if levels is None else levels
     fluid = ds["fluid"].values
     moving = _moving(ds)
     y = ds["y"].values
     out = np.full(ds.sizes["time"], np.nan)
-    for i in range(ds.sizes["time"]):
+    for i, level in enumerate(np.asarray(levels, float)):
         ok = moving & np.isfinite(y[:, i])
-        b = np.clip(((y[ok, i] - ymin) / band).astype(np.int64), 0, n_bands - 1)
-        total = np.bincount(b, minlength=n_bands)
-        nh = np.bincount(b, weights=(fluid[ok] == heavy).astype(float), minlength=n_bands)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            c = nh / total
-        mixed = (total >= 3) & (c >= 0.05) & (c <= 0.95)
-        out[i] = band * mixed.sum()
+        if not ok.any() or not np.isfinite(level):
+            continue
+        b = np.floor((y[ok, i] - level) / s).astype(np.int64)
+        b -= b.min()
+        total = np.bincount(b)
+        nh = np.bincount(b, weights=(fluid[ok] == heavy).astype(float))
+        occ = total > 0
+        f = nh[occ] / total[occ]
+        out[i] = 6.0 * s * float(np.sum(f * (1.0 - f)))
     return xr.DataArray(out, coords={"time": ds["time"]}, dims="time", name="mixing_zone",
-                        attrs={"units": "m", "long_name": "Rayleigh-Taylor mixing-zone width"})
+                        attrs={"units": "m", "long_name": "Rayleigh-Taylor mixing-zone "
+                               "width W (integral width of the heavy fraction)"})
+
+
+def centre_of_mass_separation(com_y: xr.DataArray, heavy: int) -> xr.DataArray:
+    """Heavy minus light centre-of-mass height (m) against time."""
+    out = com_y.sel(fluid=heavy) - com_y.sel(fluid=1 - heavy)
+    out = out.drop_vars("fluid", errors="ignore").rename("com_separation")
+    out.attrs = {"units": "m", "long_name": "centre-of-mass height of the heavy fluid "
+                 "minus that of the light fluid"}
+    return out
+
+
+# Benjamin (1968): the Froude number U / sqrt(g' H) of an energy-conserving gravity current
+# filling half the depth (the lock-exchange reference)
+BENJAMIN_FROUDE = 0.5
+
+# the Rayleigh-Taylor zone counts as resolved where it has grown by more than this many
+# initial spacings (a zone thinner than two particle rows is the lattice's, not the flow's)
+RESOLVED_SPACINGS = 2.0
+
+
+def arrangement(layout: str, rho0) -> str:
+    """Where the heavy fluid starts: 'heavy on top' / 'light on top' (top_bottom, fluid 1
+    on top), 'heavy right' / 'heavy left' (side_by_side, fluid 1 on the right), 'equal
+    densities'."""
+    rho0 = np.atleast_1d(rho0).astype(float)
+    if rho0.size != 2 or rho0[0] == rho0[1]:
+        return "equal densities" if rho0.size == 2 else ""
+    one_heavier = rho0[1] > rho0[0]
+    if layout == "top_bottom":
+        return "heavy on top" if one_heavier else "light on top"
+    if layout == "side_by_side":
+        return "heavy right" if one_heavier else "heavy left"
+    return ""
 
 
 def two_layer_summary(an: xr.Dataset) -> dict:
     """Scalars of a two-layer run: reduced gravity, Froude numbers of the lock-exchange
-    fronts or the Rayleigh-Taylor growth (NaN where they do not apply)."""
+    fronts or the Rayleigh-Taylor growth, the centre-of-mass separation (NaN where they
+    do not apply).
+
+    ``mixing_zone_start`` is W(0), ``mixing_zone_max`` the largest growth W(t) - W(0);
+    ``n_fit_rt`` the frames of the alpha fit (see the module docstring); ``com_sep_start``
+    and ``com_sep_change`` the heavy-minus-light centre-of-mass separation at t = 0 and its
+    change by the last frame (negative: the heavy fluid sank relative to the light);
+    ``com_dy_heavy``, ``com_dy_light`` each fluid's own change of height."""
     out = {k: float("nan") for k in ("fill_depth", "g_reduced", "atwood", "U_heavy",
                                      "U_light", "froude_heavy", "froude_light", "n_fit_heavy",
-                                     "n_fit_light", "mixing_zone_max", "rt_alpha",
-                                     "t_zone_half", "rho_ratio")}
+                                     "n_fit_light", "mixing_zone_start", "mixing_zone_max",
+                                     "rt_alpha", "n_fit_rt", "t_zone_half", "rho_ratio",
+                                     "rho1_over_rho0", "com_sep_start", "com_sep_change",
+                                     "com_dy_heavy", "com_dy_light")}
     out["layout"] = ""
+    out["arrangement"] = ""
     rho0 = np.atleast_1d(an.attrs.get("fluid_rho0", []))
     if "fill_depth" not in an.attrs or rho0.size != 2:
         return out
@@ -307,9 +459,20 @@ def two_layer_summary(an: xr.Dataset) -> dict:
     rh, rl = float(rho0.max()), float(rho0.min())
     fill = float(an.attrs["fill_depth"])
     gp = g * (rh - rl) / rh
+    layout = str(an.attrs.get("dam_break_layout", ""))
     out.update(fill_depth=fill, g_reduced=gp, atwood=(rh - rl) / (rh + rl),
-               rho_ratio=rh / rl, layout=str(an.attrs.get("dam_break_layout", "")))
+               rho_ratio=rh / rl, rho1_over_rho0=float(rho0[1] / rho0[0]), layout=layout,
+               arrangement=arrangement(layout, rho0))
     t = an["time"].values
+    if "com_y" in an:
+        heavy = 0 if rho0[0] > rho0[1] else 1
+        ch, cl = an["com_y"].sel(fluid=heavy).values, an["com_y"].sel(fluid=1 - heavy).values
+        sep = ch - cl
+        last = np.flatnonzero(np.isfinite(sep))
+        if last.size:
+            i = last[-1]
+            out.update(com_sep_start=float(sep[0]), com_sep_change=float(sep[i] - sep[0]),
+                       com_dy_heavy=float(ch[i] - ch[0]), com_dy_light=float(cl[i] - cl[0]))
     if "front_heavy" in an:
         for side in ("heavy", "light"):
             d = an[f"front_{side}"].values
@@ -322,14 +485,28 @@ def two_layer_summary(an: xr.Dataset) -> dict:
                 out[f"froude_{side}"] = u / math.sqrt(gp * fill) if gp > 0 else float("nan")
     if "mixing_zone" in an:
         w = an["mixing_zone"].values
-        out["mixing_zone_max"] = float(np.nanmax(w))
+        spacing = float(an.attrs["spacing"])
+        fit = rt_growth(t, w, out["atwood"], g, spacing, fill)
+        out.update(mixing_zone_start=float(w[0]),
+                   mixing_zone_max=float(np.nanmax(w - w[0])), **fit)
         half = np.flatnonzero(w >= 0.5 * fill)
         out["t_zone_half"] = float(t[half[0]]) if half.size else float("nan")
-        sel = np.isfinite(w) & (w > 0) & (w <= 0.5 * fill) & (t > 0)
-        if sel.sum() >= 3 and out["atwood"] > 0:
-            xx = 2 * out["atwood"] * g * t[sel] ** 2
-            out["rt_alpha"] = float(np.sum(xx * w[sel]) / np.sum(xx * xx))
     return out
+
+
+def rt_growth(t, w, atwood: float, g: float, spacing: float, fill: float) -> dict:
+    """alpha of h = alpha A g t^2 (h = W / 2) fitted with an offset over the frames where
+    W - W(0) > RESOLVED_SPACINGS spacings and W <= H / 2: {"rt_alpha", "n_fit_rt"} (alpha
+    NaN with fewer than 3 such frames, or without contrast)."""
+    t = np.asarray(t, float)
+    w = np.asarray(w, float)
+    sel = (np.isfinite(w) & (w - w[0] > RESOLVED_SPACINGS * spacing) & (w <= 0.5 * fill)
+           & (t > 0))
+    alpha = float("nan")
+    if sel.sum() >= 3 and atwood > 0:
+        slope = np.polyfit(t[sel] ** 2, 0.5 * w[sel], 1)[0]
+        alpha = float(slope / (atwood * g))
+    return {"rt_alpha": alpha, "n_fit_rt": int(sel.sum())}
 
 
 def predicted_kappa_limit(h: float, dt: float, courant: float = 1.0) -> float:
@@ -348,20 +525,29 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
     compressibility, mixing, centre-of-mass heights; parameters kept as attributes."""
     a = float(ds.attrs.get("dam_break_width", np.nan))
     g = float(np.hypot(*np.atleast_1d(ds.attrs["g"]))) or G_STANDARD
-    parts = [front_position(ds), column_height(ds), energies(ds), compressibility(ds),
-             mixing_index(ds), centre_of_mass_height(ds)]
+    com_y = centre_of_mass_height(ds)
+    parts = [front_positions(ds), column_height(ds), energies(ds), compressibility(ds),
+             mixing_index(ds), com_y]
+    if np.isfinite(a):
+        parts.append(column_top(ds))
     layers = _two_layers(ds)
     extra_attrs = {}
     if layers is not None:
-        parts.append(centre_of_mass_x(ds))
+        parts += [centre_of_mass_x(ds), centre_of_mass_separation(com_y, layers[0])]
         if ds.attrs["dam_break_layout"] == "side_by_side":
             fronts = lock_exchange_fronts(ds)
             extra_attrs = dict(fronts.attrs)
             fronts.attrs = {}
             parts.append(fronts)
         else:
-            parts.append(mixing_zone_width(ds))
+            levels = interface_level(ds)
+            parts += [levels, mixing_zone_width(ds, levels)]
             extra_attrs = {"fill_depth": layers[2]}
+    dev0 = (ds["rho"].isel(time=0) / ds["rho0"] - 1.0).values[_moving(ds)]
+    dev0 = dev0[np.isfinite(dev0)]
+    if dev0.size:  # the state the run starts from, before any step
+        extra_attrs["initial_density_deviation_median"] = float(np.median(dev0))
+        extra_attrs["initial_density_deviation_mean"] = float(np.mean(dev0))
     out = xr.merge(parts, compat="override")
     t = out["time"]
     if np.isfinite(a):
@@ -382,7 +568,8 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
         out["max_radius"] = np.sqrt(ds["x"] ** 2 + ds["y"] ** 2).max("particle")
         out["max_radius"].attrs = {"units": "m", "long_name": "max distance from (0, 0)"}
     keep = ("scenario", "boundary", "circle_r_max", "circle_fill_level", "circle_tilt",
-            "kappa", "mu", "beta", "h", "dt", "spacing", "N", "status",
+            "kappa", "mu", "beta", "h", "dt", "spacing", "N", "n_capacity", "n_initial",
+            "t_end", "status",
             "unstable_step", "unstable_reason", "fluid_names", "fluid_rho0", "domain", "g",
             "dam_break_width", "dam_break_height", "dam_break_layout", "save_every",
             "mass_rule", "energy_check")
@@ -420,11 +607,42 @@ def front_speed(an: xr.Dataset) -> float:
     return float(np.polyfit(t[sel], xf[sel], 1)[0])
 
 
+def _finite_max(values) -> float:
+    values = np.asarray(values, float)
+    values = values[np.isfinite(values)]
+    return float(values.max()) if values.size else float("nan")
+
+
+def _energy_peak(an: xr.Dataset) -> dict:
+    """The largest total energy of the run relative to its initial value, and when."""
+    e = an["total"].values
+    t = an["time"].values
+    finite = np.isfinite(e)
+    if not finite.any() or e[0] == 0:
+        return {"energy_ratio_max": np.nan, "t_energy_max": np.nan}
+    i = int(np.nanargmax(np.where(finite, e, -np.inf)))
+    return {"energy_ratio_max": float(e[i] / e[0]), "t_energy_max": float(t[i])}
+
+
+def _column_rise(an: xr.Dataset) -> dict:
+    """How far the column's top rose above its initial height (m), and when; NaN without
+    a column."""
+    if "column_top" not in an:
+        return {"column_top_rise": np.nan, "t_column_top_rise": np.nan}
+    top = an["column_top"].values
+    if not np.isfinite(top[0]) or not np.isfinite(top).any():
+        return {"column_top_rise": np.nan, "t_column_top_rise": np.nan}
+    i = int(np.nanargmax(top))
+    return {"column_top_rise": float(top[i] - top[0]),
+            "t_column_top_rise": float(an["time"].values[i])}
+
+
 def run_summary(an: xr.Dataset) -> dict:
     """One row of the sweep table."""
     e = an["total"].values
     finite = np.isfinite(e)
     e_end = e[finite][-1] if finite.any() else np.nan
+    mixing = an["mixing"].values
     return {
         "kappa": an.attrs.get("kappa"), "mu": an.attrs.get("mu"), "beta": an.attrs.get("beta"),
         "N": an.attrs.get("N"), "h": an.attrs.get("h"), "dt": an.attrs.get("dt"),
@@ -432,10 +650,19 @@ def run_summary(an: xr.Dataset) -> dict:
         "fail_step": an.attrs.get("unstable_step") if an.attrs.get("status") != "ok" else -1,
         "fail_kind": str(an.attrs.get("unstable_reason", "")).split(":")[0],
         "t_end": float(an["time"].values[-1]),
+        "t_end_config": float(an.attrs.get("t_end", np.nan)),
+        "n_capacity": an.attrs.get("n_capacity", an.attrs.get("N")),
+        "n_initial": an.attrs.get("n_initial", an.attrs.get("N")),
         "front_speed": front_speed(an),
         "max_compression": float(np.nanmax(an["max_compression"].values)),
         "energy_ratio_end": float(e_end / e[0]) if e[0] != 0 else np.nan,
-        "mixing_end": float(an["mixing"].values[-1]),
+        **_energy_peak(an),
+        "mixing_start": float(mixing[0]),
+        "mixing_end": float(mixing[-1]),
+        "rho_dev0_median": float(an.attrs.get("initial_density_deviation_median", np.nan)),
+        "rho_dev0_mean": float(an.attrs.get("initial_density_deviation_mean", np.nan)),
+        "H_max": _finite_max(an["H"].values) if "H" in an else np.nan,
+        **_column_rise(an),
         "max_radius": float(np.nanmax(an["max_radius"].values)) if "max_radius" in an
         else float("nan"),
         "r_max": float(an.attrs.get("circle_r_max", np.nan)),
@@ -581,9 +808,26 @@ def validate_against_experiment(paths, points, surge_csv, height_csv, shift_T: f
         with xr.open_dataset(path, decode_times=False) as an:
             an = an.load()
         a = float(an.attrs["dam_break_width"])
+        g = float(np.hypot(*np.atleast_1d(an.attrs["g"]))) or G_STANDARD
+        h0 = float(an.attrs.get("dam_break_height", 2 * a))
         row = {"point": point, **parse_point(point, typed=True), "N": int(an.attrs["N"]),
                "status": an.attrs["status"], "a": a, "kappa": float(an.attrs["kappa"]),
-               "mu": float(an.attrs["mu"]), "beta": float(an.attrs["beta"])}
+               "mu": float(an.attrs["mu"]), "beta": float(an.attrs["beta"]),
+               "t_end": float(an["time"].values[-1]),
+               "spacing": float(an.attrs["spacing"]),
+               # the state it starts from: the measured density deviation, and the one
+               # hydrostatic equilibrium needs at the floor, g h0 / kappa
+               "rho_dev0_median": float(an.attrs.get("initial_density_deviation_median",
+                                                     np.nan)),
+               "rho_dev0_mean": float(an.attrs.get("initial_density_deviation_mean", np.nan)),
+               "hydrostatic_dev_floor": g * h0 / float(an.attrs["kappa"]),
+               "H_max": _finite_max(an["H"].values), **_column_rise(an)}
+        xmin = _domain(an)[0]
+        for name, *_ in FRONT_DEFINITIONS[1:]:
+            if name in an:  # the sensitivity of the raw comparison to the front definition
+                z = compare_with_experiment(an["T"], (an[name] - xmin) / a, surge["T"],
+                                            surge["Z"], 0.0)
+                row[f"rms_Z_raw_{name}"] = z["rms"]
         for label, shift in (("raw", 0.0), ("shifted", shift_T)):
             z = compare_with_experiment(an["T"], an["Z"], surge["T"], surge["Z"], shift)
             hh = compare_with_experiment(an["tau"], an["H"], height["tau"], height["H"],
@@ -598,5 +842,7 @@ def validate_against_experiment(paths, points, surge_csv, height_csv, shift_T: f
             for (tau, Hexp, d) in zip(height["tau"], height["H"], hh["diff"]):
                 pts.append({"point": point, "N": row["N"], "table": "height", "shift": label,
                             "time_scaled": tau, "experiment": Hexp, "difference": d})
+        # the same raw comparison under the declared front definition, under its own name
+        row["rms_Z_raw_front"] = row["rms_Z_raw"]
         rows.append(row)
     return pd.DataFrame(rows), pd.DataFrame(pts)

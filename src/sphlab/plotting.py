@@ -201,11 +201,21 @@ def wall_losses(table):
     plt = _plt()
     t = table.sort_values("beta")
     fig, ax = plt.subplots(figsize=(4.8, 3.6), constrained_layout=True)
-    ax.plot(t["beta"], 1 - t["energy_ratio_end"], "o-", color=OKABE_ITO[0])
+    lost = 1 - t["energy_ratio_end"].to_numpy(dtype=float)
+    ax.plot(t["beta"], lost, "o-", color=OKABE_ITO[0])
+    # the axis follows the data: a negative 'loss' (the energy grew) stays in view
+    ax.axhline(0.0, color="k", lw=0.8, ls=":")
+    finite = lost[np.isfinite(lost)]
+    if finite.size:
+        lo, hi = min(0.0, float(finite.min())), max(0.0, float(finite.max()))
+        pad = 0.1 * (hi - lo) or 0.05
+        ax.set_ylim(lo - pad, hi + pad)
+    if finite.size and finite.min() < 0:
+        ax.text(0.02, 0.03, "below 0: the total energy grew", transform=ax.transAxes,
+                fontsize=7, color="0.3")
     ax.set_xlabel("wall damping beta (1)")
     ax.set_ylabel("energy lost by t_end, 1 - E(t_end)/E(0) (1)")
     ax.set_title("E = kinetic + potential + internal", fontsize=9)
-    ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
     return fig
 
@@ -300,8 +310,10 @@ def snapshot_grid(runs: list, labels: list[str], times, color_by: str = "fluid")
                 mappable = scatter_frame(ax, ds, i, color_by=color_by, size=size,
                                          vmax=vmax) or mappable
             draw_boundary(ax, ds.attrs, lw=1.0)
-            ax.set_xlim(xmin, xmax)
-            ax.set_ylim(ymin, ymax)
+            # a circle's hashing box (dotted) is the domain: a margin keeps it off the frame
+            pad = 0.04 * (xmax - xmin) if ds.attrs.get("boundary") == "circle" else 0.0
+            ax.set_xlim(xmin - pad, xmax + pad)
+            ax.set_ylim(ymin - pad, ymax + pad)
             ax.set_aspect("equal")
             ax.tick_params(labelsize=6)
             if r == 0:
@@ -412,7 +424,10 @@ def validation_curves(analyses: list, labels: list[str], exp, shift: float, whic
             ax.set_xlabel("tau = t sqrt(g/a) (1)")
             ax.set_ylabel("H = h / 2a (1)")
             ax.set_xlim(0, float(exp["tau"].max()) + 0.3)
-            ax.set_ylim(0, 1.05)
+            top = max([1.05, *[float(np.nanmax(an["H"].values)) * 1.05 for an in analyses
+                               if np.isfinite(an["H"].values).any()]])
+            ax.set_ylim(0, top)  # the simulated H may start above 1 (the column expands)
+            ax.axhline(1.0, color="0.5", lw=0.6, ls=":")
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=7)
@@ -500,7 +515,21 @@ def _case(ds) -> tuple[str, str, float]:
         cfg = yaml.safe_load(ds.attrs.get("config", "")) or {}
         dens = (cfg.get("physics") or {}).get("density", "seed")
     rho0 = np.atleast_1d(ds.attrs.get("fluid_rho0", [1.0, 1.0])).astype(float)
-    return str(dens), str(ds.attrs.get("dam_break_layout", "")), float(rho0.max() / rho0.min())
+    return str(dens), str(ds.attrs.get("dam_break_layout", "")), float(rho0[-1] / rho0[0])
+
+
+def _ratio_label(layout: str, key: float) -> str:
+    """'1 : 4, heavy on top' / '1 : 4, light on top' (top_bottom: fluid 1 on top), '1 : 4,
+    heavy right' / 'heavy left' (side_by_side: fluid 1 on the right), '1 : 1'; ``key`` is
+    rho0 of fluid 1 / rho0 of fluid 0."""
+    ratio = key if key >= 1 else 1.0 / key
+    text = f"1 : {ratio:g}"
+    if key != 1:
+        heavier_one = key > 1
+        text += {"top_bottom": ", heavy on top" if heavier_one else ", light on top",
+                 "side_by_side": ", heavy right" if heavier_one else ", heavy left"
+                 }.get(layout, "")
+    return text
 
 
 def _panels(items, layouts=None):
@@ -517,7 +546,7 @@ def _panels(items, layouts=None):
     return {k: sorted(v, key=lambda e: e[0]) for k, v in groups.items()}, forms, lays
 
 
-_LAYOUT_NAME = {"top_bottom": "heavy over light (Rayleigh-Taylor)",
+_LAYOUT_NAME = {"top_bottom": "one layer over the other",
                 "side_by_side": "side by side (lock exchange)"}
 
 
@@ -555,24 +584,30 @@ def _mark_end(ax, an, y, color):
 
 def fig_mixing_index(data):
     def draw(ax, ratio, an, color):
-        ax.plot(an["time"], an["mixing"], color=color, label=f"1 : {ratio:g}")
+        ax.plot(an["time"], an["mixing"], color=color, label=_ratio_label(_case(an)[1], ratio))
         _mark_end(ax, an, float(an["mixing"].values[-1]), color)
         ax.set_ylim(0, 1)
     return _grid_of_panels(data.analyses, draw, "entropy mixing index (1)")
 
 
+def _com_separation(an):
+    """Heavy minus light centre-of-mass height (m) of a two-fluid analysis."""
+    if "com_separation" in an:
+        return an["com_separation"].values
+    rho0 = np.atleast_1d(an.attrs["fluid_rho0"])
+    heavy = 0 if rho0[0] > rho0[1] else 1
+    return (an["com_y"].sel(fluid=heavy) - an["com_y"].sel(fluid=1 - heavy)).values
+
+
 def fig_mixing_com(data):
     def draw(ax, ratio, an, color):
-        _, layout, _ = _case(an)
-        var = "com_x" if layout == "side_by_side" and "com_x" in an else "com_y"
-        rho0 = np.atleast_1d(an.attrs["fluid_rho0"])
-        heavy = 0 if rho0[0] > rho0[1] else 1
-        for f, style in ((heavy, "-"), (1 - heavy, "--")):
-            ax.plot(an["time"], an[var].sel(fluid=f), style, color=color,
-                    label=f"1 : {ratio:g}" if f == heavy else None)
-        ax.set_ylabel(f"centre of mass: {var[-1]} (m)")  # the coordinate plotted
-    fig = _grid_of_panels(data.analyses, draw, "centre of mass (m)", sharey=False)
-    fig.suptitle("solid: heavy fluid; dashed: light fluid", fontsize=8)
+        sep = _com_separation(an)
+        ax.plot(an["time"], sep, "-", color=color, label=_ratio_label(_case(an)[1], ratio))
+        _mark_end(ax, an, float(sep[-1]), color)
+    fig = _grid_of_panels(data.analyses, draw,
+                          "heavy minus light\ncentre-of-mass height (m)", sharey=False)
+    fig.suptitle("falling: the heavy fluid sinks relative to the light; both layers "
+                 "settling together leave it unchanged", fontsize=8)
     return fig
 
 
@@ -580,7 +615,8 @@ def fig_mixing_fronts(data):
     def draw(ax, ratio, an, color):
         if "front_heavy" not in an:
             return
-        ax.plot(an["time"], an["front_heavy"], "-", color=color, label=f"1 : {ratio:g}")
+        ax.plot(an["time"], an["front_heavy"], "-", color=color,
+                label=_ratio_label(_case(an)[1], ratio))
         ax.plot(an["time"], an["front_light"], "--", color=color)
         _mark_end(ax, an, float(an["front_heavy"].values[-1]), color)
         fill = float(an.attrs["fill_depth"])
@@ -595,43 +631,75 @@ def fig_mixing_fronts(data):
 
 
 def fig_mixing_froude(data):
+    from sphlab.analysis import BENJAMIN_FROUDE
+
     plt = _plt()
     t = data.summary
     fig, axes = plt.subplots(1, 2, figsize=(8.4, 3.4), sharey=True, constrained_layout=True)
     lock = t[t["layout"] == "side_by_side"]
+    arrangement = (lock["arrangement"].fillna("") if "arrangement" in lock
+                   else lock["layout"].map(lambda _: ""))
     forms = sorted(lock["density"].unique(), key=lambda d: (d != "seed", d))
     markers = ("o", "s", "^", "D")
+    nothing = True
     for ax, side in zip(axes, ("heavy", "light")):
-        for i, form in enumerate(forms):
-            g = lock[lock["density"] == form].sort_values("rho_ratio")
-            ax.plot(g["rho_ratio"], g[f"froude_{side}"], marker=markers[i % 4],
-                    color=OKABE_ITO[i], label=form)
-        ax.axhline(0.5, color="k", ls=":", lw=1, label="Benjamin (1968): 1/2")
-        ratios = lock["rho_ratio"].to_numpy(dtype=float)
-        ratios = ratios[np.isfinite(ratios) & (ratios > 0)]
-        if ratios.size:  # the x range from the cases, so a log axis never lacks data
-            ax.set_xscale("log")
-            ax.set_xlim(0.8 * ratios.min(), 1.25 * ratios.max())
-        if not np.isfinite(lock[f"froude_{side}"].to_numpy(dtype=float)).any():
-            ax.text(0.5, 0.6, "no front fitted over a constant-speed phase",
-                    transform=ax.transAxes, ha="center", fontsize=7)
+        values = lock[f"froude_{side}"].to_numpy(dtype=float) if len(lock) else np.zeros(0)
+        if np.isfinite(values).any():
+            nothing = False
+            for i, form in enumerate(forms):
+                for j, arr in enumerate(sorted(set(arrangement))):
+                    g = lock[(lock["density"] == form) & (arrangement == arr)]
+                    g = g.sort_values("rho_ratio")
+                    if not np.isfinite(g[f"froude_{side}"].to_numpy(dtype=float)).any():
+                        continue
+                    ax.plot(g["rho_ratio"], g[f"froude_{side}"], marker=markers[i % 4],
+                            ls="-" if j == 0 else "--", color=OKABE_ITO[i],
+                            mfc=None if j == 0 else "none",
+                            label=f"{form}" + (f", {arr}" if arr else ""))
+            ratios = lock["rho_ratio"].to_numpy(dtype=float)
+            ratios = ratios[np.isfinite(ratios) & (ratios > 0)]
+            if ratios.size and ratios.max() / ratios.min() >= 10:
+                ax.set_xscale("log")  # a log axis only where the ratios span a decade
+            if ratios.size:
+                ax.set_xticks(sorted(set(ratios)), [f"{r:g}" for r in sorted(set(ratios))])
+                ax.minorticks_off()
+        else:
+            ax.text(0.5, 0.8, "no front fitted over a\nconstant-speed phase:\nnothing to plot",
+                    transform=ax.transAxes, ha="center", va="center", fontsize=9,
+                    bbox={"facecolor": "white", "edgecolor": "0.7"})
+            ax.set_xticks([])
+        ax.axhline(BENJAMIN_FROUDE, color="k", ls=":", lw=1,
+                   label=f"Benjamin (1968): {BENJAMIN_FROUDE:g}")
         ax.set_xlabel("rest-density ratio rho_heavy / rho_light (1)")
         ax.set_title(f"{side} current", fontsize=9)
         ax.grid(alpha=0.3)
+    if nothing:
+        axes[0].set_ylim(0, 2 * BENJAMIN_FROUDE)
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=7)
+    fig.legend(handles, labels, loc="outside lower center", ncol=max(1, len(labels)),
+               fontsize=7)
     axes[0].set_ylabel("Froude number U / sqrt(g' H) (1)")
     return fig
 
 
 def fig_mixing_zone(data):
+    from sphlab.analysis import RESOLVED_SPACINGS
+
     def draw(ax, ratio, an, color):
         if "mixing_zone" not in an:
             return
-        ax.plot(an["time"], an["mixing_zone"], color=color, label=f"1 : {ratio:g}")
-        _mark_end(ax, an, float(an["mixing_zone"].values[-1]), color)
-    return _grid_of_panels(data.analyses, draw, "mixing-zone width W (m)",
-                           layouts=("top_bottom",))
+        w = an["mixing_zone"].values
+        ax.plot(an["time"], w - w[0], color=color, label=_ratio_label(_case(an)[1], ratio))
+        _mark_end(ax, an, float(w[-1] - w[0]), color)
+        s = float(an.attrs["spacing"])
+        ax.axhline(RESOLVED_SPACINGS * s, color="0.5", lw=0.6, ls=":")
+        ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]),
+                    top=max(ax.get_ylim()[1], 1.2 * RESOLVED_SPACINGS * s))
+    fig = _grid_of_panels(data.analyses, draw, "W(t) - W(0) (m)",
+                          layouts=("top_bottom",))
+    fig.suptitle(f"growth of the mixing-zone width; dotted: {RESOLVED_SPACINGS:g} spacings, "
+                 "above which the zone counts as resolved", fontsize=8)
+    return fig
 
 
 def fig_mixing_interface(data):
@@ -639,7 +707,8 @@ def fig_mixing_interface(data):
     heavy-over-light case at ``options.interface_ratio``, one row per formulation."""
     plt = _plt()
     target = float(data.options.get("interface_ratio", 4.0))
-    runs = [ds for ds in data.runs if _case(ds)[1] == "top_bottom"]
+    # heavy over light: fluid 1 (on top) the heavier
+    runs = [ds for ds in data.runs if _case(ds)[1] == "top_bottom" and _case(ds)[2] >= 1]
     if not runs:
         runs = list(data.runs)
     best = min({_case(ds)[2] for ds in runs}, key=lambda r: abs(r - target))
@@ -695,21 +764,29 @@ def fig_mixing_snapshots(data):
     ds0 = data.runs[0]
     xmin, xmax, ymin, ymax = (float(v) for v in np.atleast_1d(ds0.attrs["domain"]))
     aspect = (ymax - ymin) / (xmax - xmin)
+    width = max(3.2, 12.0 / ncol)  # inches a panel: at least 12 in across the figure
     fig, axes = plt.subplots(len(rows), ncol, squeeze=False, constrained_layout=True,
-                             figsize=(2.4 * ncol, 2.4 * aspect * len(rows) + 0.8))
+                             figsize=(width * ncol, (width * aspect + 0.55) * len(rows) + 0.5))
     for r, (form, lay) in enumerate(rows):
-        for c, (ratio, ds) in enumerate(groups.get((lay, form), [])):
+        cases = groups.get((lay, form), [])
+        for c in range(len(cases), ncol):
+            axes[r][c].axis("off")
+        for c, (ratio, ds) in enumerate(cases):
             ax = axes[r][c]
             i = ds.sizes["time"] - 1
-            scatter_frame(ax, ds, i, size=max(0.2, 1500.0 / ds.sizes["particle"]))
+            # markers about one lattice spacing across (points^2)
+            dot = float(ds.attrs["spacing"]) / (xmax - xmin) * width * 72.0
+            scatter_frame(ax, ds, i, size=max(0.5, 0.8 * dot * dot))
             draw_boundary(ax, ds.attrs, lw=0.8)
             ax.set_xlim(xmin, xmax)
             ax.set_ylim(ymin, ymax)
             ax.set_aspect("equal")
-            ax.tick_params(labelsize=5)
+            ax.tick_params(labelsize=7)
             status = ds.attrs.get("status", "")
-            ax.set_title(f"{form}, {lay}, 1 : {ratio:g}\nt = "
-                         f"{float(ds['time'].values[i]):.2f} s ({status})", fontsize=6)
+            ax.set_title(f"{form}, {_LAYOUT_NAME.get(lay, lay)}, {_ratio_label(lay, ratio)}: "
+                         f"t = {float(ds['time'].values[i]):.2f} s ({status})", fontsize=8)
+            ax.set_xlabel("x (m)", fontsize=7)
+            ax.set_ylabel("y (m)", fontsize=7)
     _fluid_legend(fig, data.runs)  # which colour is the heavy fluid
     return fig
 

@@ -21,7 +21,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sphlab.analysis import predicted_kappa_limit, predicted_mu_limit
+from sphlab.analysis import (
+    BENJAMIN_FROUDE,
+    RESOLVED_SPACINGS,
+    predicted_kappa_limit,
+    predicted_mu_limit,
+)
 from sphlab.io import write_atomically
 from sphlab.study import KINDS, SNAPSHOTS, options_of, ordered_sweeps, point_label, points
 
@@ -145,48 +150,130 @@ def _behaviour_text(km: pd.DataFrame, mu_slice: float, kappa_slice: float) -> di
                        hi["energy_ratio_end"])
             + " and " + _from_to("the front speed", lo["front_speed"], hi["front_speed"], "m/s")
             + ".")
+    full_mu = km[km["kappa"] == k0].sort_values("mu")
+    if len(ok_mu) >= 2:
+        mu_effect = ("What mu does to the flow in this sweep is the change above, from "
+                     f"{plural(len(ok_mu), 'stable run')} at kappa = {_fmt(k0)}.")
+    else:
+        failed = full_mu[full_mu["status"] != "ok"]
+        said = "; ".join(
+            f"mu = {_fmt(r['mu'])}: unstable (`{r['fail_kind']}`) after "
+            f"{_fmt(r['fail_step'] * r['dt'])} s, E/E(0) = {_fmt(r['energy_ratio_end'])} at "
+            "its last frame" for _, r in failed.iterrows())
+        mu_effect = (f"At kappa = {_fmt(k0)}, {len(ok_mu)} of the "
+                     f"{plural(len(full_mu), 'run')} over mu ran to the end"
+                     + (f" (mu = {_fmt(ok_mu['mu'].iloc[0])})" if len(ok_mu) == 1 else "")
+                     + ", so this sweep does not show how mu changes a stable flow"
+                     + (f" ({said})." if said else "."))
     rename = {"front_speed": "front speed (m/s)", "max_compression": "max compression",
               "energy_ratio_end": "E(t_end)/E(0)"}
-    return {"behaviour_sentences": " ".join(sentences),
+    return {"behaviour_sentences": " ".join(sentences), "mu_effect": mu_effect,
             "table_by_kappa": _md_table(by_k.rename(columns=rename)),
             "table_by_mu": _md_table(by_mu.rename(columns=rename)),
             "slice_mu": _fmt(mu0), "slice_kappa": _fmt(k0)}
 
 
 def _beta_text(bt: pd.DataFrame) -> dict:
-    t = bt.sort_values("beta")[["beta", "status", "energy_ratio_end"]].copy()
+    cols = ["beta", "status", "energy_ratio_end", "energy_ratio_max", "t_energy_max"]
+    t = bt.sort_values("beta")[[c for c in cols if c in bt]].copy()
     t["energy lost"] = 1 - t["energy_ratio_end"]
     ok = t[t["status"] == "ok"]
+    def change(r):
+        lost = float(r["energy lost"])
+        verb = "lost" if lost >= 0 else "gained"
+        return f"{verb} {_fmt(abs(lost))} of its total energy at beta = {_fmt(r['beta'])}"
+
     text = ""
-    if len(ok) >= 2:
-        text = (f"By the end of the run the dam break has lost {_fmt(ok['energy lost'].iloc[0])}"
-                f" of its total energy at beta = {_fmt(ok['beta'].iloc[0])} and "
-                f"{_fmt(ok['energy lost'].iloc[-1])} at beta = {_fmt(ok['beta'].iloc[-1])}.")
-    return {"beta_sentences": text,
-            "table_beta": _md_table(t.rename(columns={"energy_ratio_end": "E(t_end)/E(0)"}))}
+    if len(ok):
+        text = ("By the end of the run the dam break has "
+                + " and ".join(change(r) for _, r in ok.iloc[[0, -1]].drop_duplicates(
+                    subset="beta").iterrows()) + ".")
+    grew = ok[ok["energy_ratio_end"] > 1.0]
+    if len(grew):
+        where = ", ".join(f"beta = {_fmt(r['beta'])} (E(t_end)/E(0) = "
+                          f"{_fmt(r['energy_ratio_end'])})" for _, r in grew.iterrows())
+        text += (f" At {where} the total energy grew: a negative 'energy lost'. "
+                 "Walls with beta <= 1 can only take energy out, so where the energy grows "
+                 "this sweep measures the scheme's lack of energy conservation, not the "
+                 "damping at the walls.")
+    if "energy_ratio_max" in ok and len(ok) and ok["energy_ratio_max"].max() > 1.0:
+        peaks = ", ".join(f"{_fmt(r['energy_ratio_max'])} x E(0) at t = "
+                          f"{_fmt(r['t_energy_max'])} s (beta = {_fmt(r['beta'])})"
+                          for _, r in ok.iterrows())
+        text += f" The largest total energy during each stable run: {peaks}."
+        growth = float(ok["energy_ratio_max"].max() - 1.0)
+        spread = float(np.ptp(ok["energy_ratio_end"])) if len(ok) > 1 else 0.0
+        if len(ok) > 1 and growth > spread:
+            text += (f" That growth ({_fmt(growth)} of E(0)) is larger than the spread of "
+                     f"E(t_end)/E(0) between the betas ({_fmt(spread)}), so it swamps any "
+                     "difference the walls make.")
+    rename = {"energy_ratio_end": "E(t_end)/E(0)", "energy_ratio_max": "max E(t)/E(0)",
+              "t_energy_max": "t of max E (s)"}
+    return {"beta_sentences": text, "table_beta": _md_table(t.rename(columns=rename))}
+
+
+# Reference values typed into the code: the report names each with its source where it
+# uses it, and the header lists them (sphlab.report.typed_in_text).
+VALIDATION_GOALS = {"Z": 0.10, "H": 0.05}
+GOALS_SOURCE = ("the project's own goals for this verification, set with the study, not "
+                "values from Martin & Moyce or another publication")
+
+
+def typed_in_text(gate_shift=None) -> str:
+    """What the report's numbers rest on besides the records: the reference values."""
+    parts = [f"the validation goals RMS Z <= {_fmt(VALIDATION_GOALS['Z'])} and RMS H <= "
+             f"{_fmt(VALIDATION_GOALS['H'])} ({GOALS_SOURCE})",
+             f"Benjamin's (1968) Froude number {_fmt(BENJAMIN_FROUDE)} of an energy-conserving "
+             "gravity current"]
+    if gate_shift is not None and math.isfinite(float(gate_shift)):
+        parts.append(f"the gate shift {_fmt(gate_shift)} in T (`experiment.gate_shift_T` of "
+                     "the study config)")
+    return ("The reference values typed into the code or the study config are "
+            + "; ".join(parts) + "; the parameters of each definition are stated with it.")
+
+
+# the front definitions of the validation's sensitivity (columns of validation.csv)
+FRONT_COLUMNS = (("rms_Z_raw_front_cells_1_5", "cells of 1.5 spacings"),
+                 ("rms_Z_raw_front", "cells of 2 spacings (declared)"),
+                 ("rms_Z_raw_front_cells_3", "cells of 3 spacings"),
+                 ("rms_Z_raw_front_particles", "foremost particle + s/2"))
+
+
+def _met(value, goal) -> str:
+    if not np.isfinite(value):
+        return "not assessed (no value)"
+    return "met" if value <= goal else "not met"
 
 
 def _validation_text(val: pd.DataFrame) -> dict:
     cols = ["N", "status", "rms_Z_raw", "rms_Z_shifted", "rms_H_raw", "rms_H_shifted",
-            "n_Z_raw", "n_H_raw"]
+            "n_Z_raw", "n_Z_shifted", "n_H_raw", "n_H_shifted"]
     full = val.sort_values("N")
-    t = full[cols]
+    t = full[[c for c in cols if c in full]]
     finest = full.iloc[-1]
-    met_z = finest["rms_Z_shifted"] <= 0.10 or finest["rms_Z_raw"] <= 0.10
-    met_h = finest["rms_H_shifted"] <= 0.05 or finest["rms_H_raw"] <= 0.05
+    goal_z, goal_h = VALIDATION_GOALS["Z"], VALIDATION_GOALS["H"]
+
+    def n(col):
+        return int(finest[col]) if col in finest and pd.notna(finest[col]) else "n/a"
+
     text = (
-        f"At the finest resolution (N = {int(finest['N'])}) the RMS of Z_sim - Z_exp over "
-        f"the {int(finest['n_Z_raw'])} points of Table 2 is {_fmt(finest['rms_Z_raw'])} raw "
-        f"and {_fmt(finest['rms_Z_shifted'])} with the gate shift; the RMS of H_sim - H_exp "
-        f"over the {int(finest['n_H_raw'])} points of Table 6 is {_fmt(finest['rms_H_raw'])} "
-        f"raw and {_fmt(finest['rms_H_shifted'])} shifted. The goal (RMS Z <= 0.10, "
-        f"RMS H <= 0.05) is {'met' if met_z else 'not met'} for the front and "
-        f"{'met' if met_h else 'not met'} for the height.")
+        f"At the finest resolution (N = {int(finest['N'])}) the RMS of Z_sim - Z_exp is "
+        f"{_fmt(finest['rms_Z_raw'])} raw (over the {n('n_Z_raw')} points of Table 2 inside "
+        f"the simulated time) and {_fmt(finest['rms_Z_shifted'])} with the gate shift "
+        f"({n('n_Z_shifted')} points); the RMS of H_sim - H_exp is {_fmt(finest['rms_H_raw'])} "
+        f"raw ({n('n_H_raw')} points of Table 6) and {_fmt(finest['rms_H_shifted'])} shifted "
+        f"({n('n_H_shifted')} points). **Verdict**, on one declared measure, the raw "
+        f"comparison (no gate shift) with the front and the height as cell edges of 2 "
+        f"spacings: the goals RMS Z <= {_fmt(goal_z)} and RMS H <= {_fmt(goal_h)} "
+        f"({GOALS_SOURCE}) are {_met(finest['rms_Z_raw'], goal_z)} for the front and "
+        f"{_met(finest['rms_H_raw'], goal_h)} for the height. The shifted RMS is reported, "
+        "not judged.")
     if "mean_Z_raw" in finest and pd.notna(finest["mean_Z_raw"]):
         ahead = finest["mean_Z_raw"] > 0
         text += (f" On average the simulated front is {'ahead of' if ahead else 'behind'} the "
                  f"experiment by {_fmt(abs(finest['mean_Z_raw']))} in Z (raw).")
     return {"validation_sentences": text, "table_validation": _md_table(t),
+            **_front_sensitivity(full, goal_z), **_initial_state_text(full),
             "n_resolutions": str(len(t)),
             "column_a": _fmt(float(finest["a"])) if "a" in finest else "n/a",
             "validation_params": (f"kappa = {_fmt(finest['kappa'])} (sound speed "
@@ -194,6 +281,61 @@ def _validation_text(val: pd.DataFrame) -> dict:
                                   f"{_fmt(finest['mu'])}, beta = {_fmt(finest['beta'])}")
             if "kappa" in finest else "n/a",
             "resolutions": ", ".join(str(int(n)) for n in t["N"])}
+
+
+def _front_sensitivity(full: pd.DataFrame, goal: float) -> dict:
+    """RMS Z (raw) under each front definition, per resolution, and what it does to the
+    verdict at the finest one."""
+    present = [(c, label) for c, label in FRONT_COLUMNS if c in full]
+    if len(present) < 2:
+        return {"front_sensitivity": "", "table_front_sensitivity": ""}
+    table = full[["N", *[c for c, _ in present]]].rename(
+        columns={c: f"RMS Z, {label}" for c, label in present})
+    finest = full.iloc[-1]
+    values = {label: float(finest[c]) for c, label in present}
+    lo = min(values, key=values.get)
+    hi = max(values, key=values.get)
+    n_met = sum(v <= goal for v in values.values())
+    step = ""
+    if {"spacing", "a"} <= set(finest.index):
+        step = (f"A cell-edge front moves in steps of one cell: 2 spacings are "
+                f"{_fmt(2 * finest['spacing'] / finest['a'])} in Z at N = {int(finest['N'])}. ")
+    verdict = ("the verdict on the front is the same under every definition" if n_met in
+               (0, len(values)) else
+               f"the goal is met under {n_met} of the {len(values)} definitions, so at this "
+               "resolution the verdict on the front depends on how the front is defined")
+    text = (step + f"Measured with the same runs, the raw RMS Z at N = {int(finest['N'])} "
+            f"ranges from {_fmt(values[lo])} ({lo}) to {_fmt(values[hi])} ({hi}): {verdict}.")
+    return {"front_sensitivity": text, "table_front_sensitivity": _md_table(table)}
+
+
+def _initial_state_text(full: pd.DataFrame) -> dict:
+    """The state the column starts from, measured from the records' first frame."""
+    need = {"rho_dev0_median", "hydrostatic_dev_floor", "column_top_rise", "H_max"}
+    if not need <= set(full.columns):
+        return {"initial_state": ""}
+    finest = full.iloc[-1]
+    dev, hyd = float(finest["rho_dev0_median"]), float(finest["hydrostatic_dev_floor"])
+    if not (np.isfinite(dev) and np.isfinite(hyd)):
+        return {"initial_state": ""}
+    mean_value = float(finest["rho_dev0_mean"]) if "rho_dev0_mean" in finest else np.nan
+    mean_text = "0 to round-off" if abs(mean_value) < 1e-9 else f"{mean_value:+.3g}"
+    mean = (f" (the mass normalisation holds the mean at {mean_text}, "
+            "so the particles below rho0, those with fewer neighbours at the free surface "
+            "and the walls, are the minority)") if "rho_dev0_mean" in finest else ""
+    rest = "the column starts more compressed than at rest" if dev > hyd else (
+        "the column starts within the hydrostatic compression")
+    rises = "; ".join(f"N = {int(r['N'])}: the top rises {_fmt(1000 * r['column_top_rise'])} mm "
+                      f"by t = {_fmt(r['t_column_top_rise'])} s and H reaches "
+                      f"{_fmt(r['H_max'])}" for _, r in full.iterrows()
+                      if np.isfinite(r["column_top_rise"]))
+    text = (f"**The start is not at rest.** In the first frame (t = 0) the median particle of "
+            f"the column at N = {int(finest['N'])} has rho/rho0 - 1 = {dev:+.3g}{mean}, "
+            f"{_fmt(dev / hyd)} x the largest compression hydrostatic equilibrium needs, "
+            f"g h0 / kappa = {_fmt(hyd)} at the floor: {rest}. Released, it expands before it "
+            f"collapses ({rises})"
+            + ("; H above 1 is this expansion." if (full["H_max"] > 1).any() else "."))
+    return {"initial_state": text}
 
 
 def _circle_text(ct: pd.DataFrame | None) -> dict:
@@ -222,6 +364,10 @@ def _open_text(rows: pd.DataFrame, fluxes: bool) -> dict:
         if pd.notna(r.get("n_active_max")):
             lo, hi = int(r["n_active_min"]), int(r["n_active_max"])
             text += f", {lo} particles throughout" if lo == hi else f", {lo} to {hi} particles"
+            cap = r.get("n_capacity")
+            if lo != hi and pd.notna(cap):
+                text += (f" of {int(cap)} slots (`particles.max_particles`: the cap was "
+                         + ("reached)" if hi >= int(cap) else "not reached)"))
         if fluxes and pd.notna(r.get("mass_in_rate")):
             text += (f", mass flux in {_fmt(r['mass_in_rate'])} and out "
                      f"{_fmt(r['mass_out_rate'])} kg m-1 s-1 over the second half "
@@ -260,35 +406,34 @@ def _section_walls(sw: dict) -> dict:
     return _beta_text(pd.read_csv(sw["summary"]))
 
 
-BENJAMIN_FROUDE = 0.5  # Benjamin (1968): energy-conserving current filling half the depth
-
-
 def _form_order(forms) -> list[str]:
     return sorted(set(forms), key=lambda d: (d != "seed", d))
 
 
 def _mixing_cases(mx: pd.DataFrame, analyses: dict) -> pd.DataFrame:
-    """The summary rows of a mixing sweep with, from the analyses, the failure reason and
-    the density deviation of the first frame."""
+    """The summary rows of a mixing sweep with, from the analyses, the failure reason, the
+    density deviation of the first frame and the times (after t = 0) at which the mixing
+    index is exactly 0 again after it had risen."""
     t = mx.copy()
-    reasons, dev0, heavy_dy, heavy_dx = [], [], [], []
+    reasons, dev0, zero_again, first_rise = [], [], [], []
     for point in t["point"]:
         an = analyses.get(point)
         if an is None:
             reasons.append("")
             dev0.append(np.nan)
-            heavy_dy.append(np.nan)
-            heavy_dx.append(np.nan)
+            zero_again.append(())
+            first_rise.append(np.nan)
             continue
         reasons.append(str(an.attrs.get("unstable_reason", "")))
         dev0.append(float(an["max_compression"].values[0]))
-        rho0 = np.atleast_1d(an.attrs.get("fluid_rho0", [1.0, 1.0]))
-        heavy = 0 if rho0[0] > rho0[1] else 1
-        com = an["com_y"].sel(fluid=heavy).values
-        heavy_dy.append(float(com[-1] - com[0]))
-        comx = an["com_x"].sel(fluid=heavy).values if "com_x" in an else [np.nan]
-        heavy_dx.append(float(comx[-1] - comx[0]))
-    return t.assign(reason=reasons, dev0=dev0, heavy_dy=heavy_dy, heavy_dx=heavy_dx)
+        m, times = an["mixing"].values, an["time"].values
+        risen = np.maximum.accumulate(np.nan_to_num(m) > 0)
+        back = np.flatnonzero((m == 0) & np.concatenate([[False], risen[:-1]]))
+        zero_again.append(tuple(float(times[i]) for i in back))
+        above = np.flatnonzero(np.nan_to_num(m) > 0)
+        first_rise.append(float(times[above[0]]) if above.size else np.nan)
+    return t.assign(reason=reasons, dev0=dev0, mixing_zero_again=zero_again,
+                    mixing_first_rise=first_rise)
 
 
 def _ratio_text(r) -> str:
@@ -301,7 +446,133 @@ def _deviation(fr) -> str:
     return f"{_fmt(fr)} ({100 * (fr - BENJAMIN_FROUDE) / BENJAMIN_FROUDE:+.0f} %)"
 
 
-def _mixing_text(t: pd.DataFrame, interface_ratio: float) -> dict:
+def _case_text(r) -> str:
+    """'`seed` heavy on top 1:4' for sentences."""
+    return f"`{r['density']}` {r['arrangement'] or r['layout']} {_ratio_text(r['rho_ratio'])}"
+
+
+def _times_text(times) -> str:
+    times = list(times)
+    if len(times) == 1:
+        return f"t = {_fmt(times[0])} s"
+    return f"t = {_fmt(min(times))} to {_fmt(max(times))} s ({len(times)} frames)"
+
+
+def _mixing_index_text(t: pd.DataFrame, spacing: float) -> str:
+    """The mixing index at t = 0 and at the end, and what moves it, from the data."""
+    cell = 4.0 * spacing
+    start = t["mixing_start"].dropna()
+    if not len(start):
+        return ""
+    if (start == 0).all():
+        text = ("With the cells aligned with the interface the index is 0 at t = 0 in every "
+                "case (separated layers).")
+    else:
+        text = (f"At t = 0 the index is {_fmt(start.min())} to {_fmt(start.max())} (the "
+                "column `mixing_start`): read each case against its own start "
+                "(`mixing_end` - `mixing_start`).")
+    rise = t["mixing_first_rise"].dropna() if "mixing_first_rise" in t else pd.Series()
+    if (start == 0).all() and len(rise):
+        when = (f"{_fmt(rise.min())} s" if _fmt(rise.min()) == _fmt(rise.max())
+                else f"{_fmt(rise.min())} to {_fmt(rise.max())} s (by case)")
+        text += (f" It stays exactly 0 until t = {when}, "
+                 "the first frame in which a cell holds both fluids.")
+    change = (t["mixing_end"] - t["mixing_start"]).dropna()
+    if len(change):
+        hi = t.loc[change.idxmax()]
+        text += (f" By the last frame it has changed by {_fmt(change.min())} to "
+                 f"{_fmt(change.max())} (largest: {_case_text(hi)}, "
+                 f"{_fmt(hi['mixing_start'])} -> {_fmt(hi['mixing_end'])}).")
+    control = t[t["arrangement"] == "light on top"]
+    if len(control) and len(change):
+        text += (" In the stable control (light on top) it changes by " + ", ".join(
+            f"{_fmt(r['mixing_end'] - r['mixing_start'])} (`{r['density']}`)"
+            for _, r in control.iterrows()) + ".")
+    again = t[t["mixing_zero_again"].map(len) > 0]
+    for _, r in again.iterrows():
+        text += (f" In {_case_text(r)} the index is exactly 0 again at "
+                 f"{_times_text(r['mixing_zero_again'])}: in those frames every cell holds "
+                 "particles of one fluid only, the interface lying along cell edges.")
+    depth = t["fill_depth"].dropna()
+    depth = float(depth.iloc[0]) / spacing if len(depth) else np.nan
+    text += (f" The cells are 4 spacings ({_fmt(cell)} m) wide and the fill is "
+             f"{_fmt(depth)} spacings deep, so a sharp interface that moves off the cell edges "
+             "or tilts raises the index without any interpenetration: the index measures "
+             "where the interface lies against the cells as well as mixing.")
+    return text
+
+
+def _rt_text(rt: pd.DataFrame, spacing: float) -> str:
+    """Sentences on the Rayleigh-Taylor cases and the stable control, from the table."""
+    if not len(rt):
+        return "No Rayleigh-Taylor cases."
+    resolved = RESOLVED_SPACINGS * spacing
+    w0 = rt["mixing_zone_start"].dropna()
+    parts = []
+    if len(w0):
+        parts.append(f"W(0) = {_fmt(w0.min())} m" if w0.min() == w0.max() else
+                     f"W(0) = {_fmt(w0.min())} to {_fmt(w0.max())} m")
+    unstable = rt[rt["arrangement"] == "heavy on top"]
+    if len(unstable):
+        grow = unstable["mixing_zone_max"]
+        parts.append(f"heavy on top, W(t) - W(0) reaches at most {_fmt(grow.max())} m = "
+                     f"{_fmt(grow.max() / spacing)} spacings")
+        fitted = unstable[np.isfinite(unstable["rt_alpha"])]
+        if len(fitted):
+            parts.append("alpha is fitted in " + ", ".join(
+                f"{_case_text(r)} (alpha = {_fmt(r['rt_alpha'])}"
+                + (f", {int(r['n_fit_rt'])} frames)" if pd.notna(r["n_fit_rt"]) else ")")
+                for _, r in fitted.iterrows()))
+        if len(fitted) < len(unstable):
+            parts.append(f"{'no case' if not len(fitted) else 'the other cases'} "
+                         f"{'resolves' if not len(fitted) else 'resolve'} the zone "
+                         f"(W - W(0) > {_fmt(RESOLVED_SPACINGS)} spacings = {_fmt(resolved)} "
+                         "m in at least 3 frames below H/2): alpha not resolved")
+    text = "; ".join(parts) + "." if parts else ""
+    text = text[:1].upper() + text[1:]
+    sep = rt[np.isfinite(rt["com_sep_change"])]
+    for _, r in sep.iterrows():
+        text += (f" {_case_text(r)}: the heavy fluid's centre of mass moves "
+                 f"{_fmt(r['com_dy_heavy'])} m and the light one's {_fmt(r['com_dy_light'])} m, "
+                 f"so the separation (starting at {_fmt(r['com_sep_start'])} m) changes by "
+                 f"{_fmt(r['com_sep_change'])} m.")
+    if len(sep) and len(unstable):
+        text += (" Heavy on top, the separation starts positive: complete mixing would take "
+                 "it to about 0 and a complete overturn to about minus its start value; a "
+                 "settling of both layers together leaves it unchanged.")
+    control = rt[rt["arrangement"] == "light on top"]
+    if len(control):
+        text += (" The stable control (light on top) shows what the lattice, the free surface "
+                 "and the settling do without an unstable stratification: " + "; ".join(
+                     f"{_case_text(r)}: W(t) - W(0) at most {_fmt(r['mixing_zone_max'])} m, "
+                     f"separation change {_fmt(r['com_sep_change'])} m ({r['status']})"
+                     for _, r in control.iterrows()) + ".")
+        failed = control[control["status"] != "ok"]
+        if len(failed):
+            text += (" The control itself became unstable in " + ", ".join(
+                f"`{r['density']}` (at t = {_fmt(r['t_end'])} s)" for _, r in failed.iterrows())
+                     + ": under that formulation the control is no quiet baseline.")
+        pairs = []
+        for _, r in unstable.iterrows():
+            twin = control[(control["density"] == r["density"])
+                           & np.isclose(control["rho_ratio"], r["rho_ratio"])]
+            if len(twin) and np.isfinite(r["mixing_zone_max"]):
+                c = twin.iloc[0]
+                more = r["mixing_zone_max"] > c["mixing_zone_max"]
+                pairs.append(f"`{r['density']}` {_ratio_text(r['rho_ratio'])}: "
+                             f"{_fmt(r['mixing_zone_max'])} m heavy on top against "
+                             f"{_fmt(c['mixing_zone_max'])} m in the control, "
+                             + ("larger" if more else "no larger"))
+        if pairs:
+            text += (" Growth of W against the control at the same ratio: " + "; ".join(pairs)
+                     + ". Where heavy on top grows no more than its stable control, its growth "
+                     "cannot be told apart from what the stable arrangement does.")
+    else:
+        text += " The sweep has no stable light-over-heavy control case."
+    return text
+
+
+def _mixing_text(t: pd.DataFrame, interface_ratio: float, spacing: float = np.nan) -> dict:
     forms = _form_order(t["density"])
     n = len(t)
     # outcomes per formulation
@@ -312,13 +583,15 @@ def _mixing_text(t: pd.DataFrame, interface_ratio: float) -> dict:
         outcome.append(f"`{form}`: {len(g) - len(bad)} of {len(g)} cases ran to the end")
     sentences = ["; ".join(outcome) + "."]
     bad = t[t["status"] != "ok"].sort_values(["density", "layout", "rho_ratio"])
-    diverged = ["| formulation | layout | ratio | t (s) | reason |", "|---|---|---|---|---|"]
+    diverged = ["| formulation | layout | arrangement | ratio | t (s) | reason |",
+                "|---|---|---|---|---|---|"]
     for _, r in bad.iterrows():
-        diverged.append(f"| {r['density']} | {r['layout']} | {_ratio_text(r['rho_ratio'])} | "
-                        f"{_fmt(r['t_end'])} | {r['reason'] or r['fail_kind']} |")
+        diverged.append(f"| {r['density']} | {r['layout']} | {r['arrangement']} | "
+                        f"{_ratio_text(r['rho_ratio'])} | {_fmt(r['t_end'])} | "
+                        f"{r['reason'] or r['fail_kind']} |")
     diverged_table = "\n".join(diverged) if len(bad) else "None: every case ran to the end."
-    # the mechanism at t = 0
-    first = t[(t["layout"] == "top_bottom")]
+    # the mechanism at t = 0, in the unstable arrangement (heavy on top)
+    first = t[(t["layout"] == "top_bottom") & (t["arrangement"] != "light on top")]
     mech = []
     if len(first):
         target = min(first["rho_ratio"].unique(), key=lambda r: abs(r - interface_ratio))
@@ -339,18 +612,20 @@ def _mixing_text(t: pd.DataFrame, interface_ratio: float) -> dict:
     else:
         mech_text = ""
     # lock exchange
-    lock = t[t["layout"] == "side_by_side"].sort_values("rho_ratio")
+    lock = t[t["layout"] == "side_by_side"].sort_values(["rho_ratio", "arrangement"])
     rows, trend = [], []
     for form in forms:
         g = lock[lock["density"] == form]
         for _, r in g.iterrows():
-            rows.append({"formulation": form, "ratio": _ratio_text(r["rho_ratio"]),
+            rows.append({"formulation": form, "arrangement": r["arrangement"],
+                         "ratio": _ratio_text(r["rho_ratio"]),
                          "status": r["status"], "t_end (s)": r["t_end"],
                          "U_heavy (m/s)": r["U_heavy"], "U_light (m/s)": r["U_light"],
                          "Fr_heavy (dev. from 1/2)": _deviation(r["froude_heavy"]),
                          "Fr_light (dev. from 1/2)": _deviation(r["froude_light"]),
                          "U_light/U_heavy": r["U_light"] / r["U_heavy"]
-                         if r["U_heavy"] else np.nan})
+                         if r["U_heavy"] else np.nan,
+                         "com separation change (m)": r["com_sep_change"]})
         both = g[np.isfinite(g["froude_heavy"]) & np.isfinite(g["froude_light"])]
         if len(both):
             parts = [f"{_ratio_text(r['rho_ratio'])}: U_light/U_heavy = "
@@ -362,44 +637,82 @@ def _mixing_text(t: pd.DataFrame, interface_ratio: float) -> dict:
     lock_text = (f"{len(fitted)} of the {len(lock)} lock-exchange cases have at least one front "
                  f"fitted over the constant-speed phase. Speed ratios: " + "; ".join(trend)
                  + ".")
-    # Rayleigh-Taylor
-    rt = t[t["layout"] == "top_bottom"].sort_values("rho_ratio")
+    if len(lock) and not len(fitted):
+        froude_note = ("No front was fitted over a constant-speed phase (between H and L - H "
+                       "from the lock in at least 4 frames), so the Froude figure has no "
+                       "point; it says so.")
+    elif len(lock):
+        froude_note = (f"The Froude figure shows the {plural(len(fitted), 'case')} with a "
+                       "fitted front.")
+    else:
+        froude_note = "There are no lock-exchange cases, so the Froude figure is empty."
+    seps = lock[np.isfinite(lock["com_sep_change"])]
+    if len(seps):
+        lock_text += (" The heavy-minus-light centre-of-mass separation starts at 0 (side by "
+                      "side) and falls as the heavy fluid runs under the light: by the last "
+                      "frame it has changed by " + ", ".join(
+                          f"{_fmt(r['com_sep_change'])} m ({_case_text(r)})"
+                          for _, r in seps.iterrows()) + ".")
+    # Rayleigh-Taylor and its control
+    rt = t[t["layout"] == "top_bottom"].sort_values(["arrangement", "rho_ratio"])
     rt_rows = []
     for form in forms:
         for _, r in rt[rt["density"] == form].iterrows():
-            rt_rows.append({"formulation": form, "ratio": _ratio_text(r["rho_ratio"]),
+            rt_rows.append({"formulation": form, "arrangement": r["arrangement"],
+                            "ratio": _ratio_text(r["rho_ratio"]),
                             "Atwood": r["atwood"], "status": r["status"],
-                            "t_end (s)": r["t_end"], "max W (m)": r["mixing_zone_max"],
-                            "t(W = H/2) (s)": r["t_zone_half"], "alpha": r["rt_alpha"],
-                            "mixing index at t_end": r["mixing_end"],
-                            "heavy centre of mass dy (m)": r["heavy_dy"]})
+                            "t_end (s)": r["t_end"], "W(0) (m)": r["mixing_zone_start"],
+                            "max W - W(0) (m)": r["mixing_zone_max"],
+                            "t(W = H/2) (s)": r["t_zone_half"],
+                            "alpha": r["rt_alpha"] if np.isfinite(r["rt_alpha"])
+                            else "not resolved",
+                            "com separation change (m)": r["com_sep_change"]})
+    index_rows = [{"formulation": r["density"], "layout": r["layout"],
+                   "arrangement": r["arrangement"], "ratio": _ratio_text(r["rho_ratio"]),
+                   "status": r["status"], "mixing_start": r["mixing_start"],
+                   "mixing_end": r["mixing_end"],
+                   "change": r["mixing_end"] - r["mixing_start"],
+                   "first above 0 at t (s)": r["mixing_first_rise"]}
+                  for _, r in t.sort_values(["density", "layout", "arrangement",
+                                             "rho_ratio"]).iterrows()]
     fill = float(t["fill_depth"].dropna().iloc[0]) if t["fill_depth"].notna().any() else np.nan
     return {"mixing_sentences": " ".join(sentences), "mixing_diverged": diverged_table,
             "mixing_mechanism": mech_text, "mixing_lock_text": lock_text,
+            "mixing_froude_note": froude_note,
             "table_lock": _md_table(pd.DataFrame(rows)) if rows else "No lock-exchange cases.",
             "table_rt": _md_table(pd.DataFrame(rt_rows)) if rt_rows else
             "No Rayleigh-Taylor cases.",
+            "mixing_rt_text": _rt_text(rt, spacing),
+            "mixing_index_text": _mixing_index_text(t, spacing),
+            "table_mixing_index": _md_table(pd.DataFrame(index_rows)),
             "mixing_cases": f"{plural(n, 'case')}: formulations {', '.join(forms)}; layouts "
                             f"{', '.join(sorted(t['layout'].unique()))}; rest-density ratios "
-                            f"{_values(t['rho_ratio'])}",
+                            f"{_values(t['rho_ratio'])}; arrangements "
+                            f"{', '.join(sorted(a for a in t['arrangement'].unique() if a))}",
             "fill_depth": _fmt(fill), "benjamin": _fmt(BENJAMIN_FROUDE),
-            "interface_ratio": _fmt(interface_ratio)}
+            "interface_ratio": _fmt(interface_ratio),
+            "mixing_cell": _fmt(4.0 * spacing), "band": _fmt(spacing),
+            "resolved_width": _fmt(RESOLVED_SPACINGS * spacing),
+            "resolved_spacings": _fmt(RESOLVED_SPACINGS)}
 
 
 def _section_mixing(sw: dict) -> dict:
     mx = pd.read_csv(sw["summary"])
     if "density" not in mx:
         mx["density"] = "seed"
-    for col in ("point", "fail_kind", "layout"):
+    for col in ("point", "fail_kind", "layout", "arrangement"):
         if col not in mx:
             mx[col] = ""
+        mx[col] = mx[col].astype(object).where(mx[col].notna(), "")
     for col in ("t_end", "rho_ratio", "atwood", "fill_depth", "U_heavy", "U_light",
-                "froude_heavy", "froude_light", "mixing_zone_max", "t_zone_half", "rt_alpha",
-                "mixing_end"):
+                "froude_heavy", "froude_light", "mixing_zone_start", "mixing_zone_max",
+                "t_zone_half", "rt_alpha", "n_fit_rt", "mixing_start", "mixing_end",
+                "com_sep_start", "com_sep_change", "com_dy_heavy", "com_dy_light", "spacing"):
         if col not in mx:
             mx[col] = np.nan
     t = _mixing_cases(mx, sw.get("analyses") or {})
-    return _mixing_text(t, float(options_of(sw["spec"])["interface_ratio"]))
+    spacing = float(mx["spacing"].dropna().iloc[0]) if mx["spacing"].notna().any() else np.nan
+    return _mixing_text(t, float(options_of(sw["spec"])["interface_ratio"]), spacing)
 
 
 def _section_circle(sw: dict) -> dict:
@@ -410,7 +723,8 @@ def _section_circle(sw: dict) -> dict:
 SCENARIO_NOTES = {
     "balloon": "The showcase throws a heavy balloon into a tank of light fluid over a disc "
                "and a wedge, without and with sideways shaking.",
-    "jet": "The jet seeds particles from a nozzle into a tank up to a cap on N.",
+    "jet": "The jet seeds particles from a nozzle into a tank, into at most "
+           "`particles.max_particles` slots.",
     "tunnel": "The tunnel feeds a channel through an inflow buffer (3 h, moving at the "
               "inflow speed), removes particles more than h past the open ends, and has a "
               "cylinder of fixed particles (plus a geometric disc so that no fluid particle "
@@ -551,6 +865,66 @@ def _energy_text(summary: pd.DataFrame) -> str:
     return text
 
 
+def _one_or_set(series, digits=3) -> str:
+    vals = sorted(set(v for v in series if pd.notna(v)))
+    if not vals:
+        return "n/a"
+    if len(vals) == 1:
+        return _fmt(vals[0], digits)
+    return "{" + ", ".join(_fmt(v, digits) for v in vals) + "}"
+
+
+def run_params(table: pd.DataFrame) -> str:
+    """'N = ..., kappa = ..., mu = ..., beta = ..., t_end = ... s' of the runs of a table
+    (a set where they differ), from the runs' records (the configured t_end)."""
+    parts = []
+    n = table["n_initial"] if "n_initial" in table and table["n_initial"].notna().all() \
+        else table.get("N")
+    if n is not None:
+        text = f"N = {_one_or_set(n)}"
+        if "n_capacity" in table and (table["n_capacity"] != n).any():
+            text += f" (initial; {_one_or_set(table['n_capacity'])} slots)"
+        parts.append(text)
+    for col in ("kappa", "mu", "beta"):
+        if col in table:
+            parts.append(f"{col} = {_one_or_set(table[col])}")
+    t_end = table["t_end_config"] if "t_end_config" in table else table.get("t_end")
+    if t_end is not None:
+        parts.append(f"t_end = {_one_or_set(t_end)} s")
+    return ", ".join(parts)
+
+
+def _with_params(section: str, params: str) -> str:
+    """Every figure caption of a section with the runs' parameters appended."""
+    if not params:
+        return section
+    return re.sub(r"!\[([^\]]*)\]\(", lambda m: f"![{m.group(1)} ({params})](", section)
+
+
+def study_text(files) -> str:
+    """The study files the report comes from, each with the first sentence of its leading
+    comment (what the file says it is)."""
+    parts = []
+    for f in files or []:
+        said = ""
+        try:
+            lines = Path(f).read_text().splitlines()
+        except OSError:
+            lines = []
+        comment = []
+        for line in lines:
+            if not line.startswith("#"):
+                break
+            comment.append(line.lstrip("#").strip())
+        head = " ".join(comment)
+        if head:
+            said = head.split(". ")[0].rstrip(".")
+        parts.append(f"`{f}`" + (f" ({said})" if said else ""))
+    if not parts:
+        return "Study files: not recorded"
+    return "Study files, in the order they apply: " + "; ".join(parts)
+
+
 def build_report(template: str | Path, out: str | Path, *, summary_csv, sweeps: list[dict],
                  settings: dict, sections_dir: str | Path | None = None) -> Path:
     """Fill ``template`` and write ``out`` (Markdown) atomically.
@@ -575,6 +949,8 @@ def build_report(template: str | Path, out: str | Path, *, summary_csv, sweeps: 
         "energy_check": _energy_text(summary),
         "analysis_dir": str(Path(summary_csv).parent),
         "gate_shift": _fmt(settings.get("gate_shift_T", float("nan"))),
+        "study_files": study_text(settings.get("study_files")),
+        "typed_in": typed_in_text(settings.get("gate_shift_T")),
         "figdir": figdir,
     }
     by_name = {sw["name"]: sw for sw in sweeps}
@@ -582,13 +958,19 @@ def build_report(template: str | Path, out: str | Path, *, summary_csv, sweeps: 
     for name in ordered_sweeps({n: sw["spec"] for n, sw in by_name.items()}):
         sw = by_name[name]
         kind = sw["spec"].get("kind", "generic")
+        table = pd.read_csv(sw["summary"])
+        params = run_params(table)
         local = {**ctx, "sweep": name, "scenario": sw.get("scenario", ""),
-                 "n_points": plural(len(pd.read_csv(sw["summary"])), "run"),
+                 "n_points": plural(len(table), "run"),
+                 "run_params": f"Runs of this section (from their records): {params}.",
                  **SECTIONS[kind](sw)}
         text = string.Template((sections_dir / f"{kind}.md").read_text()).substitute(local)
+        text = _with_params(text, params)
         snap = sw["spec"].get("snapshots")
         if snap:
-            text += (f"\n![{name}: {point_label(snap['point'], sw['spec']['grid'])}]"
+            one = table[table["point"] == snap["point"]] if "point" in table else table
+            text += (f"\n![{name}: {point_label(snap['point'], sw['spec']['grid'])} "
+                     f"({run_params(one if len(one) else table)})]"
                      f"({figdir}/{name}/{SNAPSHOTS.name}.png)\n")
         text += movie_links(name, sw["spec"], settings.get("moviedir", "../movies"))
         sections.append(text.strip("\n"))

@@ -235,12 +235,13 @@ _CURVES = ("Kinetic and total energy against time, one curve per value of the sw
 KINDS: dict[str, Kind] = {k.name: k for k in (
     Kind("validation", "dam-break front and residual height against Martin & Moyce (1952)",
          (Figure("validation_front", "fig_validation_front", ("analyses", "experiment"),
-                 "Dam-break front Z = x_f/a against T = t sqrt(2g/a), raw and with the "
-                 "simulation delayed by the gate shift, against Martin & Moyce (1952) "
-                 "Table 2."),
+                 "Dam-break front Z = x_f/a (cell edge, cells of 2 spacings) against T = t "
+                 "sqrt(2g/a), raw and with the simulation delayed by the gate shift, against "
+                 "Martin & Moyce (1952) Table 2."),
           Figure("validation_height", "fig_validation_height", ("analyses", "experiment"),
                  "Residual height H = h/2a against tau = t sqrt(g/a), raw and shifted, "
-                 "against Martin & Moyce (1952) Table 6."),
+                 "against Martin & Moyce (1952) Table 6; the axis reaches the largest "
+                 "simulated H (dotted: H = 1)."),
           Figure("validation_error", "fig_validation_error", ("analyses", "validation"),
                  "Differences Z_sim - Z_exp and H_sim - H_exp at the experimental points, "
                  "raw and gate-shifted.")),
@@ -264,17 +265,20 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
     Kind("walls", "energy lost at the walls against the damping beta",
          (Figure("energy_by_beta", "fig_energy_by_beta", ("sweep",), _CURVES),
           Figure("wall_losses", "fig_wall_losses", ("summary",),
-                 "Fraction of the initial energy lost by the end of the run against the "
-                 "wall damping beta.")),
+                 "Fraction of the initial energy lost by the end of the run, 1 - "
+                 "E(t_end)/E(0), against the wall damping beta; dotted: no loss (below it "
+                 "the total energy grew).")),
          grid_keys=("walls.beta",), max_dims=1),
     Kind("mixing", "two fluids of different rest density: mixing, centres of mass, "
          "lock-exchange fronts, Rayleigh-Taylor mixing zone, by density formulation",
          (Figure("mixing_index", "fig_mixing_index", ("analyses",),
-                 "Entropy mixing index against time, one panel per density formulation "
-                 "and layout, one curve per rest-density ratio."),
+                 "Entropy mixing index against time (cells of 4 spacings aligned with the "
+                 "interface), one panel per density formulation and layout, one curve per "
+                 "case."),
           Figure("mixing_com", "fig_mixing_com", ("analyses",),
-                 "Centre-of-mass height of each fluid against time (solid: heavy, dashed: "
-                 "light), one panel per density formulation and layout."),
+                 "Centre-of-mass height of the heavy fluid minus that of the light fluid "
+                 "against time, one panel per density formulation and layout, one curve "
+                 "per case; falling: the heavy fluid sinks relative to the light."),
           Figure("mixing_fronts", "fig_mixing_fronts", ("analyses",),
                  "Lock exchange: front positions of the heavy current along the floor and "
                  "of the light current along the top, distance from the lock against time, "
@@ -282,24 +286,27 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
           Figure("mixing_froude", "fig_mixing_froude", ("summary",),
                  "Lock exchange: Froude numbers U / sqrt(g' H) of the heavy and the light "
                  "current against the rest-density ratio, per density formulation; dotted: "
-                 "Benjamin's energy-conserving 1/2 (Boussinesq limit)."),
+                 "Benjamin's energy-conserving 1/2 (Boussinesq limit). A panel without a "
+                 "fitted front says so."),
           Figure("mixing_zone", "fig_mixing_zone", ("analyses",),
-                 "Rayleigh-Taylor: width of the mixing zone against time, per density "
-                 "formulation, one curve per rest-density ratio."),
+                 "Heavy over light (and the stable control): growth W(t) - W(0) of the "
+                 "mixing-zone width against time, per density formulation, one curve per "
+                 "case; dotted: 2 spacings, above which the zone counts as resolved."),
           Figure("mixing_interface", "fig_mixing_interface", ("runs",),
                  "Density field rho/rho0 near the interface in the first saved frames of a "
                  "case at the chosen ratio, heavy over light, one row per density "
                  "formulation."),
           Figure("mixing_snapshots", "fig_mixing_snapshots", ("runs",),
-                 "Last frame of every run coloured by fluid (blue: light, orange: heavy).")),
+                 "Last frame of every run coloured by fluid (blue: fluid 0, bottom or left; "
+                 "orange: fluid 1, top or right; the panel titles say which is heavy).")),
          grid_keys=("dam_break.layout", "fluids.1.rho0"), scenarios=("dam_break",),
          max_dims=3, min_fluids=2, report_needs=("analyses",),
          options={"interface_ratio": 4.0}),
     Kind("circle", "sloshing in a circular domain",
          (Figure("circle_snapshots", "fig_circle_snapshots", ("runs",),
                  "Sloshing inside a circular domain of radius R_max centred at (0, 0): "
-                 "particles coloured by speed with the circular wall (the dotted square is "
-                 "the hashing box)."),
+                 "particles coloured by speed with the circular wall, and the hashing box "
+                 "[-R_max, R_max]^2 dotted."),
           Figure("circle_energy", "fig_circle_energy", ("analyses",),
                  "Total energy and the largest distance from the centre against time.")),
          scenarios=("circle",)),

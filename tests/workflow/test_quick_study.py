@@ -146,6 +146,15 @@ def test_figures_movies_and_report(quick_study):
     images = sum(len(page.images) for page in pdf.pages)
     assert images >= len(set(cited)), (images, len(set(cited)))
     assert "sphlab study report" in pdf.pages[0].extract_text()
+    # the study it comes from, and every figure with the parameters of its runs
+    assert "`config/quick.yaml` (The quick study" in text
+    for caption in re.findall(r"!\[([^\]]*)\]\(", text):
+        assert "N = " in caption and "t_end = " in caption, caption
+    # no formula of the Markdown reaches the PDF as a superscript or subscript
+    from sphlab.pdf import _markdown_to_typst
+
+    typst = _markdown_to_typst(report)
+    assert "#super[" not in typst and "#sub[" not in typst
 
 
 def test_html_report_entries_have_their_own_caption_and_labels(quick_study, tmp_path):

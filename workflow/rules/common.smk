@@ -253,6 +253,17 @@ def report_sweeps():
     return out
 
 
+def study_files():
+    """The study's files (STUDY_FILES of the Snakefile), relative to the workflow's
+    directory where they lie below it."""
+    out = []
+    for f in STUDY_FILES:
+        path = os.path.abspath(f)
+        rel = os.path.relpath(path)
+        out.append(rel if not rel.startswith("..") else path)
+    return out
+
+
 def study_outputs():
     out = [f"{RESULTS}/analysis/summary.csv", f"{RESULTS}/report/report.md"]
     if PDF_ENGINE is None:

@@ -30,6 +30,7 @@ rule report:
         settings={
             "gate_shift_T": config["experiment"]["gate_shift_T"],
             "figdir": "../figures",
+            "study_files": study_files(),
         },
     script:
         "../scripts/report.py"
