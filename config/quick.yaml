@@ -42,15 +42,17 @@ sweeps:
       dam_break.width: 2.0
       dam_break.height: 0.25
       physics.kappa: 1000.0
-      fluids: [{name: light, rho0: 1000.0}, {name: heavy, rho0: 1000.0}]
+      fluids:                    # names by place: which one is heavy is the grid's rho1
+        - {name: fluid 0 (bottom or left), rho0: 1000.0}
+        - {name: fluid 1 (top or right), rho0: 1000.0}
       time.t_end: 0.3
       time.save_every: 50
     grid:
       density: {key: physics.density, values: [seed, number_density], label: ""}
       layout: {key: dam_break.layout, values: [top_bottom, side_by_side], label: ""}
-      rho_heavy: {key: fluids.1.rho0, values: [4000.0], label: heavy rho0}
+      rho1: {key: fluids.1.rho0, values: [250.0, 4000.0], label: fluid 1 rho0}  # 250: light on top
     options: {interface_ratio: 4.0}
-    movie: [density~number_density/layout~side_by_side/rho_heavy~4000.0]
+    movie: [density~number_density/layout~side_by_side/rho1~4000.0]
   resolution:
     kind: validation
     config: config/scenarios/dam_break.yaml

@@ -49,18 +49,22 @@ sweeps:
       physics.kappa: 1000.0      # c = 32 m/s >= 10 x the fastest current (Mach <= 0.1, as
                                  # the validation sweep); at kappa = 100 the light layer under
                                  # a heavy one collapses under either formulation (docs/two_fluids.md)
-      fluids: [{name: light, rho0: 1000.0}, {name: heavy, rho0: 1000.0}]
+      fluids:                    # names by place: which one is heavy is the grid's rho1
+        - {name: fluid 0 (bottom or left), rho0: 1000.0}
+        - {name: fluid 1 (top or right), rho0: 1000.0}
       time.t_end: 2.0            # the slowest lock-exchange front (1:1.5) nears the end wall
       time.save_every: 100       # a frame every 0.0105 s
     grid:
       density: {key: physics.density, values: [seed, number_density], label: ""}
       layout: {key: dam_break.layout, values: [top_bottom, side_by_side], label: ""}
-      rho_heavy: {key: fluids.1.rho0, values: [1000.0, 1500.0, 2000.0, 4000.0, 10000.0],
-                  label: heavy rho0}
+      # fluid 1 (top or right) heavier: heavy over light and the lock exchange; 250, lighter:
+      # the stable control (light over heavy, 1:4) and the mirrored lock exchange
+      rho1: {key: fluids.1.rho0, values: [250.0, 1000.0, 1500.0, 2000.0, 4000.0, 10000.0],
+             label: fluid 1 rho0}
     options:
       interface_ratio: 4.0       # the density-field figure: first frames at this ratio
-    movie: [density~number_density/layout~side_by_side/rho_heavy~4000.0,
-            density~seed/layout~side_by_side/rho_heavy~4000.0]
+    movie: [density~number_density/layout~side_by_side/rho1~4000.0,
+            density~seed/layout~side_by_side/rho1~4000.0]
   resolution:                    # validation: the n^2 = 2 column of Martin & Moyce, 3 resolutions
     kind: validation
     config: config/scenarios/dam_break.yaml

@@ -99,12 +99,12 @@ def test_default_study_plans_every_sweep(tmp_path):
     expected = _expected_jobs(sweeps)
     expected.update(validation=1)
     assert _job_counts(text) == expected
-    assert expected["simulate"] == 70
+    assert expected["simulate"] == 74
     # the simulations in the order of their work: the N = 32,000 validation run first,
     # and every default run on one thread (threads.particles_per_thread = 40,000)
     prio, threads = _simulations(text)
     run = "sweep=resolution, point=n~{}".format
-    assert max(prio, key=prio.get) == run(32000) and len(prio) == 70
+    assert max(prio, key=prio.get) == run(32000) and len(prio) == 74
     assert prio[run(32000)] > prio[run(8000)] > prio[run(2000)]
     assert set(threads.values()) == {1}
     # 10,000 particles per thread: the N = 32,000 run asks for 4, capped by --cores 2
