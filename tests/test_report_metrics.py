@@ -456,6 +456,7 @@ def test_mixing_text_rt_not_resolved_control_and_index_from_t0(tmp_path):
     assert "the index is 0 at t = 0 in every case" in index
     assert "exactly 0 again at t = 0.3 s" in index  # an index that fell back to 0: said why
     assert "stays exactly 0 until t = 0.2 s" in index
+    assert "rises no more than its stable control in `number_density` 1:4" in index
     assert "| mixing_start | mixing_end | change |" in out["table_mixing_index"]
     assert "no point" in out["mixing_froude_note"]
 

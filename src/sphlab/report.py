@@ -488,6 +488,17 @@ def _mixing_index_text(t: pd.DataFrame, spacing: float) -> str:
         text += (" In the stable control (light on top) it changes by " + ", ".join(
             f"{_fmt(r['mixing_end'] - r['mixing_start'])} (`{r['density']}`)"
             for _, r in control.iterrows()) + ".")
+        unstable = t[t["arrangement"] == "heavy on top"]
+        alike = []
+        for _, r in unstable.iterrows():
+            twin = control[(control["density"] == r["density"])
+                           & np.isclose(control["rho_ratio"], r["rho_ratio"])]
+            if len(twin) and (twin["mixing_end"] - twin["mixing_start"]).iloc[0] >= \
+                    r["mixing_end"] - r["mixing_start"]:
+                alike.append(f"`{r['density']}` {_ratio_text(r['rho_ratio'])}")
+        if alike:
+            text += (" Heavy on top rises no more than its stable control in "
+                     + ", ".join(alike) + ": there the rise is no evidence of mixing.")
     again = t[t["mixing_zero_again"].map(len) > 0]
     for _, r in again.iterrows():
         text += (f" In {_case_text(r)} the index is exactly 0 again at "
@@ -649,8 +660,8 @@ def _mixing_text(t: pd.DataFrame, interface_ratio: float, spacing: float = np.na
     seps = lock[np.isfinite(lock["com_sep_change"])]
     if len(seps):
         lock_text += (" The heavy-minus-light centre-of-mass separation starts at 0 (side by "
-                      "side) and falls as the heavy fluid runs under the light: by the last "
-                      "frame it has changed by " + ", ".join(
+                      "side; negative: the heavy fluid lies lower than the light): by the "
+                      "last frame it has changed by " + ", ".join(
                           f"{_fmt(r['com_sep_change'])} m ({_case_text(r)})"
                           for _, r in seps.iterrows()) + ".")
     # Rayleigh-Taylor and its control
