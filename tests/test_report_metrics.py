@@ -556,3 +556,20 @@ def test_report_markdown_has_no_superscripts_or_subscripts_for_pandoc(tmp_path):
         assert "#super[" not in typst and "#sub[" not in typst, md.name
         if md.name == "template.md":
             assert "(h^2 - r_kj^2)^3" in typst  # Eq. 2 as written, in raw text
+
+
+def test_the_report_states_how_few_neighbours_the_default_h_gives():
+    """h = 1.3 spacings on a square lattice: the 4 nearest points (at 1 spacing) are
+    within h, the diagonals (1.41) are not; the self term 1 against 4 (1 - 1/1.69)^3."""
+    import pandas as pd
+
+    from sphlab.report import _lattice_text, lattice_neighbours
+
+    n, share = lattice_neighbours(1.3)
+    assert n == 4 and share == pytest.approx(1 / (1 + 4 * (1 - 1 / 1.69) ** 3))
+    n, share = lattice_neighbours(2.0)  # 4 at 1, 4 at sqrt(2); 2 spacings is not < h
+    assert n == 8 and share == pytest.approx(1 / (1 + 4 * 0.75**3 + 4 * 0.5**3))
+    text = _lattice_text(pd.DataFrame({"h": [0.013, 0.026], "spacing": [0.01, 0.02]}))
+    assert "h = 1.3 spacings gives an interior particle 4 neighbours" in text
+    assert "self term of 79% of its density" in text
+    assert _lattice_text(pd.DataFrame({"N": [1]})) == ""

@@ -790,6 +790,38 @@ SECTIONS = {"validation": _section_validation, "stability": _section_stability,
 assert set(SECTIONS) == set(KINDS), "every kind of sphlab.study.KINDS has a report section"
 
 
+def lattice_neighbours(ratio: float) -> tuple[int, float]:
+    """(neighbours, self share) of an interior particle of a square lattice with
+    h = ``ratio`` spacings and equal masses: the lattice points at distance < h, and the
+    self term's share of its density by Eq. 2 (4 m/(pi h^2) against
+    4 m/(pi h^2) (1 - r^2/h^2)^3 a neighbour)."""
+    reach = int(math.floor(ratio))
+    terms = [(1.0 - (i * i + j * j) / ratio**2) ** 3
+             for i in range(-reach, reach + 1) for j in range(-reach, reach + 1)
+             if (i or j) and i * i + j * j < ratio**2]
+    return len(terms), 1.0 / (1.0 + sum(terms))
+
+
+def _lattice_text(summary: pd.DataFrame) -> str:
+    """What the runs' h gives on their initial lattice: few neighbours, a dominant self
+    term (a limitation of the default h to state, from the records' h and spacing)."""
+    if not {"h", "spacing"} <= set(summary.columns):
+        return ""
+    ratios = sorted({round(float(h) / float(sp), 6) for h, sp in
+                     zip(summary["h"], summary["spacing"]) if pd.notna(h) and pd.notna(sp)})
+    if not ratios:
+        return ""
+    parts = []
+    for r in ratios:
+        n, share = lattice_neighbours(r)
+        parts.append(f"h = {_fmt(r)} spacings gives an interior particle {n} neighbours and "
+                     f"a self term of {share:.0%} of its density (Eq. 2)")
+    return ("On the square initial lattice " + "; ".join(parts) + ". With so few "
+            "neighbours the density responds weakly to compression, so rho/rho0 "
+            "understates it, and refining N at a fixed h/spacing does not show the "
+            "convergence of the SPH sums.")
+
+
 def _h_factor_text(summary: pd.DataFrame) -> str:
     if not {"h", "spacing"} <= set(summary.columns):
         return "n/a"
@@ -956,6 +988,7 @@ def build_report(template: str | Path, out: str | Path, *, summary_csv, sweeps: 
         "n_unstable": (f"{n_bad} of them unstable" if n_bad else "none of them unstable"),
         "provenance": provenance_line(settings.get("provenance")),
         "h_factor": _h_factor_text(summary),
+        "lattice_text": _lattice_text(summary),
         "mass_rule": _mass_rule_text(summary),
         "energy_check": _energy_text(summary),
         "analysis_dir": str(Path(summary_csv).parent),
