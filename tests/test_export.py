@@ -90,7 +90,10 @@ def test_source_run_with_inactive_slots(jet_run, tmp_path):
     with netCDF4.Dataset(jet_run) as ds:
         active = ds["active"][:]
         assert (active == 0).any() and (active == 1).any()  # slots fill up as the jet runs
-        assert np.isnan(ds["x"][:][active == 0]).all()
+        x = ds["x"][:]  # NaN, the declared fill value: masked by netCDF4 (CF missing)
+        assert ds["x"]._FillValue != ds["x"]._FillValue  # NaN
+        assert x.mask[active == 0].all() and not x.mask[active == 1].any()
+        assert np.isnan(x.data[active == 0]).all()
     _check_export(jet_run, tmp_path / "vtk")
 
 

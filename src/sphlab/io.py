@@ -235,8 +235,11 @@ class RunWriter:
         self._frame_vars = {}
         for name in FRAME_VARIABLES:
             dtype, units, long_name, std = VARIABLES[name]
+            # an empty slot's x, y, u, v, rho are NaN: declared as the fill value, so that
+            # every CF reader (not only xarray) takes them for missing data
             var = ds.createVariable(name, dtype, ("particle", "time"), chunksizes=chunk,
-                                    fill_value=False, **COMPRESSION)
+                                    fill_value=np.nan if dtype.startswith("f") else False,
+                                    **COMPRESSION)
             if name == "rho":
                 long_name = RHO_LONG_NAME.get(str(attrs.get("density_formulation", "seed")),
                                               long_name)
