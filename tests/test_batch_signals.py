@@ -95,3 +95,27 @@ with flag.installed():
     assert proc.returncode == 128 + first, proc.stderr
     assert not other.exists() and ckpt.exists() == kept
     assert ("run.nc.checkpoint kept for --resume" in proc.stderr) == kept, proc.stderr
+
+
+def test_a_batch_stop_repeated_later_stops_at_once(monkeypatch):
+    """Within BATCH_REPEAT_SECONDS a second SIGTERM is the same stop; later (a user's
+    second `kill` on a run stuck compiling) it stops at once, as a Ctrl-C does."""
+    from sphlab import signals
+
+    now = [100.0]
+    monkeypatch.setattr(signals.time, "monotonic", lambda: now[0])
+    for later, at_once in ((0.01, False), (signals.BATCH_REPEAT_SECONDS + 0.5, True)):
+        flag = signals.StopFlag()
+        stopped = []
+        monkeypatch.setattr(flag, "_stop_now", lambda: stopped.append(True))
+        now[0] = 100.0
+        flag._handle(signal.SIGTERM, None)
+        now[0] = 100.0 + later
+        flag._handle(signal.SIGTERM, None)
+        assert flag.signum == signal.SIGTERM and bool(stopped) == at_once, later
+    flag = signals.StopFlag()
+    stopped = []
+    monkeypatch.setattr(flag, "_stop_now", lambda: stopped.append(True))
+    flag._handle(signal.SIGTERM, None)
+    flag._handle(signal.SIGINT, None)  # a Ctrl-C always stops at once
+    assert stopped == [True]

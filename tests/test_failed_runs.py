@@ -110,3 +110,37 @@ def test_cli_names_the_kept_checkpoint(tmp_path, monkeypatch, capsys):
         assert words in err, (words, err)
     assert main([*args, "--resume"]) == 0 and out.exists()
     assert not sibling(out, ".checkpoint").exists()
+
+
+def test_ctrl_c_through_the_api_keeps_a_resumed_run_s_work(tmp_path, monkeypatch):
+    """Without a stop flag a Ctrl-C is a KeyboardInterrupt: a resumed run keeps the
+    earlier invocations' checkpoint and partial record, a fresh one leaves nothing."""
+    out = tmp_path / "run.nc"
+    cfg = _cfg("dam_break", ["time.checkpoint_every=3600"])
+    with pytest.raises(Stopped):
+        simulate(cfg, out, stop=StopAt(9))
+    with monkeypatch.context() as m:
+        FailAt(m, 2, KeyboardInterrupt())
+        with pytest.raises(KeyboardInterrupt):
+            simulate(cfg, out, resume=True)
+    assert sibling(out, ".checkpoint").exists() and sibling(out, ".partial").exists()
+    fresh = tmp_path / "fresh" / "run.nc"
+    with monkeypatch.context() as m:
+        FailAt(m, 2, KeyboardInterrupt())
+        with pytest.raises(KeyboardInterrupt):
+            simulate(_cfg("dam_break", ["time.checkpoint_every=1e-9"]), fresh)
+    assert not (tmp_path / "fresh").exists()
+
+
+def test_cli_names_an_error_that_is_not_the_disk_s(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "run.nc"
+    args = ["run", "config/scenarios/dam_break.yaml", "-o", str(out), "--quiet",
+            "--set", "particles.n_particles=300", "--set", "time.t_end=0.15",
+            "--set", "time.save_every=4", "--set", "time.checkpoint_every=1e-9"]
+    monkeypatch.chdir(__import__("pathlib").Path(__file__).resolve().parents[1])
+    with monkeypatch.context() as m:
+        FailAt(m, 6, RuntimeError("concurrent access to the threading layer"))
+        assert main(args) == 1
+    err = capsys.readouterr().err.strip()
+    assert "the run failed (RuntimeError: concurrent access" in err, err
+    assert "cannot write" not in err and "checkpoint of step 20 is kept" in err

@@ -259,8 +259,12 @@ def _run(args, flag) -> int:
         return 128 + exc.signum
     except Failed as exc:  # the work up to the checkpoint is kept
         err = exc.error
-        what = ("out of memory" if isinstance(err, MemoryError)
-                else f"cannot write {out!r}: {_write_failure(out, err)}")
+        if isinstance(err, MemoryError):
+            what = "out of memory"
+        elif isinstance(err, OSError) or any(w in str(err) for w in ("NetCDF", "HDF")):
+            what = f"cannot write {out!r}: {_write_failure(out, err)}"
+        else:
+            what = f"the run failed ({type(err).__name__}: {err})"
         print(f"sphlab: {what}; the checkpoint of step {exc.step} is kept in "
               f"{exc.checkpoint} with the partial record {exc.partial}: once fixed, the "
               "same command with --resume continues from there", file=sys.stderr)

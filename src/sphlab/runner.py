@@ -447,7 +447,8 @@ def _drive(plan: RunPlan, writer: RunWriter, state: RunState, progress, stop,
     error once a checkpoint of it is on disk keeps that checkpoint and the partial record
     (the frames after it are written again on resume): an error of the environment
     (:data:`_ENVIRONMENT_ERRORS`) is raised as :class:`Failed`, any other error as itself,
-    with a note naming what is kept."""
+    with a note naming what is kept. A KeyboardInterrupt raised through the API (no stop
+    flag installed) keeps a resumed run's files too."""
     ckpt = save_checkpoint.ckpt if save_checkpoint is not None else None
     try:
         result = run(plan, _GuardedSink(writer, stop), state=state, progress=progress,
@@ -475,6 +476,11 @@ def _drive(plan: RunPlan, writer: RunWriter, state: RunState, progress, stop,
             writer.close()
     except BaseException as exc:
         if isinstance(exc, Stopped) and exc.checkpoint is not None:
+            raise
+        if (not isinstance(exc, Exception) and resumed and ckpt is not None
+                and os.path.lexists(ckpt)):  # a Ctrl-C raised through the API (no flag)
+            with _cleanup(stop):
+                writer.release()  # keeps the earlier invocations' work, as a flag's does
             raise
         if (isinstance(exc, Exception) and not isinstance(exc, Stopped)
                 and save_checkpoint is not None and save_checkpoint.step is not None

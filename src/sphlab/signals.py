@@ -2,11 +2,13 @@
 between steps, so that no library call (a netCDF write, say) can swallow them.
 
 The first signal only sets the flag; the run stops at the top of its next step and
-removes (or, with checkpoints, keeps) what it wrote. A SIGTERM or SIGHUP after a first
-SIGTERM or SIGHUP changes nothing: a batch system's stop often arrives twice (SLURM
-signals every process of a job step, and the Snakemake running the job passes it on),
-and the stop it asks for, with its last checkpoint, is already under way. Any other
-second signal (a Ctrl-C, or anything after one) means "stop now":
+removes (or, with checkpoints, keeps) what it wrote. A SIGTERM or SIGHUP within
+BATCH_REPEAT_SECONDS of a first SIGTERM or SIGHUP changes nothing: a batch system's stop
+often arrives twice within milliseconds (SLURM signals every process of a job step, and
+the Snakemake running the job passes it on), and the stop it asks for, with its last
+checkpoint, is already under way. Any other second signal (a Ctrl-C, anything after
+one, or a SIGTERM repeated later, say by a user whose run is stuck compiling) means
+"stop now":
 outside a critical section (the writing of a frame or of the file) the command removes
 the files registered with :meth:`StopFlag.remove_on_abort` and exits at once, with no
 exception travelling through foreign code (a numba compilation, say); inside a critical
@@ -20,11 +22,13 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 from contextlib import contextmanager
 
 HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-#: the signals a batch system stops jobs with: one of them repeated is one stop
+#: the signals a batch system stops jobs with: one of them repeated soon is one stop
 BATCH_STOPS = (signal.SIGTERM, signal.SIGHUP)
+BATCH_REPEAT_SECONDS = 2.0  # SLURM's and Snakemake's copies came 2-50 ms apart
 WORDS = {signal.SIGHUP: "hung up (SIGHUP)", signal.SIGINT: "interrupted",
          signal.SIGTERM: "terminated (SIGTERM)"}
 
@@ -43,6 +47,7 @@ class StopFlag:
     def __init__(self, *, raise_first: bool = False) -> None:
         self.raise_first = raise_first  # for commands without a loop that checks the flag
         self.signum = 0
+        self._first_at = 0.0  # time.monotonic() of the first signal
         self._critical = 0
         self._deferred = False
         self._previous: dict[int, object] = {}
@@ -88,10 +93,11 @@ class StopFlag:
     def _handle(self, signum, frame) -> None:
         if not self.signum:
             self.signum = signum
+            self._first_at = time.monotonic()
             if not self.raise_first:
                 return
-        elif (not self.raise_first and self.signum in BATCH_STOPS
-              and signum in BATCH_STOPS):
+        elif (not self.raise_first and self.signum in BATCH_STOPS and signum in BATCH_STOPS
+              and time.monotonic() - self._first_at < BATCH_REPEAT_SECONDS):
             return  # the batch system's stop, again: it is under way
         if self._critical:
             self._deferred = True
