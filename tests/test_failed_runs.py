@@ -3,6 +3,7 @@ on disk keeps that checkpoint and its partial record, and ``--resume`` then fini
 record bit for bit as an uninterrupted run; before any checkpoint it leaves nothing."""
 
 import errno
+from pathlib import Path
 
 import pytest
 from support import StopAt
@@ -94,16 +95,22 @@ def test_error_before_any_checkpoint_leaves_nothing(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []  # nor the folder the run made
 
 
-def test_cli_names_the_kept_checkpoint(tmp_path, monkeypatch, capsys):
-    out = tmp_path / "run.nc"
+def _cli_failing(out, monkeypatch, capsys, error):
+    """`sphlab run` (checkpointing every step) whose 6th frame raises ``error``: its
+    arguments and its stderr, after checking it exited 1."""
     args = ["run", "config/scenarios/dam_break.yaml", "-o", str(out), "--quiet",
             "--set", "particles.n_particles=300", "--set", "time.t_end=0.15",
             "--set", "time.save_every=4", "--set", "time.checkpoint_every=1e-9"]
-    monkeypatch.chdir(__import__("pathlib").Path(__file__).resolve().parents[1])
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
     with monkeypatch.context() as m:
-        FailAt(m, 6, _disk_full())
+        FailAt(m, 6, error)
         assert main(args) == 1
-    err = capsys.readouterr().err.strip()
+    return args, capsys.readouterr().err.strip()
+
+
+def test_cli_names_the_kept_checkpoint(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "run.nc"
+    args, err = _cli_failing(out, monkeypatch, capsys, _disk_full())
     assert len(err.splitlines()) == 1 and "Traceback" not in err
     for words in ("is full", "checkpoint of step 20 is kept", str(sibling(out, ".checkpoint")),
                   str(sibling(out, ".partial")), "--resume"):
@@ -133,14 +140,7 @@ def test_ctrl_c_through_the_api_keeps_a_resumed_run_s_work(tmp_path, monkeypatch
 
 
 def test_cli_names_an_error_that_is_not_the_disk_s(tmp_path, monkeypatch, capsys):
-    out = tmp_path / "run.nc"
-    args = ["run", "config/scenarios/dam_break.yaml", "-o", str(out), "--quiet",
-            "--set", "particles.n_particles=300", "--set", "time.t_end=0.15",
-            "--set", "time.save_every=4", "--set", "time.checkpoint_every=1e-9"]
-    monkeypatch.chdir(__import__("pathlib").Path(__file__).resolve().parents[1])
-    with monkeypatch.context() as m:
-        FailAt(m, 6, RuntimeError("concurrent access to the threading layer"))
-        assert main(args) == 1
-    err = capsys.readouterr().err.strip()
+    _, err = _cli_failing(tmp_path / "run.nc", monkeypatch, capsys,
+                          RuntimeError("concurrent access to the threading layer"))
     assert "the run failed (RuntimeError: concurrent access" in err, err
     assert "cannot write" not in err and "checkpoint of step 20 is kept" in err

@@ -594,7 +594,7 @@ def summarize(path: str | os.PathLike) -> str:
             f"  status        {a.get('status')}"
             + (f" at step {a.get('unstable_step')}: {a.get('unstable_reason')}"
                if a.get("status") != "ok" else ""),
-            f"  particles     {_particle_counts(ds, a)}  fluids {a.get('fluid_names')}",
+            f"  particles     {_particle_counts(ds)}  fluids {a.get('fluid_names')}",
             f"  density       {a.get('density_formulation', 'seed')}, rest densities "
             f"{[float(v) for v in np.atleast_1d(a.get('fluid_rho0', []))]} kg m-3",
             f"  frames        {n_frames}  t = {t[0]:.4g} .. {t[-1]:.4g} s"
@@ -643,7 +643,7 @@ def _obstacles_text(text) -> str:
     return f"{len(obs)}: {', '.join(kinds)}"
 
 
-def _particle_counts(ds: netCDF4.Dataset, attrs: dict) -> str:
+def _particle_counts(ds: netCDF4.Dataset) -> str:
     """The particle count of a record; for a run whose sources and open sides change it,
     the count at the first frame, the range over the frames and the slots."""
     slots = ds.dimensions["particle"].size

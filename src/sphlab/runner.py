@@ -477,20 +477,20 @@ def _drive(plan: RunPlan, writer: RunWriter, state: RunState, progress, stop,
     except BaseException as exc:
         if isinstance(exc, Stopped) and exc.checkpoint is not None:
             raise
-        if (not isinstance(exc, Exception) and resumed and ckpt is not None
-                and os.path.lexists(ckpt)):  # a Ctrl-C raised through the API (no flag)
-            with _cleanup(stop):
-                writer.release()  # keeps the earlier invocations' work, as a flag's does
-            raise
-        if (isinstance(exc, Exception) and not isinstance(exc, Stopped)
-                and save_checkpoint is not None and save_checkpoint.step is not None
-                and os.path.lexists(ckpt)):
+        error = isinstance(exc, Exception) and not isinstance(exc, Stopped)
+        saved = save_checkpoint.step if save_checkpoint is not None else None
+        # an error once a checkpoint of this run is on disk, or a Ctrl-C raised through
+        # the API (no stop flag) in a resumed run: the work is kept, as a flag's stop does
+        if (ckpt is not None and os.path.lexists(ckpt)
+                and ((error and saved is not None) or (not isinstance(exc, Exception)
+                                                       and resumed))):
             with _cleanup(stop):
                 writer.release()
-            if isinstance(exc, _ENVIRONMENT_ERRORS):
-                raise Failed(exc, ckpt, writer.tmp, save_checkpoint.step) from exc
-            exc.add_note(f"sphlab: the checkpoint of step {save_checkpoint.step} is kept in "
-                         f"{ckpt} with the partial record {writer.tmp} (--resume continues)")
+            if error and isinstance(exc, _ENVIRONMENT_ERRORS):
+                raise Failed(exc, ckpt, writer.tmp, saved) from exc
+            if error:
+                exc.add_note(f"sphlab: the checkpoint of step {saved} is kept in {ckpt} with "
+                             f"the partial record {writer.tmp} (--resume continues)")
             raise
         with _cleanup(stop):
             writer.abort()
