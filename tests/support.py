@@ -11,14 +11,15 @@ from sphlab.physics import pair_forces, particle_factors
 
 
 def compute_forces(x, y, u, v, mass, rho, rho0, fixed, h, kappa, mu, gx, gy, offsets, ids,
-                   fx, fy):
-    """Seed Eq. 3-4 (:func:`pair_forces`) from masses and densities: writes fx, fy (N,).
-    (The run loop calls :func:`particle_factors` (which it also uses for the density
-    check) and :func:`pair_forces` itself, with buffers it keeps.)"""
+                   fx, fy, blocks=False):
+    """Seed Eq. 3-4 (:func:`pair_forces`, its path ``blocks``) from masses and densities:
+    writes fx, fy (N,). (The run loop calls :func:`particle_factors` (which it also uses
+    for the density check) and :func:`pair_forces` itself, with buffers it keeps.)"""
     vol = np.empty(x.shape[0])
     dev = np.empty(x.shape[0])
     particle_factors(mass, rho, rho0, np.inf, vol, dev)
-    pair_forces(x, y, u, v, vol, dev, rho, fixed, h, kappa, mu, gx, gy, offsets, ids, fx, fy)
+    pair_forces(x, y, u, v, vol, dev, rho, fixed, h, kappa, mu, gx, gy, offsets, ids, fx, fy,
+                blocks)
 
 
 def count_inside(x, y, discs, verts, offsets):

@@ -190,3 +190,43 @@ def test_a_real_measurement_is_a_valid_entry():
     assert min(times.values()) > 0 and entry["n"] > 1000
     assert entry["choice"] == min(times, key=times.get)  # the fastest
     assert numba.get_num_threads() == threads  # restored after timing on one thread
+
+
+# the forces' use of it
+
+
+def test_the_forces_follow_the_override_and_refuse_a_bad_one(cache, monkeypatch):
+    import sphlab.physics as ph
+
+    monkeypatch.setattr(ph, "calibrate_forces", lambda: pytest.fail("measured"))
+    for value in ph.FORCE_PATHS:
+        monkeypatch.setenv(ph.FORCES_ENV, value)
+        assert ph.forces_path() == value
+    monkeypatch.setenv(ph.FORCES_ENV, "vector")
+    with pytest.raises(ValueError, match="SPHLAB_FORCES: got 'vector'; expected blocks, "
+                                         "pairs or auto"):
+        ph.check_forces_setting()
+
+
+def test_the_forces_follow_the_measurement(cache, monkeypatch):
+    import sphlab.physics as ph
+
+    monkeypatch.delenv(ph.FORCES_ENV, raising=False)
+    monkeypatch.setattr(ph, "calibrate_forces", lambda: {"choice": "pairs"})
+    assert ph.forces_path() == "pairs"
+    assert json.loads(cache.read_text())[calibrate.cpu_key()]["forces"] == {
+        "choice": "pairs", "choices": list(ph.FORCE_PATHS)}
+
+
+def test_a_real_forces_measurement_is_a_valid_entry():
+    import numba
+
+    import sphlab.physics as ph
+
+    threads = numba.get_num_threads()
+    entry = ph.calibrate_forces(n=2000, rounds=1, calls=1)
+    assert entry["choice"] in ph.FORCE_PATHS
+    times = {p: entry[f"{p}_s"] for p in ph.FORCE_PATHS}
+    assert min(times.values()) > 0 and entry["n"] > 1000
+    assert entry["choice"] == min(times, key=times.__getitem__)
+    assert numba.get_num_threads() == threads

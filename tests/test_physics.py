@@ -15,14 +15,18 @@ def _density(x, y, m, h, box=(0, 1, 0, 1)):
     return rho
 
 
-def _forces(x, y, u, v, m, rho, rho0, h, kappa, mu, g, fixed=None, box=(0, 1, 0, 1)):
+def _forces(x, y, u, v, m, rho, rho0, h, kappa, mu, g, fixed=None, box=(0, 1, 0, 1),
+            blocks=False):
     n = x.size
     fixed = np.zeros(n, bool) if fixed is None else fixed
     offsets, ids = find_neighbors(x, y, make_grid(*box, h), h)
     fx, fy = np.empty(n), np.empty(n)
     compute_forces(x, y, u, v, m, rho, rho0, fixed, h, kappa, mu, g[0], g[1], offsets, ids,
-                   fx, fy)
+                   fx, fy, blocks)
     return fx, fy
+
+
+BLOCKS = [False, True]  # pair_forces one pair at a time, or four (sphlab.physics.FORCE_PATHS)
 
 
 def test_density_single_particle_is_self_term():
@@ -70,13 +74,15 @@ def _random_state(rng, n, lo=0.3, hi=0.7):
     return x, y, u, v, m, rho0
 
 
-def test_forces_random_against_reference():
+@pytest.mark.parametrize("blocks", BLOCKS)
+def test_forces_random_against_reference(blocks):
     rng = np.random.default_rng(1)
     x, y, u, v, m, rho0 = _random_state(rng, 400)
     h = 0.05
     rho = reference.density(x, y, m, h) * 3000  # any positive densities will do
     fixed = rng.random(400) < 0.1
-    got = _forces(x, y, u, v, m, rho, rho0, h, 100.0, 0.3, (0.5, -9.81), fixed)
+    got = _forces(x, y, u, v, m, rho, rho0, h, 100.0, 0.3, (0.5, -9.81), fixed,
+                  blocks=blocks)
     exp = reference.forces(x, y, u, v, m, rho, rho0, h, 100.0, 0.3, (0.5, -9.81), fixed)
     scale = np.abs(exp[0]).max() + np.abs(exp[1]).max()
     assert np.abs(got[0] - exp[0]).max() <= 1e-12 * scale
@@ -85,7 +91,8 @@ def test_forces_random_against_reference():
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_pair_force_antisymmetry(seed):
+@pytest.mark.parametrize("blocks", BLOCKS)
+def test_pair_force_antisymmetry(seed, blocks):
     """m_k f_kj / rho_k = - m_j f_jk / rho_j for an isolated pair (seed Eq. 3)."""
     rng = np.random.default_rng(seed)
     h = 0.1
@@ -95,7 +102,7 @@ def test_pair_force_antisymmetry(seed):
     m = rng.uniform(0.5, 2, 2)
     rho = rng.uniform(900, 2500, 2)
     rho0 = np.array([1000.0, 2000.0])
-    fx, fy = _forces(x, y, u, v, m, rho, rho0, h, 250.0, 0.7, (0.0, 0.0))
+    fx, fy = _forces(x, y, u, v, m, rho, rho0, h, 250.0, 0.7, (0.0, 0.0), blocks=blocks)
     px = m * fx / rho
     py = m * fy / rho
     assert abs(px[0]) > 0
@@ -103,7 +110,8 @@ def test_pair_force_antisymmetry(seed):
     assert py[0] + py[1] == pytest.approx(0, abs=1e-14 * abs(py[0]))
 
 
-def test_coincident_particles_give_no_nan_and_no_pressure():
+@pytest.mark.parametrize("blocks", BLOCKS)
+def test_coincident_particles_give_no_nan_and_no_pressure(blocks):
     x = np.array([0.5, 0.5, 0.52])
     y = np.array([0.5, 0.5, 0.5])
     u = np.array([1.0, -1.0, 0.0])
@@ -112,13 +120,15 @@ def test_coincident_particles_give_no_nan_and_no_pressure():
     h = 0.05
     rho = _density(x, y, m, h)
     assert np.all(np.isfinite(rho))
-    fx, fy = _forces(x, y, u, v, m, rho, np.full(3, 1.0), h, 100.0, 0.1, (0.0, 0.0))
+    fx, fy = _forces(x, y, u, v, m, rho, np.full(3, 1.0), h, 100.0, 0.1, (0.0, 0.0),
+                     blocks=blocks)
     assert np.all(np.isfinite(fx)) and np.all(np.isfinite(fy))
     exp = reference.forces(x, y, u, v, m, rho, np.full(3, 1.0), h, 100.0, 0.1, (0.0, 0.0))
     assert np.allclose(fx, exp[0], rtol=1e-13) and np.allclose(fy, exp[1], rtol=1e-13)
 
 
-def test_total_momentum_conserved_to_round_off_without_gravity_and_walls():
+@pytest.mark.parametrize("blocks", BLOCKS)
+def test_total_momentum_conserved_to_round_off_without_gravity_and_walls(blocks):
     """200 steps of Eq. 2-6 (no walls reached, g = 0): sum m v stays put to round-off."""
     from sphlab.integrate import semi_implicit_euler
 
@@ -137,7 +147,7 @@ def test_total_momentum_conserved_to_round_off_without_gravity_and_walls():
         offsets, ids = search.build(x, y)
         compute_density(x, y, m, h, offsets, ids, rho)
         compute_forces(x, y, u, v, m, rho, rho0, fixed, h, 100.0, 0.5, 0.0, 0.0, offsets, ids,
-                       fx, fy)
+                       fx, fy, blocks)
         semi_implicit_euler(x, y, u, v, fx, fy, rho, fixed, dt)
     p1 = np.array([np.sum(m * u), np.sum(m * v)])
     assert np.abs(p1 - p0).max() <= 1e-12 * scale
@@ -190,3 +200,39 @@ def test_every_copy_of_eq2_agrees(seed):
         assert np.array_equal(rho, lists)
     assert all(np.array_equal(results[0], other) for other in results[1:])
     assert np.allclose(results[0], reference.density(x, y, m, h), rtol=1e-13, atol=0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("id_dtype", [np.uint32, np.int64])
+def test_both_force_paths_give_the_same_bits(seed, id_dtype):
+    """pair_forces four neighbours at a time (the vector block) and one by one: the same
+    fx, fy bit for bit, on lists of every length 0 .. 13 (so every tail of a block of
+    four), coincident particles (r = 0), a pair whose r^2 underflows to 0 while dx != 0,
+    fixed particles and any list order."""
+    from sphlab.physics import pair_forces
+
+    rng = np.random.default_rng(seed)
+    n = 600
+    x, y = rng.uniform(0, 1, (2, n))
+    x[1], y[1] = x[0], y[0]  # coincident
+    x[3], y[3] = x[2] + 1e-200, y[2]  # r^2 underflows: r = 0 with dx != 0
+    u, v = rng.normal(0, 1, (2, n))
+    vol = rng.uniform(1e-4, 1e-3, n)
+    dev = rng.normal(0, 20, n)
+    rho = rng.uniform(900, 1100, n)
+    fixed = rng.random(n) < 0.05
+    counts = np.arange(n) % 14
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    ids = rng.integers(0, n, offsets[-1]).astype(id_dtype)  # any ids, in any order
+    ids[offsets[0]:offsets[1]] = 1  # particle 0's list holds its coincident partner
+    ids[offsets[2]:offsets[3]] = 3
+    h = 0.3
+    got = {}
+    for blocks in BLOCKS:
+        fx, fy = np.full(n, np.nan), np.full(n, np.nan)
+        pair_forces(x, y, u, v, vol, dev, rho, fixed, h, 100.0, 0.7, 0.3, -9.81, offsets, ids,
+                    fx, fy, blocks)
+        got[blocks] = (fx, fy)
+    for a, b in zip(got[False], got[True]):
+        assert np.all(np.isfinite(a))
+        assert np.array_equal(a.view(np.int64), b.view(np.int64))

@@ -118,11 +118,16 @@ def test_relative_paths_umask_and_environment_are_the_clients(srv, tmp_path):
         assert ds.attrs["kappa"] == 800.0
 
 
-def test_a_bad_search_setting_is_named(tmp_path):
+def test_a_bad_search_or_forces_setting_is_named(tmp_path):
     env = {**os.environ, "SPHLAB_SERVER": "off", "SPHLAB_SEARCH": "fastest"}
     bad = sphlab_run(env, ["-o", str(tmp_path / "s.nc"), *SMALL, "--quiet"])
     assert bad.returncode == 2
     assert "SPHLAB_SEARCH: got 'fastest'; expected block, lut, plain or auto" in bad.stderr
+    assert not (tmp_path / "s.nc").exists()
+    env = {**os.environ, "SPHLAB_SERVER": "off", "SPHLAB_FORCES": "fastest"}
+    bad = sphlab_run(env, ["-o", str(tmp_path / "s.nc"), *SMALL, "--quiet"])
+    assert bad.returncode == 2
+    assert "SPHLAB_FORCES: got 'fastest'; expected blocks, pairs or auto" in bad.stderr
     assert not (tmp_path / "s.nc").exists()
 
 

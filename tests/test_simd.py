@@ -3,7 +3,7 @@ import pytest
 from numba import njit
 from numba.core.errors import TypingError
 
-from sphlab.simd import LANES, search_block8, search_block8_lut
+from sphlab.simd import FORCE_LANES, LANES, force_block4, search_block8, search_block8_lut
 
 # No cache=True here: numba's cache would not see an edit of sphlab/simd.py, and these
 # tests must run the intrinsic as it is now.
@@ -169,3 +169,65 @@ def test_without_the_compress_the_block_packs_by_the_table(monkeypatch):
     _compress(x, y, mass, np.int8(4), 8, 6, x[6], y[6], 0.05**2, dst, 0, 0.0)
     ir_compress = "".join(_compress.inspect_llvm().values())
     assert "vector.compress" in ir_compress  # this LLVM has it: the default packing
+
+
+@njit
+def _force_block(x, y, u, v, vol, dev, ids, p, n, xk, yk, uk, vk, dk, inv_h, h, c_p, c_v,
+                 sx, sy):
+    return force_block4(x, y, u, v, vol, dev, ids, p, n, xk, yk, uk, vk, dk, inv_h, h, c_p,
+                        c_v, sx, sy)
+
+
+def _force_terms(x, y, u, v, vol, dev, ids, p, n, xk, yk, uk, vk, dk, inv_h, h, c_p, c_v,
+                 sx, sy):
+    """A plain loop over ids[p:p + min(n, 4)], the pair terms of sphlab.physics.pair_forces
+    written out again."""
+    for j in ids[p:p + min(n, FORCE_LANES)]:
+        dx, dy = xk - x[j], yk - y[j]
+        r = float(np.sqrt(dx * dx + dy * dy))
+        omq = 1.0 - r * inv_h
+        w = vol[j] * omq
+        if r > 0.0:
+            wp = c_p * (dk + dev[j]) * omq * h / r
+            sx += w * (wp * dx - c_v * (uk - u[j]))
+            sy += w * (wp * dy - c_v * (vk - v[j]))
+        else:
+            sx += w * (-c_v * (uk - u[j]))
+            sy += w * (-c_v * (vk - v[j]))
+    return sx, sy
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_force_block_is_the_plain_loop_bit_for_bit(seed):
+    rng = np.random.default_rng(seed)
+    m = 40
+    x, y, u, v = rng.uniform(0, 1, (4, m))
+    vol, dev = rng.uniform(1e-4, 1e-3, m), rng.normal(0, 10, m)
+    x[7], y[7] = 0.25, 0.5  # coincident with particle k below: r = 0
+    ids = rng.integers(0, m, 12).astype(np.uint32)
+    ids[2] = 7
+    k = dict(xk=0.25, yk=0.5, uk=0.1, vk=-0.2, dk=3.0, inv_h=1 / 0.4, h=0.4, c_p=1500.0,
+             c_v=40.0)
+    for p in range(0, 8):
+        for n in range(1, 6):  # 5 > 4: only four taken
+            s0 = tuple(rng.normal(0, 1, 2))
+            args = (x, y, u, v, vol, dev, ids, p, n, *k.values(), *s0)
+            got = _force_block(*args)
+            exp = _force_terms(*args)
+            assert np.array_equal(np.array(got).view(np.int64), np.array(exp).view(np.int64))
+
+
+def test_a_force_block_refuses_wrong_types_by_name():
+    a = np.zeros(4)
+    ids = np.zeros(4, dtype=np.uint32)
+    args = [a, a, a, a, a, a, ids, 0, 4, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0]
+    bad = list(args)
+    bad[6] = np.zeros(4)
+    with pytest.raises(TypingError, match="force_block4: ids must be a 1-D C-contiguous "
+                                          "integer array"):
+        _force_block(*bad)
+    bad = list(args)
+    bad[4] = np.zeros(4, dtype=np.float32)
+    with pytest.raises(TypingError, match="force_block4: vol must be a 1-D C-contiguous "
+                                          "float64 array"):
+        _force_block(*bad)

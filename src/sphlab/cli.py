@@ -219,9 +219,11 @@ def _run(args, flag) -> int:
         numba.set_num_threads(args.threads)
 
     from sphlab.neighbors import check_search_setting
+    from sphlab.physics import check_forces_setting
 
     try:
         check_search_setting()
+        check_forces_setting()
     except ValueError as exc:
         print(f"sphlab: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -472,18 +472,12 @@ def check_search_setting() -> None:
                          "vector compress): expected lut, plain or auto")
 
 
-def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3,
-                     paths: tuple[str, ...] | None = None) -> dict:
-    """Time the search ``paths`` (default: :func:`available_paths`) on the same
-    disordered state: a lattice of about n
-    particles in the unit box, every particle moved by up to half a spacing (seeded), at
-    the default h = 1.3 x spacing, so about half the candidate tests are hits, as in a
-    moving fluid. One thread (on a shared machine two threads wait on each other's time
-    slices: measured 4x noisier), interleaved rounds, best of each; about 0.3 s.
-    Returns {"choice": the fastest path, "<path>_s": its best seconds a build, ...}."""
-    import numba
-
-    paths = available_paths() if paths is None else paths
+def calibration_lattice(n: int) -> tuple[np.ndarray, np.ndarray, float, Grid]:
+    """The state the calibrations time (:func:`calibrate_search`,
+    :func:`sphlab.physics.calibrate_forces`): a lattice of about n particles in the unit
+    box, every particle moved by up to half a spacing (seeded), so about half the
+    candidate tests are hits, as in a moving fluid. Returns (x, y, h, grid) with the
+    default h = 1.3 spacings."""
     side = max(8, round(n**0.5))
     s = 1.0 / side
     g = (np.arange(side) + 0.5) * s
@@ -492,11 +486,25 @@ def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3,
     x = np.clip(x + rng.uniform(-0.5, 0.5, x.size) * s, 0.0, 1.0)
     y = np.clip(y + rng.uniform(-0.5, 0.5, y.size) * s, 0.0, 1.0)
     h = 1.3 * s
+    return x, y, h, make_grid(0, 1, 0, 1, h)
+
+
+def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3,
+                     paths: tuple[str, ...] | None = None) -> dict:
+    """Time the search ``paths`` (default: :func:`available_paths`) on the same
+    disordered state (:func:`calibration_lattice` of about n particles). One thread
+    (on a shared machine two threads wait on each other's time slices: measured 4x
+    noisier), interleaved rounds, best of each; about 0.3 s.
+    Returns {"choice": the fastest path, "<path>_s": its best seconds a build, ...}."""
+    import numba
+
+    paths = available_paths() if paths is None else paths
+    x, y, h, grid = calibration_lattice(n)
     m = np.ones(x.size)
     rho = np.empty(x.size)
     searches = {}
     for path in paths:
-        search = NeighborSearch(make_grid(0, 1, 0, 1, h), h, x.size, path)
+        search = NeighborSearch(grid, h, x.size, path)
         order = search.sort(x, y).copy()
         searches[path] = (search, x[order].copy(), y[order].copy())
         search.build(*searches[path][1:], m, rho)  # compile or load, size the buffers

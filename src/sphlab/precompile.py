@@ -247,6 +247,7 @@ def record(path: Path = SIGNATURES, progress: Callable[[str], None] = print) -> 
     with tempfile.TemporaryDirectory(prefix="sphlab-record-") as tmp:
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba"))
         env.pop("SPHLAB_SEARCH", None)
+        env.pop("SPHLAB_FORCES", None)
         for case, overrides in RECORD_CASES.items():
             out = Path(tmp) / f"{case}.nc"
             result = subprocess.run(

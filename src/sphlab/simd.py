@@ -1,4 +1,5 @@
-"""Vector code that numba does not generate by itself: the neighbour search's block.
+"""Vector code that numba does not generate by itself: the neighbour search's block and
+the forces' block.
 
 ``search_block8(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)`` takes the candidates
 j = a, ..., a + min(n, 8) - 1 of one column run of the search (consecutive particles in
@@ -34,6 +35,18 @@ entries, dst at least pos + 8. x, y, mass are 1-D C-contiguous float64; dst is a
 writable 1-D C-contiguous uint32 array (none need be aligned: the loads and the store
 assume 1-byte alignment, which costs nothing on x86); a, n, k, pos are integers;
 j < 2**32.
+
+``force_block4(x, y, u, v, vol, dev, ids, p, n, xk, yk, uk, vk, dk, inv_h, h, c_p, c_v,
+sx, sy)`` takes the neighbours ids[p], ..., ids[p + min(n, 4) - 1] of one particle's list
+at once: the pair terms of seed Eq. 3-4 as :func:`sphlab.physics.pair_forces` writes them
+(the same operations in the same order per lane: one vector square root and one vector
+division for the four pairs), added to (sx, sy) one after the other in list order, so the
+sums are the scalar loop's bit for bit. The neighbours' values are scalar loads put into
+vectors (a lane at or past n repeats the last valid neighbour and adds nothing); LLVM's
+gathers were slower on the CPUs measured (docs/performance.md). Returns the new (sx, sy).
+No bounds are checked either: n >= 1, ids must hold p + min(n, 4) entries and x, ..., dev
+every id; x, y, u, v, vol, dev are 1-D C-contiguous float64, ids a 1-D C-contiguous
+integer array, p and n integers.
 
 numba's on-disk cache does not see edits to this module from ``cache=True`` callers in
 other modules: clear the ``__pycache__`` directories after changing it.
@@ -188,3 +201,102 @@ def search_block8_lut(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
     """As :func:`search_block8`, the ids packed by the lookup table of hit lanes."""
     sig = _block_signature("search_block8_lut", x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
     return sig, _block_codegen("lut")
+
+
+FORCE_LANES = 4  # neighbours per block of force_block4 (one 256-bit vector of float64)
+
+
+def _force_signature(x, y, u, v, vol, dev, ids, p, n, xk, yk, uk, vk, dk, inv_h, h, c_p,
+                     c_v, sx, sy):
+    """The signature of force_block4, or a TypingError naming the argument that does not
+    fit."""
+    fn = "force_block4"
+    for name, ty in (("x", x), ("y", y), ("u", u), ("v", v), ("vol", vol), ("dev", dev)):
+        _check_array(fn, name, ty, types.float64)
+    if not (isinstance(ids, types.Array) and isinstance(ids.dtype, types.Integer)
+            and ids.ndim == 1 and ids.layout == "C"):
+        raise TypingError(f"{fn}: ids must be a 1-D C-contiguous integer array, got {ids}")
+    for name, ty in (("p", p), ("n", n)):
+        if not isinstance(ty, types.Integer):
+            raise TypingError(f"{fn}: {name} must be an integer, got {ty}")
+    for name, ty in (("xk", xk), ("yk", yk), ("uk", uk), ("vk", vk), ("dk", dk),
+                     ("inv_h", inv_h), ("h", h), ("c_p", c_p), ("c_v", c_v), ("sx", sx),
+                     ("sy", sy)):
+        if ty != types.float64:
+            raise TypingError(f"{fn}: {name} must be a float64, got {ty}")
+    return types.UniTuple(types.float64, 2)(x, y, u, v, vol, dev, ids, p, n, xk, yk, uk, vk,
+                                            dk, inv_h, h, c_p, c_v, sx, sy)
+
+
+def _force_codegen(context, builder, signature, args):
+    """The code of one block of force_block4 (the module docstring)."""
+    lanes = FORCE_LANES
+    arrays, (p_v, n_v), scalars = args[:7], args[7:9], args[9:18]
+    sx, sy = args[18:]
+    xp, yp, up, vp, volp, devp, idsp = (
+        context.make_array(signature.args[i])(context, builder, a).data
+        for i, a in enumerate(arrays))
+    p_v, n_v = (context.cast(builder, a, signature.args[7 + i], types.uint64)
+                for i, a in enumerate((p_v, n_v)))
+    xk, yk, uk, vk, dk, inv_h, h, c_p, c_v = scalars
+    id_type = signature.args[6].dtype
+    i32, i64, f64 = ir.IntType(32), ir.IntType(64), ir.DoubleType()
+    vf = ir.VectorType(f64, lanes)
+
+    def splat(value):
+        vec = ir.Constant(vf, ir.Undefined)
+        for t in range(lanes):
+            vec = builder.insert_element(vec, value, ir.Constant(i32, t))
+        return vec
+
+    last = builder.sub(n_v, ir.Constant(i64, 1))
+    valid = [builder.icmp_unsigned("<", ir.Constant(i64, t), n_v) for t in range(lanes)]
+    js = []  # the lanes' neighbours; a lane past the list repeats the last one
+    for t in range(lanes):
+        at = builder.add(p_v, builder.select(valid[t], ir.Constant(i64, t), last))
+        j = builder.load(builder.gep(idsp, [at]))
+        if id_type.bitwidth < 64:
+            j = builder.sext(j, i64) if id_type.signed else builder.zext(j, i64)
+        js.append(j)
+
+    def gather(ptr):
+        vec = ir.Constant(vf, ir.Undefined)
+        for t in range(lanes):
+            vec = builder.insert_element(vec, builder.load(builder.gep(ptr, [js[t]])),
+                                         ir.Constant(i32, t))
+        return vec
+
+    xj, yj, uj, vj, volj, devj = (gather(a) for a in (xp, yp, up, vp, volp, devp))
+    fadd, fsub, fmul = builder.fadd, builder.fsub, builder.fmul
+    # the operations of pair_forces, lane by lane, in its order
+    dx = fsub(splat(xk), xj)
+    dy = fsub(splat(yk), yj)
+    sqrt = _declare(builder.module, ir.FunctionType(vf, [vf]), f"llvm.sqrt.v{lanes}f64")
+    r = builder.call(sqrt, [fadd(fmul(dx, dx), fmul(dy, dy))])
+    omq = fsub(splat(ir.Constant(f64, 1.0)), fmul(r, splat(inv_h)))  # 1 - r / h
+    w = fmul(volj, omq)
+    wp = builder.fdiv(fmul(fmul(fmul(splat(c_p), fadd(splat(dk), devj)), omq), splat(h)), r)
+    du = fsub(splat(uk), uj)
+    dv = fsub(splat(vk), vj)
+    cv = splat(c_v)
+    ncv = builder.fneg(cv)
+    apart = builder.fcmp_ordered(">", r, splat(ir.Constant(f64, 0.0)))
+    tx = fmul(w, builder.select(apart, fsub(fmul(wp, dx), fmul(cv, du)), fmul(ncv, du)))
+    ty = fmul(w, builder.select(apart, fsub(fmul(wp, dy), fmul(cv, dv)), fmul(ncv, dv)))
+    zero = ir.Constant(f64, 0.0)
+    for t in range(lanes):  # in list order; a lane past the list adds an exact +0
+        sx = fadd(sx, builder.select(valid[t], builder.extract_element(tx, ir.Constant(i32, t)),
+                                     zero))
+        sy = fadd(sy, builder.select(valid[t], builder.extract_element(ty, ir.Constant(i32, t)),
+                                     zero))
+    return context.make_tuple(builder, signature.return_type, [sx, sy])
+
+
+@intrinsic
+def force_block4(typingctx, x, y, u, v, vol, dev, ids, p, n, xk, yk, uk, vk, dk, inv_h, h,
+                 c_p, c_v, sx, sy):
+    """One block of up to 4 neighbours ids[p:p + min(n, 4)] of particle k: their pair
+    terms of seed Eq. 3-4 added to (sx, sy) in list order; returns the new (sx, sy)."""
+    sig = _force_signature(x, y, u, v, vol, dev, ids, p, n, xk, yk, uk, vk, dk, inv_h, h,
+                           c_p, c_v, sx, sy)
+    return sig, _force_codegen

@@ -41,7 +41,7 @@ from sphlab.boundaries.sources import Source, emit
 from sphlab.kernels import permute_state, total_energy
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import STATE_FIELDS, Particles
-from sphlab.physics import pair_forces, particle_factors
+from sphlab.physics import forces_path, pair_forces, particle_factors
 from sphlab.plan import RunPlan
 
 
@@ -123,6 +123,7 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
     s = state if state is not None else initial_state(plan)
     p, chk, n_steps = s.particles, plan.checks, plan.n_steps
     search = NeighborSearch(plan.grid, plan.h, len(p))
+    blocks = forces_path() == "blocks"  # the same bits either way; measured per CPU
     tick, next_checkpoint = max(1, n_steps // 100), _next_checkpoint(plan, t0)
     vol_buf, dev_buf = np.empty(len(p)), np.empty(len(p))
     pending, step = "", s.step
@@ -164,7 +165,7 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
         gxt, gyt = plan.forcing.at(step * plan.dt)
         fx, fy = p.fx[:n], p.fy[:n]
         pair_forces(x, y, u, v, vol, dev, rho, fixed, plan.h, plan.kappa, plan.mu, gxt, gyt,
-                    offsets, ids, fx, fy)
+                    offsets, ids, fx, fy, blocks)
         if plan.buffers is not None:
             apply_buffers(x, y, u, v, fx, fy, rho, fixed, *plan.buffers)
         counts = plan.advance(x, y, u, v, fx, fy, rho, fixed, chk.vmax2)
