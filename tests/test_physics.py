@@ -233,6 +233,6 @@ def test_both_force_paths_give_the_same_bits(seed, id_dtype):
         pair_forces(x, y, u, v, vol, dev, rho, fixed, h, 100.0, 0.7, 0.3, -9.81, offsets, ids,
                     fx, fy, blocks)
         got[blocks] = (fx, fy)
-    for a, b in zip(got[False], got[True]):
+    for a, b in zip(got[False], got[True], strict=True):
         assert np.all(np.isfinite(a))
         assert np.array_equal(a.view(np.int64), b.view(np.int64))
