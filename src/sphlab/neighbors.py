@@ -43,7 +43,8 @@ from numba import njit, prange
 from sphlab.calibrate import choose
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort, make_grid, table_sort
 from sphlab.physics import density_constants, density_pair
-from sphlab.simd import LANES, has_compress, search_block8, search_block8_lut
+from sphlab.simd import (LANES, has_compress, search_block8, search_block8_lut,
+                         search_block8_lut_other, search_block8_other)
 
 # Above this many bins a particle, the counting sort runs over the table of bins near the
 # particles (sphlab.grid.table_sort), below it over every bin (sphlab.grid.counting_sort):
@@ -56,6 +57,7 @@ _CHUNKS = 64  # fixed particle chunks of the search (each writes its own buffer 
 _U0 = np.uint64(0)
 _U1 = np.uint64(1)
 _U2 = np.uint64(2)
+_U3 = np.uint64(3)
 
 
 def column_runs(adj: np.ndarray, n_adj: np.ndarray, ny: int) -> tuple[np.ndarray, np.ndarray]:
@@ -121,7 +123,9 @@ def _collect_neighbors(x, y, h, bins, nx, ny, base, bin_start, region, gapped, c
       block at once with :func:`sphlab.simd.search_block8` (the hits packed with one
       vector compress) or :func:`sphlab.simd.search_block8_lut` (packed by a lookup
       table), masked contiguous loads either way. A block writes 8 ids from the list's
-      current end, so a particle needs room for its candidates + 8.
+      current end, so a particle needs room for its candidates + 8. In the common case
+      (three columns, no run longer than eight) the three blocks are written out, the
+      two of the other columns without the test j != k (``..._other``).
     - pack 0 (plain): the runs joined end to end, per particle two loops: the first
       computes every candidate's hit flag, id and density term into small buffers (LLVM
       vectorises it: gathers and 4-wide arithmetic), the second appends branch-free (every
@@ -185,7 +189,29 @@ def _collect_neighbors(x, y, h, bins, nx, ny, base, bin_start, region, gapped, c
                 break
             c = o
             s = 0.0
-            if pack:
+            if pack and nr == _U3 and n0 <= _ULANES and n1 <= _ULANES and n2 <= _ULANES:
+                # the common case: three runs of at most eight candidates, one block each;
+                # only the middle one (k's own column) can hold k
+                if pack == 2:
+                    hits, s = search_block8_lut_other(x, y, mass, a0, n0, k, xk, yk, h2,
+                                                      gapped, c, s)
+                    c += hits
+                    hits, s = search_block8_lut(x, y, mass, a1, n1, k, xk, yk, h2, gapped, c,
+                                                s)
+                    c += hits
+                    hits, s = search_block8_lut_other(x, y, mass, a2, n2, k, xk, yk, h2,
+                                                      gapped, c, s)
+                    c += hits
+                else:
+                    hits, s = search_block8_other(x, y, mass, a0, n0, k, xk, yk, h2, gapped,
+                                                  c, s)
+                    c += hits
+                    hits, s = search_block8(x, y, mass, a1, n1, k, xk, yk, h2, gapped, c, s)
+                    c += hits
+                    hits, s = search_block8_other(x, y, mass, a2, n2, k, xk, yk, h2, gapped,
+                                                  c, s)
+                    c += hits
+            elif pack:
                 for r in range(np.int64(nr)):
                     a = a0 if r == 0 else (a1 if r == 1 else a2)
                     m = n0 if r == 0 else (n1 if r == 1 else n2)

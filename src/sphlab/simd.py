@@ -9,7 +9,9 @@ constant). The hits' ids are packed, in order, into the first lanes of an 8-lane
 that is stored to dst[pos:pos + 8] (the lanes after the hits are overwritten with
 unspecified values); the terms are added to s one after the other in candidate order, so
 the sum is the one of a plain loop over the candidates (a non-hit adds nothing). Returns
-(number of hits, new s).
+(number of hits, new s). :func:`search_block8_other` and :func:`search_block8_lut_other`
+are the same blocks without the test j != k, for a run of another column than k's (which
+cannot hold k).
 
 Two ways to pack the ids, the same lanes either way:
 
@@ -21,7 +23,9 @@ Two ways to pack the ids, the same lanes either way:
 - :func:`search_block8_lut`: a lookup table. The candidates are consecutive, so the hits'
   ids are a + (the lane numbers of the hits): the 8-bit hit mask picks a row of a
   constant table of 256 rows of 8 lane numbers (8 kB), added to a. Any LLVM and any CPU
-  with vector registers.
+  with vector registers. Its arithmetic is written as two halves of four lanes, so that
+  LLVM turns each half's compare into a bit mask directly instead of repacking the
+  eight-lane mask (fewer instructions with AVX2; docs/performance.md).
 
 The loads are LLVM's masked loads of eight consecutive values (lanes at or past n are not
 read, so a block may end where the arrays end; with AVX2 they become ``vmaskmovpd``),
@@ -121,9 +125,10 @@ def _hit_lanes(module: ir.Module) -> ir.GlobalVariable:
     return table
 
 
-def _block_codegen(pack: str):
+def _block_codegen(pack: str, self_test: bool = True):
     """The code of one block; ``pack`` ('compress' or 'lut') says how the hits' ids are
-    packed (the module docstring)."""
+    packed (the module docstring). self_test False: the block omits the test j != k (for
+    a run of another column than k's, which cannot hold k)."""
 
     def codegen(context, builder, signature, args):
         x_v, y_v, m_v, a_v, n_v, k_v, xk_v, yk_v, h2_v, dst_v, pos_v, s_v = args
@@ -132,55 +137,82 @@ def _block_codegen(pack: str):
             for i, v in ((0, x_v), (1, y_v), (2, m_v), (9, dst_v)))
         a_v, n_v, k_v, pos_v = (context.cast(builder, v, signature.args[i], types.uint64)
                                 for i, v in ((3, a_v), (4, n_v), (5, k_v), (10, pos_v)))
-        i32, i64, f64 = ir.IntType(32), ir.IntType(64), ir.DoubleType()
-        vi64, vi32 = ir.VectorType(i64, LANES), ir.VectorType(i32, LANES)
-        vf64, mask_ty = ir.VectorType(f64, LANES), ir.VectorType(ir.IntType(1), LANES)
+        i8, i32, i64 = ir.IntType(8), ir.IntType(32), ir.IntType(64)
+        vi32 = ir.VectorType(i32, LANES)
+        # the lut block works in two halves of four lanes (one 256-bit vector of float64
+        # each), so that LLVM keeps each half's compare mask as it is; the compress block
+        # in one vector of eight lanes, as its compress takes them
+        width = LANES // 2 if pack == "lut" else LANES
+        f64 = ir.DoubleType()
+        vi64, vf64 = ir.VectorType(i64, width), ir.VectorType(f64, width)
+        mask_ty = ir.VectorType(ir.IntType(1), width)
 
-        def splat(value, ty):
+        def splat(value, ty, lanes=width):
             one = builder.insert_element(ir.Constant(ty, ir.Undefined), value,
                                          ir.Constant(i32, 0))
-            return builder.shuffle_vector(one, one, ir.Constant(vi32, [0] * LANES))
+            return builder.shuffle_vector(one, one, ir.Constant(ir.VectorType(i32, lanes),
+                                                                [0] * lanes))
 
-        lane = ir.Constant(vi64, list(range(LANES)))
-        valid = builder.icmp_unsigned("<", lane, splat(n_v, vi64))  # lanes of the run
-        j = builder.add(splat(a_v, vi64), lane)
         masked_load = _declare(builder.module,
                                ir.FunctionType(vf64, [vf64.as_pointer(), i32, mask_ty, vf64]),
-                               f"llvm.masked.load.v{LANES}f64.p0")
-        zero = ir.Constant(vf64, [0.0] * LANES)
-
-        def load(ptr):
-            at = builder.bitcast(builder.gep(ptr, [a_v]), vf64.as_pointer())
-            return builder.call(masked_load, [at, ir.Constant(i32, 1), valid, zero])
-
-        xj, yj, mj = load(x_p), load(y_p), load(m_p)
-        dx = builder.fsub(splat(xk_v, vf64), xj)
-        dy = builder.fsub(splat(yk_v, vf64), yj)
-        r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
-        h2s = splat(h2_v, vf64)
-        hit = builder.and_(builder.and_(valid, builder.icmp_unsigned("!=", j, splat(k_v, vi64))),
-                           builder.fcmp_ordered("<", r2, h2s))
-        z = builder.fsub(h2s, r2)  # m_j z^3, evaluated as ((m_j z) z) z like density_pair
-        term = builder.select(hit, builder.fmul(builder.fmul(builder.fmul(mj, z), z), z), zero)
+                               f"llvm.masked.load.v{width}f64.p0")
+        zero = ir.Constant(vf64, [0.0] * width)
+        xk, yk, h2s = splat(xk_v, vf64), splat(yk_v, vf64), splat(h2_v, vf64)
         total = s_v
-        for i in range(LANES):  # in candidate order
-            total = builder.fadd(total, builder.extract_element(term, ir.Constant(i32, i)))
-        mask_bits = ir.IntType(LANES)
-        bits = builder.bitcast(hit, mask_bits)
+        bits = ir.Constant(i8, 0)
+        hits = []
+        for first in range(0, LANES, width):
+            lane = ir.Constant(vi64, list(range(first, first + width)))
+            valid = builder.icmp_unsigned("<", lane, splat(n_v, vi64))  # lanes of the run
+            at = builder.add(a_v, ir.Constant(i64, first))
+
+            def load(ptr, at=at, valid=valid):
+                where = builder.bitcast(builder.gep(ptr, [at]), vf64.as_pointer())
+                return builder.call(masked_load, [where, ir.Constant(i32, 1), valid, zero])
+
+            xj, yj, mj = load(x_p), load(y_p), load(m_p)
+            dx = builder.fsub(xk, xj)
+            dy = builder.fsub(yk, yj)
+            r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
+            near = builder.fcmp_ordered("<", r2, h2s)
+            if self_test:
+                j = builder.add(splat(a_v, vi64), lane)
+                near = builder.and_(near, builder.icmp_unsigned("!=", j, splat(k_v, vi64)))
+            if pack == "compress":
+                near = builder.and_(near, valid)
+            # a lane past the run loaded m_j = 0: its term is +-0 (as a non-neighbour's),
+            # which adds nothing (s is never -0)
+            z = builder.fsub(h2s, r2)  # m_j z^3, evaluated as ((m_j z) z) z like density_pair
+            term = builder.select(near, builder.fmul(builder.fmul(builder.fmul(mj, z), z), z),
+                                  zero)
+            for i in range(width):  # in candidate order
+                total = builder.fadd(total, builder.extract_element(term, ir.Constant(i32, i)))
+            hits.append(near)
         if pack == "compress":
             compress = _declare(builder.module, ir.FunctionType(vi32, [vi32, mask_ty, vi32]),
                                 f"llvm.experimental.vector.compress.v{LANES}i32")
-            packed = builder.call(compress, [builder.trunc(j, vi32), hit,
+            j = builder.add(splat(a_v, vi64), ir.Constant(vi64, list(range(LANES))))
+            packed = builder.call(compress, [builder.trunc(j, vi32), hits[0],
                                              ir.Constant(vi32, ir.Undefined)])
+            bits = builder.bitcast(hits[0], i8)
         else:  # the hits' lane numbers from the table, + a
+            for half, near in enumerate(hits):
+                hb = builder.zext(builder.bitcast(near, ir.IntType(width)), i8)
+                bits = builder.or_(bits, builder.shl(hb, ir.Constant(i8, half * width)))
+            # the lanes of the run, (1 << min(n, 8)) - 1
+            some = builder.sub(builder.shl(ir.Constant(i64, 1),
+                                           builder.and_(n_v, ir.Constant(i64, LANES - 1))),
+                               ir.Constant(i64, 1))
+            run = builder.select(builder.icmp_unsigned(">=", n_v, ir.Constant(i64, LANES)),
+                                 ir.Constant(i64, (1 << LANES) - 1), some)
+            bits = builder.and_(bits, builder.trunc(run, i8))
             row = builder.gep(_hit_lanes(builder.module),
                               [ir.Constant(i64, 0), builder.zext(bits, i64)], inbounds=True)
-            packed = builder.add(splat(builder.trunc(a_v, i32), vi32),
+            packed = builder.add(splat(builder.trunc(a_v, i32), vi32, LANES),
                                  builder.load(row, align=32))
         builder.store(packed, builder.bitcast(builder.gep(dst_p, [pos_v]), vi32.as_pointer()),
                       align=1)
-        popcount = _declare(builder.module, ir.FunctionType(mask_bits, [mask_bits]),
-                            f"llvm.ctpop.i{LANES}")
+        popcount = _declare(builder.module, ir.FunctionType(i8, [i8]), "llvm.ctpop.i8")
         count = builder.zext(builder.call(popcount, [bits]), i64)
         return context.make_tuple(builder, signature.return_type, [count, total])
 
@@ -201,6 +233,24 @@ def search_block8_lut(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
     """As :func:`search_block8`, the ids packed by the lookup table of hit lanes."""
     sig = _block_signature("search_block8_lut", x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
     return sig, _block_codegen("lut")
+
+
+@intrinsic
+def search_block8_other(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    """As :func:`search_block8`, for a run of another column than k's: without the test
+    j != k (a candidate j == k would count as a hit)."""
+    sig = _block_signature("search_block8_other", x, y, mass, a, n, k, xk, yk, h2, dst, pos,
+                           s)
+    return sig, _block_codegen("compress" if has_compress() else "lut", self_test=False)
+
+
+@intrinsic
+def search_block8_lut_other(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    """As :func:`search_block8_lut`, for a run of another column than k's: without the
+    test j != k (a candidate j == k would count as a hit)."""
+    sig = _block_signature("search_block8_lut_other", x, y, mass, a, n, k, xk, yk, h2, dst,
+                           pos, s)
+    return sig, _block_codegen("lut", self_test=False)
 
 
 FORCE_LANES = 4  # neighbours per block of force_block4 (one 256-bit vector of float64)
