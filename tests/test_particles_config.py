@@ -91,3 +91,39 @@ def test_reorder_permutes_every_state_field():
     _reorder(p, np.argsort(order), scratch)  # the buffers are reused and swapped back
     for name in STATE_FIELDS:
         assert np.array_equal(getattr(p, name), before[name]), name
+
+
+def test_reorder_of_uniform_fields_moves_only_what_differs():
+    """A run whose fields other than x, y, u, v, id hold one value for every particle
+    (one fluid, one mass, nothing fixed, every slot active) reorders only those five, and
+    the result is the full reorder's; any particle that differs (a -0.0 mass among 0.0,
+    one fixed particle, one inactive slot) makes the fields non-uniform."""
+    from sphlab.particles import STATE_FIELDS, Particles
+    from sphlab.simulation import _reorder, _uniform_fields
+
+    rng = np.random.default_rng(1)
+    n = 40
+
+    def state():
+        return Particles.create(rng.random(n), rng.random(n), u=rng.random(n),
+                                v=rng.random(n), mass=np.full(n, 0.25),
+                                rho0=np.full(n, 1000.0), fluid=np.full(n, 1),
+                                fixed=np.zeros(n, bool))
+
+    p = state()
+    assert _uniform_fields(p)
+    q = Particles(**{name: getattr(p, name).copy() for name in p.__dataclass_fields__})
+    order = rng.permutation(n)
+    kept = {name: getattr(p, name) for name in STATE_FIELDS}
+    _reorder(p, order, {}, uniform=True)
+    _reorder(q, order, {})
+    for name in STATE_FIELDS:
+        assert np.array_equal(getattr(p, name), getattr(q, name)), name
+        assert (getattr(p, name) is kept[name]) == (name not in ("x", "y", "u", "v", "id"))
+    for spoil in ("mass", "fixed", "active"):
+        r = state()
+        getattr(r, spoil)[7] = {"mass": -0.0, "fixed": True, "active": 0}[spoil]
+        if spoil == "mass":
+            r.mass[:] = 0.0
+            r.mass[7] = -0.0
+        assert not _uniform_fields(r), spoil

@@ -85,6 +85,21 @@ def permute_state(order, x, y, u, v, mass, rho0, fluid, fixed, id_, active,
         oactive[i] = active[k]
 
 
+@njit(parallel=True, cache=True)
+def permute_moving(order, x, y, u, v, id_, ox, oy, ou, ov, oid):
+    """o<field>[i] = <field>[order[i]] for x, y, u, v and id, one pass: the reorder of a
+    run whose other STATE_FIELDS hold one value for every particle (a permutation leaves
+    them as they are)."""
+    for ii in prange(order.shape[0]):
+        i = np.uint64(ii)
+        k = np.uint64(order[i])
+        ox[i] = x[k]
+        oy[i] = y[k]
+        ou[i] = u[k]
+        ov[i] = v[k]
+        oid[i] = id_[k]
+
+
 _CHUNKS = 64  # fixed chunking: parallel reductions whose result ignores the thread count
 
 

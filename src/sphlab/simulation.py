@@ -38,7 +38,7 @@ import numpy as np
 
 from sphlab.boundaries.open import apply_buffers, remove_outflow
 from sphlab.boundaries.sources import Source, emit
-from sphlab.kernels import permute_state, total_energy
+from sphlab.kernels import permute_moving, permute_state, total_energy
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import STATE_FIELDS, Particles
 from sphlab.physics import forces_path, pair_forces, particle_factors
@@ -126,6 +126,9 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
     blocks = forces_path() == "blocks"  # the same bits either way; measured per CPU
     tick, next_checkpoint = max(1, n_steps // 100), _next_checkpoint(plan, t0)
     vol_buf, dev_buf = np.empty(len(p)), np.empty(len(p))
+    # fields that hold one value for every particle and keep it (no sources, no outflow):
+    # the reorder leaves them in place
+    uniform = not plan.sources and not plan.boundary.is_open and _uniform_fields(p)
     pending, step = "", s.step
     for step in range(s.step, n_steps + 1):
         resumed_mid, s.frame_written = s.frame_written, False  # sorted, frame already saved
@@ -138,7 +141,7 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
                     checkpoint(s, _time.perf_counter() - t0)
                     next_checkpoint = _next_checkpoint(plan, _time.perf_counter())
             _emit(plan, s, step)
-        _reorder(p, search.sort(p.x, p.y), s.scratch)
+        _reorder(p, search.sort(p.x, p.y), s.scratch, uniform)
         n = search.n_finite  # slots with a (finite) particle come first
         offsets, ids = plan.density(search, p.x, p.y, p.mass, p.rho)  # + rho^n (Eq. 2)
         x, y, u, v = p.x[:n], p.y[:n], p.u[:n], p.v[:n]
@@ -234,15 +237,36 @@ def _result(s: RunState, status: str, step: int, reason: str, t0: float) -> RunR
                      s.wall_seconds + _time.perf_counter() - t0, s.max_neighbors)
 
 
-def _reorder(p: Particles, order: np.ndarray, scratch: dict[str, np.ndarray]) -> None:
-    """Put the state arrays in bin order, new[i] = old[order[i]] (buffers are swapped)."""
-    old = [getattr(p, name) for name in STATE_FIELDS]
-    new = [scratch.get(name) for name in STATE_FIELDS]
+MOVING = ("x", "y", "u", "v", "id")  # the STATE_FIELDS that differ between particles
+# in any run; the others may hold one value for all (_uniform_fields)
+
+
+def _uniform_fields(p: Particles) -> bool:
+    """Whether every STATE_FIELDS field but MOVING holds the same bits for every particle
+    (one fluid, one mass, no fixed particles, every slot active)."""
+    for name in STATE_FIELDS:
+        if name in MOVING:
+            continue
+        a = getattr(p, name)
+        bits = a.view(np.uint8).reshape(a.shape[0], -1)
+        if a.shape[0] and not np.all(bits == bits[0]):
+            return False
+    return True
+
+
+def _reorder(p: Particles, order: np.ndarray, scratch: dict[str, np.ndarray],
+             uniform: bool = False) -> None:
+    """Put the state arrays in bin order, new[i] = old[order[i]] (buffers are swapped);
+    uniform: only MOVING (the others hold one value for every particle, which a
+    permutation leaves as it is)."""
+    names = MOVING if uniform else STATE_FIELDS
+    old = [getattr(p, name) for name in names]
+    new = [scratch.get(name) for name in names]
     for i, (a, b) in enumerate(zip(old, new)):
         if b is None or b.shape != a.shape:
             new[i] = np.empty_like(a)
-    permute_state(order, *old, *new)
-    for name, a, b in zip(STATE_FIELDS, old, new):
+    (permute_moving if uniform else permute_state)(order, *old, *new)
+    for name, a, b in zip(names, old, new):
         setattr(p, name, b)
         scratch[name] = a
 
