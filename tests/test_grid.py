@@ -76,11 +76,13 @@ def test_counting_sort_is_a_stable_sort():
     rng = np.random.default_rng(1)
     for n_bins, n in [(1, 10), (7, 100), (50, 30), (200, 5000)]:
         bins = rng.integers(0, n_bins, n).astype(np.int64)
-        start = np.empty(n_bins + 1, dtype=np.int64)
+        start = np.full(n_bins + 2, -7, dtype=np.int64)
         order = np.empty(n, dtype=np.int64)
-        counting_sort(bins, n_bins, start, order)
+        sorted_bins = np.empty(n, dtype=np.int64)
+        counting_sort(bins, n_bins, start, order, sorted_bins)
         assert np.array_equal(order, np.argsort(bins, kind="stable"))
-        assert np.array_equal(start, np.concatenate([[0], np.cumsum(np.bincount(bins, minlength=n_bins))]))
+        assert np.array_equal(start[:-1], np.concatenate([[0], np.cumsum(np.bincount(bins, minlength=n_bins))]))
+        assert np.array_equal(sorted_bins, np.sort(bins))
 
 
 @pytest.mark.parametrize("ny", [1, 2, 3, 7, 1000, 65_537, 2**31 - 1])
@@ -106,8 +108,8 @@ def test_table_sort_gives_the_order_and_the_starts_of_the_dense_sort(nx, ny):
         bins = rng.integers(first, first + occupied, 80)
         bins[3] = rng.integers(0, n_bins)  # one far away
         bins[[5, 40]] = n_bins  # nowhere
-        dense, order = np.empty(n_bins + 2, np.int64), np.empty(80, np.int64)
-        counting_sort(bins, n_bins + 1, dense, order)
+        dense, order = np.empty(n_bins + 3, np.int64), np.empty(80, np.int64)
+        counting_sort(bins, n_bins + 1, dense, order, np.empty(80, np.int64))
         rmin, rmax, base = (np.empty(nx, np.int64) for _ in range(3))
         keys, sorted_bins = np.empty(80, np.uint32), np.empty(80, np.uint32)
         work = (bins.astype(np.uint32), nx, ny, rmin, rmax, base, keys)

@@ -102,25 +102,25 @@ _CALL = """
 import json
 import numpy as np
 from numba.core import event
-from sphlab.grid import counting_sort
-from sphlab.neighbors import take
+from sphlab.grid import bin_index, counting_sort
 compiled = []
 class L(event.Listener):
     def on_start(self, ev): compiled.append(ev.data["dispatcher"].py_func.__name__)
     def on_end(self, ev): pass
-bins = np.array([2, 0, 1, 2, 0], dtype=np.uint32)
-start = np.empty(4, dtype=np.int64); order = np.empty(5, dtype=np.int64)
+x = np.array([0.9, 0.1, 0.5, 0.9, 0.1]); y = np.full(5, 0.5)
+bins = np.empty(5, dtype=np.uint32)
+start = np.empty(5, dtype=np.int64); order = np.empty(5, dtype=np.int64)
 out = np.empty(5, dtype=np.uint32)
 with event.install_listener("numba:compile", L()):
-    counting_sort(bins, 3, start, order)
-    take(bins, order, out)
+    bin_index(x, y, 0.0, 1.0, 1 / 3, 1.0, 3, 1, bins)
+    counting_sort(bins, 3, start, order, out)
 print(json.dumps({"compiled": compiled, "sorted": out.tolist()}))
 """
 
 
 def test_compiling_in_two_processes_fills_the_cache_of_the_next_process(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
-    names = "sphlab.grid:counting_sort,sphlab.neighbors:take"
+    names = "sphlab.grid:bin_index,sphlab.grid:counting_sort"
 
     def run(code, *args):
         proc = subprocess.run([sys.executable, "-c", code, *args], env=env,
@@ -138,7 +138,7 @@ def test_compiling_in_two_processes_fills_the_cache_of_the_next_process(tmp_path
 
 
 def test_a_stale_entry_is_skipped_naming_it_and_the_rest_compile():
-    good = next(e for e in read_signatures() if e["kernel"] == "sphlab.neighbors:take")
+    good = next(e for e in read_signatures() if e["kernel"] == "sphlab.grid:bin_index")
     entries = [{"kernel": "sphlab.grid:no_such_kernel", "args": [], "seconds": 2.0,
                 "nested": False},
                {**good, "kernel": "sphlab.grid:counting_sort", "seconds": 1.5},  # wrong args
@@ -147,7 +147,7 @@ def test_a_stale_entry_is_skipped_naming_it_and_the_rest_compile():
     assert done["sphlab.grid:no_such_kernel"].startswith("skipped: ")
     assert "no_such_kernel" in done["sphlab.grid:no_such_kernel"]
     assert done["sphlab.grid:counting_sort"].startswith("skipped: ")
-    assert done["sphlab.neighbors:take"] in ("compiled", "cached")
+    assert done["sphlab.grid:bin_index"] in ("compiled", "cached")
 
 
 def test_entries_of_the_wrong_shape_are_refused(tmp_path):

@@ -126,27 +126,28 @@ def _fill_adjacency(nx, ny, adj, n_adj):
 
 
 @njit(cache=True)
-def counting_sort(bins, n_bins, bin_start, bin_particles):
+def counting_sort(bins, n_bins, bin_start, bin_particles, sorted_bins):
     """Stable counting sort of particles by bin.
 
-    bins: (N,) 0-based bin of each particle. Fills bin_start (n_bins + 1,) and
-    bin_particles (N,) so that the ids in bin b, ascending, are
-    bin_particles[bin_start[b]:bin_start[b + 1]].
+    bins: (N,) 0-based bin of each particle. Fills bin_start (n_bins + 2,; the last entry
+    is work space), bin_particles (N,) and sorted_bins (N,) so that the ids in bin b,
+    ascending, are bin_particles[bin_start[b]:bin_start[b + 1]], and sorted_bins[p] is the
+    bin of bin_particles[p].
     """
-    bin_start[:] = 0
+    bin_start[: n_bins + 2] = 0
     for k in range(bins.shape[0]):
-        bin_start[bins[k] + 1] += 1
-    for b in range(n_bins):
+        bin_start[bins[k] + 2] += 1
+    for b in range(1, n_bins + 1):
         bin_start[b + 1] += bin_start[b]
-    # bin_start[b + 1] now holds the end of bin b. Filling from the last particle
-    # backwards moves it to the start of bin b and keeps ids ascending within a bin.
-    for k in range(bins.shape[0] - 1, -1, -1):
+    # bin_start[b + 1] now holds the start of bin b. Filling from the first particle
+    # forwards moves it to the end of bin b, i.e. the start of bin b + 1, and keeps ids
+    # ascending within a bin.
+    for k in range(bins.shape[0]):
         b = bins[k]
-        bin_start[b + 1] -= 1
-        bin_particles[bin_start[b + 1]] = k
-    for b in range(n_bins):
-        bin_start[b] = bin_start[b + 1]
-    bin_start[n_bins] = bins.shape[0]
+        p = bin_start[b + 1]
+        bin_particles[p] = k
+        sorted_bins[p] = b
+        bin_start[b + 1] = p + 1
 
 
 @njit(cache=True)

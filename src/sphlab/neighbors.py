@@ -285,14 +285,6 @@ def _close_gaps(region, chunk_end, gapped, offsets, ids, next_region, slack):
     return dest[_CHUNKS]
 
 
-@njit(parallel=True, cache=True)
-def take(src, order, out):
-    """out[i] = src[order[i]] in parallel (a permutation gather)."""
-    for p in prange(order.shape[0]):
-        i = np.uint64(p)
-        out[i] = src[np.uint64(order[i])]
-
-
 class NeighborSearch:
     """Bins and neighbour lists for a fixed box and h; buffers reused step after step.
 
@@ -339,7 +331,7 @@ class NeighborSearch:
             size = min(grid.n_bins + grid.nx, 4 * n + 4 * grid.nx)
         else:
             size = grid.n_bins
-        self.bin_start = np.empty(size + 2, dtype=np.int64)
+        self.bin_start = np.empty(size + 3, dtype=np.int64)  # counting_sort: bins + 2
         self.order = np.empty(n, dtype=np.int64)
         self.sorted_bins = np.empty(n, dtype=np.uint32)
         self.offsets = np.empty(n + 1, dtype=np.int64)
@@ -379,8 +371,8 @@ class NeighborSearch:
         g = self.grid
         bin_index(x, y, g.xmin, g.ymax, g.dx, g.dy, g.nx, g.ny, self.bins)
         if not self.table:
-            counting_sort(self.bins, g.n_bins + 1, self.bin_start, self.order)
-            take(self.bins, self.order, self.sorted_bins)
+            counting_sort(self.bins, g.n_bins + 1, self.bin_start, self.order,
+                          self.sorted_bins)
             self.n_finite = int(self.bin_start[g.n_bins])
             return self.order
         args = (self.bins, g.nx, g.ny, self.rmin, self.rmax, self.base, self.keys)
