@@ -196,7 +196,7 @@ def test_a_real_measurement_is_a_valid_entry():
 
 
 def test_the_forces_follow_the_override_and_refuse_a_bad_one(cache, monkeypatch):
-    import sphlab.physics as ph
+    import sphlab.codepaths as ph
 
     monkeypatch.setattr(ph, "calibrate_forces", lambda: pytest.fail("measured"))
     for value in ph.FORCE_PATHS:
@@ -209,7 +209,7 @@ def test_the_forces_follow_the_override_and_refuse_a_bad_one(cache, monkeypatch)
 
 
 def test_the_forces_follow_the_measurement(cache, monkeypatch):
-    import sphlab.physics as ph
+    import sphlab.codepaths as ph
 
     monkeypatch.delenv(ph.FORCES_ENV, raising=False)
     monkeypatch.setattr(ph, "calibrate_forces", lambda: {"choice": "pairs"})
@@ -221,7 +221,7 @@ def test_the_forces_follow_the_measurement(cache, monkeypatch):
 def test_a_real_forces_measurement_is_a_valid_entry():
     import numba
 
-    import sphlab.physics as ph
+    import sphlab.codepaths as ph
 
     threads = numba.get_num_threads()
     entry = ph.calibrate_forces(n=2000, rounds=1, calls=1)

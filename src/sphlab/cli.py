@@ -219,7 +219,7 @@ def _run(args, flag) -> int:
         numba.set_num_threads(args.threads)
 
     from sphlab.neighbors import check_search_setting
-    from sphlab.physics import check_forces_setting
+    from sphlab.codepaths import check_forces_setting
 
     try:
         check_search_setting()

@@ -43,8 +43,14 @@ from numba import njit, prange
 from sphlab.calibrate import choose
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort, make_grid, table_sort
 from sphlab.physics import density_constants, density_pair
-from sphlab.simd import (LANES, has_compress, search_block8, search_block8_lut,
-                         search_block8_lut_other, search_block8_other)
+from sphlab.simd import (
+    LANES,
+    has_compress,
+    search_block8,
+    search_block8_lut,
+    search_block8_lut_other,
+    search_block8_other,
+)
 
 # Above this many bins a particle, the counting sort runs over the table of bins near the
 # particles (sphlab.grid.table_sort), below it over every bin (sphlab.grid.counting_sort):

@@ -38,10 +38,11 @@ import numpy as np
 
 from sphlab.boundaries.open import apply_buffers, remove_outflow
 from sphlab.boundaries.sources import Source, emit
+from sphlab.codepaths import forces_path
 from sphlab.kernels import permute_moving, permute_state, total_energy
 from sphlab.neighbors import NeighborSearch
 from sphlab.particles import STATE_FIELDS, Particles
-from sphlab.physics import forces_path, pair_forces, particle_factors
+from sphlab.physics import pair_forces, particle_factors
 from sphlab.plan import RunPlan
 
 
