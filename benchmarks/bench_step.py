@@ -254,9 +254,10 @@ def main(argv=None):
         return density_comparison(args, out)
     threads = numba.config.NUMBA_NUM_THREADS
     model, flags, slug = machine()
+    from sphlab.codepaths import forces_path
     from sphlab.neighbors import search_path
 
-    path = search_path()
+    path, forces = search_path(), forces_path()
     load0 = os.getloadavg()
     rows = []
     for geometry in args.geometry:
@@ -311,7 +312,8 @@ def main(argv=None):
         f"# sphlab step speed (dam break, default h = 1.3 x spacing), {threads} numba threads",
         "",
         f"CPU: **{model}** ({flags}); {os.cpu_count()} cores; search path `{path}`"
-        f" (sphlab.neighbors.search_path); sphlab {sphlab.__version__}; numba"
+        f" (sphlab.neighbors.search_path), forces path `{forces}`"
+        f" (sphlab.codepaths.forces_path); sphlab {sphlab.__version__}; numba"
         f" {numba.__version__}; load"
         f" average {load0[0]:.2f} before, {load1[0]:.2f} after."
         f" Particle-steps per second (psps), {args.work:.3g} particle-steps per measurement,"

@@ -36,6 +36,7 @@ import bench_step  # noqa: E402
 
 import sphlab  # noqa: E402
 from sphlab import simulation  # noqa: E402
+from sphlab.codepaths import forces_path  # noqa: E402
 from sphlab.neighbors import NeighborSearch, search_path  # noqa: E402
 
 PHASES = ("sort", "reorder", "search + density", "factors + check", "forces",
@@ -134,7 +135,8 @@ def main(argv=None) -> int:
     med = {t: {p: statistics.median(v) for p, v in d.items()} for t, d in per.items()}
     head = " | ".join(f"{t} thread{'s' if t > 1 else ''} (ms)" for t in args.threads)
     lines = [f"# Where a step goes: the dam break, N = {n}, from t = {args.warm_time:g} s",
-             "", f"CPU: **{model}**; {os.cpu_count()} cores; search path `{search_path()}`; "
+             "", f"CPU: **{model}**; {os.cpu_count()} cores; search path `{search_path()}`, "
+             f"forces path `{forces_path()}`; "
              f"sphlab {sphlab.__version__}; numba {numba.__version__}; load average "
              f"{load0[0]:.2f} before, {load1[0]:.2f} after. {args.steps} steps a run, "
              f"median of {args.rounds} rounds of each thread count (alternating order); "
