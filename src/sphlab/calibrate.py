@@ -7,9 +7,11 @@ small JSON file beside numba's cache (:func:`cache_path`), keyed by the CPU mode
 name and features of the CPU that LLVM compiles for, and the numba and llvmlite versions
 (:func:`cpu_key`); later processes read the file.
 
-sphlab has one such choice: the neighbour search's way of taking its candidates
-(:func:`sphlab.neighbors.search_path`, override ``SPHLAB_SEARCH=block|lut|plain|auto``); the
-other kernels are plain numba loops that LLVM compiles for the host.
+sphlab has two such choices: the neighbour search's way of taking its candidates
+(:func:`sphlab.neighbors.search_path`, override ``SPHLAB_SEARCH=block|lut|plain|auto``) and
+the forces' way of taking a neighbour list (:func:`sphlab.codepaths.forces_path`, override
+``SPHLAB_FORCES=blocks|pairs|auto``); the other kernels are plain numba loops that LLVM
+compiles for the host.
 ``python -m sphlab.calibrate`` prints this CPU's entries.
 
 This module imports nothing of sphlab, so that any module can use it.
