@@ -26,7 +26,7 @@ def _forces(x, y, u, v, m, rho, rho0, h, kappa, mu, g, fixed=None, box=(0, 1, 0,
     return fx, fy
 
 
-BLOCKS = [False, True]  # pair_forces one pair at a time, or four (sphlab.physics.FORCE_PATHS)
+BLOCKS = [False, True]  # pair_forces one pair at a time, or four (sphlab.codepaths.FORCE_PATHS)
 
 
 def test_density_single_particle_is_self_term():
@@ -215,17 +215,19 @@ def test_both_force_paths_give_the_same_bits(seed, id_dtype):
     n = 600
     x, y = rng.uniform(0, 1, (2, n))
     x[1], y[1] = x[0], y[0]  # coincident
-    x[3], y[3] = x[2] + 1e-200, y[2]  # r^2 underflows: r = 0 with dx != 0
+    x[2], x[3], y[3] = 0.0, 1e-200, y[2]  # r^2 underflows: r = 0 with dx != 0
     u, v = rng.normal(0, 1, (2, n))
     vol = rng.uniform(1e-4, 1e-3, n)
     dev = rng.normal(0, 20, n)
     rho = rng.uniform(900, 1100, n)
     fixed = rng.random(n) < 0.05
-    counts = np.arange(n) % 14
+    counts = (np.arange(n) + 1) % 14
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     ids = rng.integers(0, n, offsets[-1]).astype(id_dtype)  # any ids, in any order
     ids[offsets[0]:offsets[1]] = 1  # particle 0's list holds its coincident partner
     ids[offsets[2]:offsets[3]] = 3
+    assert offsets[1] > offsets[0] and offsets[3] > offsets[2]
+    assert x[3] != x[2] and (x[3] - x[2]) ** 2 == 0.0
     h = 0.3
     got = {}
     for blocks in BLOCKS:

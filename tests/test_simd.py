@@ -3,7 +3,15 @@ import pytest
 from numba import njit
 from numba.core.errors import TypingError
 
-from sphlab.simd import FORCE_LANES, LANES, force_block4, search_block8, search_block8_lut
+from sphlab.simd import (
+    FORCE_LANES,
+    LANES,
+    force_block4,
+    search_block8,
+    search_block8_lut,
+    search_block8_lut_other,
+    search_block8_other,
+)
 
 # No cache=True here: numba's cache would not see an edit of sphlab/simd.py, and these
 # tests must run the intrinsic as it is now.
@@ -19,7 +27,19 @@ def _lut(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
     return search_block8_lut(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
 
 
+@njit
+def _compress_other(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    return search_block8_other(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+
+
+@njit
+def _lut_other(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    return search_block8_lut_other(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+
+
 BLOCKS = {"compress": _compress, "lut": _lut}  # the two ways of packing the hits' ids
+# the same blocks without the test j != k (for runs of another column than k's)
+OTHER = {"compress": _compress_other, "lut": _lut_other}
 NAMES = {"compress": "search_block8", "lut": "search_block8_lut"}  # as their errors say
 
 
@@ -231,3 +251,51 @@ def test_a_force_block_refuses_wrong_types_by_name():
     with pytest.raises(TypingError, match="force_block4: vol must be a 1-D C-contiguous "
                                           "float64 array"):
         _force_block(*bad)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("pack", OTHER)
+def test_a_block_of_another_column_is_the_plain_loop_without_the_self_test(seed, pack):
+    """search_block8_other / _lut_other: for k outside the block, the block's hits, ids
+    and sum bit for bit (every hit pattern of a full block, random runs of 0-11); a
+    candidate j == k is counted as a hit (such a block is for runs that cannot hold k)."""
+    rng = np.random.default_rng(seed)
+    m = 40
+    x, y = rng.uniform(0, 0.1, m), rng.uniform(0, 0.1, m)
+    mass = rng.uniform(0.5, 2.0, m)
+    h2 = 0.05**2
+    for _ in range(50):
+        a = int(rng.integers(1, m - LANES))
+        n = int(rng.integers(0, 12))
+        k = 0 if rng.random() < 0.5 else m - 1  # never in a .. a + 7
+        xk, yk = rng.uniform(0, 0.1, 2)
+        s0 = float(rng.uniform(0, 1e-3))
+        dst = np.zeros(LANES, dtype=np.uint32)
+        hits, s = OTHER[pack](x, y, mass, a, n, k, xk, yk, h2, dst, 0, s0)
+        ids, s_ref = _expected(x, y, mass, a, n, k, xk, yk, h2, s0)
+        assert hits == len(ids) and list(dst[:hits]) == ids and s == s_ref
+    a = 5
+    for pattern in range(1 << LANES):
+        hit = [(pattern >> i) & 1 for i in range(LANES)]
+        xs = np.zeros(a + LANES + 2)
+        xs[a:a + LANES] = [0.05 if b else 0.2 for b in hit]
+        zeros, ones = np.zeros_like(xs), np.ones_like(xs)
+        dst = np.zeros(LANES, dtype=np.uint32)
+        hits, s = OTHER[pack](xs, zeros, ones, a, LANES, 0, 0.0, 0.0, 0.01, dst, 0, 0.0)
+        ids = [a + i for i in range(LANES) if hit[i]]
+        assert hits == len(ids) and list(dst[:hits]) == ids, pattern
+        assert s == _expected(xs, zeros, ones, a, LANES, 0, 0.0, 0.0, 0.01, 0.0)[1]
+    dst = np.zeros(LANES, dtype=np.uint32)  # j == k counts: no self test
+    assert OTHER[pack](x, y, mass, 3, 1, 3, x[3], y[3], h2, dst, 0, 0.0)[0] == 1
+
+
+def test_a_force_block_keeps_a_negative_zero_sum():
+    """Lanes past the list add -0, so even a sum of -0.0 comes out as the plain loop's."""
+    x = np.array([0.0, 0.5])
+    zeros, ones = np.zeros(2), np.ones(2)
+    ids = np.array([1], dtype=np.uint32)
+    got = _force_block(x, zeros, zeros, zeros, ones, zeros, ids, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                       0.0, 2.5, 0.4, 1500.0, 40.0, -0.0, -0.0)
+    exp = _force_terms(x, zeros, zeros, zeros, ones, zeros, ids, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                       0.0, 2.5, 0.4, 1500.0, 40.0, -0.0, -0.0)
+    assert np.array_equal(np.array(got).view(np.int64), np.array(exp).view(np.int64))

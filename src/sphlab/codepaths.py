@@ -38,7 +38,7 @@ def calibrate_forces(n: int = 20000, rounds: int = 9, calls: int = 3) -> dict:
     """Time :func:`sphlab.physics.pair_forces` on both paths (FORCE_PATHS) on the same
     disordered lattice as :func:`sphlab.neighbors.calibrate_search` (about n particles, the default
     h = 1.3 spacings, random velocities), one thread, interleaved rounds, best of each;
-    about 0.2 s. Returns {"choice": the faster path, "<path>_s": its best seconds a call,
+    about 0.1 s. Returns {"choice": the faster path, "<path>_s": its best seconds a call,
     ...}."""
     x, y, h, grid = calibration_lattice(n)
     search = NeighborSearch(grid, h, x.size)  # lists in bin order, as a run has them

@@ -498,7 +498,7 @@ def check_search_setting() -> None:
 
 def calibration_lattice(n: int) -> tuple[np.ndarray, np.ndarray, float, Grid]:
     """The state the calibrations time (:func:`calibrate_search`,
-    :func:`sphlab.physics.calibrate_forces`): a lattice of about n particles in the unit
+    :func:`sphlab.codepaths.calibrate_forces`): a lattice of about n particles in the unit
     box, every particle moved by up to half a spacing (seeded), so about half the
     candidate tests are hits, as in a moving fluid. Returns (x, y, h, grid) with the
     default h = 1.3 spacings."""

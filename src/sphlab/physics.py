@@ -158,4 +158,3 @@ def pair_forces(x, y, u, v, vol, dev, rho, fixed, h, kappa, mu, gx, gy, offsets,
                 sy += w * (-c_v * (vk - v[j]))
         fx[k] = rho[k] * gx + c0 * sx
         fy[k] = rho[k] * gy + c0 * sy
-

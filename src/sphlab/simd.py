@@ -27,9 +27,10 @@ Two ways to pack the ids, the same lanes either way:
   LLVM turns each half's compare into a bit mask directly instead of repacking the
   eight-lane mask (fewer instructions with AVX2; docs/performance.md).
 
-The loads are LLVM's masked loads of eight consecutive values (lanes at or past n are not
-read, so a block may end where the arrays end; with AVX2 they become ``vmaskmovpd``),
-then one plain vector store; emitted through numba's intrinsic API
+The loads are LLVM's masked loads of consecutive values (eight at once, or four a half
+in the lut block; lanes at or past n are not read, so a block may end where the arrays
+end; with AVX2 they become ``vmaskmovpd``), then one plain vector store; emitted through
+numba's intrinsic API
 (``numba.extending.intrinsic`` with llvmlite's IR builder). Which way (or the plain
 appends) a CPU runs is measured, not deduced from its features (:mod:`sphlab.calibrate`;
 the measurements are in docs/performance.md).
@@ -38,7 +39,9 @@ No bounds are checked (it is meant for hot loops): x, y, mass must hold a + min(
 entries, dst at least pos + 8. x, y, mass are 1-D C-contiguous float64; dst is a
 writable 1-D C-contiguous uint32 array (none need be aligned: the loads and the store
 assume 1-byte alignment, which costs nothing on x86); a, n, k, pos are integers;
-j < 2**32.
+j < 2**32; h2 finite and s not -0.0 (a non-hit adds +0: the lut block's lanes past the
+run load m_j = 0, whose term is +0 only while h2 is finite; a sum that starts at +0 and
+adds non-negative terms never is -0).
 
 ``force_block4(x, y, u, v, vol, dev, ids, p, n, xk, yk, uk, vk, dk, inv_h, h, c_p, c_v,
 sx, sy)`` takes the neighbours ids[p], ..., ids[p + min(n, 4) - 1] of one particle's list
@@ -46,7 +49,8 @@ at once: the pair terms of seed Eq. 3-4 as :func:`sphlab.physics.pair_forces` wr
 (the same operations in the same order per lane: one vector square root and one vector
 division for the four pairs), added to (sx, sy) one after the other in list order, so the
 sums are the scalar loop's bit for bit. The neighbours' values are scalar loads put into
-vectors (a lane at or past n repeats the last valid neighbour and adds nothing); LLVM's
+vectors (a lane at or past n repeats the last valid neighbour and adds -0, which changes
+no sum); LLVM's
 gathers were slower on the CPUs measured (docs/performance.md). Returns the new (sx, sy).
 No bounds are checked either: n >= 1, ids must hold p + min(n, 4) entries and x, ..., dev
 every id; x, y, u, v, vol, dev are 1-D C-contiguous float64, ids a 1-D C-contiguous
@@ -333,8 +337,8 @@ def _force_codegen(context, builder, signature, args):
     apart = builder.fcmp_ordered(">", r, splat(ir.Constant(f64, 0.0)))
     tx = fmul(w, builder.select(apart, fsub(fmul(wp, dx), fmul(cv, du)), fmul(ncv, du)))
     ty = fmul(w, builder.select(apart, fsub(fmul(wp, dy), fmul(cv, dv)), fmul(ncv, dv)))
-    zero = ir.Constant(f64, 0.0)
-    for t in range(lanes):  # in list order; a lane past the list adds an exact +0
+    zero = ir.Constant(f64, -0.0)  # x + (-0) is x for every x, signed zeros included
+    for t in range(lanes):  # in list order; a lane past the list adds nothing
         sx = fadd(sx, builder.select(valid[t], builder.extract_element(tx, ir.Constant(i32, t)),
                                      zero))
         sy = fadd(sy, builder.select(valid[t], builder.extract_element(ty, ir.Constant(i32, t)),
