@@ -110,3 +110,29 @@ def test_export_carries_the_serial_numbers(tmp_path):
     for k, path in enumerate(files):
         mesh = meshio.read(path)
         assert np.array_equal(mesh.point_data["serial"], f["serial"][:, k])
+
+
+def test_an_old_record_without_serial_numbers_is_sized_without_them(tmp_path):
+    """An extension of a source run's record written before the serial numbers existed
+    writes none, and the record-size limit counts none: a limit between the sizes with
+    and without them lets the old record extend and refuses the new one."""
+    from sphlab.limits import Limits, output_bytes
+    from sphlab.plan import make_plan
+    from sphlab.runner import extend
+    from sphlab.spec import ConfigError
+
+    new, old = tmp_path / "new.nc", tmp_path / "old.nc"
+    simulate(_tunnel(["time.t_end=0.2"]), new)
+    simulate(_tunnel(["time.t_end=0.2"]), old)
+    with netCDF4.Dataset(old, "a") as ds:
+        ds.renameVariable("serial", "serial_old")  # as an older sphlab wrote it
+    longer = make_plan(_tunnel(["time.t_end=0.4"]))
+    without, with_serial = (output_bytes(longer.n_steps, longer.save_every,
+                                         longer.n_capacity, s) for s in (False, True))
+    assert without < with_serial
+    limits = Limits(max_output=(without + with_serial) / 2, check_disk=False)
+    extend(old, ["time.t_end=0.4"], limits=limits)
+    with netCDF4.Dataset(old) as ds:
+        assert "serial" not in ds.variables and ds.dimensions["time"].size > 0
+    with pytest.raises(ConfigError, match="time.save_every"):
+        extend(new, ["time.t_end=0.4"], limits=limits)

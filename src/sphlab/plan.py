@@ -211,15 +211,17 @@ def run_size(cfg: SimConfig, limits: Limits | None = None) -> RunSize:
 
 
 def make_plan(cfg: SimConfig, limits: Limits | None = None,
-              output: str | None = None) -> RunPlan:
+              output: str | None = None, serial: bool | None = None) -> RunPlan:
     """Resolve ``cfg`` into a :class:`RunPlan`.
 
     Raises ConfigError for derived quantities out of range (h, bins, dt, t_end, the
     particle cap), for runs beyond ``limits`` (particles before the initial state is
     built, then steps, memory and the size of the record at ``output``), then for masses
-    that are not finite."""
+    that are not finite. serial: whether that record numbers its particles (its size
+    counts them); None: as a new record does, when the run has sources (an extension of
+    a record written before the serial numbers existed passes False)."""
     scenario = get_scenario(cfg.scenario)
-    lay = _layout(cfg, limits or Limits(), output)
+    lay = _layout(cfg, limits or Limits(), output, serial)
     boundary, obstacles, state, sources, h = (lay.boundary, lay.obstacles, lay.state,
                                               lay.sources, lay.h)
     p = state.particles
@@ -249,7 +251,8 @@ def make_plan(cfg: SimConfig, limits: Limits | None = None,
         density=density_step(ph.density, len(p)), density_name=ph.density)
 
 
-def _layout(cfg: SimConfig, limits: Limits, output: str | None) -> _Layout:
+def _layout(cfg: SimConfig, limits: Limits, output: str | None,
+            serial: bool | None = None) -> _Layout:
     """The box, obstacles, initial state, sources, h, grid, dt and steps of ``cfg``, each
     checked, and the run checked against ``limits``."""
     scenario = get_scenario(cfg.scenario)
@@ -288,7 +291,7 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None) -> _Layout:
             _check_emission(src, dt, cap)
     limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
                      save_every=cfg.time.save_every, output=output, **_steps_key(cfg),
-                     dt_origin=dt_origin, serial=bool(sources))
+                     dt_origin=dt_origin, serial=bool(sources) if serial is None else serial)
     return _Layout(boundary=boundary, obstacles=obstacles, state=state, sources=sources,
                    h=h, grid=grid, dt=dt, n_steps=n_steps, n_capacity=cap)
 

@@ -291,7 +291,8 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
         if not cfg.time.t_end > recorded["t_end"]:
             raise ConfigError("time.t_end", cfg.time.t_end,
                               f"a time after the record's t_end = {recorded['t_end']} s")
-        plan = make_plan(cfg, limits, output=out)
+        # a record written before the serial numbers existed is extended without them
+        plan = make_plan(cfg, limits, output=out, serial="serial" in ds.variables)
         if plan.dt != recorded["dt"]:
             raise ConfigError("time.t_end", cfg.time.t_end, "the record's dt")
         n_frames = ds.dimensions["time"].size if "time" in ds.dimensions else 0
