@@ -9,8 +9,10 @@ from sphlab.simd import (
     force_block4,
     search_block8,
     search_block8_lut,
-    search_block8_lut_other,
-    search_block8_other,
+    search_block8_inside,
+    search_block8_inside_other,
+    search_block8_lut_inside,
+    search_block8_lut_inside_other,
 )
 
 # No cache=True here: numba's cache would not see an edit of sphlab/simd.py, and these
@@ -28,17 +30,29 @@ def _lut(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
 
 
 @njit
+def _compress_inside(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    return search_block8_inside(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+
+
+@njit
+def _lut_inside(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+    return search_block8_lut_inside(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+
+
+@njit
 def _compress_other(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
-    return search_block8_other(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+    return search_block8_inside_other(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
 
 
 @njit
 def _lut_other(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
-    return search_block8_lut_other(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+    return search_block8_lut_inside_other(x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
 
 
 BLOCKS = {"compress": _compress, "lut": _lut}  # the two ways of packing the hits' ids
-# the same blocks without the test j != k (for runs of another column than k's)
+# the same blocks for eight lanes inside the arrays (plain loads), with and without the
+# test j != k (the latter for runs of another column than k's)
+INSIDE = {"compress": _compress_inside, "lut": _lut_inside}
 OTHER = {"compress": _compress_other, "lut": _lut_other}
 NAMES = {"compress": "search_block8", "lut": "search_block8_lut"}  # as their errors say
 
@@ -256,9 +270,10 @@ def test_a_force_block_refuses_wrong_types_by_name():
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("pack", OTHER)
 def test_a_block_of_another_column_is_the_plain_loop_without_the_self_test(seed, pack):
-    """search_block8_other / _lut_other: for k outside the block, the block's hits, ids
-    and sum bit for bit (every hit pattern of a full block, random runs of 0-11); a
-    candidate j == k is counted as a hit (such a block is for runs that cannot hold k)."""
+    """search_block8_inside_other / _lut_inside_other: for k outside the block, the
+    block's hits, ids and sum bit for bit (every hit pattern of a full block, random runs
+    of 0-11, the lanes past the run holding other particles); a candidate j == k is
+    counted as a hit (such a block is for runs that cannot hold k)."""
     rng = np.random.default_rng(seed)
     m = 40
     x, y = rng.uniform(0, 0.1, m), rng.uniform(0, 0.1, m)
@@ -299,3 +314,32 @@ def test_a_force_block_keeps_a_negative_zero_sum():
     exp = _force_terms(x, zeros, zeros, zeros, ones, zeros, ids, 0, 1, 0.0, 0.0, 0.0, 0.0,
                        0.0, 2.5, 0.4, 1500.0, 40.0, -0.0, -0.0)
     assert np.array_equal(np.array(got).view(np.int64), np.array(exp).view(np.int64))
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("pack", INSIDE)
+def test_an_inside_block_is_the_plain_loop(seed, pack):
+    """search_block8_inside / _lut_inside (plain loads of the eight lanes): hits, ids and
+    sum bit for bit, k inside or outside the run, the lanes past the run holding other
+    particles (near ones too) or NaN (empty slots); nothing written past pos + 8."""
+    rng = np.random.default_rng(seed)
+    m = 40
+    x, y = rng.uniform(0, 0.1, m), rng.uniform(0, 0.1, m)
+    x[30:], y[30:] = np.nan, np.nan  # empty slots at the end
+    mass = rng.uniform(0.5, 2.0, m)
+    h2 = 0.05**2
+    sentinel = np.uint32(0xDEADBEEF)
+    for _ in range(60):
+        a = int(rng.integers(0, m - LANES + 1))
+        n = int(rng.integers(0, LANES + 1))
+        k = int(rng.integers(0, m))
+        xk, yk = (x[k], y[k]) if rng.random() < 0.7 and k < 30 else rng.uniform(0, 0.1, 2)
+        s0 = float(rng.uniform(0, 1e-3))
+        pos = int(rng.integers(0, 5))
+        dst = np.full(pos + LANES + 3, sentinel, dtype=np.uint32)
+        hits, s = INSIDE[pack](x, y, mass, a, n, k, xk, yk, h2, dst, pos, s0)
+        ids, s_ref = _expected(x, y, mass, a, n, k, xk, yk, h2, s0)
+        assert hits == len(ids)
+        assert list(dst[pos:pos + hits]) == ids
+        assert s == s_ref
+        assert np.all(dst[:pos] == sentinel) and np.all(dst[pos + LANES:] == sentinel)

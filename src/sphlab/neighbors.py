@@ -47,9 +47,11 @@ from sphlab.simd import (
     LANES,
     has_compress,
     search_block8,
+    search_block8_inside,
+    search_block8_inside_other,
     search_block8_lut,
-    search_block8_lut_other,
-    search_block8_other,
+    search_block8_lut_inside,
+    search_block8_lut_inside_other,
 )
 
 # Above this many bins a particle, the counting sort runs over the table of bins near the
@@ -130,8 +132,9 @@ def _collect_neighbors(x, y, h, bins, nx, ny, base, bin_start, region, gapped, c
       vector compress) or :func:`sphlab.simd.search_block8_lut` (packed by a lookup
       table), masked contiguous loads either way. A block writes 8 ids from the list's
       current end, so a particle needs room for its candidates + 8. In the common case
-      (three columns, no run longer than eight) the three blocks are written out, the
-      two of the other columns without the test j != k (``..._other``).
+      (three columns, no run longer than eight, the last run's eight lanes inside the
+      arrays) the three blocks are written out, with plain loads (``..._inside``), the
+      two of the other columns without the test j != k (``..._inside_other``).
     - pack 0 (plain): the runs joined end to end, per particle two loops: the first
       computes every candidate's hit flag, id and density term into small buffers (LLVM
       vectorises it: gathers and 4-wide arithmetic), the second appends branch-free (every
@@ -145,6 +148,7 @@ def _collect_neighbors(x, y, h, bins, nx, ny, base, bin_start, region, gapped, c
     h2 = h * h
     c_self, c_pair = density_constants(h)
     n = x.shape[0]
+    un = np.uint64(min(n, y.shape[0], mass.shape[0]))  # lanes below it may be loaded
     unx = np.uint64(nx)
     uny = np.uint64(ny)
     inv_ny = 1.0 / ny
@@ -195,27 +199,30 @@ def _collect_neighbors(x, y, h, bins, nx, ny, base, bin_start, region, gapped, c
                 break
             c = o
             s = 0.0
-            if pack and nr == _U3 and n0 <= _ULANES and n1 <= _ULANES and n2 <= _ULANES:
-                # the common case: three runs of at most eight candidates, one block each;
-                # only the middle one (k's own column) can hold k
+            if (pack and nr == _U3 and n0 <= _ULANES and n1 <= _ULANES and n2 <= _ULANES
+                    and a2 + _ULANES <= un):
+                # the common case: three runs of at most eight candidates, one block each,
+                # whose eight lanes lie inside the arrays (plain loads); only the middle
+                # one (k's own column) can hold k
                 if pack == 2:
-                    hits, s = search_block8_lut_other(x, y, mass, a0, n0, k, xk, yk, h2,
-                                                      gapped, c, s)
+                    hits, s = search_block8_lut_inside_other(x, y, mass, a0, n0, k, xk, yk,
+                                                             h2, gapped, c, s)
                     c += hits
-                    hits, s = search_block8_lut(x, y, mass, a1, n1, k, xk, yk, h2, gapped, c,
-                                                s)
+                    hits, s = search_block8_lut_inside(x, y, mass, a1, n1, k, xk, yk, h2,
+                                                       gapped, c, s)
                     c += hits
-                    hits, s = search_block8_lut_other(x, y, mass, a2, n2, k, xk, yk, h2,
-                                                      gapped, c, s)
+                    hits, s = search_block8_lut_inside_other(x, y, mass, a2, n2, k, xk, yk,
+                                                             h2, gapped, c, s)
                     c += hits
                 else:
-                    hits, s = search_block8_other(x, y, mass, a0, n0, k, xk, yk, h2, gapped,
-                                                  c, s)
+                    hits, s = search_block8_inside_other(x, y, mass, a0, n0, k, xk, yk, h2,
+                                                         gapped, c, s)
                     c += hits
-                    hits, s = search_block8(x, y, mass, a1, n1, k, xk, yk, h2, gapped, c, s)
+                    hits, s = search_block8_inside(x, y, mass, a1, n1, k, xk, yk, h2,
+                                                   gapped, c, s)
                     c += hits
-                    hits, s = search_block8_other(x, y, mass, a2, n2, k, xk, yk, h2, gapped,
-                                                  c, s)
+                    hits, s = search_block8_inside_other(x, y, mass, a2, n2, k, xk, yk, h2,
+                                                         gapped, c, s)
                     c += hits
             elif pack:
                 for r in range(np.int64(nr)):

@@ -9,9 +9,10 @@ constant). The hits' ids are packed, in order, into the first lanes of an 8-lane
 that is stored to dst[pos:pos + 8] (the lanes after the hits are overwritten with
 unspecified values); the terms are added to s one after the other in candidate order, so
 the sum is the one of a plain loop over the candidates (a non-hit adds nothing). Returns
-(number of hits, new s). :func:`search_block8_other` and :func:`search_block8_lut_other`
-are the same blocks without the test j != k, for a run of another column than k's (which
-cannot hold k).
+(number of hits, new s). The ``..._inside`` blocks are the same for eight lanes that lie
+inside the arrays (plain vector loads instead of masked ones); the ``..._inside_other``
+ones also omit the test j != k, for a run of another column than k's (which cannot hold
+k).
 
 Two ways to pack the ids, the same lanes either way:
 
@@ -129,10 +130,12 @@ def _hit_lanes(module: ir.Module) -> ir.GlobalVariable:
     return table
 
 
-def _block_codegen(pack: str, self_test: bool = True):
+def _block_codegen(pack: str, self_test: bool = True, inside: bool = False):
     """The code of one block; ``pack`` ('compress' or 'lut') says how the hits' ids are
     packed (the module docstring). self_test False: the block omits the test j != k (for
-    a run of another column than k's, which cannot hold k)."""
+    a run of another column than k's, which cannot hold k). inside: the eight lanes
+    a .. a + 7 lie inside the arrays, so they are loaded with plain vector loads (the
+    lanes past the run are then left out of the terms by the run's mask)."""
 
     def codegen(context, builder, signature, args):
         x_v, y_v, m_v, a_v, n_v, k_v, xk_v, yk_v, h2_v, dst_v, pos_v, s_v = args
@@ -172,6 +175,8 @@ def _block_codegen(pack: str, self_test: bool = True):
 
             def load(ptr, at=at, valid=valid):
                 where = builder.bitcast(builder.gep(ptr, [at]), vf64.as_pointer())
+                if inside:
+                    return builder.load(where, align=1)
                 return builder.call(masked_load, [where, ir.Constant(i32, 1), valid, zero])
 
             xj, yj, mj = load(x_p), load(y_p), load(m_p)
@@ -182,10 +187,10 @@ def _block_codegen(pack: str, self_test: bool = True):
             if self_test:
                 j = builder.add(splat(a_v, vi64), lane)
                 near = builder.and_(near, builder.icmp_unsigned("!=", j, splat(k_v, vi64)))
-            if pack == "compress":
+            if pack == "compress" or inside:
                 near = builder.and_(near, valid)
-            # a lane past the run loaded m_j = 0: its term is +-0 (as a non-neighbour's),
-            # which adds nothing (s is never -0)
+            # (masked loads without the run's mask: a lane past the run loaded m_j = 0, so
+            # its term is +-0, as a non-neighbour's, which adds nothing: s is never -0)
             z = builder.fsub(h2s, r2)  # m_j z^3, evaluated as ((m_j z) z) z like density_pair
             term = builder.select(near, builder.fmul(builder.fmul(builder.fmul(mj, z), z), z),
                                   zero)
@@ -239,22 +244,28 @@ def search_block8_lut(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
     return sig, _block_codegen("lut")
 
 
-@intrinsic
-def search_block8_other(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
-    """As :func:`search_block8`, for a run of another column than k's: without the test
-    j != k (a candidate j == k would count as a hit)."""
-    sig = _block_signature("search_block8_other", x, y, mass, a, n, k, xk, yk, h2, dst, pos,
-                           s)
-    return sig, _block_codegen("compress" if has_compress() else "lut", self_test=False)
+def _inside_block(name: str, pack: str, self_test: bool):
+    """A block intrinsic for eight lanes a .. a + 7 inside the arrays (plain loads)."""
+
+    def typer(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
+        sig = _block_signature(name, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s)
+        return sig, _block_codegen(pack, self_test=self_test, inside=True)
+
+    typer.__name__ = name
+    typer.__doc__ = (f"As :func:`search_block8{'_lut' if pack == 'lut' else ''}`, with "
+                     "x, y, mass holding the eight lanes a .. a + 7 (plain loads)"
+                     + ("" if self_test else "; for a run of another column than k's: "
+                        "without the test j != k (a candidate j == k would count as a "
+                        "hit)") + ".")
+    return intrinsic(typer)
 
 
-@intrinsic
-def search_block8_lut_other(typingctx, x, y, mass, a, n, k, xk, yk, h2, dst, pos, s):
-    """As :func:`search_block8_lut`, for a run of another column than k's: without the
-    test j != k (a candidate j == k would count as a hit)."""
-    sig = _block_signature("search_block8_lut_other", x, y, mass, a, n, k, xk, yk, h2, dst,
-                           pos, s)
-    return sig, _block_codegen("lut", self_test=False)
+_COMPRESS = "compress" if has_compress() else "lut"
+search_block8_inside = _inside_block("search_block8_inside", _COMPRESS, True)
+search_block8_inside_other = _inside_block("search_block8_inside_other", _COMPRESS, False)
+search_block8_lut_inside = _inside_block("search_block8_lut_inside", "lut", True)
+search_block8_lut_inside_other = _inside_block("search_block8_lut_inside_other", "lut",
+                                               False)
 
 
 FORCE_LANES = 4  # neighbours per block of force_block4 (one 256-bit vector of float64)
