@@ -8,9 +8,9 @@ from sphlab.simd import (
     LANES,
     force_block4,
     search_block8,
-    search_block8_lut,
     search_block8_inside,
     search_block8_inside_other,
+    search_block8_lut,
     search_block8_lut_inside,
     search_block8_lut_inside_other,
 )
