@@ -148,6 +148,33 @@ def choose(name: str, choices: tuple[str, ...], measure: Callable[[], dict],
     return _memo[key, name]
 
 
+def time_paths(calls: dict[str, Callable[[], object]], rounds: int, repeats: int) -> dict:
+    """Time each code path's call on one thread (on a shared machine two threads wait on
+    each other's time slices: measured 4x noisier), in ``rounds`` interleaved rounds of
+    ``repeats`` calls, best of each; the caller has compiled (and warmed up) the calls.
+    Returns {"choice": the fastest path, "<path>_s": its best seconds a call, "threads":
+    1, "measured": the UTC time}."""
+    import time
+
+    import numba
+
+    best = {path: float("inf") for path in calls}
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        for _ in range(rounds):
+            for path, call in calls.items():
+                t0 = time.perf_counter()
+                for _ in range(repeats):
+                    call()
+                best[path] = min(best[path], (time.perf_counter() - t0) / repeats)
+    finally:
+        numba.set_num_threads(threads)
+    return {"choice": min(best, key=best.__getitem__),
+            **{f"{path}_s": seconds for path, seconds in best.items()}, "threads": 1,
+            "measured": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
 def main(argv=None) -> int:
     import argparse
 

@@ -8,12 +8,11 @@ search's path is chosen the same way (:func:`sphlab.neighbors.search_path`).
 
 from __future__ import annotations
 
-import time
+from functools import partial
 
-import numba
 import numpy as np
 
-from sphlab.calibrate import choose, setting
+from sphlab.calibrate import choose, setting, time_paths
 from sphlab.neighbors import NeighborSearch, calibration_lattice
 from sphlab.physics import pair_forces
 
@@ -56,18 +55,5 @@ def calibrate_forces(n: int = 20000, rounds: int = 9, calls: int = 3) -> dict:
     for path in FORCE_PATHS:  # compile or load, and warm up
         for _ in range(calls):
             pair_forces(*args, path == "blocks")
-    best = {path: float("inf") for path in FORCE_PATHS}
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        for _ in range(rounds):
-            for path in FORCE_PATHS:
-                t0 = time.perf_counter()
-                for _ in range(calls):
-                    pair_forces(*args, path == "blocks")
-                best[path] = min(best[path], (time.perf_counter() - t0) / calls)
-    finally:
-        numba.set_num_threads(threads)
-    return {"choice": min(FORCE_PATHS, key=best.__getitem__),
-            **{f"{path}_s": best[path] for path in FORCE_PATHS}, "n": int(x.size),
-            "threads": 1, "measured": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    timed = {path: partial(pair_forces, *args, path == "blocks") for path in FORCE_PATHS}
+    return {**time_paths(timed, rounds, calls), "n": int(x.size)}

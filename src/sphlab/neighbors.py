@@ -35,12 +35,12 @@ which needs exactly the r_kj^2 of the search.
 
 from __future__ import annotations
 
-import time
+from functools import partial
 
 import numpy as np
 from numba import njit, prange
 
-from sphlab.calibrate import choose
+from sphlab.calibrate import choose, time_paths
 from sphlab.grid import Grid, adjacency_table, bin_index, counting_sort, make_grid, table_sort
 from sphlab.physics import density_constants, density_pair
 from sphlab.simd import (
@@ -527,8 +527,6 @@ def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3,
     (on a shared machine two threads wait on each other's time slices: measured 4x
     noisier), interleaved rounds, best of each; about 0.3 s.
     Returns {"choice": the fastest path, "<path>_s": its best seconds a build, ...}."""
-    import numba
-
     paths = available_paths() if paths is None else paths
     x, y, h, grid = calibration_lattice(n)
     m = np.ones(x.size)
@@ -539,19 +537,6 @@ def calibrate_search(n: int = 20000, rounds: int = 7, builds: int = 3,
         order = search.sort(x, y).copy()
         searches[path] = (search, x[order].copy(), y[order].copy())
         search.build(*searches[path][1:], m, rho)  # compile or load, size the buffers
-    best = {path: float("inf") for path in paths}
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        for _ in range(rounds):
-            for path in paths:
-                search, xs, ys = searches[path]
-                t0 = time.perf_counter()
-                for _ in range(builds):
-                    search.build(xs, ys, m, rho)
-                best[path] = min(best[path], (time.perf_counter() - t0) / builds)
-    finally:
-        numba.set_num_threads(threads)
-    return {"choice": min(paths, key=best.__getitem__),
-            **{f"{path}_s": best[path] for path in paths}, "n": int(x.size),
-            "threads": 1, "measured": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    calls = {path: partial(search.build, xs, ys, m, rho)
+             for path, (search, xs, ys) in searches.items()}
+    return {**time_paths(calls, rounds, builds), "n": int(x.size)}
