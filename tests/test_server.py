@@ -103,6 +103,24 @@ def test_served_errors_and_exit_codes_are_those_of_a_run(srv, tmp_path, args, co
     assert out.exists() == (code == 3)
 
 
+def test_a_served_run_appends_its_log_as_its_own_process_does(srv, tmp_path):
+    """--append-log in a served run: the same messages reach the file (the header's pid
+    is the run's), between a header and an exit line."""
+    env, folder = srv
+    logs = {}
+    for how, e in (("own", {**env, "SPHLAB_SERVER": "off"}), ("served", env)):
+        log = tmp_path / f"{how}.log"
+        before = len(served_runs(folder))
+        proc = sphlab_run(e, ["-o", str(tmp_path / "x.nc"), CONFIG, *SMALL, "--append-log",
+                              str(log)])
+        assert proc.returncode == 0, proc.stderr
+        assert len(served_runs(folder)) == before + (how == "served")
+        text = log.read_text()
+        assert proc.stderr.strip() in text and text.rstrip().endswith("exit 0 (ok)")
+        logs[how] = [line.split(" (")[0] for line in text.splitlines()[1:-1]]
+    assert logs["own"] == logs["served"]
+
+
 def test_relative_paths_umask_and_environment_are_the_clients(srv, tmp_path):
     env, folder = srv
     work = tmp_path / "work"

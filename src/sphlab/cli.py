@@ -74,6 +74,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="refuse runs estimated to need more memory (default 80%% of RAM)")
     r.add_argument("--max-output-gb", type=_positive_float, default=None, metavar="GB",
                    help="refuse runs whose record would be larger (default 50 GB)")
+    r.add_argument("--append-log", metavar="FILE",
+                   help="also append what the command prints to FILE, between a header "
+                        "line and an exit line, so that the messages of every attempt of "
+                        "a job survive (a job's own log is emptied before each attempt)")
     i = sub.add_parser("info", help="summarize a run record")
     i.add_argument("file")
     sn = sub.add_parser("snapshot", help="plot particles at chosen times (PNG or PDF)")
@@ -168,7 +172,9 @@ def _write_failure(out: str, exc: BaseException) -> str:
 def main(argv: list[str] | None = None) -> int:
     from sphlab.signals import WORDS, Interrupted, StopFlag
 
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
+    args.command_line = "sphlab " + " ".join(argv)  # for the record's history and logs
     if args.command != "run" and hasattr(signal, "SIGPIPE"):
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # a closed pipe ends output quietly
     flag = StopFlag(raise_first=args.command != "run")
@@ -187,8 +193,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args, flag) -> int:
-    from sphlab.spec import ConfigError
-
     if args.extend is None and args.output is None:
         print("sphlab: run: -o/--output is required (except with --extend)", file=sys.stderr)
         return EXIT_USAGE
@@ -197,15 +201,52 @@ def _run(args, flag) -> int:
               file=sys.stderr)
         return EXIT_USAGE
     from sphlab.checkpoint import CHECKPOINT_SUFFIX, PARTIAL_SUFFIX
-    from sphlab.paths import OutputPathError, check_output
+    from sphlab.paths import OutputPathError, check_output, sibling
 
     out = args.output if args.output is not None else args.extend
     try:
         check_output(out, [args.config] if args.extend is None else [],
                      beside=(CHECKPOINT_SUFFIX, PARTIAL_SUFFIX))
+        if args.append_log is not None:
+            check_output(args.append_log, [args.config, args.extend, out,
+                                           *(sibling(out, s) for s in (CHECKPOINT_SUFFIX,
+                                                                       PARTIAL_SUFFIX))],
+                         option="--append-log",
+                         inputs_are="one of the files the run reads or writes")
     except OutputPathError as exc:
         print(f"sphlab: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    if args.append_log is None:
+        return _run_checked(args, flag, out)
+    from sphlab.runlog import AppendedLog
+
+    log = AppendedLog(args.append_log, args.command_line)
+    try:
+        log.open()
+    except OSError as exc:
+        print(f"sphlab: --append-log: cannot open {args.append_log!r} ({exc.strerror or exc})",
+              file=sys.stderr)
+        return EXIT_USAGE
+    flag.also_tell(log.file.fileno())
+    with log:
+        code = _run_checked(args, flag, out)
+        log.finish(code, _meaning(code))
+    return code
+
+
+def _meaning(code: int) -> str:
+    """What an exit code of sphlab run means, for the exit line of --append-log."""
+    from sphlab.signals import WORDS
+
+    if code > 128 and code - 128 in WORDS:
+        return WORDS[code - 128]
+    return {EXIT_OK: "ok", EXIT_ERROR: "error", EXIT_USAGE: "bad config or usage",
+            EXIT_UNSTABLE: "unstable, record written"}.get(code, "exit code")
+
+
+def _run_checked(args, flag, out: str) -> int:
+    """sphlab run once its output paths are checked."""
+    from sphlab.spec import ConfigError
     from sphlab.startup import lean_cache_loads
 
     lean_cache_loads()  # start-up: cached kernels load without numba's full refresh
@@ -233,7 +274,7 @@ def _run(args, flag) -> int:
     from sphlab.signals import WORDS
 
     progress, bar = _progress(args)
-    command = "sphlab " + " ".join(sys.argv[1:])
+    command = args.command_line
     try:
         if args.extend is not None:
             result = extend(args.extend, args.overrides, out, progress=progress,

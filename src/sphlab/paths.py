@@ -32,10 +32,12 @@ def _kind(mode: int) -> str:
 
 
 def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (),
-                 option: str = "-o/--output", beside: Iterable[str] = ()) -> Path:
+                 option: str = "-o/--output", beside: Iterable[str] = (),
+                 inputs_are: str = "one of the command's inputs") -> Path:
     """The output ``path`` as a Path, or OutputPathError saying why it must not be
     written. ``beside``: suffixes of the files the command also writes (or removes) next
-    to it (:func:`sibling`), which must not be one of the inputs either."""
+    to it (:func:`sibling`), which must not be one of the inputs either. ``inputs_are``:
+    what the message calls the ``inputs``."""
     inputs = [inp for inp in inputs if inp is not None]
     text = os.fspath(path)
     if not text.strip():
@@ -57,8 +59,8 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
                               "file path (it is left untouched)")
     for inp in inputs:
         if _same(p, inp):
-            raise OutputPathError(f"{option}: {text!r} is one of the command's inputs; "
-                                  "expected a different file")
+            raise OutputPathError(f"{option}: {text!r} is {inputs_are}; expected a "
+                                  "different file")
     for suffix in beside:
         side = sibling(p, suffix)
         for inp in inputs:

@@ -53,6 +53,7 @@ class StopFlag:
         self._previous: dict[int, object] = {}
         self._abort_paths: list[str] = []
         self._kept_paths: dict[str, frozenset | None] = {}  # path -> first signals or all
+        self._told_fds: list[int] = []  # besides stderr, where the at-once stop is said
 
     def __call__(self) -> bool:
         return self.signum != 0
@@ -68,6 +69,11 @@ class StopFlag:
         first signal was one of ``signals``."""
         for p in paths:
             self._kept_paths[os.fspath(p)] = None if signals is None else frozenset(signals)
+
+    def also_tell(self, fd: int) -> None:
+        """A file descriptor (an appended log) that gets the message of an at-once stop
+        as well as stderr."""
+        self._told_fds.append(fd)
 
     def _kept(self) -> list[str]:
         return [p for p, sigs in self._kept_paths.items() if sigs is None or self.signum in sigs]
@@ -86,8 +92,12 @@ class StopFlag:
                 pass
         words = WORDS.get(self.signum, "stopped")
         kept = f"; {', '.join(kept)} kept for --resume" if kept else ""
-        os.write(2, f"sphlab: {words} (twice); stopped at once, no output written{kept}\n"
-                 .encode())
+        said = f"sphlab: {words} (twice); stopped at once, no output written{kept}\n".encode()
+        for fd in (2, *self._told_fds):
+            try:
+                os.write(fd, said)
+            except OSError:
+                pass
         os._exit(128 + self.signum)
 
     def _handle(self, signum, frame) -> None:

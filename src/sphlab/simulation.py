@@ -272,15 +272,17 @@ def _reorder(p: Particles, order: np.ndarray, scratch: dict[str, np.ndarray],
         scratch[name] = a
 
 
-def text_progress(stream=sys.stderr) -> Callable[[int, int], None]:
-    """A progress callback printing a line every 10% (for logs, non-TTY)."""
+def text_progress(stream=None) -> Callable[[int, int], None]:
+    """A progress callback printing a line every 10% (for logs, non-TTY) to ``stream``
+    (None: sys.stderr as it is at each line)."""
     state = {"next": 0, "t0": _time.perf_counter()}
 
     def report(step: int, n_steps: int) -> None:
         pct = 100 * step // max(n_steps, 1)
         if pct >= state["next"] or step == n_steps:
             el = _time.perf_counter() - state["t0"]
-            print(f"sphlab: step {step}/{n_steps} ({pct}%), {el:.1f} s", file=stream, flush=True)
+            print(f"sphlab: step {step}/{n_steps} ({pct}%), {el:.1f} s", file=stream or sys.stderr,
+                  flush=True)
             state["next"] = pct - pct % 10 + 10
 
     return report

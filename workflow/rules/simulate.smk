@@ -28,7 +28,8 @@ rule simulate:
     the run's N (simulate_threads); the runs with the most particle-steps start first
     (simulate_priority); mem_mb and runtime follow its plan (simulate_mem_mb,
     simulate_runtime). A run killed by SIGTERM keeps a checkpoint; the retried job
-    resumes from it (--resume)."""
+    resumes from it (--resume). Snakemake empties the log before each attempt; each
+    attempt's messages are also appended to the .attempts.log beside it."""
     input:
         config=lambda w: SWEEPS[w.sweep]["config"],
         warm=ancient(f"{RESULTS}/.numba_cache_warm.nc"),
@@ -47,8 +48,9 @@ rule simulate:
         sets=set_arguments,
         python=sys.executable,
         checkpoint=config["checkpoint_every"],
+        attempts=f"{RESULTS}/logs/simulate/{{sweep}}/{{point}}.attempts.log",
     shell:
         "NUMBA_NUM_THREADS={threads} {params.python} -m sphlab run {input.config}"
         " -o {output} {params.sets} --set time.checkpoint_every={params.checkpoint}"
-        " --resume --threads {threads} > {log} 2>&1"
+        " --resume --threads {threads} --append-log {params.attempts} > {log} 2>&1"
         " || test $? -eq 3"

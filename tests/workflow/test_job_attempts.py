@@ -1,0 +1,82 @@
+"""A simulate job stopped by SIGTERM and retried by Snakemake (--retries): the retry
+resumes from the checkpoint, and the first attempt's messages survive in the run's
+.attempts.log although Snakemake empties the job's own log before the retry."""
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+POINT = "kappa~100.0"
+
+
+def _snakemake():
+    exe = shutil.which("snakemake") or str(Path(sys.executable).parent / "snakemake")
+    if not os.path.exists(exe):
+        pytest.fail("snakemake is not installed (it is in the [workflow] extra)")
+    return exe
+
+
+def _sphlab_run_pids(output: Path) -> list[int]:
+    """Processes ``python -m sphlab run ... -o output`` (not the shell that started them)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        words = [a.decode(errors="replace") for a in argv]
+        if words[1:4] == ["-m", "sphlab", "run"] and str(output) in words:
+            pids.append(int(entry.name))
+    return pids
+
+
+def test_a_stopped_and_retried_run_keeps_every_attempts_messages(tmp_path):
+    study = {"sweeps": {"one": {
+        "config": "config/scenarios/dam_break.yaml",
+        "set": {"particles.n_particles": 300, "time.t_end": 2.0},
+        "grid": {"kappa": {"key": "physics.kappa", "values": [100.0]}}}}}
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump(study))
+    results = tmp_path / "results"
+    output = results / "runs" / "one" / f"{POINT}.nc"
+    env = {**os.environ, "SPHLAB_SERVER": "off"}
+    proc = subprocess.Popen(
+        [_snakemake(), "-j1", "--retries", "1", "--configfile", str(path), "--config",
+         f"results={results}", "checkpoint_every=0.05", "--nolock", "--quiet", "all", "--",
+         str(output)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    checkpoint = output.with_name(output.name + ".checkpoint")
+    deadline = time.time() + 300
+    while not checkpoint.exists():
+        assert time.time() < deadline and proc.poll() is None, "no checkpoint came"
+        time.sleep(0.02)
+    pids = _sphlab_run_pids(output)
+    assert len(pids) == 1, pids
+    os.kill(pids[0], signal.SIGTERM)
+    text = proc.communicate(timeout=600)[0]
+    assert proc.returncode == 0, text[-3000:]
+    assert output.exists() and not checkpoint.exists()
+
+    logs = results / "logs" / "simulate" / "one"
+    attempts = (logs / f"{POINT}.attempts.log").read_text()
+    headers = re.findall(r"^== \S+ started on .*--append-log .*$", attempts, re.M)
+    exits = re.findall(r"^== \S+ ended after [\d.]+ s: exit (\d+) \((.*)\)$", attempts, re.M)
+    assert len(headers) == 2, attempts
+    assert exits == [("143", "terminated (SIGTERM)"), ("0", "ok")], attempts
+    first, second = attempts.split(headers[1])
+    assert "checkpoint kept in" in first and "sphlab: wrote" not in first
+    assert "sphlab: wrote" in second
+    # the job's own log holds the last attempt only, as Snakemake left it
+    own = (logs / f"{POINT}.log").read_text()
+    assert "sphlab: wrote" in own and "checkpoint kept in" not in own, own
