@@ -1,6 +1,7 @@
 """The memory a run may use is the machine's or, lower, its cgroup's (a SLURM job's --mem,
 a container's): read from cgroup v1 and v2 trees, every ancestor's limit counting."""
 
+import errno
 import math
 
 from sphlab import limits
@@ -56,3 +57,69 @@ def test_a_run_fits_the_memory_the_workflow_asks_for_it():
         limits.Limits(max_memory=mem_mb * 2**20).check_run(
             n_steps=10, n_capacity=n, n_bins=4 * n, save_every=1, steps_key="time.t_end",
             steps_value=1.0)
+
+
+def test_a_reservation_is_given_and_freed_leaving_no_file(tmp_path):
+    import shutil
+
+    free = shutil.disk_usage(tmp_path).free
+    assert limits.reserve(tmp_path, min(64e6, free / 4)) == ""
+    assert shutil.disk_usage(tmp_path).free > free - 32e6  # freed again
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_reservation_beyond_the_disk_is_refused(tmp_path):
+    """The file system itself says no (ext4 here: no space, or a file too large)."""
+    import shutil
+
+    said = limits.reserve(tmp_path, 2 * shutil.disk_usage(tmp_path).total)
+    if said == "":
+        import pytest
+
+        pytest.skip("this file system cannot reserve (no fallocate)")
+    assert said in (limits.RESERVE_REFUSALS[errno.ENOSPC],
+                    limits.RESERVE_REFUSALS[errno.EFBIG])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_over_its_disk_quota_is_refused_naming_the_key(tmp_path, monkeypatch, capsys):
+    """A quota the free space does not show (the reservation fails with EDQUOT, as a
+    quota'd file system answers): exit 2 before anything is written, naming
+    time.save_every and the quota."""
+    from pathlib import Path
+
+    from sphlab.cli import main
+
+    asked = []
+
+    def quota(fd, nbytes):
+        asked.append(nbytes)
+        return errno.EDQUOT
+
+    monkeypatch.setattr(limits, "_fallocate", quota)
+    config = str(Path(__file__).resolve().parents[1] / "config" / "scenarios" / "dam_break.yaml")
+    out = tmp_path / "new" / "run.nc"
+    code = main(["run", config, "-o", str(out), "--quiet", "--set", "particles.n_particles=200",
+                 "--set", "time.t_end=0.02"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "time.save_every" in err and "Disk quota exceeded" in err and str(out) in err
+    assert list(tmp_path.iterdir()) == []  # not even the directory
+    from sphlab.load import load_config
+    from sphlab.plan import run_size
+
+    size = run_size(load_config(config, ["particles.n_particles=200", "time.t_end=0.02"]))
+    assert asked == [int(size.record_bytes)]  # the record's own estimate was reserved
+    monkeypatch.setattr(limits, "_fallocate", lambda fd, n: errno.EOPNOTSUPP)
+    assert main(["run", config, "-o", str(out), "--quiet", "--set",  # cannot reserve: runs
+                 "particles.n_particles=200", "--set", "time.t_end=0.02"]) == 0
+
+
+def test_the_dag_time_check_reserves_nothing(monkeypatch):
+    def never(fd, nbytes):
+        raise AssertionError("reserved at DAG time")
+
+    monkeypatch.setattr(limits, "_fallocate", never)
+    limits.Limits(check_disk=False).check_run(
+        n_steps=10, n_capacity=100, n_bins=100, save_every=1, steps_key="time.t_end",
+        steps_value=1.0, output="x/run.nc")

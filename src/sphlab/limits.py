@@ -7,6 +7,13 @@ initial state, then the step count, memory and output size once they are known. 
 refusal is a ConfigError naming the key that made the run large, the estimate and how to
 raise the limit (``sphlab run --max-steps / --max-memory-gb / --max-output-gb``).
 
+A record must also fit where it goes: the file system's free space (statvfs), and then
+what this user may still write there, by reserving the record's size for a moment in
+an unnamed file beside it (:func:`reserve`, Linux ``fallocate``). The reservation sees
+what free space does not: disk quotas (of the user, group or project) and the
+largest file the file system allows. Where a file system cannot reserve (``fallocate``
+unsupported, as on some NFS), only the free space is checked.
+
 The estimates are measured on this code (peak resident memory of ``sphlab run``: about
 230 MB of interpreter, numba and libraries plus 1.4 kB per particle at N = 100k-400k; a
 record stores 41 bytes per particle and frame, uncompressed, 49 with the serial numbers
@@ -15,9 +22,11 @@ of a run with sources).
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import shutil
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -93,7 +102,7 @@ def cgroup_memory_limit(proc_cgroup: str = "/proc/self/cgroup",
 class Limits:
     """Upper bounds for one run. The defaults: 1e7 steps, 80 % of this machine's RAM or
     the cgroup's limit where lower (:func:`default_max_memory`), a record of 50 GB; a
-    record must also fit the free disk space."""
+    record must also fit the free disk space and be reservable there (:func:`reserve`)."""
 
     max_steps: int = 10_000_000
     max_memory: float = field(default_factory=default_max_memory)
@@ -144,6 +153,12 @@ class Limits:
                 raise ConfigError("time.save_every", save_every,
                                   f"a record that fits on the disk: about {_gb(size)} "
                                   f"(uncompressed), {_gb(free)} free where {output} goes")
+            refused = reserve(_existing_dir(Path(output)), size)
+            if refused:
+                raise ConfigError("time.save_every", save_every,
+                                  f"a record that can be written where {output} goes: "
+                                  f"about {_gb(size)} (uncompressed) could not be reserved "
+                                  f"there ({refused})")
 
 
 def memory_need(n_capacity: int, n_bins: int) -> float:
@@ -170,14 +185,74 @@ def output_bytes(n_steps: int, save_every: int, n_capacity: int,
             + RECORD_BYTES_FIXED)
 
 
-def _free_bytes(path: Path) -> float:
+def _existing_dir(path: Path) -> Path:
+    """The directory ``path`` goes in, or its nearest ancestor that exists."""
     probe = path.parent if str(path.parent) else Path(".")
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent
+    return probe
+
+
+def _free_bytes(path: Path) -> float:
     try:
-        return float(shutil.disk_usage(probe).free)
+        return float(shutil.disk_usage(_existing_dir(path)).free)
     except OSError:
         return math.inf
+
+
+#: what a failed reservation means, by errno (any other error: the check is not possible)
+RESERVE_REFUSALS = {
+    errno.EDQUOT: "a disk quota allows less: Disk quota exceeded",
+    errno.ENOSPC: "the file system has less room than it reports free: No space left on "
+                  "device",
+    errno.EFBIG: "the file system allows no file this large: File too large",
+}
+
+
+def reserve(directory: str | os.PathLike, nbytes: float) -> str:
+    """Reserve ``nbytes`` for a moment in an unnamed file in ``directory`` (O_TMPFILE;
+    else a hidden file removed before anything is reserved) and free them: '' if the
+    file system gave them, else why not (:data:`RESERVE_REFUSALS`). Also '' where the
+    reservation cannot be tried (not Linux, no ``fallocate`` on this file system, no
+    file can be made there): the free space is then all that is checked."""
+    if not sys.platform.startswith("linux") or not 0 < nbytes < 2**63:
+        return ""
+    fd = _unnamed_file(os.fspath(directory))
+    if fd < 0:
+        return ""
+    try:
+        code = _fallocate(fd, int(nbytes))
+    finally:
+        os.close(fd)
+    return RESERVE_REFUSALS.get(code, "")
+
+
+def _unnamed_file(directory: str) -> int:
+    """A descriptor of a file in ``directory`` that has no name (-1 if none can be made)."""
+    try:
+        return os.open(directory, os.O_TMPFILE | os.O_WRONLY, 0o600)
+    except (OSError, AttributeError):
+        pass
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(prefix=".sphlab-reserve-", dir=directory)
+    except OSError:
+        return -1
+    os.unlink(name)
+    return fd
+
+
+def _fallocate(fd: int, nbytes: int) -> int:
+    """fallocate(2) of ``nbytes`` from offset 0 (mode 0): 0, or the errno it failed with.
+    The system call itself, not posix_fallocate, which would write a byte per block
+    where the file system cannot allocate."""
+    import ctypes
+
+    call = ctypes.CDLL(None, use_errno=True).fallocate  # libc's, in the interpreter
+    call.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64]
+    call.restype = ctypes.c_int
+    return 0 if call(fd, 0, 0, nbytes) == 0 else ctypes.get_errno()
 
 
 def _gb(nbytes: float) -> str:
