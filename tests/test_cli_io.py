@@ -259,3 +259,25 @@ def test_readme_lists_every_config_key():
     assert not _readme_lists(table.replace("`.cylinder_r`", ""), "tunnel.cylinder_r")
     split = readme.replace("| `walls.beta`", "\n| `walls.beta`")
     assert not all(_readme_lists(_key_table(split), k) for k in keys)
+
+
+@pytest.mark.parametrize("present", [("run.nc.checkpoint", "run.nc.partial"),
+                                     ("run.nc.checkpoint",), ()])
+def test_a_refused_config_names_the_side_files_it_leaves(tmp_path, capsys, present):
+    """A config refused (exit 2) beside an earlier run's checkpoint says it leaves it (and
+    its partial record) as it was; the files are untouched."""
+    for name in present:
+        (tmp_path / name).write_bytes(b"earlier work " + name.encode())
+    assert main(["run", CONFIG, "-o", str(tmp_path / "run.nc"), *TINY, "--resume",
+                 "--set", "physics.kappa=-1"]) == 2
+    err = capsys.readouterr().err.strip()
+    said = " and ".join(str(tmp_path / n) for n in present)
+    if len(present) == 2:
+        assert err.endswith(f"; {said} are left as they were"), err
+    elif present:
+        assert err.endswith(f"; {said} is left as it was"), err
+    else:
+        assert err.endswith("expected a number > 0"), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(present)
+    for name in present:
+        assert (tmp_path / name).read_bytes() == b"earlier work " + name.encode()

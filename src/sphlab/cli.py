@@ -244,6 +244,20 @@ def _meaning(code: int) -> str:
             EXIT_UNSTABLE: "unstable, record written"}.get(code, "exit code")
 
 
+def _left(out: str) -> str:
+    """'; <checkpoint> and <partial record> are left as they were' for the side files of
+    ``out`` that exist after a refusal (an earlier run's work, or this one's), else ''."""
+    from sphlab.checkpoint import CHECKPOINT_SUFFIX, PARTIAL_SUFFIX
+    from sphlab.paths import sibling
+
+    there = [str(p) for p in (sibling(out, CHECKPOINT_SUFFIX), sibling(out, PARTIAL_SUFFIX))
+             if os.path.lexists(p)]
+    if not there:
+        return ""
+    verb = "are left as they were" if len(there) > 1 else "is left as it was"
+    return f"; {' and '.join(there)} {verb}"
+
+
 def _run_checked(args, flag, out: str) -> int:
     """sphlab run once its output paths are checked."""
     from sphlab.spec import ConfigError
@@ -287,13 +301,13 @@ def _run_checked(args, flag, out: str) -> int:
             result = simulate(cfg, out, progress=progress, command=command, stop=flag,
                               resume=args.resume, limits=_limits(args))
     except ConfigError as exc:
-        print(f"sphlab: config error: {exc}", file=sys.stderr)
+        print(f"sphlab: config error: {exc}{_left(out)}", file=sys.stderr)
         return EXIT_USAGE
     except RecordError as exc:
-        print(f"sphlab: --extend: {exc}", file=sys.stderr)
+        print(f"sphlab: --extend: {exc}{_left(out)}", file=sys.stderr)
         return EXIT_USAGE
     except CheckpointError as exc:
-        print(f"sphlab: cannot resume: {exc}", file=sys.stderr)
+        print(f"sphlab: cannot resume: {exc}", file=sys.stderr)  # it names the files
         return EXIT_USAGE
     except Stopped as exc:
         kept = (f"; checkpoint kept in {exc.checkpoint} (continue with --resume)"
