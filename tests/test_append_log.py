@@ -27,7 +27,8 @@ def test_each_invocation_appends_its_messages_between_header_and_exit_line(tmp_p
     out, log = tmp_path / "run.nc", tmp_path / "logs" / "run.attempts.log"
     assert main(["run", CONFIG, "-o", str(out), *TINY, "--append-log", str(log)]) == 0
     first = capsys.readouterr().err
-    assert re.search(r"sphlab: step (\d+)/\1 \(100%\)", first) and "sphlab: wrote" in first  # still on stderr
+    assert re.search(r"sphlab: step (\d+)/\1 \(100%\)", first)  # still on stderr
+    assert "sphlab: wrote" in first
     assert main(["run", CONFIG, "-o", str(out), *TINY, "--set", "physics.kappa=-1",
                  "--append-log", str(log)]) == 2
     second = capsys.readouterr().err

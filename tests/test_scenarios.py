@@ -69,6 +69,59 @@ def test_the_spacing_hook_is_the_states_spacing(name, sets):
     assert s == scenario.make_initial_state(cfg).spacing
 
 
+@pytest.mark.parametrize("name", sphlab.scenario_names())
+@pytest.mark.parametrize("sets", [["particles.n_particles=300"], ["particles.n_particles=4321"],
+                                  ["particles.spacing=0.013"], ["particles.spacing=0.0101"]])
+def test_the_particle_count_hook_is_the_states_count(name, sets):
+    """A scenario that declares its particle count without building its state builds
+    exactly that many (the plan checks memory and record size from the hook)."""
+    cfg_file = ROOT / "config" / "scenarios" / f"{name}.yaml"
+    extra = ["jet.rate=200"] if name == "jet" else []
+    cfg = sphlab.load_config(str(cfg_file), [*sets, *extra])
+    scenario = get_scenario(cfg.scenario)
+    n = scenario.particle_count(cfg)
+    if name in ("dam_break", "jet"):
+        assert n is not None, f"{name} declares its particle count"
+    if n is not None:
+        assert n == len(scenario.make_initial_state(cfg).particles)
+
+
+@pytest.mark.parametrize("name, sets", [
+    ("dam_break", ["particles.n_particles=20000000", "time.t_end=1", "time.save_every=1"]),
+    ("jet", ["particles.spacing=0.0004", "particles.max_particles=20000000",
+             "time.save_every=1"])])
+def test_a_record_too_large_is_refused_before_its_particles_exist(monkeypatch, name, sets):
+    """2e7 particles whose record would pass 50 GB: refused by the DAG-time check from the
+    particle count alone (building that lattice took 1.9 GB and 7.6 s), with the message
+    the check after the state gives."""
+    from sphlab.limits import Limits
+    from sphlab.plan import run_size
+    from sphlab.spec import ConfigError
+
+    cfg = sphlab.load_config(str(ROOT / f"config/scenarios/{name}.yaml"), sets)
+    scenario = get_scenario(name)
+    small = sphlab.load_config(str(ROOT / f"config/scenarios/{name}.yaml"),
+                               ["particles.n_particles=3000", "particles.max_particles=6000",
+                                "time.save_every=1"])
+    limits = Limits(max_memory=float("inf"), check_disk=False)
+    tiny = Limits(max_memory=float("inf"), max_output=1e6, check_disk=False)
+    with pytest.raises(ConfigError) as late:  # the check after the state, as before
+        with monkeypatch.context() as m:
+            m.setattr(type(scenario), "particle_count", lambda self, cfg: None)
+            run_size(small, tiny)
+
+    def no_state(self, cfg):
+        raise AssertionError("the initial state was built")
+
+    monkeypatch.setattr(type(scenario), "make_initial_state", no_state)
+    with pytest.raises(ConfigError) as early:
+        run_size(small, tiny)
+    assert str(early.value) == str(late.value) and early.value.path == "time.save_every"
+    with pytest.raises(ConfigError) as info:
+        run_size(cfg, limits)
+    assert info.value.path == "time.save_every" and "a record of at most 50 GB" in str(info.value)
+
+
 def test_a_huge_run_is_refused_before_its_particles_exist(monkeypatch):
     """2e9 particles need 3e9 bins of h: refused from the spacing alone, naming the key."""
     from sphlab.limits import Limits

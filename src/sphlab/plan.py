@@ -263,9 +263,21 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None,
                         r_max=cfg.params.r_max if scenario.boundary == "circle" else 0.0,
                         open_left=scenario.open_sides[0], open_right=scenario.open_sides[1])
     spacing = scenario.spacing(cfg)
-    if spacing is not None:  # h, bins, dt and steps checked before any particle exists
-        _resolution(cfg, limits, (xmin, xmax, ymin, ymax), spacing)
     obstacle_cfgs = tuple(cfg.obstacles) + tuple(scenario.obstacles(cfg))
+    checked = None  # (particles, spacing) the run was checked with before its state existed
+    if spacing is not None:  # h, bins, dt and steps checked before any particle exists
+        h, grid, dt, dt_origin, n_steps = _resolution(cfg, limits, (xmin, xmax, ymin, ymax),
+                                                      spacing)
+        n0 = scenario.particle_count(cfg)
+        if n0 is not None and not obstacle_cfgs:  # exact: no obstacle drops particles
+            # so memory and record size too (a record too large for any disk is refused
+            # at `snakemake -n` without building its lattice)
+            has_sources = bool(scenario.make_sources(cfg, spacing))
+            limits.check_run(n_steps=n_steps, n_capacity=_capacity(cfg, n0, has_sources),
+                             n_bins=grid.n_bins, save_every=cfg.time.save_every,
+                             output=output, **_steps_key(cfg), dt_origin=dt_origin,
+                             serial=has_sources if serial is None else serial)
+            checked = (n0, spacing)
     obstacles = None
     if obstacle_cfgs:
         obstacles = Obstacles(obstacle_cfgs, *obstacle_arrays(obstacle_cfgs, boundary.box))
@@ -281,19 +293,27 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None,
     h, grid, dt, dt_origin, n_steps = _resolution(cfg, limits, (xmin, xmax, ymin, ymax),
                                                   state.spacing)
     n0 = len(p)
-    cap = n0
-    if sources:
-        cap = cfg.particles.max_particles or int(1.5 * n0)
-        if cap < n0:
-            raise ConfigError("particles.max_particles", cap,
-                              f">= the {n0} particles of the initial state")
-        for src in sources:
-            _check_emission(src, dt, cap)
-    limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
-                     save_every=cfg.time.save_every, output=output, **_steps_key(cfg),
-                     dt_origin=dt_origin, serial=bool(sources) if serial is None else serial)
+    cap = _capacity(cfg, n0, bool(sources))
+    for src in sources:
+        _check_emission(src, dt, cap)
+    if checked != (n0, state.spacing):  # not checked yet, or (a defect) with other numbers
+        limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
+                         save_every=cfg.time.save_every, output=output, **_steps_key(cfg),
+                         dt_origin=dt_origin, serial=bool(sources) if serial is None else serial)
     return _Layout(boundary=boundary, obstacles=obstacles, state=state, sources=sources,
                    h=h, grid=grid, dt=dt, n_steps=n_steps, n_capacity=cap)
+
+
+def _capacity(cfg: SimConfig, n0: int, has_sources: bool) -> int:
+    """The particle slots of a run whose initial state has ``n0`` particles: n0, or with
+    sources particles.max_particles (default 1.5 n0), at least n0."""
+    if not has_sources:
+        return n0
+    cap = cfg.particles.max_particles or int(1.5 * n0)
+    if cap < n0:
+        raise ConfigError("particles.max_particles", cap,
+                          f">= the {n0} particles of the initial state")
+    return cap
 
 
 def _check_emission(src: Source, dt: float, cap: int) -> None:

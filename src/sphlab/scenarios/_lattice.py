@@ -35,6 +35,12 @@ def lattice_spacing(width: float, height: float, n_particles: int | None,
     return width / max(1, round(width / spacing))
 
 
+def lattice_shape(width: float, height: float, s: float) -> tuple[int, int]:
+    """(columns, rows) of :func:`rectangle_lattice` at spacing ``s``:
+    n_x = max(1, round(width / s)), n_y = max(1, round(height / s))."""
+    return max(1, round(width / s)), max(1, round(height / s))
+
+
 def rectangle_lattice(x0: float, y0: float, width: float, height: float,
                       n_particles: int | None, spacing: float | None):
     """Cell-centred square lattice filling a rectangle.
@@ -45,8 +51,7 @@ def rectangle_lattice(x0: float, y0: float, width: float, height: float,
     Returns (x, y, s) with points at (x0 + (i + 1/2) s, y0 + (j + 1/2) s).
     """
     s = lattice_spacing(width, height, n_particles, spacing)
-    nx = max(1, round(width / s))
-    ny = max(1, round(height / s))
+    nx, ny = lattice_shape(width, height, s)
     i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy")
     x = x0 + (i.reshape(-1) + 0.5) * s
     y = y0 + (j.reshape(-1) + 0.5) * s

@@ -18,6 +18,7 @@ fluids_used(cfg)    how many of ``fluids`` it places         1
 box(cfg)            hashing box (xmin, xmax, ymin, ymax)     the config's ``domain``
 make_initial_state  particles, spacing, fluid areas          (required)
 spacing(cfg)        the initial spacing, without the state   None (known from the state)
+particle_count(cfg) the state's particles, without the state None (known from the state)
 obstacles(cfg)      obstacles it places itself               none
 make_sources(cfg,   sources seeding particles                none
   spacing)
@@ -64,6 +65,13 @@ class Scenario:
         """The lattice spacing (m) :meth:`make_initial_state` will use, found without
         building the state, so that the plan checks h, the bins, dt and the steps before
         it allocates particles; None: known only from the state (checked after it)."""
+        return None
+
+    def particle_count(self, cfg) -> int | None:
+        """How many particles :meth:`make_initial_state` will place (before the plan drops
+        those inside obstacles), found without building the state, so that the plan
+        checks the run's memory and record size before it allocates particles; None:
+        known only from the state (checked after it)."""
         return None
 
     def obstacles(self, cfg) -> tuple:

@@ -18,7 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphlab.particles import Particles
-from sphlab.scenarios._lattice import InitialState, lattice_spacing, rectangle_lattice
+from sphlab.scenarios._lattice import (
+    InitialState,
+    lattice_shape,
+    lattice_spacing,
+    rectangle_lattice,
+)
 from sphlab.scenarios.base import Scenario
 from sphlab.spec import ConfigError, spec
 
@@ -60,6 +65,10 @@ class DamBreak(Scenario):
         p: Params = cfg.params
         return lattice_spacing(p.width, p.height, cfg.particles.n_particles,
                                cfg.particles.spacing)
+
+    def particle_count(self, cfg) -> int:
+        nx, ny = lattice_shape(cfg.params.width, cfg.params.height, self.spacing(cfg))
+        return nx * ny
 
     def make_initial_state(self, cfg) -> InitialState:
         """The column on a cell-centred square lattice, at rest."""

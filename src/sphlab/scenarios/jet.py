@@ -16,7 +16,12 @@ import numpy as np
 
 from sphlab.boundaries.sources import Source
 from sphlab.particles import Particles
-from sphlab.scenarios._lattice import InitialState, lattice_spacing, rectangle_lattice
+from sphlab.scenarios._lattice import (
+    InitialState,
+    lattice_shape,
+    lattice_spacing,
+    rectangle_lattice,
+)
 from sphlab.scenarios.base import Scenario
 from sphlab.spec import ConfigError, spec
 
@@ -76,6 +81,14 @@ class Jet(Scenario):
         p, d = cfg.params, cfg.domain
         s = _spacing(cfg)
         return lattice_spacing(d.width, p.pool_depth, None, s) if p.pool_depth > 0 else s
+
+    def particle_count(self, cfg) -> int:
+        """The pool's lattice (none without a pool)."""
+        p, d = cfg.params, cfg.domain
+        if p.pool_depth <= 0:
+            return 0
+        nx, ny = lattice_shape(d.width, p.pool_depth, self.spacing(cfg))
+        return nx * ny
 
     def make_initial_state(self, cfg) -> InitialState:
         p, d = cfg.params, cfg.domain
