@@ -80,3 +80,58 @@ def test_a_stopped_and_retried_run_keeps_every_attempts_messages(tmp_path):
     # the job's own log holds the last attempt only, as Snakemake left it
     own = (logs / f"{POINT}.log").read_text()
     assert "sphlab: wrote" in own and "checkpoint kept in" not in own, own
+
+
+def _processes_with(word: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if word.encode() in (entry / "cmdline").read_bytes():
+                    pids.append(int(entry.name))
+            except OSError:
+                pass
+    return pids
+
+
+def test_a_controller_killed_during_the_warm_up_does_not_stall_the_next_invocation(tmp_path):
+    """The controller is killed (SIGKILL) while warm_numba_cache runs; the job finishes
+    on its own, leaving its output marked incomplete. After `snakemake --unlock`, the next
+    invocation schedules and runs the simulations (Snakemake alone would run only the
+    warm-up again: snakemake/snakemake#4166)."""
+    study = {"sweeps": {"one": {
+        "config": "config/scenarios/dam_break.yaml",
+        "set": {"particles.n_particles": 200, "time.t_end": 0.05},
+        "grid": {"kappa": {"key": "physics.kappa", "values": [100.0, 200.0]}}}}}
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump(study))
+    results = tmp_path / "results"
+    runs = [results / "runs" / "one" / f"kappa~{k}.nc" for k in ("100.0", "200.0")]
+    warm = results / ".numba_cache_warm.nc"
+    args = ["--configfile", str(path), "--config", f"results={results}", "--", *map(str, runs)]
+    env = {**os.environ, "SPHLAB_SERVER": "off"}
+    controller = subprocess.Popen([_snakemake(), "-j1", "--quiet", "all", *args], cwd=ROOT,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    deadline = time.time() + 300
+    while not _processes_with(f"{results}/.numba_cache_warm.nc"):
+        assert time.time() < deadline and controller.poll() is None, "no warm-up job came"
+        time.sleep(0.01)
+    controller.kill()  # SIGKILL: no clean-up; the warm-up job goes on without it
+    controller.wait()
+    while not warm.exists():
+        assert time.time() < deadline, "the warm-up job did not finish"
+        time.sleep(0.05)
+    while _processes_with(f"{results}/.numba_cache_warm.nc"):
+        time.sleep(0.05)
+    assert not any(r.exists() for r in runs)
+    subprocess.run([_snakemake(), "--unlock", *args], cwd=ROOT, capture_output=True, env=env,
+                   check=True)
+    plan = subprocess.run([_snakemake(), "-n", "--rerun-incomplete", *args], cwd=ROOT,
+                          capture_output=True, text=True, env=env)
+    assert plan.returncode == 0, plan.stdout[-2000:] + plan.stderr[-2000:]
+    assert "mark removed, so the simulations are scheduled" in plan.stderr
+    assert re.search(r"^simulate\s+2$", plan.stdout, re.M), plan.stdout
+    done = subprocess.run([_snakemake(), "-j1", "--rerun-incomplete", "--quiet", "all", *args],
+                          cwd=ROOT, capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert all(r.exists() for r in runs)

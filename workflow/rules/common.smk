@@ -24,6 +24,46 @@ from sphlab.study import (
 from sphlab.startup import lean_cache_loads
 
 RESULTS = config["results"]
+WARM_OUTPUT = f"{RESULTS}/.numba_cache_warm.nc"  # every simulation's (ancient) input
+
+
+def _complete_warm_output(path=WARM_OUTPUT, state=".snakemake"):
+    """Clear the incomplete mark of a warm-up output that is complete.
+
+    A controller stopped while warm_numba_cache runs leaves the job's output marked
+    incomplete, and the job itself (a process or a batch job of its own) often finishes
+    it later. With --rerun-incomplete, Snakemake 9 then forces that job and, because
+    the simulations' input is ancient(), schedules nothing downstream of it: the next
+    invocation ran only the warm-up (snakemake/snakemake#4166). `sphlab run -o` writes
+    the output under a temporary name and renames it when done, so an output that
+    exists is complete; its mark is removed here, as `snakemake --cleanup-metadata`
+    would, unless a controller's lock names the output (one that is making it now)."""
+    from base64 import urlsafe_b64encode
+    from pathlib import Path
+
+    try:
+        with open(path, "rb") as f:
+            if f.read(4) not in (b"\x89HDF", b"CDF\x01", b"CDF\x02"):  # netCDF-4, 3
+                return
+    except OSError:
+        return
+    key = urlsafe_b64encode(path.encode()).decode()
+    mark = Path(state, "incomplete", key)
+    if len(key) >= 255 or not mark.is_file():
+        return
+    for lock in Path(state, "locks").glob("*.lock"):  # a controller that makes it now
+        try:
+            if path in lock.read_text().splitlines():
+                return
+        except OSError:
+            return
+    mark.unlink()
+    print(f"sphlab: {path} is complete (written whole by sphlab run) but was marked "
+          "incomplete by a controller stopped while it was made; mark removed, so the "
+          "simulations are scheduled (snakemake/snakemake#4166)", file=sys.stderr)
+
+
+_complete_warm_output()
 
 
 def _pdf_engine_problem():

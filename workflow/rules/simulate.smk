@@ -5,7 +5,7 @@ rule warm_numba_cache:
     give it another environment (OMP_NUM_THREADS) than the simulations', whose first
     run starts theirs."""
     output:
-        f"{RESULTS}/.numba_cache_warm.nc",
+        WARM_OUTPUT,
     log:
         f"{RESULTS}/logs/warm_numba_cache.log",
     conda:
@@ -32,7 +32,7 @@ rule simulate:
     attempt's messages are also appended to the .attempts.log beside it."""
     input:
         config=lambda w: SWEEPS[w.sweep]["config"],
-        warm=ancient(f"{RESULTS}/.numba_cache_warm.nc"),
+        warm=ancient(WARM_OUTPUT),
     output:
         f"{RESULTS}/runs/{{sweep}}/{{point}}.nc",
     log:
