@@ -58,9 +58,12 @@ def _complete_warm_output(path=WARM_OUTPUT, state=".snakemake"):
         except OSError:
             return
     mark.unlink()
-    print(f"sphlab: {path} is complete (written whole by sphlab run) but was marked "
-          "incomplete by a controller stopped while it was made; mark removed, so the "
-          "simulations are scheduled (snakemake/snakemake#4166)", file=sys.stderr)
+    print(
+        f"sphlab: {path} is complete (written whole by sphlab run) but was marked "
+        "incomplete by a controller stopped while it was made; mark removed, so the "
+        "simulations are scheduled (snakemake/snakemake#4166)",
+        file=sys.stderr,
+    )
 
 
 _complete_warm_output()
