@@ -2,6 +2,7 @@
 line; a path the run reads or writes is refused naming the option, with nothing written;
 a traceback and an at-once stop reach the log too."""
 
+import errno
 import os
 import re
 import signal
@@ -117,3 +118,123 @@ def test_an_at_once_stop_says_so_in_the_log(tmp_path):
         assert said[0] in text and not EXIT.findall(text), text
     else:  # the stop was done first: the exit line says so
         assert EXIT.findall(text) == [("143", "terminated (SIGTERM)")], text
+
+
+class _FillingUp:
+    """A log file whose disk fills up after ``room`` writes (ENOSPC)."""
+
+    def __init__(self, handle, room):
+        self.handle, self.room = handle, room
+
+    def write(self, text):
+        self.room -= 1
+        if self.room < 0:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return self.handle.write(text)
+
+    def flush(self):
+        self.handle.flush()
+
+    def fileno(self):
+        return self.handle.fileno()
+
+    def close(self):
+        self.handle.close()
+
+
+@pytest.mark.parametrize("room", [0, 3])
+def test_a_log_that_cannot_be_written_does_not_stop_the_run(tmp_path, capsys, monkeypatch,
+                                                           room):
+    """room 0: the header cannot be written: exit 1 naming the log, no run, no log file
+    or directory left. room 3: the disk fills up during the run: one warning, the run
+    finishes (exit 0, its record written), stderr keeps every message."""
+    import sphlab.runlog
+
+    real_open = open
+    monkeypatch.setattr(sphlab.runlog, "open", lambda *a, **k: _FillingUp(real_open(*a, **k),
+                                                                           room),
+                        raising=False)
+    out, log = tmp_path / "run.nc", tmp_path / "logs" / "a.log"
+    code = main(["run", CONFIG, "-o", str(out), *TINY, "--append-log", str(log)])
+    err = capsys.readouterr().err
+    if room == 0:
+        assert code == 1 and f"--append-log: cannot append to {str(log)!r}" in err, err
+        assert "No space left on device" in err
+        assert sorted(p.name for p in tmp_path.iterdir()) == []
+        return
+    assert code == 0 and out.exists(), err
+    assert err.count("the rest is not appended") == 1, err
+    assert f"--append-log: writing {str(log)!r} failed (No space left on device)" in err
+    assert "sphlab: wrote" in err and re.search(r"sphlab: step (\d+)/\1 \(100%\)", err)
+    assert HEADER.findall(log.read_text())
+
+
+def test_the_log_cannot_be_where_the_output_is_redirected(tmp_path):
+    log = tmp_path / "run.log"
+    with open(log, "w") as redirected:
+        proc = subprocess.run([sys.executable, "-m", "sphlab", "run", CONFIG, "-o",
+                               str(tmp_path / "r.nc"), *TINY, "--append-log", str(log)],
+                              stdout=redirected, stderr=subprocess.STDOUT,
+                              env={**os.environ, "SPHLAB_SERVER": "off"})
+    assert proc.returncode == 2
+    assert (f"sphlab: --append-log: {str(log)!r} is the command's standard output already"
+            in log.read_text())
+    assert not (tmp_path / "r.nc").exists()
+
+
+def test_a_progress_bar_on_a_terminal_stays_out_of_the_log(tmp_path):
+    import pty
+
+    main_fd, term = pty.openpty()
+    log = tmp_path / "a.log"
+    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", CONFIG, "-o",
+                             str(tmp_path / "r.nc"), "--set", "particles.n_particles=200",
+                             "--set", "time.t_end=0.3", "--append-log", str(log)],
+                            stderr=term, env={**os.environ, "SPHLAB_SERVER": "off"})
+    os.close(term)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(main_fd, 4096)
+        except OSError:
+            break
+        if not chunk:
+            break
+        seen += chunk
+    assert proc.wait(timeout=120) == 0
+    os.close(main_fd)
+    assert b"step/s" in seen or b"steps/s" in seen or b"\r" in seen  # a bar was drawn
+    text = log.read_text()
+    assert "\r" not in text and "step/s" not in text, text
+    assert "sphlab: wrote" in text and EXIT.findall(text) == [("0", "ok")]
+
+
+def test_an_at_once_stop_reaches_every_sink_told(tmp_path):
+    """StopFlag.also_tell: a repeated signal's message goes to stderr and to the told
+    sink; a sink closed in the meantime (fileno -1) is skipped."""
+    script = f"""
+import os, signal, time
+from sphlab.signals import StopFlag
+
+class Sink:
+    def __init__(self, path, open_):
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND) if open_ else -1
+    def fileno(self):
+        return self.fd
+
+flag = StopFlag()
+with flag.installed():
+    flag.also_tell(Sink({str(tmp_path / 'told.log')!r}, True))
+    flag.also_tell(Sink({str(tmp_path / 'closed.log')!r}, False))
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(0.01)
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(5)
+"""
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 143, proc.stderr
+    said = "sphlab: terminated (SIGTERM) (twice); stopped at once, no output written\n"
+    assert proc.stderr == said
+    assert (tmp_path / "told.log").read_text() == said
+    assert not (tmp_path / "closed.log").exists()

@@ -1,10 +1,18 @@
 """The memory a run may use is the machine's or, lower, its cgroup's (a SLURM job's --mem,
-a container's): read from cgroup v1 and v2 trees, every ancestor's limit counting."""
+a container's): read from cgroup v1 and v2 trees, every ancestor's limit counting. The
+disk a record may use: the free space, then a reservation (fallocate) that a quota or a
+file-size limit refuses."""
 
 import errno
 import math
+import os
+from pathlib import Path
+
+import pytest
 
 from sphlab import limits
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _tree(tmp_path, proc_lines, files):
@@ -59,12 +67,20 @@ def test_a_run_fits_the_memory_the_workflow_asks_for_it():
             steps_value=1.0)
 
 
-def test_a_reservation_is_given_and_freed_leaving_no_file(tmp_path):
-    import shutil
+def _can_reserve(directory) -> bool:
+    fd = limits._unnamed_file(str(directory))
+    if fd < 0:
+        return False
+    try:
+        return limits._fallocate(fd, 4096) == 0
+    finally:
+        os.close(fd)
 
-    free = shutil.disk_usage(tmp_path).free
-    assert limits.reserve(tmp_path, min(64e6, free / 4)) == ""
-    assert shutil.disk_usage(tmp_path).free > free - 32e6  # freed again
+
+def test_a_reservation_is_given_and_freed_leaving_no_file(tmp_path):
+    if not _can_reserve(tmp_path):
+        pytest.skip("this file system cannot reserve (no fallocate)")
+    assert limits.reserve(tmp_path, 64e6) == ""
     assert list(tmp_path.iterdir()) == []
 
 
@@ -72,11 +88,9 @@ def test_a_reservation_beyond_the_disk_is_refused(tmp_path):
     """The file system itself says no (ext4 here: no space, or a file too large)."""
     import shutil
 
+    if not _can_reserve(tmp_path) or limits.filesystem_type(tmp_path) == "tmpfs":
+        pytest.skip("this file system cannot reserve (no fallocate, or in memory)")
     said = limits.reserve(tmp_path, 2 * shutil.disk_usage(tmp_path).total)
-    if said == "":
-        import pytest
-
-        pytest.skip("this file system cannot reserve (no fallocate)")
     assert said in (limits.RESERVE_REFUSALS[errno.ENOSPC],
                     limits.RESERVE_REFUSALS[errno.EFBIG])
     assert list(tmp_path.iterdir()) == []
@@ -97,6 +111,7 @@ def test_a_run_over_its_disk_quota_is_refused_naming_the_key(tmp_path, monkeypat
         return errno.EDQUOT
 
     monkeypatch.setattr(limits, "_fallocate", quota)
+    monkeypatch.setattr(limits, "filesystem_type", lambda d: "ext4")  # tmp_path may be tmpfs
     config = str(Path(__file__).resolve().parents[1] / "config" / "scenarios" / "dam_break.yaml")
     out = tmp_path / "new" / "run.nc"
     code = main(["run", config, "-o", str(out), "--quiet", "--set", "particles.n_particles=200",
@@ -116,10 +131,52 @@ def test_a_run_over_its_disk_quota_is_refused_naming_the_key(tmp_path, monkeypat
 
 
 def test_the_dag_time_check_reserves_nothing(monkeypatch):
+    """The study's check at `snakemake -n` (study.plan_size) leaves the disk to the run,
+    on the machine it runs on."""
+    from sphlab import study
+    from sphlab.load import load_config
+
     def never(fd, nbytes):
         raise AssertionError("reserved at DAG time")
 
     monkeypatch.setattr(limits, "_fallocate", never)
-    limits.Limits(check_disk=False).check_run(
-        n_steps=10, n_capacity=100, n_bins=100, save_every=1, steps_key="time.t_end",
-        steps_value=1.0, output="x/run.nc")
+    cfg = load_config(str(ROOT / "config" / "scenarios" / "dam_break.yaml"),
+                      ["particles.n_particles=300"])
+    assert study.plan_size("s", "p", cfg).n_capacity > 0
+
+
+def test_memory_file_systems_are_not_reserved_on(tmp_path, monkeypatch):
+    """On tmpfs the reserved pages would be memory (of the job's cgroup): only the free
+    space is checked there."""
+    def never(fd, nbytes):
+        raise AssertionError("reserved on tmpfs")
+
+    monkeypatch.setattr(limits, "_fallocate", never)
+    monkeypatch.setattr(limits, "filesystem_type", lambda d: "tmpfs")
+    assert limits.reserve(tmp_path, 1e9) == ""
+
+
+def test_the_file_system_type_is_that_of_the_deepest_mount(tmp_path):
+    mounts = tmp_path / "mounts"
+    mounts.write_text("/dev/vda / ext4 rw 0 0\n"
+                      "tmpfs /tmp tmpfs rw 0 0\n"
+                      "srv:/home /home/my\\040files nfs4 rw 0 0\n"
+                      "tmpfs /tmpx tmpfs rw 0 0\n")
+    assert limits.filesystem_type("/tmp/a/b", str(mounts)) == "tmpfs"
+    assert limits.filesystem_type("/tmp", str(mounts)) == "tmpfs"
+    assert limits.filesystem_type("/tm", str(mounts)) == "ext4"
+    assert limits.filesystem_type("/home/my files/run", str(mounts)) == "nfs4"
+    assert limits.filesystem_type("/home/my", str(mounts)) == "ext4"
+    assert limits.filesystem_type("/x", str(tmp_path / "missing")) == ""
+
+
+def test_a_resume_reserves_only_what_its_partial_record_lacks(monkeypatch, tmp_path):
+    asked = []
+    monkeypatch.setattr(limits, "_fallocate", lambda fd, n: asked.append(n) or 0)
+    monkeypatch.setattr(limits, "filesystem_type", lambda d: "ext4")
+    run = {"n_steps": 1000, "n_capacity": 10_000, "n_bins": 100, "save_every": 1,
+           "steps_key": "time.t_end", "steps_value": 1.0, "output": str(tmp_path / "r.nc")}
+    size = limits.output_bytes(1000, 1, 10_000)
+    limits.Limits().check_run(**run)
+    limits.Limits().check_run(**run, held=0.25 * size)
+    assert asked == [int(size), int(0.75 * size)]

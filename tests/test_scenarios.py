@@ -92,7 +92,7 @@ def test_the_particle_count_hook_is_the_states_count(name, sets):
              "time.save_every=1"])])
 def test_a_record_too_large_is_refused_before_its_particles_exist(monkeypatch, name, sets):
     """2e7 particles whose record would pass 50 GB: refused by the DAG-time check from the
-    particle count alone (building that lattice took 1.9 GB and 7.6 s), with the message
+    particle count alone (building that lattice took 2.6 s and 1.8 GB), with the message
     the check after the state gives."""
     from sphlab.limits import Limits
     from sphlab.plan import run_size
@@ -144,3 +144,23 @@ def test_a_huge_run_is_refused_before_its_particles_exist(monkeypatch):
     with pytest.raises(ConfigError, match="steps") as info:
         run_size(cfg, Limits(max_memory=float("inf"), check_disk=False))
     assert info.value.path == "time.dt"
+
+
+def test_the_early_checks_keep_the_order_of_the_errors():
+    """A jet whose rate or source cannot be met is refused for that, as before the record
+    size was checked ahead of the state, even when its record is also too large."""
+    from sphlab.limits import Limits
+    from sphlab.plan import run_size
+    from sphlab.spec import ConfigError
+
+    tiny = Limits(max_memory=float("inf"), max_output=1e4, check_disk=False)
+    jet = str(ROOT / "config/scenarios/jet.yaml")
+    with pytest.raises(ConfigError) as info:
+        run_size(sphlab.load_config(jet, ["jet.rate=100000"]), tiny)
+    assert info.value.path == "jet.rate"
+    with pytest.raises(ConfigError) as info:
+        run_size(sphlab.load_config(jet, ["jet.rate=1e9", "jet.speed=1e9"]), tiny)
+    assert info.value.path == "jet.speed" and "particle slots" in info.value.expected
+    with pytest.raises(ConfigError) as info:  # only the record: refused for it
+        run_size(sphlab.load_config(jet, []), tiny)
+    assert info.value.path == "time.save_every"

@@ -220,18 +220,42 @@ def _run(args, flag) -> int:
         return _run_checked(args, flag, out)
     from sphlab.runlog import AppendedLog
 
+    same = _same_as_output_stream(args.append_log)
+    if same:
+        print(f"sphlab: --append-log: {args.append_log!r} is the command's {same} already; "
+              "expected another file (both would write it)", file=sys.stderr)
+        return EXIT_USAGE
     log = AppendedLog(args.append_log, args.command_line)
     try:
         log.open()
     except OSError as exc:
-        print(f"sphlab: --append-log: cannot open {args.append_log!r} ({exc.strerror or exc})",
-              file=sys.stderr)
-        return EXIT_USAGE
-    flag.also_tell(log.file.fileno())
-    with log:
-        code = _run_checked(args, flag, out)
-        log.finish(code, _meaning(code))
+        print(f"sphlab: --append-log: cannot append to {args.append_log!r} "
+              f"({exc.strerror or exc})", file=sys.stderr)
+        return EXIT_ERROR
+    flag.also_tell(log)
+    try:
+        with log:
+            code = _run_checked(args, flag, out)
+            log.finish(code, _meaning(code))
+    finally:
+        flag.stop_telling(log)
     return code
+
+
+def _same_as_output_stream(path: str) -> str:
+    """'standard output' or 'standard error' if ``path`` is the file that stream writes
+    (a shell's ``> run.log``), else ''."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return ""
+    for fd, name in ((1, "standard output"), (2, "standard error")):
+        try:
+            if os.path.samestat(st, os.fstat(fd)):
+                return name
+        except OSError:
+            pass
+    return ""
 
 
 def _meaning(code: int) -> str:
@@ -382,7 +406,10 @@ def _progress(args):
         return text_progress(), None
     from tqdm import tqdm
 
-    bar = tqdm(total=None, unit="step", desc="sphlab", dynamic_ncols=True)
+    from sphlab.runlog import terminal
+
+    bar = tqdm(total=None, unit="step", desc="sphlab", dynamic_ncols=True,
+               file=terminal(sys.stderr))  # not into an appended log
 
     def progress(step, n_steps):
         bar.total = n_steps

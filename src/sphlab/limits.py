@@ -12,7 +12,9 @@ what this user may still write there, by reserving the record's size for a momen
 an unnamed file beside it (:func:`reserve`, Linux ``fallocate``). The reservation sees
 what free space does not: disk quotas (of the user, group or project) and the
 largest file the file system allows. Where a file system cannot reserve (``fallocate``
-unsupported, as on some NFS), only the free space is checked.
+unsupported, as on some NFS) and on file systems in memory (tmpfs, whose reserved pages
+would be memory), only the free space is checked. Both use the uncompressed size, an
+upper bound of the (compressed) record's.
 
 The estimates are measured on this code (peak resident memory of ``sphlab run``: about
 230 MB of interpreter, numba and libraries plus 1.4 kB per particle at N = 100k-400k; a
@@ -131,8 +133,11 @@ class Limits:
 
     def check_run(self, *, n_steps: int, n_capacity: int, n_bins: int, save_every: int,
                   steps_key: str, steps_value, dt_origin: str = "",
-                  output: str | os.PathLike | None = None, serial: bool = False) -> None:
-        """Refuse too many steps, too much memory or too large a record."""
+                  output: str | os.PathLike | None = None, serial: bool = False,
+                  held: float = 0.0) -> None:
+        """Refuse too many steps, too much memory or too large a record. ``held``: bytes
+        the record already holds on the disk where it goes (the partial record a resume
+        continues), not asked for again."""
         self.check_steps(n_steps, steps_key, steps_value, dt_origin)
         need = memory_need(n_capacity, n_bins)
         if need > self.max_memory:
@@ -148,17 +153,19 @@ class Limits:
                               f"{n_capacity} particles; save less often, or raise the limit "
                               "with --max-output-gb)")
         if output is not None and self.check_disk:
-            free = _free_bytes(Path(output))
-            if size > free:
+            free, more = _free_bytes(Path(output)), size - held
+            if more > free:
+                again = f", {_gb(held)} of it on disk already" if held else ""
                 raise ConfigError("time.save_every", save_every,
                                   f"a record that fits on the disk: about {_gb(size)} "
-                                  f"(uncompressed), {_gb(free)} free where {output} goes")
-            refused = reserve(_existing_dir(Path(output)), size)
+                                  f"(uncompressed{again}), {_gb(free)} free where {output} "
+                                  "goes")
+            refused = reserve(_existing_dir(Path(output)), more)
             if refused:
                 raise ConfigError("time.save_every", save_every,
                                   f"a record that can be written where {output} goes: "
-                                  f"about {_gb(size)} (uncompressed) could not be reserved "
-                                  f"there ({refused})")
+                                  f"about {_gb(more)} more (uncompressed) could not be "
+                                  f"reserved there ({refused})")
 
 
 def memory_need(n_capacity: int, n_bins: int) -> float:
@@ -217,14 +224,44 @@ def reserve(directory: str | os.PathLike, nbytes: float) -> str:
     file can be made there): the free space is then all that is checked."""
     if not sys.platform.startswith("linux") or not 0 < nbytes < 2**63:
         return ""
+    if filesystem_type(directory) in MEMORY_FILESYSTEMS:
+        return ""  # its pages would be real memory; its free space is exact
     fd = _unnamed_file(os.fspath(directory))
     if fd < 0:
         return ""
     try:
         code = _fallocate(fd, int(nbytes))
+        if code == 0:
+            os.ftruncate(fd, 0)  # freed now, not when the file system gets to it
+    except OSError:
+        code = 0
     finally:
         os.close(fd)
     return RESERVE_REFUSALS.get(code, "")
+
+
+#: file systems whose files live in memory: reserving there would take the memory
+MEMORY_FILESYSTEMS = ("tmpfs", "ramfs")
+
+
+def filesystem_type(directory: str | os.PathLike, mounts: str = "/proc/self/mounts") -> str:
+    """The type of the file system holding ``directory`` (the mount with the longest
+    mount point above it, in ``mounts``), '' if unknown."""
+    try:
+        where = os.path.realpath(directory)
+        with open(mounts, encoding="utf-8", errors="replace") as f:
+            table = [line.split() for line in f]
+    except OSError:
+        return ""
+    best, kind = -1, ""
+    for fields in table:
+        if len(fields) < 3:
+            continue
+        point = fields[1].replace("\\040", " ")
+        inside = where == point or where.startswith(point.rstrip("/") + "/")
+        if inside and len(point) > best:
+            best, kind = len(point), fields[2]
+    return kind
 
 
 def _unnamed_file(directory: str) -> int:
@@ -239,7 +276,11 @@ def _unnamed_file(directory: str) -> int:
         fd, name = tempfile.mkstemp(prefix=".sphlab-reserve-", dir=directory)
     except OSError:
         return -1
-    os.unlink(name)
+    try:
+        os.unlink(name)
+    except OSError:
+        os.close(fd)
+        return -1
     return fd
 
 
@@ -249,7 +290,8 @@ def _fallocate(fd: int, nbytes: int) -> int:
     where the file system cannot allocate."""
     import ctypes
 
-    call = ctypes.CDLL(None, use_errno=True).fallocate  # libc's, in the interpreter
+    libc = ctypes.CDLL(None, use_errno=True)  # libc's, in the interpreter
+    call = getattr(libc, "fallocate64", None) or libc.fallocate  # 64-bit offsets
     call.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64]
     call.restype = ctypes.c_int
     return 0 if call(fd, 0, 0, nbytes) == 0 else ctypes.get_errno()

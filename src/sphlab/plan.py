@@ -211,7 +211,8 @@ def run_size(cfg: SimConfig, limits: Limits | None = None) -> RunSize:
 
 
 def make_plan(cfg: SimConfig, limits: Limits | None = None,
-              output: str | None = None, serial: bool | None = None) -> RunPlan:
+              output: str | None = None, serial: bool | None = None,
+              held: float = 0.0) -> RunPlan:
     """Resolve ``cfg`` into a :class:`RunPlan`.
 
     Raises ConfigError for derived quantities out of range (h, bins, dt, t_end, the
@@ -219,9 +220,10 @@ def make_plan(cfg: SimConfig, limits: Limits | None = None,
     built, then steps, memory and the size of the record at ``output``), then for masses
     that are not finite. serial: whether that record numbers its particles (its size
     counts them); None: as a new record does, when the run has sources (an extension of
-    a record written before the serial numbers existed passes False)."""
+    a record written before the serial numbers existed passes False). held: bytes of
+    the record already on disk there (a resumed run's partial record)."""
     scenario = get_scenario(cfg.scenario)
-    lay = _layout(cfg, limits or Limits(), output, serial)
+    lay = _layout(cfg, limits or Limits(), output, serial, held)
     boundary, obstacles, state, sources, h = (lay.boundary, lay.obstacles, lay.state,
                                               lay.sources, lay.h)
     p = state.particles
@@ -252,7 +254,7 @@ def make_plan(cfg: SimConfig, limits: Limits | None = None,
 
 
 def _layout(cfg: SimConfig, limits: Limits, output: str | None,
-            serial: bool | None = None) -> _Layout:
+            serial: bool | None = None, held: float = 0.0) -> _Layout:
     """The box, obstacles, initial state, sources, h, grid, dt and steps of ``cfg``, each
     checked, and the run checked against ``limits``."""
     scenario = get_scenario(cfg.scenario)
@@ -272,11 +274,14 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None,
         if n0 is not None and not obstacle_cfgs:  # exact: no obstacle drops particles
             # so memory and record size too (a record too large for any disk is refused
             # at `snakemake -n` without building its lattice)
-            has_sources = bool(scenario.make_sources(cfg, spacing))
-            limits.check_run(n_steps=n_steps, n_capacity=_capacity(cfg, n0, has_sources),
-                             n_bins=grid.n_bins, save_every=cfg.time.save_every,
-                             output=output, **_steps_key(cfg), dt_origin=dt_origin,
-                             serial=has_sources if serial is None else serial)
+            early = scenario.make_sources(cfg, spacing)
+            cap = _capacity(cfg, n0, bool(early))
+            for src in early:  # in the order of the checks after the state
+                _check_emission(src, dt, cap)
+            limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
+                             save_every=cfg.time.save_every, output=output,
+                             **_steps_key(cfg), dt_origin=dt_origin,
+                             serial=bool(early) if serial is None else serial, held=held)
             checked = (n0, spacing)
     obstacles = None
     if obstacle_cfgs:
@@ -299,7 +304,8 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None,
     if checked != (n0, state.spacing):  # not checked yet, or (a defect) with other numbers
         limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
                          save_every=cfg.time.save_every, output=output, **_steps_key(cfg),
-                         dt_origin=dt_origin, serial=bool(sources) if serial is None else serial)
+                         dt_origin=dt_origin, held=held,
+                         serial=bool(sources) if serial is None else serial)
     return _Layout(boundary=boundary, obstacles=obstacles, state=state, sources=sources,
                    h=h, grid=grid, dt=dt, n_steps=n_steps, n_capacity=cap)
 

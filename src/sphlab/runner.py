@@ -160,9 +160,10 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
     the defaults when None).
     """
     path = Path(path)
-    plan = make_plan(cfg, limits, output=path)
     ckpt = sibling(path, checkpoint.CHECKPOINT_SUFFIX)
     partial = sibling(path, checkpoint.PARTIAL_SUFFIX)
+    plan = make_plan(cfg, limits, output=path,
+                     held=_on_disk(partial) if resume and os.path.lexists(ckpt) else 0.0)
     keep = plan.checkpoint_every is not None
     resumed = resume and os.path.lexists(ckpt)
     made = _missing_dirs(path.parent)  # made by the writer; removed again if nothing is written
@@ -224,6 +225,15 @@ class _Saver:
                 if keep is not None:
                     keep(self.ckpt, self.writer.tmp, signals=_KEEP_ON)
             self.step = s.step
+
+
+def _on_disk(path: Path) -> float:
+    """Bytes ``path`` takes on its disk (0 if it is not there): what a resume that
+    continues it needs no more of."""
+    try:
+        return float(os.stat(path).st_blocks * 512)
+    except OSError:
+        return 0.0
 
 
 def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop,
@@ -292,7 +302,10 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
             raise ConfigError("time.t_end", cfg.time.t_end,
                               f"a time after the record's t_end = {recorded['t_end']} s")
         # a record written before the serial numbers existed is extended without them
-        plan = make_plan(cfg, limits, output=out, serial="serial" in ds.variables)
+        resuming = resume and os.path.lexists(sibling(out, checkpoint.CHECKPOINT_SUFFIX))
+        plan = make_plan(cfg, limits, output=out, serial="serial" in ds.variables,
+                         held=_on_disk(sibling(out, checkpoint.PARTIAL_SUFFIX))
+                         if resuming else 0.0)
         if plan.dt != recorded["dt"]:
             raise ConfigError("time.t_end", cfg.time.t_end, "the record's dt")
         n_frames = ds.dimensions["time"].size if "time" in ds.dimensions else 0

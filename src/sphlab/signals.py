@@ -53,7 +53,7 @@ class StopFlag:
         self._previous: dict[int, object] = {}
         self._abort_paths: list[str] = []
         self._kept_paths: dict[str, frozenset | None] = {}  # path -> first signals or all
-        self._told_fds: list[int] = []  # besides stderr, where the at-once stop is said
+        self._told: list = []  # besides stderr, where an at-once stop is said (fileno())
 
     def __call__(self) -> bool:
         return self.signum != 0
@@ -70,10 +70,15 @@ class StopFlag:
         for p in paths:
             self._kept_paths[os.fspath(p)] = None if signals is None else frozenset(signals)
 
-    def also_tell(self, fd: int) -> None:
-        """A file descriptor (an appended log) that gets the message of an at-once stop
-        as well as stderr."""
-        self._told_fds.append(fd)
+    def also_tell(self, sink) -> None:
+        """Something besides stderr that gets the message of an at-once stop: an object
+        with ``fileno()``, -1 once it is closed (an appended log)."""
+        self._told.append(sink)
+
+    def stop_telling(self, sink) -> None:
+        """Undo :meth:`also_tell`."""
+        if sink in self._told:
+            self._told.remove(sink)
 
     def _kept(self) -> list[str]:
         return [p for p, sigs in self._kept_paths.items() if sigs is None or self.signum in sigs]
@@ -93,9 +98,10 @@ class StopFlag:
         words = WORDS.get(self.signum, "stopped")
         kept = f"; {', '.join(kept)} kept for --resume" if kept else ""
         said = f"sphlab: {words} (twice); stopped at once, no output written{kept}\n".encode()
-        for fd in (2, *self._told_fds):
+        for fd in (2, *(sink.fileno() for sink in self._told)):
             try:
-                os.write(fd, said)
+                if fd >= 0:
+                    os.write(fd, said)
             except OSError:
                 pass
         os._exit(128 + self.signum)

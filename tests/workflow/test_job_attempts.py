@@ -126,6 +126,17 @@ def test_a_controller_killed_during_the_warm_up_does_not_stall_the_next_invocati
     assert not any(r.exists() for r in runs)
     subprocess.run([_snakemake(), "--unlock", *args], cwd=ROOT, capture_output=True, env=env,
                    check=True)
+    # a controller whose lock names the output (one making it now): the mark stays
+    lock = ROOT / ".snakemake" / "locks" / "sphlab-test.output.lock"
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    lock.write_text(f"{warm}\n")
+    try:
+        held = subprocess.run([_snakemake(), "-n", "--nolock", "--rerun-incomplete", *args],
+                              cwd=ROOT, capture_output=True, text=True, env=env)
+    finally:
+        lock.unlink()
+    assert held.returncode == 0 and "mark removed" not in held.stderr, held.stderr[-2000:]
+    assert not re.search(r"^simulate\s+\d+$", held.stdout, re.M)  # Snakemake's bug, as is
     plan = subprocess.run([_snakemake(), "-n", "--rerun-incomplete", *args], cwd=ROOT,
                           capture_output=True, text=True, env=env)
     assert plan.returncode == 0, plan.stdout[-2000:] + plan.stderr[-2000:]

@@ -36,28 +36,31 @@ def _complete_warm_output(path=WARM_OUTPUT, state=".snakemake"):
     the simulations' input is ancient(), schedules nothing downstream of it: the next
     invocation ran only the warm-up (snakemake/snakemake#4166). `sphlab run -o` writes
     the output under a temporary name and renames it when done, so an output that
-    exists is complete; its mark is removed here, as `snakemake --cleanup-metadata`
-    would, unless a controller's lock names the output (one that is making it now)."""
+    exists is complete; its mark is removed here (in every invocation, `-n` too), as
+    `snakemake --cleanup-metadata` would, unless a controller's lock names the output
+    (one that is making it now). It reads Snakemake's default file store of metadata
+    (.snakemake/incomplete, .snakemake/locks); with another store, or anything it cannot
+    read, it does nothing and the invocation goes on as Snakemake alone would."""
+    import stat
     from base64 import urlsafe_b64encode
     from pathlib import Path
 
+    key = urlsafe_b64encode(path.encode()).decode()
+    mark, locks = Path(state, "incomplete", key), Path(state, "locks")
     try:
+        if len(key) >= 255 or not stat.S_ISREG(os.stat(path).st_mode):
+            return
         with open(path, "rb") as f:
             if f.read(4) not in (b"\x89HDF", b"CDF\x01", b"CDF\x02"):  # netCDF-4, 3
                 return
+        if not mark.is_file():
+            return
+        for lock in locks.iterdir() if locks.exists() else ():
+            if path in lock.read_text().splitlines():  # a controller that makes it now
+                return
+        mark.unlink(missing_ok=True)
     except OSError:
         return
-    key = urlsafe_b64encode(path.encode()).decode()
-    mark = Path(state, "incomplete", key)
-    if len(key) >= 255 or not mark.is_file():
-        return
-    for lock in Path(state, "locks").glob("*.lock"):  # a controller that makes it now
-        try:
-            if path in lock.read_text().splitlines():
-                return
-        except OSError:
-            return
-    mark.unlink()
     print(
         f"sphlab: {path} is complete (written whole by sphlab run) but was marked "
         "incomplete by a controller stopped while it was made; mark removed, so the "

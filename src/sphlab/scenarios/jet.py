@@ -75,6 +75,14 @@ class Jet(Scenario):
         if cfg.particles.max_particles is None:
             raise ConfigError("particles.max_particles", None,
                               "a cap on the number of particles for a jet")
+        s = self.spacing(cfg)
+        gap = row_gap(cfg, s)
+        if gap < 0.5 * s:
+            per_row = max(1, round(p.width / s))
+            raise ConfigError("jet.rate", p.rate,
+                              f"at most {p.speed * per_row / (0.5 * s):.4g} particles/s: at this "
+                              f"speed and width the rows would be closer than half a spacing "
+                              f"({gap:.3g} m < {0.5 * s:.3g} m)")
 
     def spacing(self, cfg) -> float:
         """The pool's lattice spacing, or the jet's (no pool)."""
@@ -93,13 +101,6 @@ class Jet(Scenario):
     def make_initial_state(self, cfg) -> InitialState:
         p, d = cfg.params, cfg.domain
         s = self.spacing(cfg)
-        gap = row_gap(cfg, s)
-        if gap < 0.5 * s:
-            per_row = max(1, round(p.width / s))
-            raise ConfigError("jet.rate", p.rate,
-                              f"at most {p.speed * per_row / (0.5 * s):.4g} particles/s: at this "
-                              f"speed and width the rows would be closer than half a spacing "
-                              f"({gap:.3g} m < {0.5 * s:.3g} m)")
         xs, ys = np.zeros(0), np.zeros(0)
         if p.pool_depth > 0:
             xs, ys, s = rectangle_lattice(d.xmin, d.ymin, d.width, p.pool_depth, None, s)
