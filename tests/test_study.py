@@ -447,3 +447,27 @@ def test_a_study_file_gives_its_settings_beneath_the_command_line(tmp_path):
     with pytest.raises(study.StudyFileError, match=r"study: got '.*nope.yaml'; expected a "
                        "readable study file"):
         study.with_study_file(base, str(tmp_path / "nope.yaml"), [], {})
+
+
+def test_the_study_summary_says_its_size_and_warns_of_a_full_disk():
+    """`snakemake -n` says runs, work, record sizes and the largest run; it warns when the
+    records still to write may not fit the free space (not for runs already done)."""
+    def point(sweep, name, n, steps, record):
+        return study.ResolvedPoint(sweep, name, "dam_break", n, n * steps, 1e9, record, 11)
+
+    resolved = {"a": {"x~1": point("a", "x~1", 1000, 600, 2e8),
+                      "x~2": point("a", "x~2", 4000, 600, 9e8)},
+                "b": {"y~1": point("b", "y~1", 500, 100, 1e6)}}
+    lines = study.study_summary(resolved, 1e6, lambda r: False, 2e9)
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("sphlab: the study: 3 runs in 2 sweeps, 3.05e+06 "
+                               "particle-steps (3 s of one thread at the 1e+06 a second")
+    assert "records of up to 1.1 GB (uncompressed)" in lines[0]
+    assert lines[0].endswith("the largest: sweeps.a, point x~2 (4,000 particles, 11 frames, "
+                             "up to 0.9 GB)")
+    warned = study.study_summary(resolved, 1e6, lambda r: False, 1.0e9)
+    assert len(warned) == 2 and "still to write take up to 1.1 GB" in warned[1]
+    assert "1 GB are free where they go" in warned[1]
+    assert len(study.study_summary(resolved, 1e6, lambda r: r.point == "x~2", 1.0e9)) == 1
+    assert "minutes of one thread" in study.study_summary(resolved, 1e3, lambda r: True, 0)[0]
+    assert study.study_summary({}, 1e6, lambda r: False, 0) == []

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -380,6 +380,51 @@ class ResolvedPoint:
     memory_bytes: float  # what the run is allowed for (sphlab.limits.memory_need)
     record_bytes: float  # its record, uncompressed (sphlab.limits.output_bytes)
     n_frames: int  # frames of its finished record
+
+
+def study_summary(resolved: Mapping[str, Mapping[str, ResolvedPoint]],
+                  particle_steps_per_second: float, done: Callable[[ResolvedPoint], bool],
+                  free_bytes: float) -> list[str]:
+    """What `snakemake -n` says of the study as a whole, before the first job: its runs,
+    their work (particle-steps, and CPU time at ``particle_steps_per_second`` a thread),
+    the size of their records (uncompressed, an upper bound) and the largest run; then,
+    for the runs not ``done`` yet, a warning if their records may not fit the
+    ``free_bytes`` where they go (the records are compressed, so they may still fit).
+    The estimates are the plans' (:class:`ResolvedPoint`); the CPU time is at the
+    rate the jobs' runtime requests assume, not a measurement."""
+    runs = [r for points in resolved.values() for r in points.values()]
+    if not runs:
+        return []
+    work = sum(r.particle_steps for r in runs)
+    size = sum(r.record_bytes for r in runs)
+    big = max(runs, key=lambda r: (r.record_bytes, r.particle_steps))
+    lines = [f"sphlab: the study: {len(runs)} run{'s' * (len(runs) != 1)} in "
+             f"{len(resolved)} sweep{'s' * (len(resolved) != 1)}, {work:.3g} particle-steps "
+             f"({_cpu_time(work / particle_steps_per_second)} of one thread at the "
+             f"{particle_steps_per_second:.3g} a second the jobs' runtimes assume, "
+             "job_resources.particle_steps_per_second), "
+             f"records of up to {_size(size)} (uncompressed); the largest: "
+             f"sweeps.{big.sweep}, point {big.point} ({big.n_estimate:,} particles, "
+             f"{big.n_frames:,} frames, up to {_size(big.record_bytes)})"]
+    todo = sum(r.record_bytes for r in runs if not done(r))
+    if todo > free_bytes:
+        lines.append(f"sphlab: WARNING: the records still to write take up to {_size(todo)} "
+                     f"uncompressed, and {_size(free_bytes)} are free where they go: "
+                     "compressed they may fit (they took 29-95 % of that size in the "
+                     "test suite's studies), or the study stops on a full disk")
+    return lines
+
+
+def _cpu_time(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} minutes"
+    return f"{seconds / 3600:.1f} hours"
+
+
+def _size(nbytes: float) -> str:
+    return f"{nbytes / 1e9:.3g} GB" if nbytes >= 1e8 else f"{nbytes / 1e6:.3g} MB"
 
 
 def priority_of(point: ResolvedPoint) -> float:

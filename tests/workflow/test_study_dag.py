@@ -89,6 +89,13 @@ def test_a_study_runs_only_its_own_jobs(tmp_path, which):
     counts = _job_counts(text)
     assert counts == _expected_jobs(sweeps)
     assert "kappa_mu" not in text and "resolution" not in text
+    n_runs = sum(len(S.points(spec)) for spec in sweeps.values())
+    said = re.search(r"^sphlab: the study: (\d+) runs? in (\d+) sweeps?, .* records of up to "
+                     r".* \(uncompressed\); the largest: sweeps\.(\w+), point (\S+) ",
+                     text, re.M)
+    assert said and int(said.group(1)) == n_runs and int(said.group(2)) == len(sweeps), text
+    assert said.group(4) in S.points(sweeps[said.group(3)])
+    assert "WARNING" not in text
 
 
 def test_default_study_plans_every_sweep(tmp_path):

@@ -20,6 +20,7 @@ from sphlab.study import (
     run_minutes,
     run_overrides,
     run_threads,
+    study_summary,
 )
 from sphlab.startup import lean_cache_loads
 
@@ -98,6 +99,33 @@ except StudyError as err:
     raise WorkflowError(f"bad study: {err}") from None
 
 POINTS = {name: sweep_points(spec) for name, spec in SWEEPS.items()}
+
+
+def _say_study_size():
+    """Say at DAG time how large the study is (runs, work, records) and warn when the
+    records still to write may not fit the free space where they go."""
+    import shutil
+    from pathlib import Path
+
+    where = Path(RESULTS, "runs")
+    probe = where
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:
+        free = shutil.disk_usage(probe).free
+    except OSError:
+        free = float("inf")
+    lines = study_summary(
+        RESOLVED,
+        config["job_resources"]["particle_steps_per_second"],
+        lambda r: (where / r.sweep / f"{r.point}.nc").exists(),
+        free,
+    )
+    for line in lines:
+        print(line, file=sys.stderr)
+
+
+_say_study_size()
 
 
 def _say_attempts():
