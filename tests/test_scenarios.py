@@ -71,7 +71,8 @@ def test_the_spacing_hook_is_the_states_spacing(name, sets):
 
 @pytest.mark.parametrize("name", sphlab.scenario_names())
 @pytest.mark.parametrize("sets", [["particles.n_particles=300"], ["particles.n_particles=4321"],
-                                  ["particles.spacing=0.013"], ["particles.spacing=0.0101"]])
+                                  ["particles.spacing=0.013"], ["particles.spacing=0.0101"],
+                                  ["particles.n_particles=20000"]])
 def test_the_particle_count_hook_is_the_states_count(name, sets):
     """A scenario that declares its particle count without building its state builds
     exactly that many (the plan checks memory and record size from the hook)."""
@@ -80,7 +81,7 @@ def test_the_particle_count_hook_is_the_states_count(name, sets):
     cfg = sphlab.load_config(str(cfg_file), [*sets, *extra])
     scenario = get_scenario(cfg.scenario)
     n = scenario.particle_count(cfg)
-    if name in ("dam_break", "jet"):
+    if name in ("dam_break", "jet", "balloon", "circle"):
         assert n is not None, f"{name} declares its particle count"
     if n is not None:
         assert n == len(scenario.make_initial_state(cfg).particles)
@@ -164,3 +165,13 @@ def test_the_early_checks_keep_the_order_of_the_errors():
     with pytest.raises(ConfigError) as info:  # only the record: refused for it
         run_size(sphlab.load_config(jet, []), tiny)
     assert info.value.path == "time.save_every"
+
+
+@pytest.mark.parametrize("name, sets", [
+    ("balloon", ["balloon.pool_depth=0"]), ("balloon", ["balloon.r=0.0731", "balloon.y=0.7"]),
+    ("circle", ["circle.tilt=17"]), ("circle", ["circle.fill_level=0.31", "circle.tilt=-40"]),
+    ("circle", ["circle.fill_level=-0.45", "particles.spacing=0.0137"])])
+def test_the_particle_count_of_discs_and_tilted_fills(name, sets):
+    cfg = sphlab.load_config(str(ROOT / "config" / "scenarios" / f"{name}.yaml"), sets)
+    scenario = get_scenario(name)
+    assert scenario.particle_count(cfg) == len(scenario.make_initial_state(cfg).particles)

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphlab.particles import Particles
-from sphlab.scenarios._lattice import InitialState, lattice_spacing, rectangle_lattice
+from sphlab.scenarios._lattice import (InitialState, lattice_shape, lattice_spacing,
+                                      rectangle_lattice)
 from sphlab.scenarios.base import Scenario
 from sphlab.spec import ConfigError, spec
 
@@ -65,6 +66,21 @@ class Balloon(Scenario):
         disc_area = math.pi * p.r**2
         s = cfg.particles.spacing or math.sqrt((pool_area + disc_area) / cfg.particles.n_particles)
         return lattice_spacing(d.width, p.pool_depth, None, s) if p.pool_depth > 0 else s
+
+    def particle_count(self, cfg) -> int:
+        """The pool's lattice and the disc's points, counted row by row with the same
+        test as :meth:`make_initial_state` (memory of one row, not of the state)."""
+        p: Params = cfg.params
+        d = cfg.domain
+        s = self.spacing(cfg)
+        n = 0
+        if p.pool_depth > 0:  # as rectangle_lattice fits it (and returns it for the disc)
+            s = lattice_spacing(d.width, p.pool_depth, None, s)
+            nx, ny = lattice_shape(d.width, p.pool_depth, s)
+            n = nx * ny
+        g = np.arange(-p.r + s / 2, p.r, s)
+        g2, r2 = g**2, p.r**2
+        return n + sum(int(np.count_nonzero(g2 + gy**2 < r2)) for gy in g)
 
     def make_initial_state(self, cfg) -> InitialState:
         p: Params = cfg.params

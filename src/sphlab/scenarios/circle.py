@@ -61,6 +61,17 @@ class Circle(Scenario):
         area = inside.mean() * (2 * r) ** 2
         return math.sqrt(area / cfg.particles.n_particles)
 
+    def particle_count(self, cfg) -> int:
+        """The lattice points :meth:`make_initial_state` keeps, counted row by row with
+        the same test (memory of one row, not of the state)."""
+        p: Params = cfg.params
+        r = p.r_max
+        slope = math.tan(math.radians(p.tilt))
+        s = self.spacing(cfg)
+        g = np.arange(-r + s / 2, r, s)
+        return sum(int(np.count_nonzero((np.hypot(g, gy) < r - s / 2)
+                                        & (gy < p.fill_level + slope * g))) for gy in g)
+
     def make_initial_state(self, cfg) -> InitialState:
         p: Params = cfg.params
         r = p.r_max
