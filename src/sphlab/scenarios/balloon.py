@@ -14,8 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphlab.particles import Particles
-from sphlab.scenarios._lattice import (InitialState, lattice_shape, lattice_spacing,
-                                      rectangle_lattice)
+from sphlab.scenarios._lattice import (
+    InitialState,
+    lattice_shape,
+    lattice_spacing,
+    rectangle_lattice,
+)
 from sphlab.scenarios.base import Scenario
 from sphlab.spec import ConfigError, spec
 
