@@ -146,3 +146,42 @@ def test_a_controller_killed_during_the_warm_up_does_not_stall_the_next_invocati
                           cwd=ROOT, capture_output=True, text=True, env=env)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     assert all(r.exists() for r in runs)
+
+
+@pytest.mark.parametrize("fail_first", [True, False])
+def test_every_attempt_of_a_script_job_is_appended(tmp_path, fail_first):
+    """A rule's script (workflow/scripts/_log.py): the job's log holds the last attempt;
+    the .attempts.log beside it every attempt, its traceback and exit line included."""
+    log = tmp_path / "logs" / "analyse" / "x.log"
+    log.parent.mkdir(parents=True)
+
+    def attempt(fail, mem_mb):
+        script = "\n".join([
+            "import sys",
+            f"sys.path.insert(0, {str(ROOT / 'workflow' / 'scripts')!r})",
+            "from types import SimpleNamespace as NS",
+            "from _log import redirect",
+            f"redirect(NS(log=[{str(log)!r}], rule='analyse_x', "
+            f"resources=NS(mem_mb={mem_mb}, runtime=20)))",
+            f"print('loading records of attempt at {mem_mb} MB')",
+            "raise MemoryError('out of memory')" if fail else "print('done')"])
+        return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                              timeout=120)
+
+    first = attempt(fail_first, 2000)
+    assert first.returncode == (1 if fail_first else 0) and first.stderr == "", first.stderr
+    second = attempt(False, 4000)
+    assert second.returncode == 0
+    text = (tmp_path / "logs" / "analyse" / "x.attempts.log").read_text()
+    headers = re.findall(r"^== \S+ started on \S+ \(pid \d+\): rule analyse_x "
+                         r"\(mem_mb (\d+), runtime 20\)$", text, re.M)
+    assert headers == ["2000", "4000"], text
+    exits = re.findall(r"^== \S+ ended after [\d.]+ s: exit (\d+) \((.*)\)$", text, re.M)
+    if fail_first:
+        assert exits == [("1", "error: MemoryError"), ("0", "ok")], text
+        assert "Traceback" in text and "MemoryError: out of memory" in text
+    else:
+        assert exits == [("0", "ok"), ("0", "ok")], text
+    assert "attempt at 2000 MB" in text and "attempt at 4000 MB" in text
+    own = log.read_text()
+    assert "attempt at 4000 MB" in own and "2000" not in own and "done" in own

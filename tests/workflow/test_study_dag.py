@@ -188,6 +188,16 @@ def test_readme_study_end_to_end(tmp_path):
     assert len(movies) == len(spec["movie"])
     assert all(m.stat().st_size > 1000 for m in movies)
     assert not (results / "runs" / "kappa_mu").exists()
+    # every job appended its one attempt to the .attempts.log beside its own log
+    logs = sorted((results / "logs").rglob("*.log"))
+    own = [f for f in logs if not f.name.endswith(".attempts.log")
+           and f.name != "warm_numba_cache.log"]
+    assert {f.relative_to(results / "logs").parts[0] for f in own} >= {
+        "simulate", "analyse", "figures", "movies"}
+    for f in own:
+        appended = f.with_name(f.name[: -len(".log")] + ".attempts.log").read_text()
+        assert appended.count("\n== ") == 1, f  # one header, one exit line
+        assert appended.rstrip().endswith(("exit 0 (ok)", "exit 3 (unstable, record written)"))
 
 
 def test_a_key_given_twice_or_a_sweep_in_two_files_fails_at_dry_run(tmp_path):
