@@ -170,7 +170,15 @@ def test_the_early_checks_keep_the_order_of_the_errors():
 @pytest.mark.parametrize("name, sets", [
     ("balloon", ["balloon.pool_depth=0"]), ("balloon", ["balloon.r=0.0731", "balloon.y=0.7"]),
     ("circle", ["circle.tilt=17"]), ("circle", ["circle.fill_level=0.31", "circle.tilt=-40"]),
-    ("circle", ["circle.fill_level=-0.45", "particles.spacing=0.0137"])])
+    ("circle", ["circle.fill_level=-0.45", "particles.spacing=0.0137"]),
+    # points within one ulp of the balloon's circle (found by the review): a count
+    # whose squares differ from the state's in the last bit is off by one here
+    ("balloon", ["balloon.r=0.05831293676123755", "particles.spacing=0.0101"]),
+    ("balloon", ["balloon.r=0.09594652115736242", "particles.spacing=0.008064516129032258"]),
+    ("balloon", ["balloon.pool_depth=0", "balloon.r=0.21444102924617173",
+                 "particles.spacing=0.013993869263360548"]),
+    ("balloon", ["balloon.pool_depth=0", "balloon.y=0.6", "balloon.r=0.34863143899375354",
+                 "particles.spacing=0.025907146035356116"])])
 def test_the_particle_count_of_discs_and_tilted_fills(name, sets):
     cfg = sphlab.load_config(str(ROOT / "config" / "scenarios" / f"{name}.yaml"), sets)
     scenario = get_scenario(name)

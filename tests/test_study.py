@@ -458,16 +458,23 @@ def test_the_study_summary_says_its_size_and_warns_of_a_full_disk():
     resolved = {"a": {"x~1": point("a", "x~1", 1000, 600, 2e8),
                       "x~2": point("a", "x~2", 4000, 600, 9e8)},
                 "b": {"y~1": point("b", "y~1", 500, 100, 1e6)}}
-    lines = study.study_summary(resolved, 1e6, lambda r: False, 2e9)
+    lines = study.study_summary(resolved, 1e6, lambda r: 0.0, 2e9)
     assert len(lines) == 1, lines
     assert lines[0].startswith("sphlab: the study: 3 runs in 2 sweeps, 3.05e+06 "
                                "particle-steps (3 s of one thread at the 1e+06 a second")
     assert "records of up to 1.1 GB (uncompressed)" in lines[0]
-    assert lines[0].endswith("the largest: sweeps.a, point x~2 (4,000 particles, 11 frames, "
-                             "up to 0.9 GB)")
-    warned = study.study_summary(resolved, 1e6, lambda r: False, 1.0e9)
-    assert len(warned) == 2 and "still to write take up to 1.1 GB" in warned[1]
+    assert lines[0].endswith("the largest: sweeps.a, point x~2 (4,000 particle slots, "
+                             "11 frames, up to 0.9 GB)")
+    warned = study.study_summary(resolved, 1e6, lambda r: 0.0, 1.0e9)
+    assert len(warned) == 2 and "not yet on disk take up to 1.1 GB" in warned[1]
     assert "1 GB are free where they go" in warned[1]
-    assert len(study.study_summary(resolved, 1e6, lambda r: r.point == "x~2", 1.0e9)) == 1
-    assert "minutes of one thread" in study.study_summary(resolved, 1e3, lambda r: True, 0)[0]
-    assert study.study_summary({}, 1e6, lambda r: False, 0) == []
+    done = {"x~2": 9e8, "x~1": 1e8}  # x~2's record there, half of x~1's partial record
+    lines = study.study_summary(resolved, 1e6, lambda r: done.get(r.point, 0.0), 1.5e8)
+    assert len(lines) == 1  # 1e8 + 1e6 more: fits
+    lines = study.study_summary(resolved, 1e6, lambda r: done.get(r.point, 0.0), 1.0e8)
+    assert len(lines) == 2 and "up to 0.101 GB" in lines[1]
+    assert "minutes of one thread" in study.study_summary(resolved, 1e3, lambda r: 1e12, 0)[0]
+    assert "days of one thread" in study.study_summary(resolved, 1e1, lambda r: 1e12, 0)[0]
+    big = {"a": {"x~1": point("a", "x~1", 10**6, 10**6, 2.5e12)}}
+    assert "records of up to 2.5 TB" in study.study_summary(big, 1e6, lambda r: 0.0, 1e15)[0]
+    assert study.study_summary({}, 1e6, lambda r: 0.0, 0) == []

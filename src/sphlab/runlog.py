@@ -54,7 +54,7 @@ class _LogFile:
             return
         try:
             self.handle.write(text)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, RuntimeError) as exc:  # Runtime: a signal mid-write
             self.close()
             try:
                 self.warn_to.write(f"\nsphlab: --append-log: writing {str(self.path)!r} "

@@ -383,13 +383,14 @@ class ResolvedPoint:
 
 
 def study_summary(resolved: Mapping[str, Mapping[str, ResolvedPoint]],
-                  particle_steps_per_second: float, done: Callable[[ResolvedPoint], bool],
+                  particle_steps_per_second: float, held: Callable[[ResolvedPoint], float],
                   free_bytes: float) -> list[str]:
     """What `snakemake -n` says of the study as a whole, before the first job: its runs,
     their work (particle-steps, and CPU time at ``particle_steps_per_second`` a thread),
-    the size of their records (uncompressed, an upper bound) and the largest run; then,
-    for the runs not ``done`` yet, a warning if their records may not fit the
-    ``free_bytes`` where they go (the records are compressed, so they may still fit).
+    the size of their records (uncompressed, an upper bound) and the largest run; then a
+    warning if what their records lack on disk (record size minus ``held``, the bytes of
+    its record or partial record already there) may not fit the ``free_bytes`` where
+    they go (the records are compressed, so they may still fit).
     The estimates are the plans' (:class:`ResolvedPoint`); the CPU time is at the
     rate the jobs' runtime requests assume, not a measurement."""
     runs = [r for points in resolved.values() for r in points.values()]
@@ -404,11 +405,11 @@ def study_summary(resolved: Mapping[str, Mapping[str, ResolvedPoint]],
              f"{particle_steps_per_second:.3g} a second the jobs' runtimes assume, "
              "job_resources.particle_steps_per_second), "
              f"records of up to {_size(size)} (uncompressed); the largest: "
-             f"sweeps.{big.sweep}, point {big.point} ({big.n_estimate:,} particles, "
+             f"sweeps.{big.sweep}, point {big.point} ({big.n_estimate:,} particle slots, "
              f"{big.n_frames:,} frames, up to {_size(big.record_bytes)})"]
-    todo = sum(r.record_bytes for r in runs if not done(r))
+    todo = sum(max(0.0, r.record_bytes - held(r)) for r in runs)
     if todo > free_bytes:
-        lines.append(f"sphlab: WARNING: the records still to write take up to {_size(todo)} "
+        lines.append(f"sphlab: WARNING: the records not yet on disk take up to {_size(todo)} "
                      f"uncompressed, and {_size(free_bytes)} are free where they go: "
                      "compressed they may fit (they took 29-95 % of that size in the "
                      "test suite's studies), or the study stops on a full disk")
@@ -420,11 +421,16 @@ def _cpu_time(seconds: float) -> str:
         return f"{seconds:.0f} s"
     if seconds < 7200:
         return f"{seconds / 60:.0f} minutes"
-    return f"{seconds / 3600:.1f} hours"
+    if seconds < 172800:
+        return f"{seconds / 3600:.1f} hours"
+    return f"{seconds / 86400:,.1f} days"
 
 
 def _size(nbytes: float) -> str:
-    return f"{nbytes / 1e9:.3g} GB" if nbytes >= 1e8 else f"{nbytes / 1e6:.3g} MB"
+    for unit, scale in (("TB", 1e12), ("GB", 1e9)):
+        if nbytes >= 0.1 * scale:
+            return f"{nbytes / scale:.3g} {unit}"
+    return f"{nbytes / 1e6:.3g} MB"
 
 
 def priority_of(point: ResolvedPoint) -> float:

@@ -185,3 +185,29 @@ def test_every_attempt_of_a_script_job_is_appended(tmp_path, fail_first):
     assert "attempt at 2000 MB" in text and "attempt at 4000 MB" in text
     own = log.read_text()
     assert "attempt at 4000 MB" in own and "2000" not in own and "done" in own
+
+
+@pytest.mark.parametrize("ending, code, line", [
+    ("sys.exit(2)", 2, ("2", "sys.exit")),
+    ("sys.exit()", 0, ("0", "ok")),
+    ("raise KeyboardInterrupt", None, ("130", "interrupted")),
+    ("import os, signal; os.kill(os.getpid(), signal.SIGTERM); time.sleep(5)", -15,
+     ("143", "terminated (SIGTERM)")),
+])
+def test_a_script_attempts_exit_line_says_how_it_ended(tmp_path, ending, code, line):
+    log = tmp_path / "x.log"
+    script = "\n".join([
+        "import sys, time",
+        f"sys.path.insert(0, {str(ROOT / 'workflow' / 'scripts')!r})",
+        "from types import SimpleNamespace as NS",
+        "from _log import redirect",
+        f"redirect(NS(log=[{str(log)!r}], rule='movie', resources=NS(mem_mb=3000)))",
+        "print('drawing')", ending])
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120)
+    if code is not None:
+        assert proc.returncode == code, proc.stderr
+    text = (tmp_path / "x.attempts.log").read_text()
+    exits = re.findall(r"^== \S+ ended after [\d.]+ s: exit (\d+) \((.*)\)$", text, re.M)
+    assert exits == [line], text
+    assert "rule movie (mem_mb 3000)" in text and "drawing" in text

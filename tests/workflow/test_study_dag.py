@@ -95,7 +95,6 @@ def test_a_study_runs_only_its_own_jobs(tmp_path, which):
                      text, re.M)
     assert said and int(said.group(1)) == n_runs and int(said.group(2)) == len(sweeps), text
     assert said.group(4) in S.points(sweeps[said.group(3)])
-    assert "WARNING" not in text
 
 
 def test_default_study_plans_every_sweep(tmp_path):

@@ -70,7 +70,8 @@ def _complete_warm_output(path=WARM_OUTPUT, state=".snakemake"):
     )
 
 
-_complete_warm_output()
+if workflow.is_main_process:
+    _complete_warm_output()
 
 
 def _pdf_engine_problem():
@@ -115,17 +116,29 @@ def _say_study_size():
         free = shutil.disk_usage(probe).free
     except OSError:
         free = float("inf")
+
+    def held(run):
+        """Bytes of the run's record, or of the partial record a resume continues."""
+        for name, whole in (
+            (f"{run.point}.nc", True),
+            (f"{run.point}.nc.partial", False),
+        ):
+            try:
+                size = (where / run.sweep / name).stat().st_size
+            except OSError:
+                continue
+            return run.record_bytes if whole else float(size)
+        return 0.0
+
     lines = study_summary(
-        RESOLVED,
-        config["job_resources"]["particle_steps_per_second"],
-        lambda r: (where / r.sweep / f"{r.point}.nc").exists(),
-        free,
+        RESOLVED, config["job_resources"]["particle_steps_per_second"], held, free
     )
     for line in lines:
         print(line, file=sys.stderr)
 
 
-_say_study_size()
+if workflow.is_main_process:  # not in each job's own parse (a cluster node's)
+    _say_study_size()
 
 
 def _say_attempts():

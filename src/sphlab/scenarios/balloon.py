@@ -83,8 +83,8 @@ class Balloon(Scenario):
             nx, ny = lattice_shape(d.width, p.pool_depth, s)
             n = nx * ny
         g = np.arange(-p.r + s / 2, p.r, s)
-        g2, r2 = g**2, p.r**2
-        return n + sum(int(np.count_nonzero(g2 + gy**2 < r2)) for gy in g)
+        g2, r2 = g**2, p.r**2  # squares of arrays, as the state's (x * x, not pow)
+        return n + sum(int(np.count_nonzero(g2 + y2 < r2)) for y2 in g2)
 
     def make_initial_state(self, cfg) -> InitialState:
         p: Params = cfg.params

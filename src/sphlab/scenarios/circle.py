@@ -9,6 +9,7 @@ is the bounding square [-R_max, R_max]^2. Runtime: 2,500 particles for 2 s take 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -33,6 +34,17 @@ class Params:
     )
 
 
+@functools.lru_cache(maxsize=64)
+def _fluid_area(r: float, fill_level: float, tilt: float) -> float:
+    """The area (m2) of the disc of radius r below the tilted level, sampled on an
+    801 x 801 grid (kept for the plan's several asks of the same config)."""
+    slope = math.tan(math.radians(tilt))
+    fine = np.linspace(-r, r, 801)
+    fx, fy = np.meshgrid(fine, fine)
+    inside = (fx**2 + fy**2 < r * r) & (fy < fill_level + slope * fx)
+    return float(inside.mean() * (2 * r) ** 2)
+
+
 class Circle(Scenario):
     """Scenario ``circle`` (see the module docstring)."""
 
@@ -53,40 +65,41 @@ class Circle(Scenario):
         if cfg.particles.spacing:
             return cfg.particles.spacing
         p: Params = cfg.params
-        r = p.r_max
-        slope = math.tan(math.radians(p.tilt))
-        fine = np.linspace(-r, r, 801)
-        fx, fy = np.meshgrid(fine, fine)
-        inside = (fx**2 + fy**2 < r * r) & (fy < p.fill_level + slope * fx)
-        area = inside.mean() * (2 * r) ** 2
-        return math.sqrt(area / cfg.particles.n_particles)
+        return math.sqrt(_fluid_area(p.r_max, p.fill_level, p.tilt) / cfg.particles.n_particles)
 
     def particle_count(self, cfg) -> int:
-        """The lattice points :meth:`make_initial_state` keeps, counted row by row with
-        the same test (memory of one row, not of the state)."""
-        p: Params = cfg.params
-        r = p.r_max
-        slope = math.tan(math.radians(p.tilt))
-        s = self.spacing(cfg)
-        g = np.arange(-r + s / 2, r, s)
-        return sum(int(np.count_nonzero((np.hypot(g, gy) < r - s / 2)
-                                        & (gy < p.fill_level + slope * g))) for gy in g)
+        """The lattice points :meth:`make_initial_state` keeps, counted block by block of
+        rows with the same test (memory of a block, not of the state)."""
+        return sum(x.size for x, _ in self._kept_rows(cfg))
 
     def make_initial_state(self, cfg) -> InitialState:
         p: Params = cfg.params
-        r = p.r_max
-        slope = math.tan(math.radians(p.tilt))
         s = self.spacing(cfg)
-        g = np.arange(-r + s / 2, r, s)
-        gx, gy = np.meshgrid(g, g)
-        gx, gy = gx.ravel(), gy.ravel()
-        keep = (np.hypot(gx, gy) < r - s / 2) & (gy < p.fill_level + slope * gx)
-        x, y = gx[keep], gy[keep]
+        kept = list(self._kept_rows(cfg))
+        x = np.concatenate([bx for bx, _ in kept])
+        y = np.concatenate([by for _, by in kept])
         if x.size == 0:
             raise ConfigError("circle.fill_level", p.fill_level, "a level that leaves some fluid")
         fluid = np.zeros(x.size, dtype=np.int32)
         particles = Particles.create(x, y, rho0=cfg.fluids[0].rho0, fluid=fluid)
         return InitialState(particles=particles, spacing=s, fluid_area=(x.size * s * s,))
+
+    def _kept_rows(self, cfg):
+        """(x, y) of the kept points of the square lattice g x g, g = -r + s/2, ... < r,
+        a block of rows at a time, in row order: the points strictly inside r - s/2 and
+        below the level y < fill_level + tan(tilt) x. The memory is that of a block of
+        about 2**20 points and of the kept points, not of the whole square."""
+        p: Params = cfg.params
+        r = p.r_max
+        slope = math.tan(math.radians(p.tilt))
+        s = self.spacing(cfg)
+        g = np.arange(-r + s / 2, r, s)
+        rows = max(1, (1 << 20) // max(g.size, 1))
+        for a in range(0, g.size, rows):
+            gx, gy = np.meshgrid(g, g[a:a + rows])
+            gx, gy = gx.ravel(), gy.ravel()
+            keep = (np.hypot(gx, gy) < r - s / 2) & (gy < p.fill_level + slope * gx)
+            yield gx[keep], gy[keep]
 
     def fluids_used(self, cfg) -> int:
         return 1
