@@ -180,3 +180,25 @@ def test_a_resume_reserves_only_what_its_partial_record_lacks(monkeypatch, tmp_p
     limits.Limits().check_run(**run)
     limits.Limits().check_run(**run, held=0.25 * size)
     assert asked == [int(size), int(0.75 * size)]
+
+
+def test_the_memory_of_wide_kernels_counts_their_neighbour_lists(tmp_path, capsys):
+    """h = 40 spacings: about 5,000 neighbours a particle, whose lists (16 bytes an entry
+    beyond the 5.3 of h = 1.3 spacings) are most of the memory: refused before the state
+    exists, naming particles.h_factor; at h = 1.3 spacings nothing is added."""
+    from sphlab.cli import main
+
+    assert limits.memory_need(1000, 10, math.pi * 1.3**2) == limits.memory_need(1000, 10)
+    k = math.pi * 40**2
+    assert limits.memory_need(10**5, 0, k) == pytest.approx(
+        limits.memory_need(10**5, 0) + 16 * 10**5 * (k - math.pi * 1.3**2))
+    config = str(ROOT / "config" / "scenarios" / "dam_break.yaml")
+    code = main(["run", config, "-o", str(tmp_path / "r.nc"), "--quiet", "--set",
+                 "particles.n_particles=100000", "--set", "particles.h_factor=40",
+                 "--max-memory-gb", "4"])
+    err = capsys.readouterr().err
+    assert code == 2 and "particles.h_factor: got 40" in err, err
+    assert "neighbours each" in err and list(tmp_path.iterdir()) == []
+    code = main(["run", config, "-o", str(tmp_path / "r.nc"), "--quiet", "--set",
+                 "particles.n_particles=3000000", "--max-memory-gb", "4"])
+    assert code == 2 and "particles.n_particles" in capsys.readouterr().err  # as before

@@ -152,12 +152,13 @@ def test_job_memory_and_time_from_the_plan():
     up to 100, at least 1000; runtime: 5 minutes plus the particle-steps at the rate."""
     from sphlab.limits import memory_need
     from sphlab.load import load_config
-    from sphlab.plan import make_plan
+    from sphlab.plan import make_plan, neighbours
 
     spec = _sweep(set_={"time.t_end": 0.02, "particles.n_particles": 20000})
     for p, r in study.check_study({"s": spec})["s"].items():
         plan = make_plan(load_config(spec["config"], study.run_overrides(spec, p)))
-        assert r.memory_bytes == memory_need(plan.n_capacity, plan.grid.n_bins) > 0
+        assert r.memory_bytes == memory_need(plan.n_capacity, plan.grid.n_bins,
+                                             neighbours(plan.h, plan.spacing)) > 0
     point = study.ResolvedPoint("s", "a", "dam_break", 10**6, 6 * 10**10, 1.75e9 + 1, 0.0, 1)
     assert study.run_memory_mb(point) == 1800
     small = study.ResolvedPoint("s", "b", "dam_break", 100, 1, 3e8, 0.0, 1)

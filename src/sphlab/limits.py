@@ -37,6 +37,10 @@ from sphlab.spec import ConfigError
 BASE_MEMORY = 250e6  # bytes: interpreter, numba, numpy, netCDF
 BYTES_PER_PARTICLE = 1500.0  # particle arrays, search buffers, scratch, frame copy
 BYTES_PER_BIN = 8.0  # the sort's bin starts (int64) when the particles reach every bin
+# neighbour lists beyond those of h = 1.3 spacings (pi 1.3^2 = 5.3 a particle, inside
+# BYTES_PER_PARTICLE): 16 bytes an entry (measured 8.4-13 at N = 40k, h = 4-32 spacings)
+NEIGHBOURS_COVERED = math.pi * 1.3**2
+BYTES_PER_NEIGHBOUR = 16.0
 RECORD_BYTES_PER_PARTICLE_FRAME = 41.0  # x, y, u, v, rho (f8) + active (i1)
 RECORD_BYTES_PER_SERIAL = 8.0  # serial (i8) per particle and frame, in a run with sources
 # mass, rho0 (f8), fluid (i4), fixed (i1), bin_position (i8), the particle coordinate (i4)
@@ -134,17 +138,24 @@ class Limits:
     def check_run(self, *, n_steps: int, n_capacity: int, n_bins: int, save_every: int,
                   steps_key: str, steps_value, dt_origin: str = "",
                   output: str | os.PathLike | None = None, serial: bool = False,
-                  held: float = 0.0) -> None:
+                  held: float = 0.0, neighbours: float = 0.0, h_key: str = "particles.h",
+                  h_value=None) -> None:
         """Refuse too many steps, too much memory or too large a record. ``held``: bytes
         the record already holds on the disk where it goes (the partial record a resume
-        continues), not asked for again."""
+        continues), not asked for again. ``neighbours``: the neighbours a particle has,
+        about pi (h / spacing)^2; when their lists are most of the memory, the refusal
+        names ``h_key`` (and ``h_value``) instead of the particle count."""
         self.check_steps(n_steps, steps_key, steps_value, dt_origin)
-        need = memory_need(n_capacity, n_bins)
+        need = memory_need(n_capacity, n_bins, neighbours)
         if need > self.max_memory:
-            raise ConfigError("particles.n_particles", n_capacity,
+            lists = need - memory_need(n_capacity, n_bins)
+            key, value = ((h_key, h_value) if lists > 0.5 * need
+                          else ("particles.n_particles", n_capacity))
+            also = (f", {neighbours:.3g} neighbours each" if lists > 0 else "")
+            raise ConfigError(key, value,
                               f"a run that fits in memory: about {_gb(need)} for "
-                              f"{n_capacity} particles and {n_bins} bins, above the limit "
-                              f"{_gb(self.max_memory)} (raise it with --max-memory-gb)")
+                              f"{n_capacity} particles{also} and {n_bins} bins, above the "
+                              f"limit {_gb(self.max_memory)} (raise it with --max-memory-gb)")
         size = output_bytes(n_steps, save_every, n_capacity, serial)
         if size > self.max_output:
             raise ConfigError("time.save_every", save_every,
@@ -168,11 +179,14 @@ class Limits:
                                   f"reserved there ({refused})")
 
 
-def memory_need(n_capacity: int, n_bins: int) -> float:
-    """Bytes a run of ``n_capacity`` particle slots over ``n_bins`` bins is allowed for
-    (the estimate :meth:`Limits.check_run` compares with ``max_memory``; 1.5x the peak
-    measured at N = 40k, 2.2x at 1M)."""
-    return BASE_MEMORY + BYTES_PER_PARTICLE * n_capacity + BYTES_PER_BIN * n_bins
+def memory_need(n_capacity: int, n_bins: int, neighbours: float = 0.0) -> float:
+    """Bytes a run of ``n_capacity`` particle slots over ``n_bins`` bins, with about
+    ``neighbours`` neighbours a particle, is allowed for (the estimate
+    :meth:`Limits.check_run` compares with ``max_memory``; 1.5x the peak measured at
+    N = 40k, 2.2x at 1M, with h = 1.3 spacings; the lists of more neighbours than that
+    1.2-1.9x their peak at h = 4-32 spacings)."""
+    lists = BYTES_PER_NEIGHBOUR * n_capacity * max(0.0, neighbours - NEIGHBOURS_COVERED)
+    return BASE_MEMORY + BYTES_PER_PARTICLE * n_capacity + BYTES_PER_BIN * n_bins + lists
 
 
 def n_frames(n_steps: int, save_every: int) -> int:

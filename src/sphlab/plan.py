@@ -182,11 +182,12 @@ class RunSize:
     n_bins: int
     save_every: int
     serial: bool = False  # the record numbers its particles (a run with sources)
+    neighbours: float = 0.0  # about pi (h / spacing)^2 a particle
 
     @property
     def memory_bytes(self) -> float:
         """The memory the run is allowed for (:func:`sphlab.limits.memory_need`)."""
-        return memory_need(self.n_capacity, self.n_bins)
+        return memory_need(self.n_capacity, self.n_bins, self.neighbours)
 
     @property
     def n_frames(self) -> int:
@@ -207,7 +208,7 @@ def run_size(cfg: SimConfig, limits: Limits | None = None) -> RunSize:
     compiled, so the workflow can call it for every point while Snakemake builds the DAG."""
     lay = _layout(cfg, limits or Limits(), None)
     return RunSize(lay.n_steps, lay.n_capacity, lay.grid.n_bins, cfg.time.save_every,
-                   bool(lay.sources))
+                   bool(lay.sources), neighbours(lay.h, lay.state.spacing))
 
 
 def make_plan(cfg: SimConfig, limits: Limits | None = None,
@@ -281,7 +282,8 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None,
             limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
                              save_every=cfg.time.save_every, output=output,
                              **_steps_key(cfg), dt_origin=dt_origin,
-                             serial=bool(early) if serial is None else serial, held=held)
+                             serial=bool(early) if serial is None else serial, held=held,
+                             neighbours=neighbours(h, spacing), **_h_key(cfg))
             checked = (n0, spacing)
     obstacles = None
     if obstacle_cfgs:
@@ -305,7 +307,8 @@ def _layout(cfg: SimConfig, limits: Limits, output: str | None,
         limits.check_run(n_steps=n_steps, n_capacity=cap, n_bins=grid.n_bins,
                          save_every=cfg.time.save_every, output=output, **_steps_key(cfg),
                          dt_origin=dt_origin, held=held,
-                         serial=bool(sources) if serial is None else serial)
+                         serial=bool(sources) if serial is None else serial,
+                         neighbours=neighbours(h, state.spacing), **_h_key(cfg))
     return _Layout(boundary=boundary, obstacles=obstacles, state=state, sources=sources,
                    h=h, grid=grid, dt=dt, n_steps=n_steps, n_capacity=cap)
 
@@ -334,6 +337,19 @@ def _check_emission(src: Source, dt: float, cap: int) -> None:
                           f"a speed of at most {fastest:.4g} m/s: at dt = {dt:.4g} s the "
                           f"source would emit {per_step:.4g} particles a step, more than the "
                           f"run's {cap} particle slots")
+
+
+def neighbours(h: float, spacing: float) -> float:
+    """About how many neighbours a particle of a lattice of ``spacing`` has within h:
+    pi (h / spacing)^2 (what the neighbour lists take memory for)."""
+    return math.pi * (h / spacing) ** 2
+
+
+def _h_key(cfg: SimConfig) -> dict[str, Any]:
+    """The key (and value) that sets h, for messages."""
+    if cfg.particles.h is not None:
+        return {"h_key": "particles.h", "h_value": cfg.particles.h}
+    return {"h_key": "particles.h_factor", "h_value": cfg.particles.h_factor}
 
 
 def _steps_key(cfg: SimConfig) -> dict[str, Any]:
