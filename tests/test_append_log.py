@@ -114,10 +114,11 @@ def test_an_at_once_stop_says_so_in_the_log(tmp_path):
     text = log.read_text()
     assert len(HEADER.findall(text)) == 1, text
     said = [line for line in err.splitlines() if "stopped at once" in line]
-    if said:  # the Ctrl-C came before the stop was done
-        assert said[0] in text and not EXIT.findall(text), text
-    else:  # the stop was done first: the exit line says so
-        assert EXIT.findall(text) == [("143", "terminated (SIGTERM)")], text
+    exits = EXIT.findall(text)
+    if exits:  # the stop was done (and its exit line written) before the Ctrl-C acted
+        assert exits == [("143", "terminated (SIGTERM)")], text
+    else:  # the Ctrl-C stopped the run at once: its message, and no exit line
+        assert said and said[0] in text, (err, text)
 
 
 class _FillingUp:
@@ -238,3 +239,21 @@ with flag.installed():
     assert proc.stderr == said
     assert (tmp_path / "told.log").read_text() == said
     assert not (tmp_path / "closed.log").exists()
+
+
+def test_compile_appends_its_log_too(tmp_path, capsys, monkeypatch):
+    """sphlab compile --append-log (the warm-up job's): header, its messages, exit line;
+    a directory is refused before anything is compiled."""
+    import sphlab.precompile
+
+    monkeypatch.setattr(sphlab.precompile, "compile_kernels",
+                        lambda entries, jobs, progress=None: [("k", None, "cached")])
+    log = tmp_path / "w.attempts.log"
+    assert main(["compile", "--jobs", "1", "--append-log", str(log)]) == 0
+    text = log.read_text()
+    assert re.match(r"== \S+ started on \S+ \(pid \d+[^)]*\): sphlab compile --jobs 1", text)
+    assert "1 kernels ready (0 compiled, 1 loaded from numba's cache" in text
+    assert EXIT.findall(text) == [("0", "ok")]
+    monkeypatch.setattr(sphlab.precompile, "compile_kernels", None)  # never reached
+    assert main(["compile", "--append-log", str(tmp_path)]) == 2
+    assert f"--append-log: {str(tmp_path)!r} is a directory" in capsys.readouterr().err

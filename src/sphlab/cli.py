@@ -100,6 +100,9 @@ def _parser() -> argparse.ArgumentParser:
                                    "the first runs on this machine only load them.")
     c.add_argument("--jobs", type=_positive_int, default=None,
                    help="processes (default: the number of cores)")
+    c.add_argument("--append-log", metavar="FILE",
+                   help="also append what the command prints to FILE, between a header "
+                        "line and an exit line (as sphlab run --append-log)")
     c.add_argument("--quiet", action="store_true", help="no progress output")
     sv = sub.add_parser("server", help="the warm servers that start runs in under a second",
                         description="sphlab run hands its run to a warm server of the same "
@@ -184,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
         with flag.installed():
             if args.command == "run":
                 return _run(args, flag)
+            if args.command == "compile" and args.append_log is not None:
+                return _appending(args, flag, [], lambda: _compile(args))
             return commands[args.command](args)
     except (Interrupted, KeyboardInterrupt) as exc:
         signum = getattr(exc, "signum", 2)
@@ -218,8 +223,22 @@ def _run(args, flag) -> int:
         return EXIT_USAGE
     if args.append_log is None:
         return _run_checked(args, flag, out)
+    return _appending(args, flag, None, lambda: _run_checked(args, flag, out))
+
+
+def _appending(args, flag, inputs, body) -> int:
+    """``body()`` with what the command prints appended to ``args.append_log``
+    (:class:`sphlab.runlog.AppendedLog`), then its exit line. ``inputs``: files the log
+    must not be (None: already checked)."""
+    from sphlab.paths import OutputPathError, check_output
     from sphlab.runlog import AppendedLog
 
+    if inputs is not None:
+        try:
+            check_output(args.append_log, inputs, option="--append-log")
+        except OutputPathError as exc:
+            print(f"sphlab: {exc}", file=sys.stderr)
+            return EXIT_USAGE
     same = _same_as_output_stream(args.append_log)
     if same:
         print(f"sphlab: --append-log: {args.append_log!r} is the command's {same} already; "
@@ -235,7 +254,7 @@ def _run(args, flag) -> int:
     flag.also_tell(log)
     try:
         with log:
-            code = _run_checked(args, flag, out)
+            code = body()
             log.finish(code, _meaning(code))
     finally:
         flag.stop_telling(log)
@@ -259,7 +278,8 @@ def _same_as_output_stream(path: str) -> str:
 
 
 def _meaning(code: int) -> str:
-    """What an exit code of sphlab run means, for the exit line of --append-log."""
+    """What an exit code of sphlab run (or compile) means, for the exit line of
+    --append-log."""
     from sphlab.signals import WORDS
 
     if code > 128 and code - 128 in WORDS:

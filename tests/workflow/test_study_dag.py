@@ -189,13 +189,13 @@ def test_readme_study_end_to_end(tmp_path):
     assert not (results / "runs" / "kappa_mu").exists()
     # every job appended its one attempt to the .attempts.log beside its own log
     logs = sorted((results / "logs").rglob("*.log"))
-    own = [f for f in logs if not f.name.endswith(".attempts.log")
-           and f.name != "warm_numba_cache.log"]
+    own = [f for f in logs if not f.name.endswith(".attempts.log")]
     assert {f.relative_to(results / "logs").parts[0] for f in own} >= {
-        "simulate", "analyse", "figures", "movies"}
+        "simulate", "analyse", "figures", "movies", "warm_numba_cache.log"}
     for f in own:
         appended = f.with_name(f.name[: -len(".log")] + ".attempts.log").read_text()
-        assert appended.count("\n== ") == 1, f  # one header, one exit line
+        commands = 2 if f.name == "warm_numba_cache.log" else 1  # compile, then a tiny run
+        assert appended.count("\n== ") == 2 * commands - 1, f  # headers and exit lines
         assert appended.rstrip().endswith(("exit 0 (ok)", "exit 3 (unstable, record written)"))
 
 

@@ -3,7 +3,7 @@ rule warm_numba_cache:
     the simulations fan out; then a tiny run that loads them (and measures the search
     path for this CPU once). The tiny run starts no warm server: this job's threads
     give it another environment (OMP_NUM_THREADS) than the simulations', whose first
-    run starts theirs."""
+    run starts theirs. Both commands append to the .attempts.log beside the log."""
     output:
         WARM_OUTPUT,
     log:
@@ -16,10 +16,13 @@ rule warm_numba_cache:
         runtime=10,
     params:
         python=sys.executable,
+        attempts=f"{RESULTS}/logs/warm_numba_cache.attempts.log",
     shell:
         "( {params.python} -m sphlab compile --jobs {threads}"
+        " --append-log {params.attempts}"
         " && SPHLAB_SERVER=off {params.python} -m sphlab run -o {output} --quiet"
-        " --set particles.n_particles=100 --set time.t_end=0.01 ) > {log} 2>&1"
+        " --set particles.n_particles=100 --set time.t_end=0.01"
+        " --append-log {params.attempts} ) > {log} 2>&1"
 
 
 rule simulate:
