@@ -55,20 +55,25 @@ class _LogFile:
         try:
             self.handle.write(text)
         except (OSError, ValueError, RuntimeError) as exc:  # Runtime: a signal mid-write
-            self.close()
-            try:
-                self.warn_to.write(f"\nsphlab: --append-log: writing {str(self.path)!r} "
-                                   f"failed ({getattr(exc, 'strerror', None) or exc}); "
-                                   "the rest is not appended\n")
-            except (OSError, ValueError):
-                pass
+            self._fail(exc)
 
     def flush(self) -> None:
-        if self.handle is not None:
-            try:
-                self.handle.flush()
-            except (OSError, ValueError):
-                self.write("")  # closes it, with the warning
+        if self.handle is None:
+            return
+        try:
+            self.handle.flush()
+        except (OSError, ValueError, RuntimeError) as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: BaseException) -> None:
+        """Close the file and say once why the rest is not appended."""
+        self.close()
+        try:
+            self.warn_to.write(f"\nsphlab: --append-log: writing {str(self.path)!r} "
+                               f"failed ({getattr(exc, 'strerror', None) or exc}); "
+                               "the rest is not appended\n")
+        except (OSError, ValueError):
+            pass
 
     def fileno(self) -> int:
         return self.handle.fileno() if self.handle is not None else -1

@@ -162,10 +162,9 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
     path = Path(path)
     ckpt = sibling(path, checkpoint.CHECKPOINT_SUFFIX)
     partial = sibling(path, checkpoint.PARTIAL_SUFFIX)
-    plan = make_plan(cfg, limits, output=path,
-                     held=_on_disk(partial) if resume and os.path.lexists(ckpt) else 0.0)
-    keep = plan.checkpoint_every is not None
     resumed = resume and os.path.lexists(ckpt)
+    plan = make_plan(cfg, limits, output=path, held=_on_disk(partial) if resumed else 0.0)
+    keep = plan.checkpoint_every is not None
     made = _missing_dirs(path.parent)  # made by the writer; removed again if nothing is written
     try:
         if resumed:
@@ -301,20 +300,18 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
         if not cfg.time.t_end > recorded["t_end"]:
             raise ConfigError("time.t_end", cfg.time.t_end,
                               f"a time after the record's t_end = {recorded['t_end']} s")
+        ckpt = sibling(out, checkpoint.CHECKPOINT_SUFFIX)
+        partial = sibling(out, checkpoint.PARTIAL_SUFFIX)
+        resumed = resume and os.path.lexists(ckpt)
         # a record written before the serial numbers existed is extended without them
-        resuming = resume and os.path.lexists(sibling(out, checkpoint.CHECKPOINT_SUFFIX))
         plan = make_plan(cfg, limits, output=out, serial="serial" in ds.variables,
-                         held=_on_disk(sibling(out, checkpoint.PARTIAL_SUFFIX))
-                         if resuming else 0.0)
+                         held=_on_disk(partial) if resumed else 0.0)
         if plan.dt != recorded["dt"]:
             raise ConfigError("time.t_end", cfg.time.t_end, "the record's dt")
         n_frames = ds.dimensions["time"].size if "time" in ds.dimensions else 0
         origin = {"t_end": recorded["t_end"], "n_steps": int(recorded["n_steps"]),
                   "n_frames": int(n_frames)}
-        ckpt = sibling(out, checkpoint.CHECKPOINT_SUFFIX)
-        partial = sibling(out, checkpoint.PARTIAL_SUFFIX)
         keep = plan.checkpoint_every is not None
-        resumed = resume and os.path.lexists(ckpt)
         state = None if resumed else checkpoint.state_from_record(ds, plan, repr(str(record)))
     finally:
         ds.close()
