@@ -30,7 +30,7 @@ fluid particles: the first contiguous run of 2-spacing cells along the floor fro
 wall x = 0), scaled as Martin & Moyce (1952) Table 2 (a = 1 m: T = t sqrt(2 g / a), Z =
 x_front / a) and compared with the table (RMS of Z at the table's T inside the run, raw and
 with the gate-delay shift +0.175 in T). Writes pysph_<cpu>.md/.csv and the figure
-pysph_front_<cpu>.png into --out (one set per CPU model).
+pysph_front_<cpu>.png into --out (one set per CPU: sphlab.calibrate.machine_slug).
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ import argparse
 import json
 import math
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -79,15 +78,12 @@ np.savez(sys.argv[2], t=np.array(t), count=np.array(count), x=np.array(xs), y=np
 """
 
 
-def cpu_model() -> str:
+def machine() -> tuple[str, str]:
+    """(the CPU's model and the CPU LLVM compiles for, its file-name slug)."""
     sys.path.insert(0, str(ROOT / "src"))
-    from sphlab.calibrate import cpu_model as model
+    from sphlab.calibrate import machine_name, machine_slug
 
-    return model()
-
-
-def cpu_slug(model: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "_", model).strip("_").lower()[:60]
+    return machine_name(), machine_slug()
 
 
 def timed(cmd, cwd, env=None) -> float:
@@ -200,7 +196,7 @@ def main(argv=None):
     if not (venv / "bin" / "pysph").exists():
         print(f"no PySPH in {venv} (see this script's docstring to install it)")
         return 1
-    model = cpu_model()
+    model, slug = machine()
     with open("/proc/loadavg") as f:
         load_before = f.read().split()[:3]
     out_dir = Path(args.out)
@@ -243,7 +239,6 @@ def main(argv=None):
                           "particles": int(ds.sizes["particle"]),
                           "fluid": int(ds.sizes["particle"]),
                           "curve": compare(ds["time"].values, xf)}
-    slug = cpu_slug(model)
     rows = []
     lines = [f"# Whole commands: PySPH `dam_break_2d --openmp --tf {TF}` vs sphlab, same tank",
              "", f"CPU: {model}; {os.cpu_count()} cores; {args.threads} threads each; load "

@@ -55,7 +55,7 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=7)
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT / "src"))
-    from sphlab.calibrate import cpu_model
+    from sphlab.calibrate import machine_name
 
     srcs = {"this": str(ROOT / "src")}
     if args.base:
@@ -84,7 +84,7 @@ def main(argv=None):
                            env={**os.environ, "PYTHONPATH": srcs["this"], **SERVED},
                            stdout=subprocess.DEVNULL)
     load1 = os.getloadavg()
-    print(f"CPU: {cpu_model()}; load average before {load0[0]:.2f}, after {load1[0]:.2f}; "
+    print(f"CPU: {machine_name()}; load average before {load0[0]:.2f}, after {load1[0]:.2f}; "
           f"{args.runs} interleaved runs; {served} runs served")
     for (s, c), t in times.items():
         w = [a for a, _ in t]

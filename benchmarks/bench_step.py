@@ -19,7 +19,8 @@ empty), so that a cost in the number of bins rather than in N shows.
 Sizes above --jitter-above start from the initial lattice with every particle moved by up
 to a quarter spacing (seeded) instead of the warmed-up state (warming 1M particles to
 t = 0.25 s would take most of an hour); above --baseline-max the baseline is skipped.
-Writes step_speed_<cpu>.csv/.md/.png (one set per CPU model, with the CPU model, flags
+Writes step_speed_<cpu>.csv/.md/.png (one set per CPU: its model and the CPU LLVM
+compiles for, e.g. amd_epyc_znver5; with them, the flags
 and load average in the .md); also measures the peak memory of a full `sphlab run`
 (frames streamed to disk) at the largest N of each geometry.
 
@@ -35,7 +36,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import re
 import subprocess
 import sys
 import time
@@ -158,10 +158,11 @@ def peak_memory_mb(n, n_steps, out_dir, extra=(), save_every=5):
 
 
 def machine() -> tuple[str, str, str]:
-    """(CPU model, its AVX2/AVX-512 flags, file-name slug)."""
-    from sphlab.calibrate import cpu_model
+    """(CPU model and the CPU LLVM compiles for, its AVX2/AVX-512 flags, file-name slug:
+    sphlab.calibrate.machine_name and machine_slug)."""
+    from sphlab.calibrate import machine_name, machine_slug
 
-    model = cpu_model()
+    model = machine_name()
     flags = ""
     try:
         with open("/proc/cpuinfo") as f:
@@ -173,8 +174,7 @@ def machine() -> tuple[str, str, str]:
                     break
     except OSError:
         pass
-    slug = re.sub(r"[^A-Za-z0-9]+", "_", model).strip("_").lower()[:60]
-    return model, flags, slug
+    return model, flags, machine_slug()
 
 
 def _wall_and_cpu_rates(cfg, s, n_steps, threads):

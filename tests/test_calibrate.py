@@ -130,6 +130,25 @@ def test_the_key_names_the_cpu_and_versions(monkeypatch):
     assert calibrate.cpu_key() != key
 
 
+
+def test_machine_names_tell_apart_cpus_that_share_a_model_name(monkeypatch):
+    from numba.core import config
+
+    monkeypatch.setattr(calibrate, "cpu_model", lambda: "AMD EPYC")
+    monkeypatch.setattr(config, "CPU_NAME", "znver3")
+    assert calibrate.machine_name() == "AMD EPYC, LLVM znver3"
+    assert calibrate.machine_slug() == "amd_epyc_znver3"
+    monkeypatch.setattr(config, "CPU_NAME", "znver5")
+    assert calibrate.machine_slug() == "amd_epyc_znver5"
+    monkeypatch.setattr(calibrate, "cpu_model", lambda: "Intel(R) Xeon(R) Processor @ 2.00GHz")
+    monkeypatch.setattr(config, "CPU_NAME", "skylake-avx512")
+    assert calibrate.machine_slug() == "intel_r_xeon_r_processor_2_00ghz_skylake_avx512"
+    monkeypatch.setattr(config, "CPU_NAME", None)  # the host's own name
+    import llvmlite.binding as llvm
+
+    assert calibrate.llvm_cpu_name() == llvm.get_host_cpu_name()
+
+
 # the search's use of it
 
 

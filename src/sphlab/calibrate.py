@@ -45,6 +45,32 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
+def llvm_cpu_name() -> str:
+    """The CPU numba compiles for: NUMBA_CPU_NAME if set, else LLVM's name of the host CPU
+    (``znver3``, ``znver5``, ``skylake-avx512``, ...). Two CPUs of one model name (a
+    virtual machine's "AMD EPYC" is Zen 3 on one host and Zen 5 on another) differ here."""
+    import llvmlite.binding as llvm
+    from numba.core import config
+
+    return config.CPU_NAME or llvm.get_host_cpu_name()
+
+
+def machine_name() -> str:
+    """The CPU as benchmark results name it: its model and the CPU LLVM compiles for,
+    e.g. 'AMD EPYC, LLVM znver5'."""
+    return f"{cpu_model()}, LLVM {llvm_cpu_name()}"
+
+
+def machine_slug() -> str:
+    """:func:`machine_name` as a file-name part, e.g. 'amd_epyc_znver5': one set of
+    benchmark results per CPU, also for CPUs that share a model name."""
+    import re
+
+    model = re.sub(r"[^A-Za-z0-9]+", "_", cpu_model()).strip("_").lower()[:60]
+    llvm_name = re.sub(r"[^A-Za-z0-9]+", "_", llvm_cpu_name()).strip("_").lower()
+    return f"{model}_{llvm_name}"
+
+
 def cpu_key() -> str:
     """What the choice depends on: the CPU model, the CPU numba compiles for (LLVM's host
     name and features, or NUMBA_CPU_NAME / NUMBA_CPU_FEATURES), numba and llvmlite."""
@@ -53,7 +79,7 @@ def cpu_key() -> str:
     import numba
     from numba.core import config
 
-    name = config.CPU_NAME or llvm.get_host_cpu_name()
+    name = llvm_cpu_name()
     features = config.CPU_FEATURES
     if features is None:
         features = llvm.get_host_cpu_features().flatten()
