@@ -379,6 +379,9 @@ def test_a_stopped_run_removes_the_directories_it_made(tmp_path, double):
     ("partcles.n_particles=10", "partcles", "(did you mean 'particles'?)"),
     ("fluids.1.rho0=2000", "fluids.1", "the list has 1 entry: to add one, give the whole "
                                        "list (--set 'fluids=[..., ...]')"),
+    ("domain={xmin:0.0, xmax: 2.0}", "domain.xmin:0.0", "YAML read 'xmin:0.0' as one key with "
+                                     "no value: write 'xmin: 0.0' (a space after the colon)"),
+    ("domain={xmn: 0.0}", "domain.xmn", "(did you mean 'domain.xmin'?)"),
 ])
 def test_a_misspelt_key_or_a_missing_list_entry_is_named_with_a_hint(override, key, said):
     from sphlab import ConfigError, load_config

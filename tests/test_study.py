@@ -509,6 +509,13 @@ def _study(**top):
      ["unknown key 'sweep'", "did you mean 'sweeps'?"]),
     (lambda c: c["sweeps"]["s1"].update(confg=c["sweeps"]["s1"].pop("config")), "sweeps.s1",
      ["unknown key 'confg'", "did you mean 'config'?"]),
+    (lambda c: c.update({"results:out": None}), "the study config",
+     ["unknown key 'results:out'", "write 'results: out' (a space after the colon)"]),
+    (lambda c: c.update({"resuls": "out"}), "the study config",
+     ["unknown key 'resuls'", "did you mean 'results'?"]),
+    (lambda c: c["sweeps"]["s1"].update({"kind:walls": None}), "sweeps.s1",
+     ["unknown key 'kind:walls'", "YAML read 'kind:walls' as one key with no value: write "
+      "'kind: walls' (a space after the colon)"]),
     (lambda c: c["sweeps"]["s1"]["grid"]["beta"].update(values=[]),
      "sweeps.s1.grid.beta.values", ["got []", "at least 1 item"]),
     (lambda c: c["sweeps"]["s1"]["grid"]["beta"].pop("key"), "sweeps.s1.grid.beta",

@@ -15,7 +15,7 @@ import difflib
 import math
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import field
 from typing import Any
 
@@ -88,6 +88,20 @@ def _join(path: str, key: str | int) -> str:
     return f"{path}.{key}" if path else key
 
 
+def unknown_key_hint(key: Any, value: Any, known, show: Callable[[str], str] = str) -> str:
+    """The hint of an unknown key: YAML's reading of ``{xmin:0.0}`` (no space after the
+    colon: one key 'xmin:0.0' with no value) when the part before a colon is a known key,
+    else the closest known key (as ``show`` names it); '' if neither."""
+    key = str(key)
+    head = key.split(":", 1)[0].strip()
+    if ":" in key and value is None and head in known:
+        tail = key.split(":", 1)[1].strip()
+        return (f"; YAML read {key!r} as one key with no value: write {head + ': ' + tail!r}"
+                f" (a space after the colon)")
+    close = difflib.get_close_matches(key, sorted(known), n=1)
+    return f" (did you mean {show(close[0])!r}?)" if close else ""
+
+
 def build(cls: type, data: Any, path: str) -> Any:
     """Validate ``data`` against dataclass ``cls`` field by field."""
     if data is None:
@@ -98,8 +112,7 @@ def build(cls: type, data: Any, path: str) -> Any:
     known = public_keys(cls)
     for key in data:
         if key not in known:
-            close = difflib.get_close_matches(str(key), sorted(known), n=1)
-            hint = f" (did you mean {_join(path, close[0])!r}?)" if close else ""
+            hint = unknown_key_hint(key, data[key], known, lambda k: _join(path, k))
             raise ConfigError(_join(path, str(key)), data[key],
                               f"one of {sorted(known)}{hint}")
     kwargs = {}

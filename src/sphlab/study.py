@@ -159,8 +159,6 @@ def check_schema(config: Mapping[str, Any], schema_path: str, files: list[str]) 
     one StudyFileError naming the key (dotted), the value and what was expected, and for
     an unknown key the keys allowed there (the closest first); ``files``: where the
     config came from, for the message. (Snakemake's own check prints the whole schema.)"""
-    import difflib
-
     import jsonschema
     import yaml
 
@@ -182,8 +180,9 @@ def check_schema(config: Mapping[str, Any], schema_path: str, files: list[str]) 
         allowed = sorted((err.schema.get("properties") or {}))
         for key in err.instance:
             if key not in allowed:
-                close = difflib.get_close_matches(str(key), allowed, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                from sphlab.spec import unknown_key_hint
+
+                hint = unknown_key_hint(key, err.instance[key], allowed)
                 raise StudyFileError(f"{where}: unknown key {key!r}{source}; expected one "
                                      f"of {allowed}{hint}")
     if err.validator == "required":
