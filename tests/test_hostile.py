@@ -391,6 +391,26 @@ def test_a_misspelt_key_or_a_missing_list_entry_is_named_with_a_hint(override, k
     assert err.value.path == key and said in str(err.value)
 
 
+@pytest.mark.parametrize("body, said", [
+    ("domain:\n  xmin:0.0\n", "domain: got 'xmin:0.0'; expected a mapping with keys ['xmax', "
+     "'xmin', 'ymax', 'ymin']; YAML read 'xmin:0.0' as a string: write 'xmin: 0.0' (a space "
+     "after the colon)"),
+    ("domain:\n  xmn:0.0\n", "write 'xmin: 0.0' (a space after the colon)"),
+    ("domain:\n  xmin:0.0\n  xmax: 2.0\n", "line 3 'xmin:0.0' has no space after its colon "
+     "(write 'xmin: 0.0')"),
+])
+def test_a_key_with_no_space_after_its_colon_is_named_with_how_to_write_it(tmp_path, body, said):
+    """YAML reads 'xmin:0.0' as one string: a section's only line becomes a string, and a
+    'key: value' line after it does not parse."""
+    from sphlab import ConfigError, load_config
+
+    path = tmp_path / "c.yaml"
+    path.write_text("scenario: dam_break\n" + body)
+    with pytest.raises(ConfigError) as err:
+        load_config(str(path), [])
+    assert said in str(err.value)
+
+
 @pytest.mark.parametrize("value, plain", [("0.1 m", "0.1"), ("0.1m", "0.1"), ("2 s", "2")])
 def test_a_number_written_with_its_unit_is_refused_saying_how_to_write_it(value, plain):
     from sphlab import ConfigError, load_config

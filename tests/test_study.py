@@ -425,6 +425,15 @@ def test_study_files_are_read_strictly(tmp_path):
     bad.write_text("sweeps: [\n")
     with pytest.raises(study.StudyFileError, match="bad.yaml: not valid YAML"):
         study.read_yaml(str(bad))
+    colon = tmp_path / "colon.yaml"
+    colon.write_text("sweeps:\n  s1:\n    config:config/scenarios/dam_break.yaml\n"
+                     "    grid: {}\n")
+    with pytest.raises(study.StudyFileError) as err:
+        study.read_yaml(str(colon))
+    assert "colon.yaml: not valid YAML" in str(err.value)
+    assert f'in "{colon}", line 4' in str(err.value)
+    assert ("line 3 'config:config/scenarios/dam_break.yaml' has no space after its colon "
+            "(write 'config: config/scenarios/dam_break.yaml')") in str(err.value)
     a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
     a.write_text("sweeps:\n  s1: {grid: {mu: {key: physics.mu, values: [1]}}}\n")
     b.write_text("results: elsewhere\nsweeps:\n  s1: {grid: {beta: {key: walls.beta, "

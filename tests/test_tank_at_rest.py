@@ -35,9 +35,9 @@ def _tank(*overrides):
 
 
 def test_a_tank_at_rest_settles_at_the_default_kappa_and_mu():
-    """kappa = 100, mu = 0.1: the lattice's start-up sets the fluid moving (KE peaks near
-    40 J m-1 by t = 0.5 s, measured), then the motion decays: at 3 s under 3 % of the
-    peak (measured 1.1 %) and falling over the last second."""
+    """kappa = 100, mu = 0.1: the lattice's start-up sets the fluid moving (KE peaks at
+    71 J m-1 at t = 0.09 s, measured), then the motion decays: at 3 s under 3 % of the
+    peak (measured 0.7 %) and falling over the last second."""
     result, t, ke = _tank("time.t_end=3.0", "time.save_every=100")
     assert result.status == "ok", result.reason
     peak = ke.max()

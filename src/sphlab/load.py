@@ -24,7 +24,7 @@ import yaml
 
 from sphlab.config import SimConfig
 from sphlab.scenarios import get_scenario, scenario_names
-from sphlab.spec import ConfigError, build, public_keys, to_plain
+from sphlab.spec import ConfigError, build, public_keys, to_plain, yaml_colon_hint
 
 #: most values (scalars, list items, mapping entries) a config may expand to
 MAX_NODES = 1_000_000
@@ -123,8 +123,10 @@ def read_yaml(path: str) -> dict[str, Any]:
     try:
         loaded = yaml.safe_load(text)
     except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        hint = yaml_colon_hint(text, mark.line if mark is not None else None)
         raise ConfigError(str(path), "<unparsable YAML>",
-                          f"valid YAML ({' '.join(str(exc).split())[:200]})") from None
+                          f"valid YAML ({' '.join(str(exc).split())[:200]}){hint}") from None
     except RecursionError:
         raise ConfigError(str(path), "<YAML nested too deep to parse>",
                           f"a config nested at most {MAX_DEPTH} deep") from None

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -88,18 +89,50 @@ def _join(path: str, key: str | int) -> str:
     return f"{path}.{key}" if path else key
 
 
+def _colon_fix(text: str, known) -> str | None:
+    """'xmin: 0.0' for a text 'xmin:0.0' (a colon with no space after it) whose part
+    before the colon is, or is close to, one of the ``known`` keys; else None."""
+    head, sep, tail = text.partition(":")
+    head, tail = head.strip(), tail.strip()
+    if not sep or not head or not tail or tail.startswith(("/", ":")):
+        return None
+    if head not in known:
+        close = difflib.get_close_matches(head, sorted(known), n=1)
+        if not close:
+            return None
+        head = close[0]
+    return f"{head}: {tail}"
+
+
 def unknown_key_hint(key: Any, value: Any, known, show: Callable[[str], str] = str) -> str:
     """The hint of an unknown key: YAML's reading of ``{xmin:0.0}`` (no space after the
-    colon: one key 'xmin:0.0' with no value) when the part before a colon is a known key,
-    else the closest known key (as ``show`` names it); '' if neither."""
+    colon: one key 'xmin:0.0' with no value) when the part before a colon is, or is close
+    to, a known key; else the closest known key (as ``show`` names it); '' if neither."""
     key = str(key)
-    head = key.split(":", 1)[0].strip()
-    if ":" in key and value is None and head in known:
-        tail = key.split(":", 1)[1].strip()
-        return (f"; YAML read {key!r} as one key with no value: write {head + ': ' + tail!r}"
-                f" (a space after the colon)")
+    fix = _colon_fix(key, known) if value is None else None
+    if fix is not None:
+        return f"; YAML read {key!r} as one key with no value: write {fix!r} (a space after the colon)"
     close = difflib.get_close_matches(key, sorted(known), n=1)
     return f" (did you mean {show(close[0])!r}?)" if close else ""
+
+
+_KEY_COLON_VALUE = re.compile(r"^\s*(?:-\s+)?([A-Za-z_][\w.-]*):(?![\s/:])(\S.*)$")
+
+
+def yaml_colon_hint(text: str, line: int | None = None) -> str:
+    """For a YAML text that failed to parse (at 0-based ``line``, if known): '; line N
+    'xmin:0.0' has no space after its colon (write 'xmin: 0.0')' for the last such
+    'key:value' line at or before it (YAML reads it as one string, and the next line's
+    'key: value' is then an error); '' if there is none."""
+    lines = text.splitlines()
+    last = len(lines) - 1 if line is None else min(line, len(lines) - 1)
+    for n in range(last, -1, -1):
+        m = _KEY_COLON_VALUE.match(lines[n])
+        if m and not lines[n].lstrip().startswith("#"):
+            key, value = m.group(1), m.group(2).strip()
+            return (f"; line {n + 1} {lines[n].strip()!r} has no space after its colon "
+                    f"(write {key + ': ' + value!r})")
+    return ""
 
 
 def build(cls: type, data: Any, path: str) -> Any:
@@ -107,7 +140,11 @@ def build(cls: type, data: Any, path: str) -> Any:
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
-        raise ConfigError(path or "<config>", data, f"a mapping with keys {sorted(public_keys(cls))}")
+        keys = sorted(public_keys(cls))
+        fix = _colon_fix(data, keys) if isinstance(data, str) else None
+        hint = (f"; YAML read {data!r} as a string: write {fix!r} (a space after the colon)"
+                if fix is not None else "")
+        raise ConfigError(path or "<config>", data, f"a mapping with keys {keys}{hint}")
     hints = typing.get_type_hints(cls)
     known = public_keys(cls)
     for key in data:

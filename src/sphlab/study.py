@@ -23,6 +23,7 @@ that order the runs, and the memory and time its job asks a scheduler for
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import re
@@ -67,10 +68,17 @@ def read_yaml(path: str) -> Any:
     _Strict.add_implicit_resolver("tag:yaml.org,2002:float", _YAML11_MISSED_FLOAT,
                                   list("-+0123456789."))
     with open(path) as fh:
-        try:
-            return yaml.load(fh, Loader=_Strict)
-        except yaml.YAMLError as err:
-            raise StudyFileError(f"{path}: not valid YAML ({err})") from None
+        text = fh.read()
+    stream = io.StringIO(text)
+    stream.name = str(path)  # what YAML's messages name
+    try:
+        return yaml.load(stream, Loader=_Strict)
+    except yaml.YAMLError as err:
+        from sphlab.spec import yaml_colon_hint
+
+        mark = getattr(err, "problem_mark", None)
+        hint = yaml_colon_hint(text, mark.line if mark is not None else None)
+        raise StudyFileError(f"{path}: not valid YAML ({err}){hint}") from None
 
 
 _YAML11_MISSED_FLOAT = re.compile(r"^[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)[eE][-+]?[0-9]+$")
