@@ -401,7 +401,8 @@ def test_identity_names_the_process_and_its_key_follows_it(monkeypatch):
     monkeypatch.setenv("NUMBA_NUM_THREADS", "1")
     b = serving.identity()
     monkeypatch.setenv("OLDPWD", "/somewhere/else")  # volatile: the same server
-    c = serving.identity()
+    monkeypatch.setenv("SPHLAB_RERUN_COMMAND", "snakemake -j2 --configfile mine.yaml")
+    c = serving.identity()  # each study's command line: still the same server
     assert serving.key_of(a) != serving.key_of(b) == serving.key_of(c)
     assert len(serving.key_of(a)) == 16
     files = {f[0] for f in a["files"]}

@@ -19,9 +19,11 @@ from sphlab.signals import HANDLED
 PROTOCOL = 1
 PACKAGE = Path(__file__).resolve().parent
 #: environment variables that differ between shells, or steer only the client and its
-#: choice of server, without changing a run
+#: choice of server, without changing a run (SPHLAB_RERUN_COMMAND: the study's command
+#: line, which the workflow sets for its report job; one server serves every study); a
+#: served run still gets them, from its client's environment
 VOLATILE = frozenset({"PWD", "OLDPWD", "SHLVL", "_", "SPHLAB_SERVER", "SPHLAB_SERVER_DIR",
-                      "SPHLAB_SERVER_IDLE"})
+                      "SPHLAB_SERVER_IDLE", "SPHLAB_RERUN_COMMAND"})
 #: the batch systems in whose jobs no server is started
 BATCH_JOB_VARIABLES = ("SLURM_JOB_ID", "PBS_JOBID", "LSB_JOBID", "JOB_ID")
 #: what a client may ask its run's monitor to send to the run (SIGSTOP/SIGCONT: Ctrl-Z, fg)
