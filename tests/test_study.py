@@ -410,6 +410,30 @@ def test_a_grid_that_would_run_a_point_twice_or_split_its_path_is_refused(grid, 
     assert str(info.value).startswith(f"sweeps.s: {key}: got ") and expected in str(info.value)
 
 
+def test_a_value_given_twice_in_two_spellings_is_refused_naming_both_points():
+    """'1e2' (quoted: a string) and 100 are two paths, kappa~1e2 and kappa~100, but one
+    run: refused at the DAG, not found when the analysis cannot unstack the sweep."""
+    grid = {"kappa": {"key": "physics.kappa", "values": ["1e2", 100, 1000.0]}}
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"s": _sweep(grid=grid)})
+    assert info.value.key == "grid" and info.value.point is None
+    assert "kappa~1e2" in str(info.value) and "kappa~100" in str(info.value)
+    assert "points that make different runs" in str(info.value)
+
+
+@pytest.mark.parametrize("bad", ["abc", -0.05])
+def test_a_bad_grid_value_is_named_as_such_when_the_sweep_has_a_movie(bad):
+    """The points are resolved before the movie and snapshot points are looked up: a
+    user who mistyped the value of the movie's point (0.1) was told the movie's point is
+    missing, not what is wrong with the value."""
+    grid = {"mu": {"key": "physics.mu", "values": [0.05, bad, 0.2]}}
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"s": _sweep(grid=grid, movie=["mu~0.1"],
+                                       snapshots={"point": "mu~0.1", "times": [0.0]})})
+    assert info.value.key.startswith("physics.mu"), str(info.value)
+    assert repr(bad) in str(info.value) and "movie" not in str(info.value)
+
+
 def test_study_files_are_read_strictly(tmp_path):
     twice = tmp_path / "twice.yaml"
     twice.write_text("sweeps:\n  s1: {grid: {}}\n  s2: {}\n  s1: {config: x}\n")

@@ -800,19 +800,17 @@ def check_sweep(sweep: str, spec: Mapping[str, Any],
         raise StudyError(sweep, None, "options.metric", opts["metric"],
                          f"one of {list(METRICS)}")
     pts = points(spec)
-    movie = spec.get("movie", [])
-    for p in [] if movie == "all" else movie:
-        if p not in pts:
-            raise StudyError(sweep, None, "movie", p, f"a point of the sweep: {pts}")
-    snap = spec.get("snapshots")
-    if snap and snap["point"] not in pts:
-        raise StudyError(sweep, None, "snapshots.point", snap["point"],
-                         f"a point of the sweep: {pts}")
     from sphlab.scenarios import get_scenario
 
-    out, cfgs = {}, {}
-    for p in pts:
+    out, cfgs, first_of = {}, {}, {}
+    for p in pts:  # each point's values checked before the points are named elsewhere
         cfg = cfgs[p] = resolve_point(sweep, spec, p)
+        digest = cfg.results_sha256()
+        if digest in first_of:
+            raise StudyError(sweep, None, "grid", [first_of[digest], p],
+                             "points that make different runs (these two resolve to the "
+                             "same config: a value given twice, e.g. as '1e2' and 100)")
+        first_of[digest] = p
         if kind.scenarios is not None and cfg.scenario not in kind.scenarios:
             raise StudyError(sweep, p, "scenario", cfg.scenario,
                              f"one of {list(kind.scenarios)} (kind {name})")
@@ -824,6 +822,14 @@ def check_sweep(sweep: str, spec: Mapping[str, Any],
                                size.n_capacity * size.n_steps, size.memory_bytes,
                                size.record_bytes, size.n_frames, cfg.results_sha256(),
                                tuple(get_scenario(cfg.scenario).notes(cfg)))
+    movie = spec.get("movie", [])
+    for p in [] if movie == "all" else movie:
+        if p not in pts:
+            raise StudyError(sweep, None, "movie", p, f"a point of the sweep: {pts}")
+    snap = spec.get("snapshots")
+    if snap and snap["point"] not in pts:
+        raise StudyError(sweep, None, "snapshots.point", snap["point"],
+                         f"a point of the sweep: {pts}")
     _check_options(sweep, spec, cfgs)
     if snap:
         t_end = cfgs[snap["point"]].time.t_end
