@@ -516,3 +516,16 @@ def test_the_fluid_coordinate_names_the_fluids():
     com = A.centre_of_mass_height(ds)
     assert list(com["fluid"].values) == [0, 1]
     assert com["fluid"].attrs == {"long_name": "fluid id (0 = light; 1 = heavy)", "units": "1"}
+
+
+def test_run_summary_gives_the_kinetic_energy_left_against_its_largest():
+    """Two particles of 1 kg moving at u(t) = 0, 2, 1, 0.5 m/s (one frame a time): KE = u^2
+    a frame (two halves of m u^2), largest 4 J m-1 at t = 0.1 s, 0.25 at the end, so
+    1/16 of it left; a run still at rest has no ratio."""
+    u = np.array([[0.0, 2.0, 1.0, 0.5]] * 2)
+    row = A.run_summary(A.analyse_run(_record(np.full((2, 4), 0.5), np.full((2, 4), 0.5), u=u)))
+    assert row["kinetic_end"] == pytest.approx(0.25, rel=1e-12)
+    assert row["kinetic_max"] == pytest.approx(4.0, rel=1e-12) and row["t_kinetic_max"] == 0.1
+    assert row["kinetic_end_over_max"] == pytest.approx(1 / 16, rel=1e-12)
+    still = A.run_summary(A.analyse_run(_record(np.full((2, 3), 0.5), np.full((2, 3), 0.5))))
+    assert still["kinetic_end"] == 0.0 and np.isnan(still["kinetic_end_over_max"])

@@ -346,3 +346,71 @@ def test_snapshot_without_times_shows_the_runs_start_thirds_and_end(tmp_path, ca
     assert main(["snapshot", str(out), "-o", str(tmp_path / "s.png")]) == 0
     err = capsys.readouterr().err
     assert "after the last saved frame" not in err and (tmp_path / "s.png").exists()
+
+
+def test_movie_writes_an_mp4_and_a_gif_from_a_run_record(tmp_path, capsys):
+    import imageio
+
+    run = tmp_path / "r.nc"
+    assert main(["run", CONFIG, "-o", str(run), *TINY, "--set", "time.save_every=5"]) == 0
+    mp4, gif = tmp_path / "m" / "r.mp4", tmp_path / "g" / "r.gif"
+    assert main(["movie", str(run), "-o", str(mp4), "--gif", str(gif), "--fps", "10"]) == 0
+    err = capsys.readouterr().err
+    with sphlab.open_run(run) as ds:
+        n = ds.sizes["time"]
+    assert f"frame {n}/{n} (100%)" in err and f"({n} frames at 10 fps)" in err
+    reader = imageio.get_reader(mp4)
+    assert reader.count_frames() == n and reader.get_meta_data()["fps"] == 10.0
+    reader.close()
+    assert gif.stat().st_size > 1000
+    assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["r.gif", "r.mp4",
+                                                                          "r.nc"]
+
+
+@pytest.mark.parametrize("extra, said", [
+    (["-o", "{d}/m.avi"], "--output '{d}/m.avi'; expected a file name ending in .mp4"),
+    (["-o", "{d}/.mp4"], "expected a file name ending in .mp4"),
+    (["-o", "{d}/m.mp4", "--gif", "{d}/m.png"], "--gif '{d}/m.png'; expected a file name "
+                                                 "ending in .gif"),
+    (["-o", "{d}/m.mp4", "--max-frames", "2001"], "--max-frames: got 2001; expected at most 2000"),
+    (["-o", "{d}/m.mp4", "--fps", "500"], "--fps: got 500; expected at most 120"),
+    (["-o", "{d}"], "expected a file name ending in .mp4"),
+])
+def test_movie_refuses_bad_arguments_and_writes_nothing(tmp_path, capsys, extra, said):
+    run = tmp_path / "r.nc"
+    assert main(["run", CONFIG, "-o", str(run), *TINY]) == 0
+    capsys.readouterr()
+    args = [a.replace("{d}", str(tmp_path)) for a in extra]
+    assert main(["movie", str(run), *args]) == 2
+    assert said.replace("{d}", str(tmp_path)) in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["r.nc"]
+
+
+def test_a_movie_stopped_at_any_point_replaces_nothing(tmp_path):
+    """write_movie's check() raises (as the CLI's does at a signal) after a frame or just
+    before the renames: the earlier movie and preview are left as they were, and no
+    temporary file stays."""
+    from sphlab import movie
+
+    run = tmp_path / "r.nc"
+    assert main(["run", CONFIG, "-o", str(run), *TINY, "--set", "time.save_every=5"]) == 0
+    mp4, gif = tmp_path / "r.mp4", tmp_path / "r.gif"
+    mp4.write_bytes(b"old movie")
+    gif.write_bytes(b"old preview")
+    with sphlab.open_run(run) as ds:
+        ds = ds.load()
+    n = len(movie.frame_indices(ds.sizes["time"], 120))
+    for stop_at in (1, n, n + 1, n + 2):  # a frame, the last frame, after the MP4, the GIF
+        calls = {"k": 0}
+
+        def check(stop_at=stop_at, calls=calls):
+            calls["k"] += 1
+            if calls["k"] == stop_at:
+                raise KeyboardInterrupt
+
+        with pytest.raises(KeyboardInterrupt):
+            movie.write_movie(ds, mp4, gif, check=check)
+        assert mp4.read_bytes() == b"old movie" and gif.read_bytes() == b"old preview"
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["r.gif", "r.mp4", "r.nc"]
+    assert movie.write_movie(ds, mp4, gif, check=lambda: None) == n
+    assert mp4.stat().st_size > 1000 and gif.read_bytes()[:3] == b"GIF"

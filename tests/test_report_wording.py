@@ -333,3 +333,18 @@ def test_a_figure_file_names_the_code_that_made_it(tmp_path):
     software = Image.open(tmp_path / "f.png").info["Software"]
     assert software.startswith(f"sphlab {__version__} (git ") and "sources sha256" in software
     assert b"/Creator (sphlab " in (tmp_path / "f.pdf").read_bytes()
+
+
+@pytest.mark.parametrize("front_speed, defined", [([float("nan"), float("nan")], False),
+                                                  ([1.9, float("nan")], True)])
+def test_the_front_is_defined_only_where_a_run_has_one(tmp_path, front_speed, defined):
+    """A dam-break sweep whose columns fill the box (a tank at rest) has no front: the
+    report's definitions leave it out; one run with a front keeps it."""
+    grid = {"mu": {"key": "physics.mu", "values": [0.1, 0.2]}}
+    table = pd.DataFrame({"mu": [0.1, 0.2], "point": ["mu~0.1", "mu~0.2"], "status": "ok",
+                          "t_end": 3.0, "front_speed": front_speed,
+                          "kinetic_end_over_max": [0.0066, 0.0056], "n_fluids": 1})
+    sw = {"spec": {"grid": grid, "options": {"metric": "kinetic_end_over_max"}},
+          "summary": _csv(tmp_path, table), "scenario": "dam_break"}
+    assert ("front" in R._uses(sw)) == defined
+    assert ("the **front** x_f" in R.definitions_text([sw])) == defined

@@ -252,8 +252,10 @@ def test_derived_quantities_fail_at_dag_time():
         study.check_study({"s": _sweep(set_={"time.t_end": 1e6})})
 
 
-def test_default_and_quick_studies_check_clean():
-    for path in ("config/studies/default.yaml", "config/quick.yaml"):
+def test_the_shipped_studies_check_clean():
+    shipped = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "config" / "studies").glob("*.yaml"))
+    assert {"config/studies/default.yaml", "config/studies/tank_at_rest.yaml"} <= set(shipped)
+    for path in (*shipped, "config/quick.yaml"):
         sweeps = yaml.safe_load((ROOT / path).read_text())["sweeps"]
         for spec in sweeps.values():
             spec["config"] = str(ROOT / spec["config"])

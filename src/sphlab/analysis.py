@@ -82,6 +82,8 @@ G_STANDARD = 9.81
 SUMMARY_COLUMNS: dict[str, tuple[str, str]] = {
     "energy_ratio_end": ("energy left at the end, E(t_end)/E(0)", "1"),
     "energy_ratio_max": ("largest total energy, max E(t)/E(0)", "1"),
+    "kinetic_end": ("kinetic energy at the last frame", "J m-1"),
+    "kinetic_end_over_max": ("kinetic energy left, KE(t_end) / max KE", "1"),
     "front_speed": ("dam-break front speed", "m/s"),
     "max_compression": ("maximum compression, max |rho/rho0 - 1|", "1"),
     "mixing_end": ("mixing index at the last frame", "1"),
@@ -728,6 +730,22 @@ def _energy_peak(an: xr.Dataset) -> dict:
     return {"energy_ratio_max": float(e[i] / e[0]), "t_energy_max": float(t[i])}
 
 
+def _kinetic_summary(an: xr.Dataset) -> dict:
+    """The kinetic energy at the last frame with a finite value (J m-1), its largest value
+    and when, and the two's ratio: how much of the motion is left (a tank at rest has
+    settled when it is small; a run that gains energy ends near 1)."""
+    ke = an["kinetic"].values
+    t = an["time"].values
+    finite = np.isfinite(ke)
+    if not finite.any():
+        return {"kinetic_end": np.nan, "kinetic_max": np.nan, "t_kinetic_max": np.nan,
+                "kinetic_end_over_max": np.nan}
+    i = int(np.nanargmax(np.where(finite, ke, -np.inf)))
+    end = float(ke[finite][-1])
+    return {"kinetic_end": end, "kinetic_max": float(ke[i]), "t_kinetic_max": float(t[i]),
+            "kinetic_end_over_max": end / float(ke[i]) if ke[i] > 0 else np.nan}
+
+
 def _column_rise(an: xr.Dataset) -> dict:
     """How far the column's top rose above its initial height (m), and when; NaN without
     a column."""
@@ -761,6 +779,7 @@ def run_summary(an: xr.Dataset) -> dict:
         "max_compression": float(np.nanmax(an["max_compression"].values)),
         "energy_ratio_end": float(e_end / e[0]) if e[0] != 0 else np.nan,
         **_energy_peak(an),
+        **_kinetic_summary(an),
         "mixing_start": float(mixing[0]),
         "mixing_end": float(mixing[-1]),
         "n_fluids": int(an.sizes.get("fluid", 1)),  # ids in the slots (fixed too)

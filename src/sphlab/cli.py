@@ -99,6 +99,25 @@ def _parser() -> argparse.ArgumentParser:
     sn.add_argument("--color-by", choices=("fluid", "speed"), default="speed",
                     help="colour the particles by |v| with a colour bar (speed, the "
                          "default) or by fluid with a legend")
+    mv = sub.add_parser("movie", help="render a run record as an MP4 movie (and a GIF preview)",
+                        description="Render the run's saved frames (at most --max-frames, "
+                                    "evenly spread) to an H.264 MP4 and, with --gif, a "
+                                    "half-size GIF preview of every second frame; both are "
+                                    "written only when complete.")
+    mv.add_argument("file", help="run record (run.nc)")
+    mv.add_argument("-o", "--output", required=True, help="movie file (.mp4)")
+    mv.add_argument("--gif", default=None, help="also write a GIF preview to this file (.gif)")
+    mv.add_argument("--fps", type=_positive_int, default=20,
+                    help=f"frames per second (default 20, at most {MAX_MOVIE_FPS})")
+    mv.add_argument("--max-frames", type=_positive_int, default=120,
+                    help=f"at most this many frames (default 120, at most {MAX_MOVIE_FRAMES}: "
+                         "each is kept in memory, 0.9 MB)")
+    mv.add_argument("--color-by", choices=("fluid", "speed"), default=None,
+                    help="colour by fluid with a legend or by |v| with a colour bar "
+                         "(default: fluid when the run has two fluids, else speed)")
+    mv.add_argument("--title", default=None,
+                    help="text before the time in each frame's title (default: the scenario)")
+    mv.add_argument("--quiet", action="store_true", help="no progress output")
     ex = sub.add_parser("export", help="write a run record as VTK files for ParaView/VisIt",
                         description="Write one .vtu file per saved frame and a .pvd time "
                                     "series (open the .pvd in ParaView or VisIt).")
@@ -204,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # a closed pipe ends output quietly
     flag = StopFlag(raise_first=args.command != "run")
     commands = {"info": _info, "scenarios": _scenarios, "keys": _keys, "snapshot": _snapshot,
-                "export": _export, "compile": _compile, "server": _server}
+                "movie": _movie, "export": _export, "compile": _compile, "server": _server}
     args.stop = flag  # for commands that check it between their steps (export)
     try:
         with flag.installed():
@@ -663,6 +682,93 @@ def _snapshot(args) -> int:
         except BaseException:
             remove_made_dirs(made)
             raise
+    return EXIT_OK
+
+
+MAX_MOVIE_FRAMES = 2000  # frames held in memory while the movie is encoded (0.9 MB each)
+MAX_MOVIE_FPS = 120
+
+
+def _movie(args) -> int:
+    from sphlab.io import make_dirs, open_run, record_problem, remove_made_dirs
+    from sphlab.signals import Interrupted
+    from sphlab.movie import frame_indices, write_movie
+    from sphlab.paths import OutputPathError, check_output
+
+    problem = _input_problem(args.file)
+    if problem:
+        print(f"sphlab: movie: {problem}", file=sys.stderr)
+        return EXIT_USAGE
+    for flag, path, suffix in (("--output", args.output, ".mp4"), ("--gif", args.gif, ".gif")):
+        if path is None:
+            continue
+        if Path(path).suffix.lower() != suffix or Path(path).name.lower() == suffix:
+            print(f"sphlab: movie: {flag} {path!r}; expected a file name ending in {suffix} "
+                  f"(e.g. run{suffix})", file=sys.stderr)
+            return EXIT_USAGE
+    for flag, value, top in (("--fps", args.fps, MAX_MOVIE_FPS),
+                             ("--max-frames", args.max_frames, MAX_MOVIE_FRAMES)):
+        if value > top:
+            print(f"sphlab: movie: {flag}: got {value}; expected at most {top}",
+                  file=sys.stderr)
+            return EXIT_USAGE
+    try:
+        for path in (args.output, args.gif):
+            if path is not None:
+                check_output(path, [args.file])
+    except OutputPathError as exc:
+        print(f"sphlab: movie: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    problem = record_problem(args.file, "snapshot")  # a movie draws what a snapshot does
+    if problem:
+        print(f"sphlab: movie: {args.file!r} is not a sphlab run record ({problem})",
+              file=sys.stderr)
+        return EXIT_ERROR
+    try:
+        ds = open_run(args.file)
+        with ds:
+            ds = ds.load()
+    except (OSError, RuntimeError, ValueError, TypeError) as exc:  # xarray's CF decoding
+        print(f"sphlab: movie: cannot read {args.file!r}: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    if not ds.sizes.get("time"):
+        print(f"sphlab: movie: {args.file!r} has no saved frames", file=sys.stderr)
+        return EXIT_ERROR
+    shown = {"next": 0}
+
+    def progress(k: int, n: int) -> None:
+        if args.quiet:
+            return
+        pct = 100 * k // n
+        if pct >= shown["next"] or k == n:
+            print(f"sphlab: movie: frame {k}/{n} ({pct}%)", file=sys.stderr, flush=True)
+            shown["next"] = pct - pct % 10 + 10
+
+    def check() -> None:
+        if args.stop():  # a signal whose exception was swallowed (a C extension, a pipe)
+            raise Interrupted(args.stop.signum)
+
+    n = len(frame_indices(ds.sizes["time"], args.max_frames))
+    made = []  # missing parent directories, removed again if the movie is not written
+    try:
+        for path in (args.output, args.gif):
+            if path is not None:
+                made = make_dirs(Path(path).parent) + made  # the last made first
+        write_movie(ds, args.output, args.gif, fps=args.fps, max_frames=args.max_frames,
+                    color_by=args.color_by, title=args.title, progress=progress, check=check)
+    except OSError as exc:
+        remove_made_dirs(made)
+        print(f"sphlab: movie: cannot write {args.output!r}: "
+              f"{_write_failure(args.output, exc)}", file=sys.stderr)
+        return EXIT_ERROR
+    except BaseException:
+        remove_made_dirs(made)
+        raise
+    wrote = args.output + (f" and {args.gif}" if args.gif else "")
+    print(f"sphlab: wrote {wrote} ({n} frames at {args.fps} fps)", file=sys.stderr)
+    note = _status_note(args.file)
+    if note:
+        print(f"sphlab: movie: note: {note}", file=sys.stderr)
     return EXIT_OK
 
 

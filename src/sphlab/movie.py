@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import os
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
-from sphlab.io import write_atomically
+from sphlab.io import file_mode, temp_prefix
 from sphlab.plotting import draw_boundary, fluid_handles, scatter_frame, text_width, wrap_words
 
 # where a frame's plot and its key (the colour bar of the speed, the legend of the fluids)
@@ -75,8 +77,7 @@ def _frames(ds: xr.Dataset, max_frames: int, color_by: str, size_px=(640, 480),
     import matplotlib.pyplot as plt
 
     xmin, xmax, ymin, ymax = (float(v) for v in np.atleast_1d(ds.attrs["domain"]))
-    n_t = ds.sizes["time"]
-    idx = np.unique(np.linspace(0, n_t - 1, min(max_frames, n_t)).round().astype(int))
+    idx = frame_indices(ds.sizes["time"], max_frames)
     dpi = 80
     fig = plt.figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
     ax = fig.add_axes(PLOT_AXES)
@@ -135,33 +136,64 @@ def _move_particles(scatters, ds: xr.Dataset, i: int, color_by: str) -> None:
         sc.set_offsets(xy[fluid == f])
 
 
-def write_movie(ds: xr.Dataset, mp4: str | os.PathLike, gif: str | os.PathLike,
+def write_movie(ds: xr.Dataset, mp4: str | os.PathLike, gif: str | os.PathLike | None,
                 fps: int = 20, max_frames: int = 120, color_by: str | None = None,
-                title: str | None = None) -> int:
-    """Render the run to an MP4 and a half-size GIF preview (every 2nd frame); atomic.
+                title: str | None = None,
+                progress: Callable[[int, int], None] | None = None,
+                check: Callable[[], None] | None = None) -> int:
+    """Render the run to an MP4 and (``gif`` not None) a half-size GIF preview of every 2nd
+    frame. Both are written to temporary files beside their targets and renamed only when
+    both are complete, so an error or an interrupt leaves neither changed.
 
     color_by: 'fluid' or 'speed' (default: fluid when there are several fluids).
     title: the text before the time in each frame's title (default: the scenario; the
-    workflow gives sweep and point). Returns the number of frames.
+    workflow gives sweep and point). progress(k, n) is called after each rendered frame;
+    check() after each frame, after each file and just before the renames (it raises to
+    stop: a signal's exception that a C extension or the encoder's pipe swallowed is seen
+    there, before anything is replaced). Returns the number of frames.
     """
     import imageio.v3 as iio
 
     if color_by is None:
         color_by = "fluid" if len(np.unique(ds["fluid"].values)) > 1 else "speed"
-    frames = list(_frames(ds, max_frames, color_by, title=title))
-    out = []
-    for target, data, kw in (
-        (Path(mp4), frames, {}),
-        (Path(gif), [f[::2, ::2] for f in frames[::2]], {"duration": 2000 / fps, "loop": 0}),
-    ):
-        if target.suffix == ".mp4":
-            write_atomically(target, lambda tmp, data=data: _write_mp4(tmp, data, fps),
-                             suffix=".mp4")
-        else:
-            write_atomically(target, lambda tmp, data=data, kw=kw: iio.imwrite(
-                tmp, np.stack(data), extension=".gif", **kw), suffix=".gif")
-        out.append(target)
+    n_t = ds.sizes["time"]
+    n = len(frame_indices(n_t, max_frames))
+    frames = []
+    for frame in _frames(ds, max_frames, color_by, title=title):
+        frames.append(frame)
+        if progress is not None:
+            progress(len(frames), n)
+        if check is not None:
+            check()
+    targets = [(Path(mp4), ".mp4", lambda tmp: _write_mp4(tmp, frames, fps))]
+    if gif is not None:
+        small = [f[::2, ::2] for f in frames[::2]]
+        targets.append((Path(gif), ".gif", lambda tmp: iio.imwrite(
+            tmp, np.stack(small), extension=".gif", duration=2000 / fps, loop=0)))
+    temps = []
+    try:
+        for target, suffix, write in targets:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=temp_prefix(target, 12 + len(suffix)),
+                                       suffix=suffix, dir=target.parent)
+            os.close(fd)
+            temps.append(Path(tmp))
+            os.chmod(tmp, file_mode())
+            write(Path(tmp))
+            if check is not None:
+                check()
+        for (target, _, _), tmp in zip(targets, temps):
+            os.replace(tmp, target)
+    finally:
+        for tmp in temps:
+            tmp.unlink(missing_ok=True)
     return len(frames)
+
+
+def frame_indices(n_t: int, max_frames: int) -> np.ndarray:
+    """The saved frames a movie of at most ``max_frames`` shows, evenly spread from the
+    first to the last."""
+    return np.unique(np.linspace(0, n_t - 1, min(max_frames, n_t)).round().astype(int))
 
 
 def _write_mp4(path, frames, fps):

@@ -1105,7 +1105,7 @@ def _uses(sw: dict) -> set[str]:
         out |= {"open", "obstacles"}
     if kind == "showcase" or _has_obstacles(sw["spec"]):
         out.add("obstacles")
-    if scenario == "dam_break" and kind != "mixing":
+    if scenario == "dam_break" and kind != "mixing" and _has_front(sw):
         out.add("front")
     if kind == "validation":
         out.add("validation")
@@ -1113,6 +1113,16 @@ def _uses(sw: dict) -> set[str]:
             not _one_fluid(sw) or str(options_of(sw["spec"])["metric"]).startswith("mixing"))):
         out.add("mixing")  # the generic table gives mixing_end (of two fluids, or its metric)
     return out
+
+
+def _has_front(sw: dict) -> bool:
+    """Whether a dam-break sweep's runs have a front to define: not where every column
+    fills the box's width (a tank at rest, the two-fluid layers), whose front_speed is NaN
+    in the summary table; a sweep without a table yet is taken to have one."""
+    table = _summary_of(sw)
+    if table is None or "front_speed" not in table.columns:
+        return True
+    return bool(table["front_speed"].notna().any())
 
 
 def _summary_of(sw: dict) -> pd.DataFrame | None:

@@ -479,8 +479,9 @@ SNAPSHOTS = Figure("snapshots", "fig_snapshots", ("snapshot_run",),
                    "Snapshots of one run, particles coloured by speed, walls drawn.")
 
 # scalar columns of a sweep table (sphlab.analysis.run_summary) a generic metric may be
-METRICS = ("energy_ratio_end", "front_speed", "max_compression", "mixing_end", "t_end",
-           "max_radius", "n_active_max", "mass_in_rate", "mass_out_rate")
+METRICS = ("energy_ratio_end", "kinetic_end", "kinetic_end_over_max", "front_speed",
+           "max_compression", "mixing_end", "t_end", "max_radius", "n_active_max",
+           "mass_in_rate", "mass_out_rate")
 
 
 def kind_of(spec: Mapping[str, Any]) -> Kind:
