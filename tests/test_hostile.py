@@ -382,6 +382,7 @@ def test_a_stopped_run_removes_the_directories_it_made(tmp_path, double):
     ("domain={xmin:0.0, xmax: 2.0}", "domain.xmin:0.0", "YAML read 'xmin:0.0' as one key with "
                                      "no value: write 'xmin: 0.0' (a space after the colon)"),
     ("domain={xmn: 0.0}", "domain.xmn", "(did you mean 'domain.xmin'?)"),
+    ("scenario=dam_brake", "scenario", "(did you mean 'dam_break'?)"),
 ])
 def test_a_misspelt_key_or_a_missing_list_entry_is_named_with_a_hint(override, key, said):
     from sphlab import ConfigError, load_config

@@ -556,7 +556,7 @@ def _study(**top):
     (lambda c: c["sweeps"]["s1"]["grid"]["beta"].pop("key"), "sweeps.s1.grid.beta",
      ["'key' is missing"]),
     (lambda c: c["sweeps"]["s1"].update(kind="wals"), "sweeps.s1.kind",
-     ["got 'wals'", "one of ['validation'"]),
+     ["got 'wals'", "one of ['validation'", "(did you mean 'walls'?)"]),
     (lambda c: c.update(movies={"fps": 0}), "movies.fps", ["got 0", ">= 1"]),
     (lambda c: c["sweeps"]["s1"]["grid"]["beta"].update(values=[[1]]),
      "sweeps.s1.grid.beta.values.0", ["got [1]", "number or string"]),
@@ -709,3 +709,15 @@ def test_a_run_limit_that_is_not_finite_or_a_looping_results_path_is_refused(tmp
     with pytest.raises(study.StudyFileError, match="results: got 'a/results'; expected a "
                                                    "folder a path can reach"):
         study.check_results_folder("a/results", str(tmp_path))
+
+
+
+@pytest.mark.parametrize("options, said", [
+    ({"metrc": "t_end"}, "(did you mean 'metric'?)"),
+    ({"metric:max_compression": None}, "write 'metric: max_compression' (a space after the "
+                                       "colon)"),
+])
+def test_an_unknown_option_is_named_with_a_hint(options, said):
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"s": _sweep(options=options)})
+    assert info.value.key == "options" and said in str(info.value)

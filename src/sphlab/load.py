@@ -24,7 +24,8 @@ import yaml
 
 from sphlab.config import SimConfig
 from sphlab.scenarios import get_scenario, scenario_names
-from sphlab.spec import ConfigError, build, public_keys, to_plain, yaml_colon_hint
+from sphlab.spec import (ConfigError, build, did_you_mean, public_keys, to_plain,
+                         yaml_colon_hint)
 
 #: most values (scalars, list items, mapping entries) a config may expand to
 MAX_NODES = 1_000_000
@@ -38,7 +39,8 @@ def config_from_dict(data: Mapping[str, Any] | None) -> SimConfig:
     _check_size(data, "<config>")
     name = data.get("scenario", "dam_break")
     if not isinstance(name, str) or name not in scenario_names():
-        raise ConfigError("scenario", name, f"one of {sorted(scenario_names())}")
+        raise ConfigError("scenario", name, f"one of {sorted(scenario_names())}"
+                          + did_you_mean(name, scenario_names()))
     scenario = get_scenario(name)
     section = data.pop(name, None)
     others = set(data) - {f.name for f in dataclasses.fields(SimConfig) if f.name != "params"}

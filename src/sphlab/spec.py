@@ -112,7 +112,12 @@ def unknown_key_hint(key: Any, value: Any, known, show: Callable[[str], str] = s
     fix = _colon_fix(key, known) if value is None else None
     if fix is not None:
         return f"; YAML read {key!r} as one key with no value: write {fix!r} (a space after the colon)"
-    close = difflib.get_close_matches(key, sorted(known), n=1)
+    return did_you_mean(key, known, show)
+
+
+def did_you_mean(text: Any, choices, show: Callable[[str], str] = str) -> str:
+    """' (did you mean 'x'?)' for the choice closest to ``text``, '' if none is close."""
+    close = difflib.get_close_matches(str(text), sorted(map(str, choices)), n=1)
     return f" (did you mean {show(close[0])!r}?)" if close else ""
 
 

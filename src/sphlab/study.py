@@ -204,7 +204,7 @@ def check_schema(config: Mapping[str, Any], schema_path: str, files: list[str]) 
         "minItems": lambda v: f"a list of at least {v} item{'s' * (v != 1)}",
         "maxItems": lambda v: f"a list of at most {v} items",
         "minProperties": lambda v: f"at least {v} entr{'ies' if v != 1 else 'y'}",
-        "enum": lambda v: f"one of {v}",
+        "enum": lambda v: f"one of {v}" + _did_you_mean(err.instance, v),
         "pattern": lambda v: f"a name matching {v} (lower case, digits and _)",
         "oneOf": lambda v: err.schema["description"],
         "anyOf": lambda v: err.schema["description"],
@@ -212,6 +212,12 @@ def check_schema(config: Mapping[str, Any], schema_path: str, files: list[str]) 
     value = repr(err.instance)
     value = value if len(value) <= 120 else value[:117] + "..."
     raise StudyFileError(f"{where}: got {value}{source}; expected {expected}")
+
+
+def _did_you_mean(value: Any, choices) -> str:
+    from sphlab.spec import did_you_mean
+
+    return did_you_mean(value, choices) if isinstance(value, str) else ""
 
 
 def check_one_study_source(layers: list[Any], files: list[str],
@@ -792,10 +798,14 @@ def check_sweep(sweep: str, spec: Mapping[str, Any],
     if kind.max_dims is not None and len(grid) > kind.max_dims:
         raise StudyError(sweep, None, "grid", list(grid),
                          f"at most {kind.max_dims} swept parameter(s) (kind {name})")
-    unknown = set(spec.get("options") or {}) - set(kind.options)
+    given = spec.get("options") or {}
+    unknown = sorted(set(given) - set(kind.options))
     if unknown:
-        raise StudyError(sweep, None, "options", sorted(unknown),
-                         f"options of kind {name}: {sorted(kind.options) or 'none'}")
+        from sphlab.spec import unknown_key_hint
+
+        hint = unknown_key_hint(unknown[0], given[unknown[0]], kind.options) if kind.options else ""
+        raise StudyError(sweep, None, "options", unknown,
+                         f"options of kind {name}: {sorted(kind.options) or 'none'}{hint}")
     opts = options_of(spec)
     if "metric" in opts and opts["metric"] not in METRICS:
         raise StudyError(sweep, None, "options.metric", opts["metric"],
