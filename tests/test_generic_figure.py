@@ -108,9 +108,11 @@ def test_the_snapshots_of_a_generic_sweep_tell_two_fluids_apart():
     for n_fluids in (1, 2):
         ds = _run(n_fluids, "box")
         ds.attrs["fluid_names"] = "light, heavy"
-        data = SweepData("mine", {"grid": GRID2, "snapshots": {"times": [0.0, 0.5]}},
+        data = SweepData("mine", {"grid": GRID2, "snapshots": {"times": [0.0, 0.5],
+                                                                "point": "p"}},
                          ["p"], ["p"], {}, snapshot_run=ds)
         fig = plotting.fig_snapshots(data)
+        assert fig._suptitle.get_text().startswith("mine p: N = ")  # sweep and point, as movies
         bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
         legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
         if n_fluids == 2:

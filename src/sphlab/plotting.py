@@ -85,16 +85,18 @@ def draw_boundary(ax, attrs, lw=1.5) -> None:
             ax.add_patch(mpatches.Polygon(np.asarray(ob["points"]), closed=True, **style))
 
 
-def run_title(attrs) -> str:
-    """'<scenario>: N = ..., kappa = ..., mu = ..., beta = ..., dt = ... s', and the run's
-    status when it did not run to its end ('UNSTABLE at step k: reason')."""
+def run_title(attrs, name: str | None = None) -> str:
+    """'<name>: N = ..., kappa = ..., mu = ..., beta = ..., dt = ... s' (name: the scenario
+    by default; the workflow gives sweep and point), and the run's status when it did not
+    run to its end ('UNSTABLE at step k: reason')."""
     def num(key, fmt="g"):
         try:
             return format(float(attrs[key]), fmt)
         except (KeyError, TypeError, ValueError):
             return "?"
 
-    text = (f"{attrs.get('scenario', 'run')}: N = {attrs.get('n_initial', attrs.get('N', '?'))}"
+    text = (f"{name or attrs.get('scenario', 'run')}: "
+            f"N = {attrs.get('n_initial', attrs.get('N', '?'))}"
             f", kappa = {num('kappa')}, mu = {num('mu')}, beta = {num('beta')}, "
             f"dt = {num('dt', '.3g')} s")
     status = str(attrs.get("status", "ok"))
@@ -107,10 +109,11 @@ def run_title(attrs) -> str:
 
 
 def plot_snapshots(ds: xr.Dataset, times, path: str | os.PathLike | None = None,
-                   color_by: str = "fluid"):
+                   color_by: str = "fluid", title: str | None = None):
     """Particles at the saved frames nearest to ``times`` (s), with the box walls.
 
-    color_by: ``fluid`` (one colour per fluid id) or ``speed`` (|v|, m s-1).
+    color_by: ``fluid`` (one colour per fluid id) or ``speed`` (|v|, m s-1). title: what
+    the figure's title names the run by (:func:`run_title`; default: its scenario).
     Returns the matplotlib Figure (saved to ``path`` when given; PNG or PDF by suffix).
     """
     import matplotlib
@@ -151,7 +154,7 @@ def plot_snapshots(ds: xr.Dataset, times, path: str | os.PathLike | None = None,
                      shrink=0.8, extend="max" if fastest > vmax else "neither")
     elif len(fluid):  # coloured by fluid: which colour is which (one fluid too)
         axes[0][-1].legend(loc="upper right", markerscale=4, fontsize=8)
-    suptitle(fig, run_title(ds.attrs), fontsize=9)
+    suptitle(fig, run_title(ds.attrs, title), fontsize=9)
     if path is not None:
         save(fig, [path])
     return fig
@@ -1024,7 +1027,9 @@ def fig_snapshots(data):
     run = data.snapshot_run
     several = np.unique(run["fluid"].values).size > 1
     return plot_snapshots(run, data.spec["snapshots"]["times"],
-                          color_by="fluid" if several else "speed")
+                          color_by="fluid" if several else "speed",
+                          title=" ".join(filter(None, (data.name, data.spec["snapshots"]
+                                                       .get("point")))))  # as movies
 
 
 def _grid_values(values) -> list:
