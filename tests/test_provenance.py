@@ -45,6 +45,11 @@ def test_cpu_threads_and_date():
         text = Path("/proc/cpuinfo").read_text()
         assert " ".join(attrs["cpu_model"].split()[:2]) in " ".join(text.split())
     assert 1 <= attrs["cpu_count"] <= (os.cpu_count() or 1)
+    import llvmlite.binding as llvm
+
+    assert attrs["cpu_target"] == (numba.config.CPU_NAME or llvm.get_host_cpu_name())
+    assert f"{attrs['cpu_model']} (LLVM {attrs['cpu_target']})" in provenance.summary(attrs)
+    assert provenance.target_text({"cpu_model": "X"}) == ""  # a record from before it
     assert attrs["numba_threads"] == numba.get_num_threads()
     assert attrs["netcdf_c_version"] == netCDF4.__netcdf4libversion__
     when = dt.datetime.strptime(attrs["date_created"], "%Y-%m-%dT%H:%M:%SZ")
@@ -120,7 +125,8 @@ def test_run_record_carries_provenance(tmp_path):
     for key in expected:
         assert key in attrs, key
     for key in ("sphlab_version", "git_commit", "numba_version", "llvmlite_version",
-                "numpy_version", "xarray_version", "netCDF4_version", "cpu_model"):
+                "numpy_version", "xarray_version", "netCDF4_version", "cpu_model",
+                "cpu_target"):
         assert attrs[key] == expected[key], key
     assert int(attrs["numba_threads"]) >= 1
 

@@ -308,6 +308,8 @@ def test_the_report_says_what_made_it_and_how_to_make_it_again():
     line = R.provenance_line(prov, "snakemake -j2 --configfile config/quick.yaml")
     assert "commit abc123, sources sha256 ffffffffffffffff; Python 3.11.7" in line
     assert "Snakemake 9.27; AMD EPYC)" in line
+    assert "Snakemake 9.27; AMD EPYC (LLVM znver5))" in R.provenance_line(
+        {**prov, "cpu_target": "znver5"})  # which of two CPUs named AMD EPYC
     assert line.endswith("To make it again: `snakemake -j2 --configfile config/quick.yaml` "
                          "with commit abc123.")
     default = R.provenance_line({**prov, "git_commit": "abc123-dirty"}, "snakemake -j2")

@@ -19,6 +19,8 @@ netCDF global attributes (the run record) or printed in a report header:
 ``hdf5_version``       write the compressed record)
 ``platform``           operating system and machine (``platform.platform()``)
 ``cpu_model``          the CPU's model name (``/proc/cpuinfo``, else ``platform``)
+``cpu_target``         the CPU numba compiles for, LLVM's name (``znver5``): two CPUs
+                       of one model name can differ in it
 ``cpu_count``          logical CPUs this process may use
 ``numba_threads``      numba threads in use (``numba.get_num_threads()`` when numba is
                        loaded; otherwise the number numba would start with)
@@ -114,8 +116,14 @@ def summary(attrs: dict | None = None) -> str:
     a = run_provenance() if attrs is None else attrs
     return (f"sphlab {a['sphlab_version']}, git {a['git_commit']}, sources sha256 "
             f"{str(a['sphlab_source_sha256'])[:16]}, numba {a['numba_version']}, "
-            f"{a['cpu_model']}, {a['numba_threads']} thread"
+            f"{a['cpu_model']}{target_text(a)}, {a['numba_threads']} thread"
             f"{'s' * (str(a['numba_threads']) != '1')}")
+
+
+def target_text(attrs) -> str:
+    """' (LLVM znver5)' when ``attrs`` name the CPU target (records before it did not)."""
+    target = attrs.get("cpu_target")
+    return f" (LLVM {target})" if target and target != "unknown" else ""
 
 
 def cpu_model() -> str:
@@ -130,6 +138,25 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine() or "unknown"
+
+
+def cpu_target() -> str:
+    """The CPU numba compiles for (LLVM's name: znver3, znver5, skylake-avx512, ...;
+    NUMBA_CPU_NAME when set): two machines of one model name ("AMD EPYC") can differ
+    here, and so can their machine code and speed. From numba's own setting when numba is
+    loaded, else from llvmlite (about 30 ms); 'unknown' if neither can say."""
+    try:
+        if "numba" in sys.modules:
+            from sphlab.calibrate import llvm_cpu_name
+
+            return llvm_cpu_name()
+        if os.environ.get("NUMBA_CPU_NAME"):
+            return os.environ["NUMBA_CPU_NAME"]
+        import llvmlite.binding as llvm
+
+        return str(llvm.get_host_cpu_name()) or "unknown"
+    except Exception:  # noqa: BLE001 - provenance must not stop a run
+        return "unknown"
 
 
 def cpu_count() -> int:
@@ -179,6 +206,7 @@ def run_provenance() -> dict[str, str | int]:
         "hdf5_version": hdf5_lib,
         "platform": platform.platform(),
         "cpu_model": cpu_model(),
+        "cpu_target": cpu_target(),
         "cpu_count": cpu_count(),
         "numba_threads": numba_threads(),
         "date_created": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),

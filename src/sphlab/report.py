@@ -29,6 +29,7 @@ from sphlab.analysis import (
     predicted_mu_limit,
 )
 from sphlab.io import write_atomically
+from sphlab.provenance import target_text
 from sphlab.study import (
     DIMENSIONLESS,
     KINDS,
@@ -1353,7 +1354,7 @@ def provenance_line(prov: dict | None, command: str | None = None) -> str:
         ("Snakemake", "snakemake_version")) if key in prov)
     text = (f"Made {get('date_created')} by sphlab {get('sphlab_version')} (commit {commit}, "
             f"sources sha256 {str(get('sphlab_source_sha256'))[:16]}; {libs}; "
-            f"{get('cpu_model')}).")
+            f"{get('cpu_model')}{target_text(prov)}).")
     if not command:
         return text
     if commit == "none":
