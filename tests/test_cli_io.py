@@ -414,3 +414,17 @@ def test_a_movie_stopped_at_any_point_replaces_nothing(tmp_path):
         assert sorted(p.name for p in tmp_path.iterdir()) == ["r.gif", "r.mp4", "r.nc"]
     assert movie.write_movie(ds, mp4, gif, check=lambda: None) == n
     assert mp4.stat().st_size > 1000 and gif.read_bytes()[:3] == b"GIF"
+
+
+def test_a_movie_beyond_the_memory_is_refused_before_the_record_is_loaded(tmp_path, capsys,
+                                                                          monkeypatch):
+    from sphlab import limits
+
+    run = tmp_path / "r.nc"
+    assert main(["run", CONFIG, "-o", str(run), *TINY, "--set", "time.save_every=5"]) == 0
+    capsys.readouterr()
+    monkeypatch.setattr(limits, "default_max_memory", lambda: 0.2e9)  # below the 0.3 GB base
+    assert main(["movie", str(run), "-o", str(tmp_path / "m.mp4"), "--max-frames", "200"]) == 2
+    err = capsys.readouterr().err
+    assert "with --max-frames 200 needs about" in err and "expected at most 0.2 GB" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.nc"]
