@@ -529,3 +529,8 @@ def test_run_summary_gives_the_kinetic_energy_left_against_its_largest():
     assert row["kinetic_end_over_max"] == pytest.approx(1 / 16, rel=1e-12)
     still = A.run_summary(A.analyse_run(_record(np.full((2, 3), 0.5), np.full((2, 3), 0.5))))
     assert still["kinetic_end"] == 0.0 and np.isnan(still["kinetic_end_over_max"])
+
+
+def test_run_summary_says_whether_the_run_has_a_front():
+    assert A.run_summary(A.analyse_run(_pool_record("dam_break")))["has_front"] is True
+    assert A.run_summary(A.analyse_run(_pool_record("balloon")))["has_front"] is False

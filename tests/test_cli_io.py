@@ -375,6 +375,7 @@ def test_movie_writes_an_mp4_and_a_gif_from_a_run_record(tmp_path, capsys):
     (["-o", "{d}/m.mp4", "--max-frames", "2001"], "--max-frames: got 2001; expected at most 2000"),
     (["-o", "{d}/m.mp4", "--fps", "500"], "--fps: got 500; expected at most 120"),
     (["-o", "{d}"], "expected a file name ending in .mp4"),
+    (["-o", "{d}/m.mp4", "--gif", "{d}/r.nc/x.gif"], "--gif"),
 ])
 def test_movie_refuses_bad_arguments_and_writes_nothing(tmp_path, capsys, extra, said):
     run = tmp_path / "r.nc"
@@ -424,7 +425,27 @@ def test_a_movie_beyond_the_memory_is_refused_before_the_record_is_loaded(tmp_pa
     assert main(["run", CONFIG, "-o", str(run), *TINY, "--set", "time.save_every=5"]) == 0
     capsys.readouterr()
     monkeypatch.setattr(limits, "default_max_memory", lambda: 0.2e9)  # below the 0.3 GB base
+    monkeypatch.setattr(sphlab.io, "open_run", lambda *a, **k: pytest.fail("loaded"))
     assert main(["movie", str(run), "-o", str(tmp_path / "m.mp4"), "--max-frames", "200"]) == 2
     err = capsys.readouterr().err
     assert "with --max-frames 200 needs about" in err and "expected at most 0.2 GB" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.nc"]
+
+
+
+def test_movie_names_the_flag_and_the_file_that_cannot_be_written(tmp_path, capsys):
+    """A --gif that is a directory is refused as --gif (it was named -o/--output); a GIF
+    that cannot be written is named as the GIF, not as the MP4."""
+    run = tmp_path / "r.nc"
+    assert main(["run", CONFIG, "-o", str(run), *TINY, "--set", "time.save_every=5"]) == 0
+    (tmp_path / "d.gif").mkdir()
+    capsys.readouterr()
+    assert main(["movie", str(run), "-o", str(tmp_path / "m.mp4"), "--gif",
+                 str(tmp_path / "d.gif")]) == 2
+    err = capsys.readouterr().err
+    assert "--gif" in err and "-o/--output" not in err
+    gif = "/proc/sphlab_test_preview.gif"  # a folder where no file can be made, even by root
+    mp4 = tmp_path / "new" / "m.mp4"
+    assert main(["movie", str(run), "-o", str(mp4), "--gif", gif]) == 1
+    assert f"cannot write {gif!r}" in capsys.readouterr().err
+    assert not mp4.parent.exists()  # the MP4 is not kept, nor the folder made for it

@@ -337,14 +337,16 @@ def test_a_figure_file_names_the_code_that_made_it(tmp_path):
     assert b"/Creator (sphlab " in (tmp_path / "f.pdf").read_bytes()
 
 
-@pytest.mark.parametrize("front_speed, defined", [([float("nan"), float("nan")], False),
-                                                  ([1.9, float("nan")], True)])
-def test_the_front_is_defined_only_where_a_run_has_one(tmp_path, front_speed, defined):
+@pytest.mark.parametrize("has_front, defined", [([False, False], False),
+                                                ([True, False], True), ([True, True], True)])
+def test_the_front_is_defined_only_where_a_run_has_one(tmp_path, has_front, defined):
     """A dam-break sweep whose columns fill the box (a tank at rest) has no front: the
-    report's definitions leave it out; one run with a front keeps it."""
+    report's definitions leave it out; one run with a front keeps it, even when no run
+    has a front speed (a short run: too few frames to fit one)."""
     grid = {"mu": {"key": "physics.mu", "values": [0.1, 0.2]}}
     table = pd.DataFrame({"mu": [0.1, 0.2], "point": ["mu~0.1", "mu~0.2"], "status": "ok",
-                          "t_end": 3.0, "front_speed": front_speed,
+                          "t_end": 3.0, "front_speed": [float("nan")] * 2,
+                          "has_front": has_front,
                           "kinetic_end_over_max": [0.0066, 0.0056], "n_fluids": 1})
     sw = {"spec": {"grid": grid, "options": {"metric": "kinetic_end_over_max"}},
           "summary": _csv(tmp_path, table), "scenario": "dam_break"}

@@ -412,6 +412,13 @@ def test_a_grid_that_would_run_a_point_twice_or_split_its_path_is_refused(grid, 
     assert str(info.value).startswith(f"sweeps.s: {key}: got ") and expected in str(info.value)
 
 
+def test_points_that_differ_only_in_the_checkpoint_interval_are_two_points():
+    """The check compares whole configs: time.checkpoint_every changes no result (the
+    workflow does not rerun for it) but is a value the user swept."""
+    grid = {"every": {"key": "time.checkpoint_every", "values": [10.0, 60.0]}}
+    assert len(study.check_study({"s": _sweep(grid=grid)})["s"]) == 2
+
+
 def test_a_value_given_twice_in_two_spellings_is_refused_naming_both_points():
     """'1e2' (quoted: a string) and 100 are two paths, kappa~1e2 and kappa~100, but one
     run: refused at the DAG, not found when the analysis cannot unstack the sweep."""

@@ -3,7 +3,7 @@
 # A box-wide column of water (1 m x 0.4 m, N = 2,500, 32 rows) released from its lattice,
 # 3 s, over kappa x mu. The energy check is off so that a run gaining energy goes on and
 # its growth shows; the heat map is KE(t_end) / max KE: small where the start-up slosh has
-# died away, near 1 where the method gains energy from rest. 9 runs, about a minute.
+# died away, near 1 where the method gains energy from rest. 9 runs, under a minute.
 sweeps:
   tank:
     config: config/scenarios/dam_break.yaml

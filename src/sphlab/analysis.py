@@ -775,6 +775,7 @@ def run_summary(an: xr.Dataset) -> dict:
         "t_end_config": float(an.attrs.get("t_end", np.nan)),
         "n_capacity": an.attrs.get("n_capacity", an.attrs.get("N")),
         "n_initial": an.attrs.get("n_initial", an.attrs.get("N")),
+        "has_front": "front" in an.variables,  # a dam-break column that leaves floor free
         "front_speed": front_speed(an),
         "max_compression": float(np.nanmax(an["max_compression"].values)),
         "energy_ratio_end": float(e_end / e[0]) if e[0] != 0 else np.nan,

@@ -111,7 +111,7 @@ def _parser() -> argparse.ArgumentParser:
                     help=f"frames per second (default 20, at most {MAX_MOVIE_FPS})")
     mv.add_argument("--max-frames", type=_positive_int, default=120,
                     help=f"at most this many frames (default 120, at most {MAX_MOVIE_FRAMES}: "
-                         "each is kept in memory, 0.9 MB)")
+                         "each is kept in memory, about 2 MB with its GIF copy)")
     mv.add_argument("--color-by", choices=("fluid", "speed"), default=None,
                     help="colour by fluid with a legend or by |v| with a colour bar "
                          "(default: fluid when the run has two fluids, else speed)")
@@ -203,10 +203,16 @@ def _write_failure(out: str, exc: BaseException) -> str:
 
     parent = Path(out).parent if str(Path(out).parent) else Path(".")
     try:
-        free = shutil.disk_usage(parent).free
+        usage = shutil.disk_usage(parent)
     except OSError:
-        free = None
-    if getattr(exc, "errno", None) == errno.ENOSPC or (free is not None and free < 2**20):
+        usage = None
+    code = getattr(exc, "errno", None)
+    other = (errno.ENOENT, errno.EACCES, errno.EPERM, errno.EROFS, errno.EISDIR,
+             errno.ENOTDIR)  # errors that say why themselves, whatever the free space
+    nearly_full = (usage is not None and usage.total > 0 and usage.free < 2**20
+                   and code not in other)  # (a pseudo file system such as /proc has none)
+    if code in (errno.ENOSPC, errno.EDQUOT) or nearly_full:
+        free = usage.free if usage is not None else "?"
         return f"the disk holding {str(parent)!r} is full ({free} bytes free)"
     if getattr(exc, "errno", None) == errno.EROFS:
         return f"{str(parent)!r} is on a read-only file system"
@@ -731,9 +737,9 @@ def _movie(args) -> int:
                   file=sys.stderr)
             return EXIT_USAGE
     try:
-        for path in (args.output, args.gif):
+        for flag, path in (("-o/--output", args.output), ("--gif", args.gif)):
             if path is not None:
-                check_output(path, [args.file])
+                check_output(path, [args.file], option=flag)
     except OutputPathError as exc:
         print(f"sphlab: movie: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -784,14 +790,16 @@ def _movie(args) -> int:
                     color_by=args.color_by, title=args.title, progress=progress, check=check)
     except OSError as exc:
         remove_made_dirs(made)
-        print(f"sphlab: movie: cannot write {args.output!r}: "
-              f"{_write_failure(args.output, exc)}", file=sys.stderr)
+        named = {str(Path(f)): f for f in (args.output, args.gif) if f is not None}
+        target = named.get(str(exc.filename), args.output)
+        print(f"sphlab: movie: cannot write {target!r}: {_write_failure(target, exc)}",
+              file=sys.stderr)
         return EXIT_ERROR
     except BaseException:
         remove_made_dirs(made)
         raise
     wrote = args.output + (f" and {args.gif}" if args.gif else "")
-    print(f"sphlab: wrote {wrote} ({n} frames at {args.fps} fps)", file=sys.stderr)
+    print(f"sphlab: wrote {wrote} ({n} frame{'s' * (n != 1)} at {args.fps} fps)", file=sys.stderr)
     note = _status_note(args.file)
     if note:
         print(f"sphlab: movie: note: {note}", file=sys.stderr)

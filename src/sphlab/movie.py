@@ -21,6 +21,9 @@ KEY_AXES = (0.83, 0.1, 0.025, 0.82)
 # and axes pads (0.4 + 0.5), the marker (handlelength 2.0), the gap to the text (0.8), with
 # 0.5 to spare
 LEGEND_SPACE_EM = 4.2
+# the shortest delay of a GIF frame that viewers honour (browsers show shorter ones at
+# 100 ms): above 100 fps a preview plays slower than its movie
+GIF_MIN_DELAY_MS = 20
 
 
 def draw_key(fig, ds: xr.Dataset, color_by: str, speed_scatter) -> None:
@@ -168,18 +171,22 @@ def write_movie(ds: xr.Dataset, mp4: str | os.PathLike, gif: str | os.PathLike |
     targets = [(Path(mp4), ".mp4", lambda tmp: _write_mp4(tmp, frames, fps))]
     if gif is not None:
         small = [f[::2, ::2] for f in frames[::2]]
+        delay = max(2000 / fps, GIF_MIN_DELAY_MS)  # two movie frames a preview frame
         targets.append((Path(gif), ".gif", lambda tmp: iio.imwrite(
-            tmp, np.stack(small), extension=".gif", duration=2000 / fps, loop=0)))
+            tmp, np.stack(small), extension=".gif", duration=delay, loop=0)))
     temps = []
     try:
         for target, suffix, write in targets:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=temp_prefix(target, 12 + len(suffix)),
-                                       suffix=suffix, dir=target.parent)
-            os.close(fd)
-            temps.append(Path(tmp))
-            os.chmod(tmp, file_mode())
-            write(Path(tmp))
+            try:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                fd, tmp = tempfile.mkstemp(prefix=temp_prefix(target, 12 + len(suffix)),
+                                           suffix=suffix, dir=target.parent)
+                os.close(fd)
+                temps.append(Path(tmp))
+                os.chmod(tmp, file_mode())
+                write(Path(tmp))
+            except OSError as exc:  # named by its target, not by the temporary file
+                raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from exc
             if check is not None:
                 check()
         for (target, _, _), tmp in zip(targets, temps):

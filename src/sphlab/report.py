@@ -1118,12 +1118,14 @@ def _uses(sw: dict) -> set[str]:
 
 def _has_front(sw: dict) -> bool:
     """Whether a dam-break sweep's runs have a front to define: not where every column
-    fills the box's width (a tank at rest, the two-fluid layers), whose front_speed is NaN
-    in the summary table; a sweep without a table yet is taken to have one."""
+    fills the box's width (a tank at rest, the two-fluid layers; the summary's
+    ``has_front``, from :func:`sphlab.analysis.has_dam_break_front`), whatever their
+    front speed (NaN also for a short run); a table without the column is taken to have
+    one."""
     table = _summary_of(sw)
-    if table is None or "front_speed" not in table.columns:
+    if table is None or "has_front" not in table.columns:
         return True
-    return bool(table["front_speed"].notna().any())
+    return bool(table["has_front"].astype(bool).any())
 
 
 def _summary_of(sw: dict) -> pd.DataFrame | None:

@@ -816,7 +816,7 @@ def check_sweep(sweep: str, spec: Mapping[str, Any],
     out, cfgs, first_of = {}, {}, {}
     for p in pts:  # each point's values checked before the points are named elsewhere
         cfg = cfgs[p] = resolve_point(sweep, spec, p)
-        digest = cfg.results_sha256()
+        digest = json.dumps(cfg.to_dict(), sort_keys=True)  # every key, checkpoint_every too
         if digest in first_of:
             raise StudyError(sweep, None, "grid", [first_of[digest], p],
                              "points that make different runs (these two resolve to the "
