@@ -449,3 +449,33 @@ def test_movie_names_the_flag_and_the_file_that_cannot_be_written(tmp_path, caps
     assert main(["movie", str(run), "-o", str(mp4), "--gif", gif]) == 1
     assert f"cannot write {gif!r}" in capsys.readouterr().err
     assert not mp4.parent.exists()  # the MP4 is not kept, nor the folder made for it
+
+
+def test_a_signal_during_the_movies_renames_lets_both_finish(tmp_path):
+    """A signal between the MP4's rename and the GIF's would have left a new movie beside
+    an old preview: there it is noted, both are renamed, and the command ends as one whose
+    signal came late."""
+    from contextlib import contextmanager
+
+    from sphlab import movie
+    from sphlab.signals import StopFlag
+
+    run = tmp_path / "r.nc"
+    assert main(["run", CONFIG, "-o", str(run), *TINY, "--set", "time.save_every=5"]) == 0
+    mp4, gif = tmp_path / "r.mp4", tmp_path / "r.gif"
+    mp4.write_bytes(b"old movie")
+    gif.write_bytes(b"old preview")
+    with sphlab.open_run(run) as ds:
+        ds = ds.load()
+    flag = StopFlag(raise_first=True)
+
+    @contextmanager
+    def renaming():
+        with flag.noting():
+            os.kill(os.getpid(), signal.SIGINT)  # handled before the first rename
+            yield
+
+    with flag.installed():
+        movie.write_movie(ds, mp4, gif, renaming=renaming)
+    assert flag() and flag.signum == signal.SIGINT
+    assert mp4.read_bytes()[:4] != b"old " and gif.read_bytes()[:3] == b"GIF"

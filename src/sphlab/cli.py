@@ -787,7 +787,8 @@ def _movie(args) -> int:
             if path is not None:
                 made = make_dirs(Path(path).parent) + made  # the last made first
         write_movie(ds, args.output, args.gif, fps=args.fps, max_frames=args.max_frames,
-                    color_by=args.color_by, title=args.title, progress=progress, check=check)
+                    color_by=args.color_by, title=args.title, progress=progress, check=check,
+                    renaming=args.stop.noting)
     except OSError as exc:
         remove_made_dirs(made)
         named = {str(Path(f)): f for f in (args.output, args.gif) if f is not None}

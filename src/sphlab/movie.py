@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from collections.abc import Callable
@@ -143,7 +144,8 @@ def write_movie(ds: xr.Dataset, mp4: str | os.PathLike, gif: str | os.PathLike |
                 fps: int = 20, max_frames: int = 120, color_by: str | None = None,
                 title: str | None = None,
                 progress: Callable[[int, int], None] | None = None,
-                check: Callable[[], None] | None = None) -> int:
+                check: Callable[[], None] | None = None,
+                renaming: Callable[[], contextlib.AbstractContextManager] | None = None) -> int:
     """Render the run to an MP4 and (``gif`` not None) a half-size GIF preview of every 2nd
     frame. Both are written to temporary files beside their targets and renamed only when
     both are complete, so an error or an interrupt leaves neither changed.
@@ -153,7 +155,9 @@ def write_movie(ds: xr.Dataset, mp4: str | os.PathLike, gif: str | os.PathLike |
     workflow gives sweep and point). progress(k, n) is called after each rendered frame;
     check() after each frame, after each file and just before the renames (it raises to
     stop: a signal's exception that a C extension or the encoder's pipe swallowed is seen
-    there, before anything is replaced). Returns the number of frames.
+    there, before anything is replaced). ``renaming()``: the context the renames run in
+    (the CLI's notes a signal there instead of raising, so both files or neither are
+    replaced). Returns the number of frames.
     """
     import imageio.v3 as iio
 
@@ -189,8 +193,9 @@ def write_movie(ds: xr.Dataset, mp4: str | os.PathLike, gif: str | os.PathLike |
                 raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from exc
             if check is not None:
                 check()
-        for (target, _, _), tmp in zip(targets, temps):
-            os.replace(tmp, target)
+        with (renaming or contextlib.nullcontext)():
+            for (target, _, _), tmp in zip(targets, temps):
+                os.replace(tmp, target)
     finally:
         for tmp in temps:
             tmp.unlink(missing_ok=True)

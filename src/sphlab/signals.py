@@ -123,6 +123,18 @@ class StopFlag:
         self._stop_now()
 
     @contextmanager
+    def noting(self):
+        """A section in which a first signal is only noted, not raised, in a command that
+        raises at once (``raise_first``): for steps that must finish together (two files
+        renamed into place); the command then ends as one whose signal came late
+        (:func:`sphlab.cli._signal_seen_late`: 128 + the signal, its output written)."""
+        raise_first, self.raise_first = self.raise_first, False
+        try:
+            yield
+        finally:
+            self.raise_first = raise_first
+
+    @contextmanager
     def critical(self):
         """A section that a repeated signal must not break (it acts after it)."""
         self._critical += 1
