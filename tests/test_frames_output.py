@@ -242,3 +242,16 @@ def test_an_open_side_is_drawn_dashed_not_as_a_wall():
     draw_boundary(ax, {"domain": [0.0, 1.0, 0.0, 1.0], "open_sides": "none"})
     assert len(ax.patches) == 1
     plt.close(fig)
+
+
+def test_the_gif_preview_halves_a_frame_by_the_mean_of_2_by_2_blocks():
+    """Every second pixel lost most one-pixel particles and the strokes of the text; the
+    block mean keeps a trace of each (rounded to the nearest level)."""
+    frame = np.zeros((4, 6, 3), np.uint8)
+    frame[1, 1] = 255  # a one-pixel particle at an odd pixel: striding dropped it
+    frame[2:4, 4:6] = [10, 20, 31]
+    small = movie.half_size(frame)
+    assert small.shape == (2, 3, 3) and small.dtype == np.uint8
+    assert small[0, 0].tolist() == [64, 64, 64]  # (255 + 3 x 0) / 4, rounded
+    assert small[1, 2].tolist() == [10, 20, 31] and small[0, 2].tolist() == [0, 0, 0]
+    assert movie.half_size(np.zeros((5, 7, 3), np.uint8)).shape == (2, 3, 3)  # odd: cropped

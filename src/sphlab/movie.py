@@ -174,7 +174,7 @@ def write_movie(ds: xr.Dataset, mp4: str | os.PathLike, gif: str | os.PathLike |
             check()
     targets = [(Path(mp4), ".mp4", lambda tmp: _write_mp4(tmp, frames, fps))]
     if gif is not None:
-        small = [f[::2, ::2] for f in frames[::2]]
+        small = [half_size(f) for f in frames[::2]]
         delay = max(2000 / fps, GIF_MIN_DELAY_MS)  # two movie frames a preview frame
         targets.append((Path(gif), ".gif", lambda tmp: iio.imwrite(
             tmp, np.stack(small), extension=".gif", duration=delay, loop=0)))
@@ -200,6 +200,14 @@ def write_movie(ds: xr.Dataset, mp4: str | os.PathLike, gif: str | os.PathLike |
         for tmp in temps:
             tmp.unlink(missing_ok=True)
     return len(frames)
+
+
+def half_size(frame: np.ndarray) -> np.ndarray:
+    """An RGB frame at half its width and height, each pixel the mean of a 2 x 2 block
+    (a box filter: taking every second pixel lost most particles and the text's strokes)."""
+    h, w = frame.shape[0] // 2 * 2, frame.shape[1] // 2 * 2
+    blocks = frame[:h, :w].reshape(h // 2, 2, w // 2, 2, -1).astype(np.uint16)
+    return ((blocks.sum(axis=(1, 3)) + 2) // 4).astype(np.uint8)
 
 
 def frame_indices(n_t: int, max_frames: int) -> np.ndarray:
