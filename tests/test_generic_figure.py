@@ -128,3 +128,24 @@ def test_the_snapshots_of_a_generic_sweep_tell_two_fluids_apart():
     (legend,) = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
     assert [t.get_text() for t in legend.get_texts()] == ["water"]
     plt.close(fig)
+
+
+def test_the_value_labels_of_one_parameter_stay_inside_the_axes():
+    """The rightmost run's value was written rightwards, past the axes' edge."""
+    import matplotlib.pyplot as plt
+
+    grid = {"mu": {"key": "physics.mu", "values": [0.05, 0.1, 0.2, 1.0]}}
+    table = pd.DataFrame({"mu": [0.05, 0.1, 0.2, 1.0],
+                          "point": ["mu~0.05", "mu~0.1", "mu~0.2", "mu~1.0"], "status": "ok",
+                          "kinetic_end_over_max": [0.961, 0.993, 0.465, 0.00549]})
+    fig = plotting.fig_metric(_data(grid, table, "kinetic_end_over_max"))
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    box = ax.get_window_extent()
+    labels = [c for c in ax.texts if c.get_text() in ("0.961", "0.993", "0.465", "0.00549")]
+    assert len(labels) == 4
+    for label in labels:
+        extent = label.get_window_extent()
+        assert box.x0 <= extent.x0 and extent.x1 <= box.x1, label.get_text()
+        assert extent.y1 <= box.y1, label.get_text()
+    plt.close(fig)

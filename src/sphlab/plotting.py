@@ -1079,10 +1079,13 @@ def fig_metric(data):
         ok = order[~bad[order]]
         if ok.size:
             ax.plot(x[ok], y[ok], "o-", color=OKABE_ITO[0], label="ok")
+            right = x[ok].max() if numeric else x[ok][-1]
             for xi, yi in zip(x[ok], y[ok]):  # readable however far an unstable run lies
-                if np.isfinite(yi):
+                if np.isfinite(yi):  # the rightmost label leftwards: inside the axes
+                    last = xi == right and x[ok].size > 1
                     ax.annotate(f"{yi:.3g}", (xi, yi), textcoords="offset points",
-                                xytext=(4, 5), fontsize=7, color=OKABE_ITO[0])
+                                xytext=(-4, 5) if last else (4, 5), fontsize=7,
+                                ha="right" if last else "left", color=OKABE_ITO[0])
         stopped = bad & np.isfinite(y)
         if stopped.any():
             ax.plot(x[stopped], y[stopped], "X", ls="none", ms=10, color=OKABE_ITO[3],
@@ -1103,6 +1106,7 @@ def fig_metric(data):
         ax.set_ylabel(column_label(metric))
         ax.set_title(f"{data.name}: {column_label(metric, unit=False)}", fontsize=9)
         ax.grid(alpha=0.3)
+        ax.margins(y=0.12)  # room above the highest point for its value's label
         # below the axes: a marker at the axis edge stays in view
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.18))
         return fig
