@@ -479,3 +479,52 @@ def test_a_signal_during_the_movies_renames_lets_both_finish(tmp_path):
         movie.write_movie(ds, mp4, gif, renaming=renaming)
     assert flag() and flag.signum == signal.SIGINT
     assert mp4.read_bytes()[:4] != b"old " and gif.read_bytes()[:3] == b"GIF"
+
+
+def test_a_record_without_rho_is_refused_by_every_reader(tmp_path, capsys):
+    """export wrote .vtu files without rho where info, snapshot and movie refused the same
+    record; the README says each export file holds rho."""
+    import xarray as xr
+
+    run = tmp_path / "r.nc"
+    assert main(["run", CONFIG, "-o", str(run), *TINY]) == 0
+    bad = tmp_path / "no_rho.nc"
+    with xr.open_dataset(run, decode_times=False) as ds:
+        ds.drop_vars("rho").to_netcdf(bad)
+    capsys.readouterr()
+    for command in (["export", str(bad), "-o", str(tmp_path / "vtk")],
+                    ["snapshot", str(bad), "-o", str(tmp_path / "s.png")],
+                    ["movie", str(bad), "-o", str(tmp_path / "m.mp4")]):
+        assert main(command) != 0, command
+        assert "lacks the variables ['rho']" in capsys.readouterr().err, command
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["no_rho.nc", "r.nc"]
+
+
+def test_snapshot_and_movie_refuse_times_that_do_not_increase(tmp_path, capsys):
+    """Every frame at t = 0: export refused it, snapshot drew one panel with a warning
+    per time and movie made a movie of it."""
+    import netCDF4
+
+    run = tmp_path / "r.nc"
+    assert main(["run", CONFIG, "-o", str(run), *TINY, "--set", "time.save_every=5"]) == 0
+    with netCDF4.Dataset(run, "a") as ds:
+        ds["time"][:] = 0.0
+    capsys.readouterr()
+    for command in (["snapshot", str(run), "-o", str(tmp_path / "s.png")],
+                    ["movie", str(run), "-o", str(tmp_path / "m.mp4")],
+                    ["export", str(run), "-o", str(tmp_path / "vtk")]):
+        assert main(command) != 0, command
+        assert "at frame 1 after 0.0; expected increasing times" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["r.nc"]
+
+
+def test_the_export_of_a_partial_record_is_named_by_its_run(tmp_path):
+    import shutil as sh
+
+    run = tmp_path / "r.nc"
+    assert main(["run", CONFIG, "-o", str(run), *TINY]) == 0
+    partial = tmp_path / "r.nc.partial"
+    sh.copy(run, partial)
+    assert main(["export", str(partial), "-o", str(tmp_path / "vtk")]) == 0
+    names = sorted(p.name for p in (tmp_path / "vtk").iterdir())
+    assert names[:2] == ["r.pvd", "r_0000.vtu"], names  # not r.nc.pvd, r.nc_0000.vtu

@@ -63,8 +63,7 @@ class CheckpointInTheWay(ValueError):
             f"{str(ckpt)!r} holds the checkpoint of an unfinished run of {str(out)!r}"
             + (f" (with its partial record {str(partial)!r})" if os.path.lexists(partial)
                else "")
-            + "; expected --resume (resume=True) to go on from it, or remove it to "
-            "start afresh")
+            + "; expected --resume to go on from it, or remove it to start afresh")
 
 
 def refuse_unresumed(ckpt: Path, partial: Path, out: Path, resume: bool) -> None:

@@ -128,8 +128,9 @@ def _parser() -> argparse.ArgumentParser:
                          "name beyond this one's removed)")
     ex.add_argument("--name", default=None,
                     help="the series' file name, NAME.pvd and NAME_0000.vtu, ... (default: "
-                         "the record's name without .nc; the runs of a sweep share names "
-                         "such as kappa~100.0, so give each its own NAME or directory)")
+                         "the record's name without .nc or .nc.partial; the runs of a sweep "
+                         "share names such as kappa~100.0, so give each its own NAME or "
+                         "directory)")
     c = sub.add_parser("compile", help="compile the numba kernels before the first run, "
                        "in parallel (kept in numba's cache)",
                        description="Compile every kernel a run may call, for the argument "
@@ -219,6 +220,9 @@ def _write_failure(out: str, exc: BaseException) -> str:
     return str(exc) or type(exc).__name__
 
 
+READERS = ("info", "snapshot", "movie", "export")  # commands that only read records
+
+
 def main(argv: list[str] | None = None) -> int:
     from sphlab.signals import WORDS, Interrupted, StopFlag
 
@@ -227,6 +231,10 @@ def main(argv: list[str] | None = None) -> int:
     args.command_line = "sphlab " + " ".join(argv)  # for the record's history and logs
     if args.command != "run" and hasattr(signal, "SIGPIPE"):
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # a closed pipe ends output quietly
+    if args.command in READERS and "netCDF4" not in sys.modules:
+        # a run's writer holds an HDF5 lock on its .partial record: a reader would be
+        # refused as if the file were damaged ("HDF error"); readers only read
+        os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
     flag = StopFlag(raise_first=args.command != "run")
     commands = {"info": _info, "scenarios": _scenarios, "keys": _keys, "snapshot": _snapshot,
                 "movie": _movie, "export": _export, "compile": _compile, "server": _server}
@@ -684,6 +692,10 @@ def _snapshot(args) -> int:
             remove_made_dirs(made)
             print(f"sphlab: snapshot: cannot write {args.output!r}: "
                   f"{_write_failure(args.output, exc)}", file=sys.stderr)
+            return EXIT_ERROR
+        except RuntimeError as exc:  # netCDF: a damaged chunk, found only when read
+            remove_made_dirs(made)
+            print(f"sphlab: snapshot: cannot read {args.file!r}: {exc}", file=sys.stderr)
             return EXIT_ERROR
         except BaseException:
             remove_made_dirs(made)

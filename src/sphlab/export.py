@@ -59,6 +59,7 @@ from sphlab.io import (
     RECORD_LAYOUT,
     RECORD_VARIABLES,
     RecordError,
+    check_frame_times,
     check_record,
     check_variable,
     file_mode,
@@ -82,6 +83,16 @@ class ExportError(Exception):
     def __init__(self, message: str, *, usage: bool = False):
         super().__init__(message)
         self.usage = usage
+
+
+def default_name(record: Path) -> str:
+    """The series' name of a record: its file name without ``.nc`` (an unfinished run's
+    ``run.nc.partial`` too: ``run``)."""
+    name = record.name
+    for suffix in (".partial", ".nc"):
+        if name.endswith(suffix) and len(name) > len(suffix):
+            name = name[: -len(suffix)]
+    return name if name != record.name else record.stem
 
 
 def frame_name(stem: str, index: int, n_frames: int) -> str:
@@ -201,25 +212,7 @@ def _check_exported(ds: netCDF4.Dataset) -> None:
         elif dims == ("particle",):
             check_variable(ds, name, dims, "iuf", "a float or integer type")
         # other layouts, e.g. (particle, k), are not exported
-    if "time" in ds.variables and ds.dimensions["time"].size:
-        var = ds["time"]
-        t = np.asarray(var[:], dtype=np.float64)  # the record is read unmasked
-        fill = getattr(var, "_FillValue", netCDF4.default_fillvals["f8"])
-        unwritten = np.flatnonzero(t == fill)
-        if unwritten.size:
-            raise RecordError(f"time: frame {int(unwritten[0])} holds the fill value "
-                              f"{float(fill)!r} (never written); expected the time of "
-                              "every frame")
-        bad = np.flatnonzero(~np.isfinite(t))
-        if bad.size:
-            raise RecordError(f"time: got {float(t[bad[0]])!r} at frame {int(bad[0])}; expected "
-                              "finite times (the .pvd orders the frames by them)")
-        back = np.flatnonzero(np.diff(t) <= 0)
-        if back.size:
-            k = int(back[0])
-            raise RecordError(f"time: got {float(t[k + 1])!r} at frame {k + 1} after "
-                              f"{float(t[k])!r}; "
-                              "expected increasing times")
+    check_frame_times(ds, " (the .pvd orders the frames by them)")
 
 
 def _check_stop(stop) -> None:
@@ -270,7 +263,7 @@ def export_vtk(run: str | os.PathLike, out_dir: str | os.PathLike, stop=None,
         n_frames = ds.dimensions["time"].size
         if n_frames == 0:
             raise ExportError(f"{str(run)!r} has no saved frames")
-        stem = run.stem if name is None else name
+        stem = default_name(run) if name is None else name
         names = [frame_name(stem, i, n_frames) for i in range(n_frames)]
         problem = _targets_problem(run, out_dir, [*names, f"{stem}.pvd"])
         if problem:

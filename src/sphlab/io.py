@@ -432,7 +432,7 @@ RECORD_LAYOUT: dict[str, tuple[tuple[str, ...], str, str]] = {
 RECORD_VARIABLES = {
     "info": ("x", "y", "u", "v", "rho", "fluid", "time", "rho0"),
     "snapshot": ("x", "y", "u", "v", "rho", "fluid", "time"),
-    "export": ("x", "y", "u", "v", "time"),
+    "export": ("x", "y", "u", "v", "rho", "time"),
 }
 #: global attributes that info and snapshot read: one finite number each
 RECORD_NUMBERS = ("dt", "h", "spacing", "n_steps", "save_every", "kappa", "mu", "beta")
@@ -541,7 +541,8 @@ def check_record(ds: netCDF4.Dataset, command: str) -> None:
                           "[xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax (m)")
     if command == "info":
         _numbers(attrs, "g", 2, "two finite numbers [g_x, g_y] (m s-2)")
-    if command == "snapshot":
+    if command == "snapshot":  # also what sphlab movie reads
+        check_frame_times(ds, " (the panels and frames are picked by them)")
         if attrs.get("boundary") == "circle" and "circle_r_max" in attrs:
             r = _numbers(attrs, "circle_r_max", 1, "a finite number > 0 (m)")
             if not r[0] > 0:
@@ -552,6 +553,29 @@ def check_record(ds: netCDF4.Dataset, command: str) -> None:
             if problem:
                 raise RecordError(f"its attribute 'obstacles' is {_shown(attrs['obstacles'])}"
                                   f"; expected {problem}")
+
+
+def check_frame_times(ds: netCDF4.Dataset, why: str = "") -> None:
+    """RecordError unless every saved frame has a time (not the fill value), finite and
+    increasing; ``why``: what the command needs them for, said after 'finite times'."""
+    if "time" not in ds.variables or not ds.dimensions["time"].size:
+        return
+    var = ds["time"]
+    t = np.asarray(var[:], dtype=np.float64)  # the record is read unmasked
+    fill = getattr(var, "_FillValue", netCDF4.default_fillvals["f8"])
+    unwritten = np.flatnonzero(t == fill)
+    if unwritten.size:
+        raise RecordError(f"time: frame {int(unwritten[0])} holds the fill value "
+                          f"{float(fill)!r} (never written); expected the time of every frame")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise RecordError(f"time: got {float(t[bad[0]])!r} at frame {int(bad[0])}; expected "
+                          f"finite times{why}")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        k = int(back[0])
+        raise RecordError(f"time: got {float(t[k + 1])!r} at frame {k + 1} after "
+                          f"{float(t[k])!r}; expected increasing times")
 
 
 def open_record(path: str | os.PathLike) -> netCDF4.Dataset:
@@ -594,8 +618,10 @@ def summarize(path: str | os.PathLike) -> str:
             f"{path}",
             f"  scenario      {a.get('scenario')}  ({a.get('title', '')})",
             f"  status        {a.get('status')}"
-            + (f" at step {a.get('unstable_step')}: {a.get('unstable_reason')}"
-               if a.get("status") != "ok" else ""),
+            + ("" if a.get("status") == "ok"
+               else f" (a partial record: {n_frames} frames saved so far)"
+               if a.get("status") == "running"
+               else f" at step {a.get('unstable_step')}: {a.get('unstable_reason')}"),
             f"  particles     {_particle_counts(ds)}  fluids {a.get('fluid_names')}",
             f"  density       {a.get('density_formulation', 'seed')}, rest densities "
             f"{[float(v) for v in np.atleast_1d(a.get('fluid_rho0', []))]} kg m-3",

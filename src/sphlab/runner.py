@@ -249,7 +249,7 @@ def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop
     keep = getattr(stop, "keep_on_abort", None)
     if keep is not None:  # a repeated signal leaves them, and says so
         keep(ckpt, partial)
-    again = f"remove it and {ckpt.name} to start afresh"
+    again = f"remove it and {str(ckpt)!r} to start afresh"
     problem = checkpoint.unreadable(partial, state.n_frames)
     if problem:
         raise checkpoint.CheckpointError(f"{partial}: the partial record cannot be read "
