@@ -202,3 +202,19 @@ def test_the_memory_of_wide_kernels_counts_their_neighbour_lists(tmp_path, capsy
     code = main(["run", config, "-o", str(tmp_path / "r.nc"), "--quiet", "--set",
                  "particles.n_particles=3000000", "--max-memory-gb", "4"])
     assert code == 2 and "particles.n_particles" in capsys.readouterr().err  # as before
+
+
+def test_a_file_system_of_no_size_is_not_called_full(monkeypatch, tmp_path):
+    """/sys and /proc report 0 bytes in all: a run's output there was refused as 'a
+    record that fits on the disk ... 0 GB free', naming time.save_every; whether a file
+    can be made there is the output check's to say."""
+    import shutil
+    from collections import namedtuple
+
+    from sphlab import limits as L
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(0, 0, 0))
+    assert L._free_bytes(tmp_path / "run.nc") == float("inf")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 5, 5))
+    assert L._free_bytes(tmp_path / "run.nc") == 5.0

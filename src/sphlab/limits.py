@@ -230,10 +230,14 @@ def _existing_dir(path: Path) -> Path:
 
 
 def _free_bytes(path: Path) -> float:
+    """Bytes free where ``path`` goes; inf where that cannot be said: an unreadable file
+    system, or one of no size (/sys, /proc: whether a file can be made there at all is
+    the output check's to say, not the disk's)."""
     try:
-        return float(shutil.disk_usage(_existing_dir(path)).free)
+        usage = shutil.disk_usage(_existing_dir(path))
     except OSError:
         return math.inf
+    return float(usage.free) if usage.total > 0 else math.inf
 
 
 #: what a failed reservation means, by errno (any other error: the check is not possible)
