@@ -144,3 +144,50 @@ def test_cli_names_an_error_that_is_not_the_disk_s(tmp_path, monkeypatch, capsys
                           RuntimeError("concurrent access to the threading layer"))
     assert "the run failed (RuntimeError: concurrent access" in err, err
     assert "cannot write" not in err and "checkpoint of step 20 is kept" in err
+
+
+class FillsAt:
+    """shutil.disk_usage as seen by the record's writer: from its k-th call (a frame) on,
+    the disk has 100 bytes free, as when another program filled it."""
+
+    def __init__(self, monkeypatch, k: int):
+        import shutil
+        from collections import namedtuple
+
+        import sphlab.io
+
+        self.k, self.calls, real = k, 0, shutil.disk_usage
+        usage = namedtuple("usage", "total used free")
+
+        def disk_usage(path):
+            self.calls += 1
+            got = real(path)
+            return usage(got.total, got.total - 100, 100) if self.calls >= self.k else got
+
+        monkeypatch.setattr(sphlab.io.shutil, "disk_usage", disk_usage)
+
+
+def test_a_disk_filled_during_the_run_is_found_at_the_next_frame(tmp_path, monkeypatch):
+    """HDF5 keeps frames in its cache: a disk another program filled was found only when
+    the record was closed, after the whole run. Now the frame after it fails: without a
+    checkpoint nothing is left, with one it is kept and --resume finishes the run (the
+    same frames as a run never stopped)."""
+    full = tmp_path / "full.nc"
+    simulate(_cfg("dam_break"), full)
+    fresh = tmp_path / "fresh" / "run.nc"
+    with monkeypatch.context() as m:
+        fills = FillsAt(m, 4)
+        with pytest.raises(OSError) as info:
+            simulate(_cfg("dam_break", ["time.checkpoint_every=3600"]), fresh)
+    assert info.value.errno == errno.ENOSPC and fills.calls == 4  # the 4th frame, not the end
+    assert not fresh.parent.exists()
+    out = tmp_path / "run.nc"
+    cfg = _cfg("dam_break", ["time.checkpoint_every=1e-9"])
+    with monkeypatch.context() as m:
+        FillsAt(m, 6)
+        with pytest.raises(Failed) as info:
+            simulate(cfg, out)
+    assert info.value.error.errno == errno.ENOSPC
+    assert sibling(out, ".checkpoint").exists() and sibling(out, ".partial").exists()
+    assert simulate(cfg, out, resume=True).status == "ok"
+    _assert_same_frames(full, out)

@@ -36,9 +36,11 @@ never leaves a truncated file behind.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
+import shutil
 import tempfile
 import unicodedata
 from collections.abc import Callable
@@ -104,6 +106,9 @@ SERIAL_COMMENT = ("A run with sources refills the slots that particles left at a
                   "run: the initial particles their slot's number, emitted particles "
                   "numbers from n_initial on, in order of emission. Follow a particle by "
                   "its serial, not by its slot.")
+
+
+FRAME_ROOM_MARGIN = 2**20  # bytes left free beyond a frame (HDF5's metadata, the close)
 
 
 class RunWriter:
@@ -276,6 +281,7 @@ class RunWriter:
         if (serial is None) != (self._serial is None):
             raise ValueError("write_frame: serial numbers given to a record without them, "
                              "or missing for one with them")
+        self._check_room(len(particles.x))
         i = self.n_frames
         self._t[i] = t
         self._step[i] = step
@@ -291,6 +297,23 @@ class RunWriter:
         if serial is not None:
             self._serial[:, i] = np.where(active != 0, serial, -1)
         self.n_frames += 1
+
+    def _check_room(self, n: int) -> None:
+        """OSError (ENOSPC) before a frame when the disk the record is written on has less
+        free than the frame takes uncompressed plus FRAME_ROOM_MARGIN: a disk that another
+        program filled is found at that frame (HDF5 keeps frames in its cache, so the
+        write itself would fail only when the record is closed, after the whole run; and
+        a partial record whose writes failed inside HDF5 may not read back for --resume).
+        File systems of no size (and unreadable ones) are not checked."""
+        try:
+            usage = shutil.disk_usage(self.tmp.parent)
+        except OSError:
+            return
+        per_particle = sum(v.dtype.itemsize for v in self._frame_vars.values()) + 9
+        need = n * per_particle + FRAME_ROOM_MARGIN
+        if usage.total > 0 and usage.free < need:
+            raise OSError(errno.ENOSPC, f"No space left on device: {usage.free} bytes free "
+                          f"where a frame needs about {need}", str(self.path))
 
     def set_attrs(self, attrs: dict[str, Any]) -> None:
         self.ds.setncatts(_clean_attrs(attrs))
