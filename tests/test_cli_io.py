@@ -387,19 +387,24 @@ def test_movie_refuses_bad_arguments_and_writes_nothing(tmp_path, capsys, extra,
     assert [p.name for p in tmp_path.iterdir()] == ["r.nc"]
 
 
-def test_a_movie_stopped_at_any_point_replaces_nothing(tmp_path):
-    """write_movie's check() raises (as the CLI's does at a signal) after a frame or just
-    before the renames: the earlier movie and preview are left as they were, and no
-    temporary file stays."""
-    from sphlab import movie
-
+def _run_and_old_movie(tmp_path):
+    """A small run's record, loaded, and an earlier movie and preview beside it."""
     run = tmp_path / "r.nc"
     assert main(["run", CONFIG, "-o", str(run), *TINY, "--set", "time.save_every=5"]) == 0
     mp4, gif = tmp_path / "r.mp4", tmp_path / "r.gif"
     mp4.write_bytes(b"old movie")
     gif.write_bytes(b"old preview")
     with sphlab.open_run(run) as ds:
-        ds = ds.load()
+        return ds.load(), mp4, gif
+
+
+def test_a_movie_stopped_at_any_point_replaces_nothing(tmp_path):
+    """write_movie's check() raises (as the CLI's does at a signal) after a frame or just
+    before the renames: the earlier movie and preview are left as they were, and no
+    temporary file stays."""
+    from sphlab import movie
+
+    ds, mp4, gif = _run_and_old_movie(tmp_path)
     n = len(movie.frame_indices(ds.sizes["time"], 120))
     for stop_at in (1, n, n + 1, n + 2):  # a frame, the last frame, after the MP4, the GIF
         calls = {"k": 0}
@@ -460,13 +465,7 @@ def test_a_signal_during_the_movies_renames_lets_both_finish(tmp_path):
     from sphlab import movie
     from sphlab.signals import StopFlag
 
-    run = tmp_path / "r.nc"
-    assert main(["run", CONFIG, "-o", str(run), *TINY, "--set", "time.save_every=5"]) == 0
-    mp4, gif = tmp_path / "r.mp4", tmp_path / "r.gif"
-    mp4.write_bytes(b"old movie")
-    gif.write_bytes(b"old preview")
-    with sphlab.open_run(run) as ds:
-        ds = ds.load()
+    ds, mp4, gif = _run_and_old_movie(tmp_path)
     flag = StopFlag(raise_first=True)
 
     @contextmanager
