@@ -615,3 +615,30 @@ def test_signals_reach_the_run_in_the_order_they_came_even_when_one_interrupts_a
         got.append(json.loads(data[4:4 + n])["signal"])
         data = data[4 + n:]
     assert got == [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
+
+
+LATE_SIGNAL = r"""
+import os, signal, sys
+from sphlab import launch
+
+class Sock:
+    def close(self):
+        pass
+
+def read():  # the run's exit, then a batch system's SIGTERM a moment late
+    return {"exit": 7}, []
+
+code = launch._wait(Sock(), read, signal.pthread_sigmask(signal.SIG_BLOCK, []))
+os.kill(os.getpid(), int(sys.argv[1]))
+sys.exit(code)
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_a_signal_just_after_the_run_ended_leaves_the_runs_exit_code(sig):
+    """The client reset its signals to their defaults once the run's exit came: a SIGTERM
+    in the moment before it exited killed it (-15, CI), as if the run had been
+    terminated, although the run had ended with its own code."""
+    proc = subprocess.run([sys.executable, "-c", LATE_SIGNAL, str(int(sig))],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 7, (proc.returncode, proc.stderr)

@@ -178,10 +178,15 @@ def _wait(sock: socket.socket, read: Reader, mask: set) -> int:
         return 1
     finally:
         sock.close()
-        for sig in RELAYED_HERE:
+        # the run is over: a signal from now on (a batch system's SIGTERM a moment late)
+        # must not kill this process with its run's exit code unsaid
+        for sig in HANDLED:
+            signal.signal(sig, signal.SIG_IGN)
+        for sig in (signal.SIGCONT, signal.SIGTSTP):
             signal.signal(sig, signal.SIG_DFL)
     if code < 0:  # ended by signal -code: end the same way, as a process of its own would
         _flush()
+        signal.signal(-code, signal.SIG_DFL)
         os.kill(os.getpid(), -code)
         return 128 - code
     return code
