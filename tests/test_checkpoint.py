@@ -320,7 +320,9 @@ def test_sigterm_keeps_checkpoint_then_resume_cli(tmp_path):
     """The command as a batch system uses it: SIGTERM mid-run -> exit 143, no run.nc, a
     checkpoint; the same command with --resume finishes with the uninterrupted frames."""
     name, sets = CASES["dam_break"]
-    sets = [*sets, "time.t_end=1.0", "time.checkpoint_every=60"]
+    # long enough that the signal, 0.5 s after the first frames, comes mid-run on a fast
+    # CPU too (at t_end = 1 s it often came as the command was exiting)
+    sets = [*sets, "time.t_end=4.0", "time.checkpoint_every=60"]
     args = [sys.executable, "-m", "sphlab", "run", str(ROOT / "config" / "scenarios" / name),
             "--quiet", *sum((["--set", s] for s in sets), [])]
     full = tmp_path / "full.nc"

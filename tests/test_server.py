@@ -642,3 +642,27 @@ def test_a_signal_just_after_the_run_ended_leaves_the_runs_exit_code(sig):
     proc = subprocess.run([sys.executable, "-c", LATE_SIGNAL, str(int(sig))],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 7, (proc.returncode, proc.stderr)
+
+
+LATE_SIGNAL_OWN = r"""
+import os, signal, sys
+from sphlab import launch
+
+code = launch.main(["run", "-o", sys.argv[2], "--quiet", "--set", "particles.n_particles=100",
+                    "--set", "time.t_end=0.005"])
+os.kill(os.getpid(), int(sys.argv[1]))  # as the command exits (or starts a server)
+sys.exit(code)
+"""
+
+
+@pytest.mark.parametrize("server", ["off", "auto"])
+def test_a_signal_as_a_run_command_exits_leaves_its_exit_code(tmp_path, server):
+    """After a run in its own process the handlers were gone while the command started a
+    server and exited: a SIGTERM then killed it (-15) although its record was written."""
+    env = {**os.environ, "SPHLAB_SERVER": server, "SPHLAB_SERVER_DIR": str(tmp_path / "srv")}
+    out = tmp_path / "r.nc"
+    proc = subprocess.run([sys.executable, "-c", LATE_SIGNAL_OWN, str(int(signal.SIGTERM)),
+                           str(out)], env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and out.exists(), (proc.returncode, proc.stderr)
+    subprocess.run([sys.executable, "-m", "sphlab", "server", "stop"], env=env,
+                   capture_output=True, timeout=60)

@@ -281,6 +281,9 @@ def main(argv: list[str] | None = None) -> int:
     from sphlab.cli import main as cli_main
 
     code = cli_main(argv)
+    if is_run:  # the run is over and its code said: a late signal must not replace it
+        for sig in HANDLED:
+            signal.signal(sig, signal.SIG_IGN)
     if serving:
         _flush()
         start_server(ident, env)
