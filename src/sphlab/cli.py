@@ -703,26 +703,24 @@ def _snapshot(args) -> int:
     return EXIT_OK
 
 
-MAX_MOVIE_FRAMES = 2000  # frames held in memory while the movie is encoded (0.9 MB each)
+MAX_MOVIE_FRAMES = 2000  # frames held in memory while the movie is encoded
 MAX_MOVIE_FPS = 120
-MOVIE_FRAME_MB = 2  # a 640 x 480 RGB frame (0.92 MB), its GIF copy and the stacked GIF
 
 
 def _movie_memory(path: str, max_frames: int) -> tuple[float, float]:
-    """(bytes a movie of the record at ``path`` needs: the record loaded, as any reader of
-    whole records, sphlab.study.READER_BASE + READER_FACTOR x its uncompressed size, and
-    MOVIE_FRAME_MB a frame; the bytes allowed, sphlab.limits.default_max_memory)."""
+    """(bytes a movie of the record at ``path`` needs, sphlab.study.movie_need_bytes of its
+    uncompressed size; the bytes allowed, sphlab.limits.default_max_memory)."""
     import netCDF4
     import numpy as np
 
     from sphlab.limits import default_max_memory
-    from sphlab.study import READER_BASE, READER_FACTOR
+    from sphlab.study import movie_need_bytes
 
     with netCDF4.Dataset(path) as ds:
         size = sum(float(np.prod(v.shape, dtype=float)) * v.dtype.itemsize
                    for v in ds.variables.values() if hasattr(v.dtype, "itemsize"))
         frames = min(max_frames, ds.dimensions["time"].size)
-    return READER_BASE + READER_FACTOR * size + MOVIE_FRAME_MB * 1e6 * frames, default_max_memory()
+    return movie_need_bytes(size, frames), default_max_memory()
 
 
 def _movie(args) -> int:
@@ -730,6 +728,7 @@ def _movie(args) -> int:
     from sphlab.signals import Interrupted
     from sphlab.movie import frame_indices, write_movie
     from sphlab.paths import OutputPathError, check_output
+    from sphlab.study import MOVIE_FRAME_BYTES
 
     problem = _input_problem(args.file)
     if problem:
@@ -763,7 +762,8 @@ def _movie(args) -> int:
     need, allowed = _movie_memory(args.file, args.max_frames)
     if need > allowed:
         print(f"sphlab: movie: {args.file!r} with --max-frames {args.max_frames} needs about "
-              f"{need / 1e9:.1f} GB (the record loaded, {MOVIE_FRAME_MB} MB a frame); "
+              f"{need / 1e9:.1f} GB (the record loaded, {MOVIE_FRAME_BYTES / 1e6:g} MB a "
+              "frame); "
               f"expected at most {allowed / 1e9:.1f} GB (80 % of this machine's memory or "
               "its cgroup's limit): give fewer --max-frames, or make the movie where there "
               "is more memory", file=sys.stderr)

@@ -146,6 +146,14 @@ def _flush() -> None:
             pass
 
 
+def _ignore_late_signals() -> None:
+    """Once the run is over and its exit code known, SIGINT, SIGTERM and SIGHUP (a batch
+    system's SIGTERM a moment late) are ignored until this process exits with that code:
+    at their defaults they would kill it, its run's code unsaid."""
+    for sig in HANDLED:
+        signal.signal(sig, signal.SIG_IGN)
+
+
 def _wait(sock: socket.socket, read: Reader, mask: set) -> int:
     """Pass signals on to the run until it ends; its exit code. Ctrl-Z stops the run
     and then this process; fg continues both. A run ended by a signal ends this process
@@ -178,10 +186,7 @@ def _wait(sock: socket.socket, read: Reader, mask: set) -> int:
         return 1
     finally:
         sock.close()
-        # the run is over: a signal from now on (a batch system's SIGTERM a moment late)
-        # must not kill this process with its run's exit code unsaid
-        for sig in HANDLED:
-            signal.signal(sig, signal.SIG_IGN)
+        _ignore_late_signals()
         for sig in (signal.SIGCONT, signal.SIGTSTP):
             signal.signal(sig, signal.SIG_DFL)
     if code < 0:  # ended by signal -code: end the same way, as a process of its own would
@@ -281,9 +286,8 @@ def main(argv: list[str] | None = None) -> int:
     from sphlab.cli import main as cli_main
 
     code = cli_main(argv)
-    if is_run:  # the run is over and its code said: a late signal must not replace it
-        for sig in HANDLED:
-            signal.signal(sig, signal.SIG_IGN)
+    if is_run:
+        _ignore_late_signals()
     if serving:
         _flush()
         start_server(ident, env)

@@ -96,12 +96,14 @@ def _colon_fix(text: str, known) -> str | None:
     head, tail = head.strip(), tail.strip()
     if not sep or not head or not tail or tail.startswith(("/", ":")):
         return None
-    if head not in known:
-        close = difflib.get_close_matches(head, sorted(known), n=1)
-        if not close:
-            return None
-        head = close[0]
-    return f"{head}: {tail}"
+    head = head if head in known else _closest(head, known)
+    return None if head is None else f"{head}: {tail}"
+
+
+def _closest(text: Any, choices) -> str | None:
+    """The choice closest to ``text`` (difflib), None if none is close."""
+    close = difflib.get_close_matches(str(text), sorted(map(str, choices)), n=1)
+    return close[0] if close else None
 
 
 def unknown_key_hint(key: Any, value: Any, known, show: Callable[[str], str] = str) -> str:
@@ -117,8 +119,8 @@ def unknown_key_hint(key: Any, value: Any, known, show: Callable[[str], str] = s
 
 def did_you_mean(text: Any, choices, show: Callable[[str], str] = str) -> str:
     """' (did you mean 'x'?)' for the choice closest to ``text``, '' if none is close."""
-    close = difflib.get_close_matches(str(text), sorted(map(str, choices)), n=1)
-    return f" (did you mean {show(close[0])!r}?)" if close else ""
+    close = _closest(text, choices)
+    return f" (did you mean {show(close)!r}?)" if close is not None else ""
 
 
 _KEY_COLON_VALUE = re.compile(r"^\s*(?:-\s+)?([A-Za-z_][\w.-]*):(?![\s/:])(\S.*)$")

@@ -708,13 +708,18 @@ MOVIE_FRAME_SECONDS = 0.5
 MOVIE_PARTICLE_FRAME_SECONDS = 1e-5
 
 
+def movie_need_bytes(record_bytes: float, frames: int) -> float:
+    """Bytes a movie of ``frames`` frames of a record of ``record_bytes`` (uncompressed)
+    needs: the record loaded as by any reader of whole records, and MOVIE_FRAME_BYTES a
+    frame (the workflow's movie jobs and ``sphlab movie`` alike)."""
+    return READER_BASE + READER_FACTOR * record_bytes + MOVIE_FRAME_BYTES * frames
+
+
 def movie_memory_mb(point: ResolvedPoint, max_frames: int, floor_mb: int,
                     attempt: int = 1) -> int:
-    """mem_mb of the run's movie of at most ``max_frames`` frames: its record as for any
-    reader (:func:`reader_memory_mb`, ``attempt`` times in attempt ``attempt``) and
-    MOVIE_FRAME_BYTES a frame."""
-    frames = min(max_frames, point.n_frames)
-    need = READER_BASE + READER_FACTOR * point.record_bytes + MOVIE_FRAME_BYTES * frames
+    """mem_mb of the run's movie of at most ``max_frames`` frames (:func:`movie_need_bytes`;
+    ``attempt`` times in attempt ``attempt``, as :func:`reader_memory_mb`)."""
+    need = movie_need_bytes(point.record_bytes, min(max_frames, point.n_frames))
     return _job_mb(need, floor_mb) * _attempt(attempt)
 
 
