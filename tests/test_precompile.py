@@ -49,6 +49,8 @@ def test_the_recorded_signatures_are_what_tiny_runs_of_every_case_call(tmp_path)
     types.float64, types.int64, types.uint32, types.boolean, types.int8,
     types.Array(types.float64, 1, "C"), types.Array(types.float64, 2, "C"),
     types.Array(types.boolean, 1, "C"), types.Array(types.uint32, 1, "C"),
+    types.UniTuple(types.Array(types.float64, 1, "C"), 3),
+    types.Tuple([types.Array(types.float64, 1, "C"), types.Array(types.int8, 1, "C")]),
 ])
 def test_argument_types_round_trip_through_json(ty):
     entry = encode_type(ty)
@@ -58,8 +60,10 @@ def test_argument_types_round_trip_through_json(ty):
 def test_other_argument_types_are_refused_by_name():
     with pytest.raises(ValueError, match="readonly|mutable"):
         encode_type(types.Array(types.float64, 1, "C", readonly=True))
-    with pytest.raises(ValueError, match="UniTuple|expected an array"):
-        encode_type(types.UniTuple(types.float64, 2))
+    with pytest.raises(ValueError, match="expected an array"):
+        encode_type(types.complex128)
+    with pytest.raises(ValueError, match="expected an array"):  # inside a tuple too
+        encode_type(types.Tuple([types.float64, types.unicode_type]))
     with pytest.raises(SignatureError, match=r"\['tuple', 'float64'\]"):
         decode_type(["tuple", "float64"])
 

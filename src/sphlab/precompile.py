@@ -67,10 +67,13 @@ class SignatureError(ValueError):
 # --- argument types <-> JSON ----------------------------------------------------------
 
 def encode_type(ty) -> list:
-    """A numba argument type as JSON: ["array", dtype, ndim, layout] or ["scalar", dtype]
-    (the only kinds sphlab's kernels take). Raises ValueError for any other type."""
+    """A numba argument type as JSON: ["array", dtype, ndim, layout], ["scalar", dtype] or
+    ["tuple", [entry, ...]] (the only kinds sphlab's kernels take). Raises ValueError for
+    any other type."""
     from numba.core import types
 
+    if isinstance(ty, types.BaseTuple) and not isinstance(ty, types.BaseNamedTuple):
+        return ["tuple", [encode_type(t) for t in ty.types]]
     if isinstance(ty, types.Array):
         if ty.mutable is False or not ty.aligned:
             raise ValueError(f"array type {ty}: only mutable aligned arrays are recorded")
@@ -88,12 +91,14 @@ def decode_type(entry: Sequence):
     from numba.core import types
 
     kind, dtype = entry[0], entry[1]
+    if kind == "tuple" and len(entry) == 2 and isinstance(entry[1], list):
+        return types.Tuple([decode_type(e) for e in entry[1]])  # UniTuple if all alike
     if kind == "scalar" and len(entry) == 2:
         return from_dtype(np.dtype(dtype))
     if kind == "array" and len(entry) == 4:
         return types.Array(from_dtype(np.dtype(dtype)), int(entry[2]), str(entry[3]))
-    raise SignatureError(f"argument type {list(entry)!r}: expected ['scalar', dtype] or "
-                         "['array', dtype, ndim, layout]")
+    raise SignatureError(f"argument type {list(entry)!r}: expected ['scalar', dtype], "
+                         "['array', dtype, ndim, layout] or ['tuple', [entry, ...]]")
 
 
 def dispatcher(name: str):

@@ -42,7 +42,13 @@ class Interrupted(BaseException):
 
 
 class StopFlag:
-    """Callable: true once a handled signal arrived. Use :meth:`installed` around a command."""
+    """Callable: true once a handled signal arrived. Use :meth:`installed` around a command.
+
+    ``signal_driven``: only its signal handler changes its value, and Python runs that
+    handler between bytecodes, never inside a compiled call; so asking it between
+    compiled stretches of steps misses nothing (:func:`sphlab.simulation.run`)."""
+
+    signal_driven = True
 
     def __init__(self, *, raise_first: bool = False) -> None:
         self.raise_first = raise_first  # for commands without a loop that checks the flag

@@ -40,10 +40,12 @@ from sphlab.boundaries.open import apply_buffers, apply_source_buffer, remove_ou
 from sphlab.boundaries.sources import Source, emit
 from sphlab.codepaths import forces_path
 from sphlab.kernels import permute_moving, permute_state, total_energy
-from sphlab.neighbors import NeighborSearch
+from sphlab.neighbors import PACK, NeighborSearch
 from sphlab.particles import STATE_FIELDS, Particles
 from sphlab.physics import pair_forces, particle_factors
 from sphlab.plan import RunPlan
+from sphlab.steps import (DENSITY_ONLY, ENDED_DENSITY, ENDED_GROW, ENDED_REDO,
+                          ENDED_VIOLATION, FROM_FORCES, FROM_TOP, run_steps)
 
 
 class FrameSink(Protocol):
@@ -112,13 +114,22 @@ def initial_serials(p: Particles) -> tuple[np.ndarray, int]:
 def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None = None,
         progress: Callable[[int, int], None] | None = None,
         stop: Callable[[], bool] | None = None,
-        checkpoint: Callable[[RunState, float], None] | None = None) -> RunResult:
+        checkpoint: Callable[[RunState, float], None] | None = None,
+        compiled: bool | None = None) -> RunResult:
     """Run ``plan`` from ``state`` (default: the initial state); frames go to ``sink``.
 
     progress(step, n_steps) is called about every 1 % of the run. ``stop()`` is asked at
-    the top of every step; when true the run returns ``stopped`` there. ``checkpoint``
-    is called with the state at the top of a step and the wall seconds of this call so
-    far, every ``plan.checkpoint_every`` seconds. ``state`` is advanced in place.
+    the top of every step; when true the run returns ``stopped`` there. A stop whose
+    value only a signal handler changes (``stop.signal_driven``, as
+    :class:`sphlab.signals.StopFlag`) cannot change while compiled code runs, so it is
+    asked at the top of each stretch of compiled steps instead, at most about
+    STRETCH_SECONDS apart. ``checkpoint`` is called with the state at the top of a step
+    and the wall seconds of this call so far, every ``plan.checkpoint_every`` seconds
+    (checked where ``stop`` is asked). ``state`` is advanced in place.
+
+    compiled: run the steps between frames in one compiled call
+    (:func:`sphlab.steps.run_steps`; the same bits) where the plan allows it
+    (:func:`compiled_steps`); None (default): where it allows it; False: never.
     """
     t0 = _time.perf_counter()
     s = state if state is not None else initial_state(plan)
@@ -130,8 +141,12 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
     # fields that hold one value for every particle and keep it (no sources, no outflow):
     # the reorder leaves them in place
     uniform = not plan.sources and not plan.boundary.is_open and _uniform_fields(p)
-    pending, step = "", s.step
-    for step in range(s.step, n_steps + 1):
+    fast = (compiled is not False and compiled_steps(plan)
+            and _Stretches(plan, search, uniform, blocks, vol_buf, dev_buf,
+                           per_step=stop is not None
+                           and not getattr(stop, "signal_driven", False)))
+    pending, step, redo = "", s.step, -1
+    while True:
         resumed_mid, s.frame_written = s.frame_written, False  # sorted, frame already saved
         if not resumed_mid:
             if not pending:  # a complete state: the place to stop or to checkpoint
@@ -142,6 +157,27 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
                     checkpoint(s, _time.perf_counter() - t0)
                     next_checkpoint = _next_checkpoint(plan, _time.perf_counter())
             _emit(plan, s, step)
+        if fast and not resumed_mid and not pending and step != redo:
+            shown = step % plan.save_every == 0 or step % tick == 0 or step == n_steps
+            if shown:  # its density, then its frame and progress line here
+                code = fast.density_only(s, step)
+                if code == ENDED_DENSITY:
+                    if sink is not None and (step % plan.save_every == 0 or step == n_steps):
+                        _write_frame(plan, s, sink, step)
+                    if progress is not None:
+                        progress(step, n_steps)
+                    if step == n_steps:
+                        break
+            if not shown or code == ENDED_DENSITY:
+                code, step, counts = fast.steps(s, step, _next_shown(plan, step, tick),
+                                                skip_density=shown)
+                if code == ENDED_VIOLATION:
+                    pending = _violation_text(*counts)
+                elif code == ENDED_REDO:  # from its top, by the loop below
+                    redo = step
+                continue
+            # ENDED_REDO: this step needs what the loop below does (a check fired, a
+            # buffer must grow); its state is complete, in bin order
         _reorder(p, search.sort(p.x, p.y), s.scratch, uniform)
         n = search.n_finite  # slots with a (finite) particle come first
         offsets, ids = plan.density(search, p.x, p.y, p.mass, p.rho)  # + rho^n (Eq. 2)
@@ -157,11 +193,7 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
             pending = _energy_check(plan, s, x, y, u, v, mass, rho, rho0)
         last = step == n_steps or bool(pending)
         if sink is not None and (step % plan.save_every == 0 or last) and not resumed_mid:
-            extra = {} if s.serial is None else {"serial": s.serial}
-            sink.write_frame(step, step * plan.dt, p.in_id_order(),
-                             g=plan.forcing.at(step * plan.dt), flux=(s.mass_in, s.mass_out),
-                             **extra)
-            s.n_frames += 1
+            _write_frame(plan, s, sink, step)
         if progress is not None and (step % tick == 0 or last):
             progress(step, n_steps)
         if last:
@@ -182,7 +214,122 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
             s.mass_out += remove_outflow(x, y, u, v, p.active[:n], fixed, b.xmin, b.xmax,
                                          plan.h, b.open_left, b.open_right, mass)
         pending = _violation_text(*counts)  # the bad configuration is saved next step
+        step += 1
     return _result(s, "unstable" if pending else "ok", step, pending, t0)
+
+
+def compiled_steps(plan: RunPlan) -> bool:
+    """Whether :func:`sphlab.steps.run_steps` can run this plan's steps: a closed
+    rectangular box without obstacles, sources or buffers."""
+    b = plan.boundary
+    return (not plan.sources and plan.buffers is None and not b.is_open
+            and b.kind != "circle" and plan.obstacles is None
+            and plan.density_name in ("seed", "number_density"))
+
+
+def _next_shown(plan: RunPlan, step: int, tick: int) -> int:
+    """The first step after ``step`` with a frame or a progress line (or the last)."""
+    after = step + 1
+    return min(plan.n_steps, -(-after // plan.save_every) * plan.save_every,
+               -(-after // tick) * tick)
+
+
+def _write_frame(plan: RunPlan, s: RunState, sink: FrameSink, step: int) -> None:
+    extra = {} if s.serial is None else {"serial": s.serial}
+    sink.write_frame(step, step * plan.dt, s.particles.in_id_order(),
+                     g=plan.forcing.at(step * plan.dt), flux=(s.mass_in, s.mass_out),
+                     **extra)
+    s.n_frames += 1
+
+
+STRETCH_SECONDS = 0.2  # the longest stretch of compiled steps between two stop questions
+
+
+class _Stretches:
+    """Stretches of compiled steps (:func:`sphlab.steps.run_steps`) on a run's state and
+    search: the arrays passed as they are at each call, the roles that the call changed
+    (reorder buffers, the search's regions) put back after it."""
+
+    def __init__(self, plan: RunPlan, search: NeighborSearch, uniform: bool, blocks: bool,
+                 vol: np.ndarray, dev: np.ndarray, per_step: bool):
+        b, g, chk = plan.boundary, plan.grid, plan.checks
+        self.plan, self.search, self.uniform, self.vol, self.dev = plan, search, uniform, vol, dev
+        self.per_step = per_step  # one step a stretch: stop() is asked at every step
+        self.names = MOVING if uniform else STATE_FIELDS
+        self.number_density = plan.density_name == "number_density"
+        self.ones = np.ones(len(plan.particles) if self.number_density else 0)
+        gx, gy = plan.forcing.gravity
+        self.checks = (float(chk.max_density_ratio), bool(chk.energy), int(chk.energy_every),
+                       float(chk.max_energy_growth))
+        self.energy_ref = (float(gx), float(gy), float(chk.xref), float(chk.yref))
+        self.physics = (float(plan.h), float(plan.kappa), float(plan.mu), bool(blocks),
+                        float(plan.dt), float(b.xmin), float(b.xmax), float(b.ymin),
+                        float(b.ymax), float(b.beta), bool(b.open_left), bool(b.open_right),
+                        float(chk.vmax2))
+        self.grid = (float(g.xmin), float(g.ymax), float(g.dx), float(g.dy), int(g.nx),
+                     int(g.ny), int(g.n_bins))
+        self.last = (0, 0)  # the finite particles and list entries of the last search
+        self.seconds_a_step = 0.0
+
+    def density_only(self, s: RunState, step: int) -> int:
+        return self._call(s, DENSITY_ONLY, step, step)[0]
+
+    def steps(self, s: RunState, step: int, end: int, skip_density: bool):
+        """Steps from ``step`` (from its forces if ``skip_density``) to the top of ``end``
+        at most; returns (code, the step where it ended, the advance's counts)."""
+        if self.per_step:
+            end = step + 1
+        elif self.seconds_a_step > 0:
+            end = min(end, step + max(1, int(STRETCH_SECONDS / self.seconds_a_step)))
+        else:
+            end = step + 1  # the first stretch measures a step
+        t = _time.perf_counter()
+        code, at, counts = self._call(s, FROM_FORCES if skip_density else FROM_TOP, step,
+                                      end)
+        if at > step:
+            self.seconds_a_step = (_time.perf_counter() - t) / (at - step)
+        return code, at, counts
+
+    def _call(self, s: RunState, begin: int, step: int, end: int):
+        plan, se, p = self.plan, self.search, s.particles
+        state = tuple(getattr(p, name) for name in STATE_FIELDS)
+        spare = []
+        for name, a in zip(STATE_FIELDS, state):
+            b = s.scratch.get(name) if name in self.names else a
+            if b is None or b.shape != a.shape:
+                b = s.scratch[name] = np.empty_like(a)
+            spare.append(b)
+        n_g = max(end, step + 1) - step  # g(t) of each step that may take its forces
+        if plan.forcing.time_dependent:
+            g = np.array([plan.forcing.at(k * plan.dt) for k in range(step, step + n_g)],
+                         dtype=np.float64).reshape(n_g, 2)
+            gx, gy = np.ascontiguousarray(g[:, 0]), np.ascontiguousarray(g[:, 1])
+        else:
+            g0 = plan.forcing.at(0.0)
+            gx, gy = np.full(n_g, g0[0]), np.full(n_g, g0[1])
+        xmin, ymax, dx, dy, nx, ny, n_bins = self.grid
+        (code, at, n, total, most, e0, n_nan, n_out, n_fast, state, spare, region,
+         next_region) = run_steps(
+            step, end, begin, plan.n_steps, self.last[0], self.last[1], state, tuple(spare),
+            self.uniform, p.rho, p.fx, p.fy, self.vol, self.dev, gx, gy,
+            se.table, xmin, ymax, dx, dy, nx, ny, n_bins, se.bins,
+            se.rmin if se.table else se.base, se.rmax if se.table else se.base, se.base,
+            se.keys if se.table else se.bins, se.bin_start, se.order, se.sorted_bins,
+            se.offsets, se.region, se.next_region, se.chunk_end, se.gapped, se.ids,
+            PACK[se.path], self.number_density, self.ones, *self.checks, s.e0,
+            *self.energy_ref, *self.physics)
+        for name, a, b in zip(STATE_FIELDS, state, spare):
+            setattr(p, name, a)
+            if name in self.names:
+                s.scratch[name] = b
+        se.region, se.next_region = region, next_region
+        se.n_finite, se.max_count = int(n), int(most)
+        self.last = (int(n), int(total))
+        s.e0 = float(e0)
+        s.max_neighbors = max(s.max_neighbors, int(most))
+        if code == ENDED_GROW:  # the lists outgrew the regions' buffer: a larger one
+            se._set_regions(np.diff(se.region))
+        return code, int(at), (int(n_nan), int(n_out), int(n_fast))
 
 
 def _emit(plan: RunPlan, s: RunState, step: int) -> None:
