@@ -3,7 +3,8 @@
     python benchmarks/profile_step.py [--size 40000] [--steps 200] [--rounds 3]
         [--threads 1 2] [--out benchmarks/results]
 
-Runs :func:`sphlab.simulation.run` itself (the loop is not copied) from the dam break at
+Runs :func:`sphlab.simulation.run` itself (the loop is not copied; its steps taken one by
+one, ``compiled=False``, the same kernels a compiled stretch calls) from the dam break at
 t = 0.25 s (the moving state of benchmarks/bench_step.py), with each call the dam break's
 loop makes wrapped in a timer: the bins and the sort (``NeighborSearch.sort``), putting
 the particle arrays in bin order (``_reorder``), the search with the density
@@ -85,7 +86,7 @@ def profile(cfg, s, n_steps: int, threads: int) -> tuple[dict, float]:
         simulation.pair_forces = _timed(saved["pair_forces"], "forces", clock)
         simulation._energy_check = _timed(saved["_energy_check"], "energy check", clock)
         t0 = time.perf_counter()
-        res = simulation.run(plan, None, state=st)
+        res = simulation.run(plan, None, state=st, compiled=False)  # each call timed
         wall = time.perf_counter() - t0
     finally:
         numba.set_num_threads(threads_before)

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "sphlab"
-CORE = {"grid", "neighbors", "physics", "integrate", "kernels", "simd", "boundaries",
+CORE = {"grid", "neighbors", "physics", "integrate", "kernels", "simd", "boundaries", "steps",
         "geometry"}
 OUTPUT = {"io", "analysis", "plotting", "movie", "report"}
 

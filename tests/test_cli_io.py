@@ -116,18 +116,21 @@ def test_unstable_run_exit_code_and_status(tmp_path, capsys):
 def test_interrupted_run_leaves_no_file(tmp_path, monkeypatch):
     import sphlab.simulation as sim
 
-    real = sim.pair_forces
     calls = {"n": 0}
 
-    def boom(*args):
-        calls["n"] += 1
-        if calls["n"] == 5:
-            raise KeyboardInterrupt
-        return real(*args)
+    def interrupted(real):  # a Ctrl-C during the 5th step (or stretch of steps)
+        def boom(*args):
+            calls["n"] += 1
+            if calls["n"] == 5:
+                raise KeyboardInterrupt
+            return real(*args)
+        return boom
 
-    monkeypatch.setattr(sim, "pair_forces", boom)
+    for name in ("pair_forces", "run_steps"):  # the loop's own steps, compiled stretches
+        monkeypatch.setattr(sim, name, interrupted(getattr(sim, name)))
     out = tmp_path / "int.nc"
     assert main(["run", CONFIG, "-o", str(out), *TINY]) == 130
+    assert calls["n"] == 5
     assert list(tmp_path.iterdir()) == []
 
 

@@ -214,3 +214,26 @@ def test_plans_the_stretches_do_not_take():
     plan = _plan(["obstacles=[{type: disc, x: 0.6, y: 0.1, r: 0.05}]",
                   "particles.n_particles=100"])
     assert not compiled_steps(plan)
+
+
+def test_the_threading_layer_is_started_before_run_steps_can_load():
+    """run_steps' cached code calls parallel kernels; numba records their reload hook
+    (which starts the threading layer) only when it compiled them in the same process, so
+    sphlab.steps starts the layer itself: loaded first in a fresh process (as a server's
+    warm-up does) run_steps would otherwise abort the process in LLVM."""
+    import subprocess
+    import sys
+
+    code = ("import sphlab.steps\n"
+            "from numba.np.ufunc import parallel\n"
+            "assert parallel._is_initialized, 'threading layer not started'\n"
+            "from sphlab.startup import lean_cache_loads\n"
+            "lean_cache_loads()\n"
+            "from sphlab import precompile\n"
+            "entry, = [e for e in precompile.read_signatures()\n"
+            "          if e['kernel'] == 'sphlab.steps:run_steps']\n"
+            "print(precompile.compile_one(entry['kernel'], entry['args'])[2])\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[-1] in ("cached", "compiled"), proc.stdout

@@ -34,6 +34,22 @@ from sphlab.kernels import advance_in_box, permute_moving, permute_state, total_
 from sphlab.neighbors import _close_gaps, _collect_neighbors
 from sphlab.physics import pair_forces, particle_factors, scale_by_mass
 
+
+
+def _start_threading_layer() -> None:
+    """Start numba's threading layer, as a parallel kernel loaded from the cache does from
+    its reload hook (numba.core.typed_passes._reload_parfors). run_steps is not parallel
+    itself and its cached code holds its callees' parallel loops, but numba records their
+    hook with it only when it compiled them in the same process: loaded first, before any
+    parallel kernel, it would be linked before the layer's symbols exist (LLVM aborts the
+    process: "Symbol not found: allocate_sched"). With OpenMP this starts no thread."""
+    from numba.np.ufunc.parallel import _launch_threads
+
+    _launch_threads()
+
+
+_start_threading_layer()
+
 # where run_steps begins: the top of step0, its density only, or its forces
 FROM_TOP, DENSITY_ONLY, FROM_FORCES = 0, 1, 2
 # why it returned
