@@ -246,14 +246,16 @@ def _record_case(overrides: list[str], out: str) -> dict:
 
 def record(path: Path = SIGNATURES, progress: Callable[[str], None] = print) -> list[dict]:
     """Run every :data:`RECORD_CASES` case, one after another, each in a fresh
-    interpreter sharing one empty numba cache (so each kernel is timed when first
-    compiled), and write the kernels, signatures and compile times to `path`."""
+    interpreter with an empty numba cache of its own (so every kernel it calls is
+    compiled there, and one that it calls from Python is compiled from Python: a kernel
+    is nested only if no case does), and write the kernels, signatures and compile times
+    (the longest of the cases) to `path`."""
     kernels: dict[str, dict] = {}
     with tempfile.TemporaryDirectory(prefix="sphlab-record-") as tmp:
-        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba"))
-        env.pop("SPHLAB_SEARCH", None)
-        env.pop("SPHLAB_FORCES", None)
         for case, overrides in RECORD_CASES.items():
+            env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / f"numba-{case}"))
+            env.pop("SPHLAB_SEARCH", None)
+            env.pop("SPHLAB_FORCES", None)
             out = Path(tmp) / f"{case}.nc"
             result = subprocess.run(
                 [sys.executable, "-m", "sphlab.precompile", "--record-case",
@@ -273,7 +275,7 @@ def record(path: Path = SIGNATURES, progress: Callable[[str], None] = print) -> 
                                                   "seconds": 0.0, "case": case,
                                                   "nested": True})
                 if name in found["seconds"]:  # compiled when called from Python
-                    entry["seconds"] += found["seconds"][name]
+                    entry["seconds"] = max(entry["seconds"], found["seconds"][name])
                     entry["nested"] = False
             progress(f"{case}: {len(found['signatures'])} kernels")
     entries = sorted(kernels.values(), key=lambda e: -e["seconds"])
