@@ -97,6 +97,36 @@ def test_compiled_stretches_are_the_loops_steps(over, monkeypatch):
     assert steps.ENDED_AT_END in spy.codes and steps.ENDED_DENSITY in spy.codes
 
 
+def test_a_real_table_that_grows(monkeypatch):
+    """A search whose table of bins starts too small: the stretches hand the steps whose
+    sort fails back to the loop, whose own sort grows the table (each time the particles
+    spread past it), with the frames of the loop's own steps."""
+    from sphlab.neighbors import NeighborSearch
+
+    grown = []
+
+    class Small(NeighborSearch):
+        def __init__(self, *args, **kw):
+            super().__init__(*args, **kw)
+            self.bin_start = np.empty(8, dtype=np.int64)
+
+        def sort(self, x, y):
+            before = self.bin_start.shape[0]
+            order = super().sort(x, y)
+            if self.bin_start.shape[0] > before:
+                grown.append(self.bin_start.shape[0])
+            return order
+
+    plan = _plan(["domain={xmin: 0.0, xmax: 4.0, ymin: 0.0, ymax: 1.0}",
+                  "dam_break.width=0.1", "dam_break.height=0.5",
+                  "particles.n_particles=300", "time.t_end=0.6", "time.save_every=50"])
+    monkeypatch.setattr(simulation, "NeighborSearch", Small)
+    spy = Spy(monkeypatch)
+    out = _both(plan)
+    _assert_same(out)
+    assert spy.codes.count(steps.ENDED_REDO) >= 2 and len(grown) >= 3
+
+
 def test_a_table_that_must_grow(monkeypatch):
     """A table of bins that outgrows its starts (particles spreading over a sparse box):
     the stretch hands the step back (ENDED_REDO) and the loop grows the table."""
@@ -110,21 +140,97 @@ def test_a_table_that_must_grow(monkeypatch):
     assert spy.codes.count(steps.ENDED_REDO) == 1
 
 
-@pytest.mark.parametrize("over, reason", [
-    (["physics.kappa=1e6", "time.dt=1e-3"], ""),  # blows up: nonfinite/outside/cfl
-    (["stability.max_density_ratio=1.05"], "density"),
-    (["particles.h_factor=1.8", "time.t_end=3.0"], "energy"),  # gains energy
+@pytest.mark.parametrize("over, reasons, code", [
+    (["physics.kappa=1e6", "time.dt=1e-3"], ("nonfinite", "outside", "cfl"),
+     steps.ENDED_VIOLATION),  # blows up
+    (["stability.max_density_ratio=1.05"], ("density",), steps.ENDED_REDO),
+    (["particles.h_factor=1.8", "time.t_end=3.0"], ("energy",), steps.ENDED_REDO),
 ])
-def test_unstable_runs_end_alike(over, reason, monkeypatch):
+def test_unstable_runs_end_alike(over, reasons, code, monkeypatch):
     plan = _plan(["particles.n_particles=400", "time.t_end=0.5", "time.save_every=5",
                   *over])
     spy = Spy(monkeypatch)
     out = _both(plan)
     _assert_same(out)
     result = out[True][0]
-    assert result.status == "unstable" and result.reason.startswith(reason)
-    expected = steps.ENDED_REDO if reason else steps.ENDED_VIOLATION
-    assert expected in spy.codes
+    assert result.status == "unstable" and result.reason.startswith(reasons), result.reason
+    assert spy.codes[-1] == code  # the last stretch handed the failing step back
+
+
+def test_a_step_handed_back_with_lists_that_outgrew_their_buffer(monkeypatch):
+    """A violation (or a fired check) ends a stretch right after a search whose next
+    regions outgrew the lists' buffer: the buffer grows before the loop's own search
+    (which relies on it and wrote past its end: a segmentation fault, now and then)."""
+    from sphlab.neighbors import NeighborSearch
+
+    builds = []
+
+    class Checked(NeighborSearch):
+        def build(self, *args, **kw):
+            builds.append(self.region[-1] <= self.gapped.shape[0])
+            return super().build(*args, **kw)
+
+    monkeypatch.setattr(simulation, "NeighborSearch", Checked)
+    plan = _plan(["particles.n_particles=1000", "particles.h_factor=2.2",
+                  "time.dt=4.5e-3", "time.t_end=1.0", "time.save_every=1"])
+    out = _both(plan)
+    _assert_same(out)
+    assert out[True][0].status == "unstable"
+    assert builds and all(builds)
+
+
+def test_progress_stops_and_energy_reference_alike():
+    """The same progress calls, the same stop questions (a stop that counts them: at
+    every step, a step handed back asked once) and the same energy reference."""
+    for over in (["time.save_every=7"], ["physics.kappa=1e6", "time.dt=1e-3"],
+                 ["stability.max_density_ratio=1.05"]):
+        plan = _plan(["particles.n_particles=300", "time.t_end=0.3", *over])
+        seen = {}
+        for compiled in (True, False):
+            calls, asked = [], []
+            state = simulation.initial_state(plan)
+
+            def stop():
+                asked.append(state.step)
+                return False
+
+            result = run(plan, state=state, compiled=compiled,
+                         progress=lambda k, n: calls.append(k), stop=stop)
+            seen[compiled] = (result.status, result.step, result.reason,
+                              result.max_neighbors, calls, asked, state.e0, state.step)
+        assert seen[True] == seen[False], over
+        assert seen[True][5] == list(range(len(seen[True][5])))  # each step's top, once
+        if seen[True][0] == "ok":
+            assert len(seen[True][4]) > 10
+
+
+def test_checkpoints_between_stretches_resume_alike():
+    """Checkpoints taken between compiled stretches are complete states: a run resumed
+    from any of them ends as the uninterrupted one, frame for frame."""
+    import copy
+    from dataclasses import replace
+
+    plan = replace(_plan(["particles.n_particles=300", "time.t_end=0.2",
+                          "time.save_every=10"]), checkpoint_every=1e-9)
+    taken = []
+
+    class Flag:
+        signal_driven = True
+
+        def __call__(self):
+            return False
+
+    full = Frames()
+    run(plan, full, stop=Flag(), checkpoint=lambda s, w: taken.append(copy.deepcopy(s)))
+    assert len(taken) > 3 and taken[-1].step - taken[1].step > len(taken) - 2
+    for s in (taken[1], taken[len(taken) // 2]):
+        ref = [f for f in full.frames if f[0] >= s.step]
+        tail = Frames()
+        assert run(plan, tail, state=s).status == "ok"  # (s advances in place)
+        assert [f[0] for f in tail.frames] == [f[0] for f in ref]
+        for a, b in zip(tail.frames, ref):
+            for name in FIELDS:
+                assert np.array_equal(getattr(a[4], name), getattr(b[4], name)), name
 
 
 def test_lists_that_outgrow_their_regions(monkeypatch):

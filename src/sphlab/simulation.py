@@ -44,7 +44,7 @@ from sphlab.neighbors import PACK, NeighborSearch
 from sphlab.particles import STATE_FIELDS, Particles
 from sphlab.physics import pair_forces, particle_factors
 from sphlab.plan import RunPlan
-from sphlab.steps import (DENSITY_ONLY, ENDED_DENSITY, ENDED_GROW, ENDED_REDO,
+from sphlab.steps import (DENSITY_ONLY, ENDED_DENSITY, ENDED_REDO,
                           ENDED_VIOLATION, FROM_FORCES, FROM_TOP, run_steps)
 
 
@@ -149,7 +149,8 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
     while True:
         resumed_mid, s.frame_written = s.frame_written, False  # sorted, frame already saved
         if not resumed_mid:
-            if not pending:  # a complete state: the place to stop or to checkpoint
+            if not pending and step != redo:  # a complete state: the place to stop or to
+                # checkpoint (a step handed back by a stretch was asked at its top already)
                 s.step = step
                 if stop is not None and stop():
                     return _result(s, "stopped", step, "stopped by a signal", t0)
@@ -164,7 +165,7 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
                 if code == ENDED_DENSITY:
                     if sink is not None and (step % plan.save_every == 0 or step == n_steps):
                         _write_frame(plan, s, sink, step)
-                    if progress is not None:
+                    if progress is not None and (step % tick == 0 or step == n_steps):
                         progress(step, n_steps)
                     if step == n_steps:
                         break
@@ -327,8 +328,8 @@ class _Stretches:
         self.last = (int(n), int(total))
         s.e0 = float(e0)
         s.max_neighbors = max(s.max_neighbors, int(most))
-        if code == ENDED_GROW:  # the lists outgrew the regions' buffer: a larger one
-            se._set_regions(np.diff(se.region))
+        if se.region[-1] > se.gapped.shape[0]:  # the next lists' regions outgrew their
+            se._set_regions(np.diff(se.region))  # buffer (ENDED_GROW, or a step handed back)
         return code, int(at), (int(n_nan), int(n_out), int(n_fast))
 
 
