@@ -67,14 +67,25 @@ def test_checker_sees_a_bad_flag_meaning(tmp_path):
     assert any("flag" in p for p in _checker_problems(out, tmp_path))
 
 
-def test_every_variable_compressed_and_frames_chunked_by_frame(tmp_path):
+def test_variables_compressed_but_the_time_series_and_frames_chunked_by_frame(tmp_path):
+    """Every variable compressed but the time series (uncompressed, in fixed chunks of
+    SERIES_CHUNK frames: a chunk that is rewritten in place, see sphlab.io)."""
+    from sphlab.io import SERIES_CHUNK
+
     out = tmp_path / "run.nc"
     sphlab.simulate(sphlab.load_config(None, ["particles.n_particles=200",
                                               "time.t_end=0.02"]), out)
     with netCDF4.Dataset(out) as ds:
         n = ds.dimensions["particle"].size
+        series = [name for name, var in ds.variables.items() if var.dimensions == ("time",)]
+        assert sorted(series) == ["g_x", "g_y", "mass_in", "mass_out", "n_active", "step",
+                                  "time"]
         for name, var in ds.variables.items():
             filters = var.filters()
+            if name in series:
+                assert not filters["zlib"] and not filters["shuffle"], name
+                assert var.chunking() == [SERIES_CHUNK], name
+                continue
             assert filters["zlib"] and filters["shuffle"], name
             assert filters["complevel"] == COMPRESSION["complevel"], name
             if var.dimensions == ("particle", "time"):

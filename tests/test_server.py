@@ -280,6 +280,29 @@ def test_a_stopped_run_whose_client_is_killed_ends(srv, tmp_path):
     assert not list(tmp_path.glob("*k.nc*"))
 
 
+def test_a_run_killed_outright_ends_its_client_alike(srv, tmp_path):
+    """The run process under the server killed by SIGKILL (the OOM killer): the client
+    ends by SIGKILL too, as a run in its own process would, without a traceback (setting
+    a handler for SIGKILL raised OSError)."""
+    env, folder = srv
+    proc = subprocess.Popen([sys.executable, "-m", "sphlab", "run", "-o",
+                             str(tmp_path / "oom.nc"), "--set", "time.t_end=20", "--quiet"],
+                            env=env, stderr=subprocess.PIPE, text=True)
+    (info,) = serving_servers(env)
+    runs = []
+
+    def find_run():
+        runs[:] = [r for m in _children(info["pid"]) for r in _children(m)]
+        return bool(runs)
+
+    _until(find_run, "no run process under the server")
+    _until(lambda: list(tmp_path.glob("*oom.nc*")), "the run did not start writing", 60)
+    os.kill(runs[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, (proc.returncode, err)
+    assert "Traceback" not in err, err
+
+
 def serving_servers(env):
     """The servers of ``env``'s server directory (as `sphlab server status` sees them)."""
     out = subprocess.run([sys.executable, "-c", "import json, sphlab.serving as s; "

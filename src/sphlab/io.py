@@ -12,8 +12,10 @@ Layout (CF "trajectory" feature type, particle dimension before time):
             (versions, git commit, CPU, threads, date), status (``ok`` / ``unstable``),
             unstable_step, unstable_reason, CF attributes.
 
-Storage: every variable is compressed losslessly with zlib (level 1) after the HDF5
-byte shuffle (:data:`COMPRESSION`); the values read back are bit for bit those written.
+Storage: every variable but the time series is compressed losslessly with zlib (level
+1) after the HDF5 byte shuffle (:data:`COMPRESSION`); the values read back are bit for
+bit those written. The time series (one value a frame) are stored uncompressed in
+fixed chunks (:data:`SERIES`), so that a record killed while it flushes stays readable.
 zlib is the one filter every netCDF-4/HDF5 reader has (ParaView, VisIt, ncview,
 MATLAB); zstd or blosc would need plugins there. Level 1: on the default dam break
 (2,560 particles, 73 frames) levels 1-9 all give 6.3 MB (7.7 MB uncompressed), while
@@ -59,8 +61,16 @@ if TYPE_CHECKING:  # xarray is imported where it is used: writing a run needs on
 TIME_UNITS = "seconds since 2000-01-01 00:00:00"
 FRAME_VARIABLES = ("x", "y", "u", "v", "rho")
 STATIC_VARIABLES = ("mass", "rho0", "fluid", "fixed")
-#: netCDF4 createVariable arguments of every variable: lossless zlib after the byte shuffle
+#: netCDF4 createVariable arguments of every variable but the time series: lossless zlib
+#: after the byte shuffle
 COMPRESSION = {"compression": "zlib", "complevel": 1, "shuffle": True}
+#: the time series (one value a frame: time, step, g_x, g_y, n_active, mass_in,
+#: mass_out): uncompressed, in chunks of SERIES_CHUNK frames. A compressed chunk that is
+#: still filling grows at every flush and HDF5 moves it; a kill during that flush left the
+#: chunk's index pointing at space already reused, and the partial record unreadable for
+#: good. An uncompressed chunk keeps its size and is rewritten in place.
+SERIES_CHUNK = 512
+SERIES = {"chunksizes": (SERIES_CHUNK,)}
 TIME_COMMENT = ("seconds since the start of the run (the reference date is arbitrary); "
                 "sphlab.open_run or xarray.open_dataset(..., decode_times=False) keep "
                 "the values in seconds")
@@ -204,13 +214,13 @@ class RunWriter:
         pid = ds.createVariable("particle", "i4", ("particle",), **COMPRESSION)
         pid.setncatts({"long_name": "particle id", "cf_role": "trajectory_id"})
         pid[:] = np.arange(n, dtype=np.int32)
-        t = ds.createVariable("time", "f8", ("time",), **COMPRESSION)
+        t = ds.createVariable("time", "f8", ("time",), **SERIES)
         t.setncatts(TIME_ATTRS)
-        st = ds.createVariable("step", "i8", ("time",), **COMPRESSION)
+        st = ds.createVariable("step", "i8", ("time",), **SERIES)
         st.setncatts({"long_name": "time step number", "units": "1"})
-        gxv = ds.createVariable("g_x", "f8", ("time",), fill_value=False, **COMPRESSION)
+        gxv = ds.createVariable("g_x", "f8", ("time",), fill_value=False, **SERIES)
         gxv.setncatts({"units": "m s-2", "long_name": "external acceleration along x at t"})
-        gyv = ds.createVariable("g_y", "f8", ("time",), fill_value=False, **COMPRESSION)
+        gyv = ds.createVariable("g_y", "f8", ("time",), fill_value=False, **SERIES)
         gyv.setncatts({"units": "m s-2", "long_name": "external acceleration along y at t"})
         self._g = (gxv, gyv)
         self._series = {}
@@ -218,7 +228,7 @@ class RunWriter:
                 ("n_active", "i8", "1", "number of particles (active slots)"),
                 ("mass_in", "f8", "kg m-1", "mass emitted by sources since t = 0"),
                 ("mass_out", "f8", "kg m-1", "mass removed at open boundaries since t = 0")):
-            var = ds.createVariable(name, dtype, ("time",), fill_value=False, **COMPRESSION)
+            var = ds.createVariable(name, dtype, ("time",), fill_value=False, **SERIES)
             var.setncatts({"units": units, "long_name": long_name})
             self._series[name] = var
         chunk = (max(1, n), 1)

@@ -191,7 +191,8 @@ def _wait(sock: socket.socket, read: Reader, mask: set) -> int:
             signal.signal(sig, signal.SIG_DFL)
     if code < 0:  # ended by signal -code: end the same way, as a process of its own would
         _flush()
-        signal.signal(-code, signal.SIG_DFL)
+        if -code not in (signal.SIGKILL, signal.SIGSTOP):  # (these have no handler)
+            signal.signal(-code, signal.SIG_DFL)
         os.kill(os.getpid(), -code)
         return 128 - code
     return code
