@@ -235,6 +235,28 @@ def test_restart_stale_removes_nothing_a_process_holds_locked(tmp_path):
     assert sibling(out, ".checkpoint").exists() and sibling(out, ".partial").exists()
 
 
+def test_resume_of_a_partial_record_still_locked_says_so(tmp_path):
+    """A run's partial record still locked by its writer (a run stopped by SIGTERM still
+    saving its last checkpoint, a second invocation): --resume is refused saying so and
+    to resume once it has ended, not that the record cannot be read; nothing removed."""
+    import fcntl
+
+    out = _stopped(tmp_path)
+    fd = os.open(sibling(out, ".partial"), os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        for extra in ([], ["--restart-stale"]):
+            proc = _cli_run(out, [], "--resume", *extra)
+            assert proc.returncode == 2, proc.stderr
+            assert "locked by a process writing it" in proc.stderr, proc.stderr
+            assert "resume when it has ended" in proc.stderr, proc.stderr
+            assert "cannot be read" not in proc.stderr, proc.stderr
+    finally:
+        os.close(fd)
+    assert sibling(out, ".checkpoint").exists() and sibling(out, ".partial").exists()
+    assert _cli_run(out, [], "--resume").returncode == 0  # unlocked: it resumes
+
+
 def test_restart_stale_leaves_a_running_jobs_files_alone(tmp_path):
     """The review's race: a run writing its partial record and checkpoints, and a second
     invocation on the same output with another config. The second is refused; the

@@ -193,6 +193,24 @@ def load(path: str | os.PathLike, plan: RunPlan, origin: dict | None = None) -> 
 _BLOCK_VALUES = 2**20
 
 
+def held_by_a_writer(path: str | os.PathLike) -> bool:
+    """Whether a process holds ``path`` locked (HDF5 locks a file it writes): a partial
+    record some run is still writing or finishing. False for a missing file."""
+    import fcntl
+
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # (closing releases a lock taken here)
+    return False
+
+
 def unreadable(path: str | os.PathLike, n_frames: int | None = None) -> str:
     """Why the netCDF file ``path`` cannot be read in full ('' if it can): every attribute
     and every variable is read once, the variables along ``time`` for their first

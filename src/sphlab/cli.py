@@ -380,22 +380,15 @@ def _remove_stale(out: str) -> list[str]:
     found made for another run; the names of those removed. A partial record that a
     process holds locked (HDF5 locks a file it writes) is another run still writing
     there: CheckpointError, and nothing is removed."""
-    import fcntl
-
-    from sphlab.checkpoint import CHECKPOINT_SUFFIX, PARTIAL_SUFFIX, CheckpointError
+    from sphlab.checkpoint import (CHECKPOINT_SUFFIX, PARTIAL_SUFFIX, CheckpointError,
+                                   held_by_a_writer)
     from sphlab.paths import sibling
 
     ckpt, partial = sibling(out, CHECKPOINT_SUFFIX), sibling(out, PARTIAL_SUFFIX)
-    if os.path.isfile(partial):
-        fd = os.open(partial, os.O_RDONLY)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise CheckpointError(f"{partial}: locked by a process writing it (another run "
-                                  f"of {out} still going?); --restart-stale removes "
-                                  "nothing in use") from None
-        finally:
-            os.close(fd)
+    if os.path.isfile(partial) and held_by_a_writer(partial):
+        raise CheckpointError(f"{partial}: locked by a process writing it (another run "
+                              f"of {out} still going?); --restart-stale removes "
+                              "nothing in use")
     removed = []
     for p in (ckpt, partial):
         if os.path.lexists(p):

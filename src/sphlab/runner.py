@@ -249,6 +249,10 @@ def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop
     keep = getattr(stop, "keep_on_abort", None)
     if keep is not None:  # a repeated signal leaves them, and says so
         keep(ckpt, partial)
+    if checkpoint.held_by_a_writer(partial):  # a run still writing it, or finishing
+        raise checkpoint.CheckpointError(
+            f"{partial}: locked by a process writing it (the run of {path} still going, or "
+            "still saving its last checkpoint after a stop?); resume when it has ended")
     again = f"remove it and {str(ckpt)!r} to start afresh"
     problem = checkpoint.unreadable(partial, state.n_frames)
     if problem:
