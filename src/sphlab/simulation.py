@@ -137,6 +137,13 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
     search = NeighborSearch(plan.grid, plan.h, len(p))
     blocks = forces_path() == "blocks"  # the same bits either way; measured per CPU
     tick, next_checkpoint = max(1, n_steps // 100), _next_checkpoint(plan, t0)
+
+    def framed(step: int, last: bool) -> bool:  # a frame is saved at this step
+        return step % plan.save_every == 0 or last
+
+    def lined(step: int, last: bool) -> bool:  # progress is called at this step
+        return step % tick == 0 or last
+
     vol_buf, dev_buf = np.empty(len(p)), np.empty(len(p))
     # fields that hold one value for every particle and keep it (no sources, no outflow):
     # the reorder leaves them in place
@@ -159,13 +166,13 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
                     next_checkpoint = _next_checkpoint(plan, _time.perf_counter())
             _emit(plan, s, step)
         if fast and not resumed_mid and not pending and step != redo:
-            shown = step % plan.save_every == 0 or step % tick == 0 or step == n_steps
+            shown = framed(step, step == n_steps) or lined(step, step == n_steps)
             if shown:  # its density, then its frame and progress line here
                 code = fast.density_only(s, step)
                 if code == ENDED_DENSITY:
-                    if sink is not None and (step % plan.save_every == 0 or step == n_steps):
+                    if sink is not None and framed(step, step == n_steps):
                         _write_frame(plan, s, sink, step)
-                    if progress is not None and (step % tick == 0 or step == n_steps):
+                    if progress is not None and lined(step, step == n_steps):
                         progress(step, n_steps)
                     if step == n_steps:
                         break
@@ -193,9 +200,9 @@ def run(plan: RunPlan, sink: FrameSink | None = None, *, state: RunState | None 
                                                  or step == n_steps):
             pending = _energy_check(plan, s, x, y, u, v, mass, rho, rho0)
         last = step == n_steps or bool(pending)
-        if sink is not None and (step % plan.save_every == 0 or last) and not resumed_mid:
+        if sink is not None and framed(step, last) and not resumed_mid:
             _write_frame(plan, s, sink, step)
-        if progress is not None and (step % tick == 0 or last):
+        if progress is not None and lined(step, last):
             progress(step, n_steps)
         if last:
             break

@@ -7,8 +7,8 @@ into bin order, the neighbour lists with rho^n (Eq. 2, or its number-density for
 per-particle factors and the density check, the energy check, the forces (Eq. 3-4) and
 the advance with the walls and the per-particle checks (Eq. 5-8). It calls the same
 kernels, in the same order, on the same arrays, so the state it leaves is the same, bit
-for bit; what it saves is the interpreter between the kernels (about 35 us a step on a
-2-core EPYC, which at N = 1,000 is half of a step).
+for bit; what it saves is the interpreter and the calls between the kernels (measured in
+docs/performance.md).
 
 It returns where the Python loop has something to do, and says why (the ``ENDED_*``
 codes): at the top of ``step_end`` (the next frame, progress line, stop question or
