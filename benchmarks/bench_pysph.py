@@ -16,7 +16,8 @@ each; the machine is shared). sphlab's commands are timed twice: each in a proce
 own (SPHLAB_SERVER=off: numba imported and the kernels loaded by the command itself) and
 handed to a warm server (SPHLAB_SERVER=auto with a server directory of its own, started
 by an untimed first run: what a user's command gets after the first run on a machine).
-The server's log must show every timed run served, or the benchmark fails.
+The server's log must show every timed run served, or the benchmark fails. sphlab's byte
+code is compiled first (benchmarks/bytecode.py), as for the tests and the study.
 
 - PySPH: ``pysph run dam_break_2d --openmp --tf 0.7`` (its example as shipped: a 1 m x
   2 m column, dx = 0.03, in a 4 m x 4 m tank of 4 layers of boundary particles).
@@ -47,6 +48,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bytecode import compile_sources
 
 ROOT = Path(__file__).resolve().parents[1]
 TF = 0.7  # s, PySPH's --tf of the comparison
@@ -197,6 +199,7 @@ def main(argv=None):
         print(f"no PySPH in {venv} (see this script's docstring to install it)")
         return 1
     model, slug = machine()
+    compile_sources(ROOT / "src")  # start-up without compiling sphlab's modules
     with open("/proc/loadavg") as f:
         load_before = f.read().split()[:3]
     out_dir = Path(args.out)
@@ -244,7 +247,7 @@ def main(argv=None):
              "", f"CPU: {model}; {os.cpu_count()} cores; {args.threads} threads each; load "
              f"average before/after: {' '.join(load_before)} / {' '.join(load_after)}; best of "
              f"{args.rounds} interleaved rounds of each whole command (start-up included); "
-             "sphlab in a process of its own and handed to a warm server (after the first "
+             "sphlab's byte code compiled first (as scripts/bootstrap.sh does); sphlab in a process of its own and handed to a warm server (after the first "
              "run on a machine).", "",
              "| code | particles (fluid) | steps | wall time (s) | speed-up | wall time, served "
              "(s) | speed-up, served | RMS Z raw | RMS Z shifted +0.175 |",

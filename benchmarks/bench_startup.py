@@ -10,7 +10,8 @@ given, to --base (e.g. a `git worktree add /tmp/base d092b14` checkout's src; co
 without the server runs every run in its own process), in interleaved rounds; reports
 medians and minima of the wall time and of the CPU time (user + sys of the command's own
 process: for a served run, the client's), the CPU model and the load average. Untimed
-runs first fill numba's cache and start the server (start-up "after the first run").
+runs first fill numba's cache and start the server (start-up "after the first run");
+each src's byte code is compiled before (benchmarks/bytecode.py).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from bytecode import compile_sources
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ["-m", "sphlab", "run", "-o", "{out}", "--set", "particles.n_particles=100", "--set",
@@ -60,6 +63,8 @@ def main(argv=None):
     srcs = {"this": str(ROOT / "src")}
     if args.base:
         srcs["base"] = args.base
+    for src in srcs.values():  # start-up without compiling sphlab's modules
+        compile_sources(src)
     times = {(s, c): [] for s in srcs for c in COMMANDS}
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
