@@ -424,6 +424,21 @@ def test_a_number_written_with_its_unit_is_refused_saying_how_to_write_it(value,
     assert "plain number" not in str(err.value)
 
 
+@pytest.mark.parametrize("value, shown", [("-5", "-5"), ("2.5", "2.5"), ("0", "0"),
+                                           ("1e30", "1e+30"), ("-3.0", "-3.0"),
+                                           ("4294967296", "4294967296")])
+def test_a_whole_number_out_of_range_is_asked_for_as_a_whole_number_shown_as_written(
+        value, shown):
+    """An integer key says "a whole number" whichever rule the value breaks (type or
+    range), and shows the value as written (1e30 as 1e+30, not its 31 digits)."""
+    from sphlab import ConfigError, load_config
+
+    with pytest.raises(ConfigError) as err:
+        load_config(CONFIG, [f"particles.n_particles={value}"])
+    assert str(err.value) == (f"particles.n_particles: got {shown}; expected a whole number "
+                              "> 0 and < 4294967296"), str(err.value)
+
+
 def test_a_missing_config_file_is_named_with_the_closest_one_beside_it():
     from sphlab import ConfigError, load_config
 

@@ -202,12 +202,15 @@ def _coerce(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
         if isinstance(value, str):
             number = _yaml11_float(value)
             value = number if isinstance(number, float) else value
+        given = value  # shown as given: 1e+30, not the whole number it converts to
         if isinstance(value, bool) or not (
             isinstance(value, int) or (isinstance(value, float) and value.is_integer())
         ):
             raise ConfigError(path, value,
                               f"a whole number{_range_text(meta)}{_unit_hint(value)}")
         value = int(value)
+        _check_rules(value, path, meta, given, "a whole number")
+        return value
     elif tp is str:
         if not isinstance(value, str):
             raise ConfigError(path, value, "a string" + _choice_text(meta))
@@ -240,7 +243,11 @@ def _yaml11_float(text: str) -> Any:
         return text
 
 
-def _check_rules(value: Any, path: str, meta: Mapping[str, Any]) -> None:
+def _check_rules(value: Any, path: str, meta: Mapping[str, Any], given: Any = None,
+                 noun: str = "a number") -> None:
+    """ConfigError unless ``value`` keeps the field's bounds and choices; the message
+    shows ``given`` (the value as written, default ``value``) and asks for ``noun``."""
+    shown = value if given is None else given
     ops = {
         "gt": lambda v, b: v > b,
         "ge": lambda v, b: v >= b,
@@ -249,9 +256,9 @@ def _check_rules(value: Any, path: str, meta: Mapping[str, Any]) -> None:
     }
     for rule, test in ops.items():
         if rule in meta and not test(value, meta[rule]):
-            raise ConfigError(path, value, f"a number{_range_text(meta)}")
+            raise ConfigError(path, shown, f"{noun}{_range_text(meta)}")
     if "choices" in meta and value not in meta["choices"]:
-        raise ConfigError(path, value, f"one of {list(meta['choices'])}")
+        raise ConfigError(path, shown, f"one of {list(meta['choices'])}")
 
 
 def _range_text(meta: Mapping[str, Any]) -> str:
