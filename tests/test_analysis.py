@@ -99,6 +99,22 @@ def test_compressibility_known_values():
     assert float(c["mean_compression"][0]) == pytest.approx(0.05)
 
 
+def test_compressibility_leaves_out_fixed_particles_and_empty_slots():
+    """An obstacle's particles (their density no pressure relaxes) and empty slots are not
+    the fluid's density deviation: the cylinder of the tunnel gave 0.449 where the fluid
+    never exceeded 0.201."""
+    x = np.zeros((5, 2)) + 0.5
+    rho = np.array([[1000.0, 1020.0], [1100.0, 990.0], [1450.0, 1450.0], [np.nan, 3000.0],
+                    [950.0, 1000.0]])
+    ds = _record(x, x, rho=rho)
+    ds["fixed"].values[2] = 1
+    ds["active"] = (("particle", "time"), np.array([[1, 1], [1, 1], [1, 1], [0, 0], [1, 1]],
+                                                   np.int8))
+    c = A.compressibility(ds)
+    assert c["max_compression"].values == pytest.approx([0.1, 0.02], abs=1e-12)
+    assert c["mean_compression"].values == pytest.approx([0.05, 0.01], abs=1e-12)
+
+
 def test_mixing_index_separated_and_mixed():
     s = 0.01
     cell = 0.04  # 4 s

@@ -530,3 +530,24 @@ def test_the_export_of_a_partial_record_is_named_by_its_run(tmp_path):
     assert main(["export", str(partial), "-o", str(tmp_path / "vtk")]) == 0
     names = sorted(p.name for p in (tmp_path / "vtk").iterdir())
     assert names[:2] == ["r.pvd", "r_0000.vtu"], names  # not r.nc.pvd, r.nc_0000.vtu
+
+
+def test_the_history_holds_a_command_that_a_shell_runs_again(tmp_path, monkeypatch):
+    """The record's history quotes the command (an output name with a space, a --set of a
+    YAML list) and names the working directory its relative paths are relative to:
+    split as a shell splits it, it is the command that was run."""
+    import re
+    import shlex
+
+    import netCDF4
+
+    monkeypatch.chdir(tmp_path)
+    argv = ["run", CONFIG, "-o", "my run.nc", *TINY,
+            "--set", "fluids=[{name: my water, rho0: 1000.0}]"]
+    assert main(argv) == 0
+    with netCDF4.Dataset(tmp_path / "my run.nc") as ds:
+        history = ds.getncattr("history")
+    said = re.fullmatch(r"\S+ created by (.*) \(working directory (.*)\)", history)
+    assert said, history
+    assert shlex.split(said[1]) == ["sphlab", *argv]
+    assert shlex.split(said[2]) == [str(tmp_path)]

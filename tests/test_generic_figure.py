@@ -37,7 +37,7 @@ def test_heat_map_axes_and_colour_bar_use_the_grid_labels_and_units():
     assert ax.get_xlabel() == "r (m)"
     assert ax.get_ylabel() == "throw speed (m/s)"
     assert "balloon.v" not in ax.get_ylabel()
-    assert cax.get_ylabel().startswith("maximum compression, max |rho/rho0 - 1| (1)")
+    assert cax.get_ylabel().startswith("largest density deviation, max |rho/rho0 - 1| (1)")
     # numeric rows increase upward: v = -2 is drawn below v = 0
     ticks = [t.get_text() for t in ax.get_yticklabels()]
     assert ticks == ["-2", "0"]

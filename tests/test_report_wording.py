@@ -176,7 +176,7 @@ def test_generic_sentences_units_and_columns(tmp_path):
                               "summary": _csv(tmp_path, table)})
     text = got["generic_sentences"]
     assert "ranges from 525 (at" not in text
-    assert ("Among the stable runs the maximum compression, max |rho/rho0 - 1| "
+    assert ("Among the stable runs the largest density deviation, max |rho/rho0 - 1| "
             "(`max_compression`) is 525 in every one.") in text
     assert "t_stop is the time of a run's last saved frame" in text
     header = got["table_generic"].splitlines()[0]

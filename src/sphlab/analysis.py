@@ -85,7 +85,7 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str]] = {
     "kinetic_end": ("kinetic energy at the last frame", "J m-1"),
     "kinetic_end_over_max": ("kinetic energy left, KE(t_end) / max KE", "1"),
     "front_speed": ("dam-break front speed", "m/s"),
-    "max_compression": ("maximum compression, max |rho/rho0 - 1|", "1"),
+    "max_compression": ("largest density deviation, max |rho/rho0 - 1|", "1"),
     "mixing_end": ("mixing index at the last frame", "1"),
     "t_end": ("time of the last saved frame", "s"),
     "max_radius": ("largest distance from the centre", "m"),
@@ -97,7 +97,7 @@ SUMMARY_COLUMNS: dict[str, tuple[str, str]] = {
 
 
 def column_label(column: str, unit: bool = True) -> str:
-    """'maximum compression, max |rho/rho0 - 1| (1)' for an axis or a colour bar (the
+    """'largest density deviation, max |rho/rho0 - 1| (1)' for an axis or a colour bar (the
     column's own name when it is not in :data:`SUMMARY_COLUMNS`)."""
     name, u = SUMMARY_COLUMNS.get(column, (column, ""))
     return f"{name} ({u})" if unit and u else name
@@ -238,12 +238,19 @@ def energies(ds: xr.Dataset) -> xr.Dataset:
 
 
 def compressibility(ds: xr.Dataset) -> xr.Dataset:
-    """max and mean over particles of |rho/rho0 - 1| against time."""
-    dev = abs(ds["rho"] / ds["rho0"] - 1.0)
+    """max and mean over the moving, active particles of the density deviation
+    |rho/rho0 - 1| against time (a fixed obstacle's particles, whose density no pressure
+    relaxes, and empty slots are left out, as in the energies)."""
+    moving = xr.DataArray(_moving(ds), dims="particle")
+    dev = abs(ds["rho"] / ds["rho0"] - 1.0).where(moving)
+    if "active" in ds:
+        dev = dev.where(ds["active"] != 0)
     out = xr.Dataset({"max_compression": dev.max("particle"),
                       "mean_compression": dev.mean("particle")})
-    out["max_compression"].attrs = {"units": "1", "long_name": "max |rho/rho0 - 1|"}
-    out["mean_compression"].attrs = {"units": "1", "long_name": "mean |rho/rho0 - 1|"}
+    out["max_compression"].attrs = {"units": "1", "long_name": "largest density deviation "
+                                    "max |rho/rho0 - 1| of the moving particles"}
+    out["mean_compression"].attrs = {"units": "1", "long_name": "mean density deviation "
+                                     "|rho/rho0 - 1| of the moving particles"}
     return out
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shlex
 import signal
 import sys
 import time
@@ -228,7 +229,8 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
-    args.command_line = "sphlab " + " ".join(argv)  # for the record's history and logs
+    # for the record's history and logs, quoted so that it can be pasted into a shell
+    args.command_line = shlex.join(["sphlab", *argv])
     if args.command != "run" and hasattr(signal, "SIGPIPE"):
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # a closed pipe ends output quietly
     if args.command in READERS and "netCDF4" not in sys.modules:
@@ -427,7 +429,7 @@ def _run_checked(args, flag, out: str) -> int:
     from sphlab.signals import WORDS
 
     progress, bar = _progress(args)
-    command = args.command_line
+    command = f"{args.command_line} (working directory {_working_directory()})"
 
     def start(resume: bool):
         if args.extend is not None:
@@ -535,6 +537,15 @@ def _server(args) -> int:
         print(f"{verb}: server {s['key']} pid {s['pid']} ({state}), started {started}, "
               f"{s['python']}; log {s['log']}")
     return EXIT_OK
+
+
+def _working_directory() -> str:
+    """The directory the command runs in (its relative paths are relative to it), for the
+    record's history; a directory removed under the command is said to be so."""
+    try:
+        return shlex.quote(os.getcwd())
+    except OSError:
+        return "unknown (removed)"
 
 
 def _progress(args):

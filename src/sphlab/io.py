@@ -678,9 +678,12 @@ def summarize(path: str | os.PathLike) -> str:
         ]
         if n_frames:
             rho = ds["rho"][:, n_frames - 1] / ds["rho0"][:]
-            rho = rho[np.isfinite(rho)]  # inactive slots (sources, open sides) are NaN
+            fixed = ds["fixed"][:] != 0  # an obstacle's particles
+            # inactive slots (sources, open sides) are NaN
+            rho = rho[np.isfinite(rho) & ~fixed]
             if rho.size:
-                lines.append(f"  last frame    rho/rho0 in [{rho.min():.4g}, {rho.max():.4g}]")
+                lines.append(f"  last frame    rho/rho0 in [{rho.min():.4g}, {rho.max():.4g}]"
+                             + (" (moving particles)" if fixed.any() else ""))
     return "\n".join(lines)
 
 

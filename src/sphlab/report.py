@@ -174,7 +174,7 @@ def _behaviour_text(km: pd.DataFrame, mu_slice: float, kappa_slice: float) -> di
         sentences.append(
             f"At mu = {_fmt(mu0)}, raising kappa from {_fmt(lo['kappa'])} to "
             f"{_fmt(hi['kappa'])} "
-            + _from_to("the maximum compression max |rho/rho0 - 1|", lo["max_compression"],
+            + _from_to("the largest density deviation max |rho/rho0 - 1|", lo["max_compression"],
                        hi["max_compression"])
             + " and " + _from_to("the front speed", lo["front_speed"], hi["front_speed"], "m/s",
                                  NO_FRONT_SPEED)
@@ -204,7 +204,7 @@ def _behaviour_text(km: pd.DataFrame, mu_slice: float, kappa_slice: float) -> di
                      + (f" (mu = {_fmt(ok_mu['mu'].iloc[0])})" if len(ok_mu) == 1 else "")
                      + ", so this sweep does not show how mu changes a stable flow"
                      + (f" ({said})." if said else "."))
-    rename = {"front_speed": "front speed (m/s)", "max_compression": "max compression",
+    rename = {"front_speed": "front speed (m/s)", "max_compression": "max abs(rho/rho0 - 1)",
               "energy_ratio_end": "E(t_end)/E(0)"}
     return {"behaviour_sentences": " ".join(sentences), "mu_effect": mu_effect,
             "table_by_kappa": _md_table(by_k.rename(columns=rename)),
