@@ -728,3 +728,46 @@ def test_an_unknown_option_is_named_with_a_hint(options, said):
     with pytest.raises(study.StudyError) as info:
         study.check_study({"s": _sweep(options=options)})
     assert info.value.key == "options" and said in str(info.value)
+
+
+@pytest.mark.parametrize("key, units", [
+    ("physics.kappa", "m2 s-2"), ("physics.mu", "Pa s"), ("walls.beta", "1"),
+    ("fluids.1.rho0", "kg m-3"), ("forcing.shake_amplitude.0", "m s-2"),
+    ("jet.angle", "degree"), ("tunnel.inflow_speed", "m s-1"), ("time.dt", "s"),
+    ("dam_break.width", "m"), ("physics.density", None), ("dam_break.layout", None),
+    ("fluids.1.name", None), ("physics.no_such_key", None), ("no_such.section", None),
+    ("forcing.shake_amplitude.2", None), ("", None)])
+def test_a_config_keys_units_are_those_sphlab_keys_gives(key, units):
+    assert study.key_units(key) == units
+
+
+def test_every_key_documented_with_units_has_them():
+    """Each key whose help ends in a unit, "(m)" or "(m2 s-2)", resolves to it: the
+    parser of the help text and the walk through the config sections agree."""
+    from sphlab.config import SimConfig
+    from sphlab.scenarios import get_scenario, scenario_names
+    from sphlab.spec import describe_keys
+
+    rows = describe_keys(SimConfig) + [r for name in scenario_names()
+                                       for r in describe_keys(get_scenario(name).Params, name)]
+    checked = 0
+    for key, _, text in rows:
+        said = re.search(r"\(((?:m|s|kg|Hz|Pa)[0-9-]*(?: (?:m|s|kg)[0-9-]*)*)\)", text)
+        if said:
+            assert study.key_units(key) == said[1], (key, text)
+            checked += 1
+    assert checked >= 20
+
+
+def test_grid_entries_get_their_keys_units_and_keep_their_own():
+    sweeps = {"a": {"config": "c.yaml", "grid": {
+        "kappa": {"key": "physics.kappa", "values": [1.0]},
+        "shake": {"key": "forcing.shake_amplitude.0", "values": [0.0], "unit": "m/s2"},
+        "layout": {"key": "dam_break.layout", "values": ["single"]}}}}
+    out = study.with_key_units(sweeps)
+    grid = out["a"]["grid"]
+    assert grid["kappa"]["unit"] == "m2 s-2"
+    assert grid["shake"]["unit"] == "m/s2"  # the study's own
+    assert "unit" not in grid["layout"]
+    assert out["a"]["config"] == "c.yaml"
+    assert "unit" not in sweeps["a"]["grid"]["kappa"]  # the study itself is not changed

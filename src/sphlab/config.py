@@ -74,7 +74,8 @@ class PhysicsConfig:
     """Constants of the force law (seed Eq. 3-4) and the density formulation."""
 
     kappa: float = spec(100.0, help="bulk modulus kappa of p = kappa (rho - rho0) (m2 s-2)", gt=0)
-    mu: float = spec(0.1, help="viscosity mu of the pairwise viscous term (seed units)", ge=0)
+    mu: float = spec(0.1, help="dynamic viscosity mu of the pairwise viscous term (Pa s)",
+                     ge=0)
     gravity: tuple[float, float] = spec(
         (0.0, -9.81), help="external acceleration g_ext = (gx, gy) (m s-2)"
     )
@@ -97,7 +98,8 @@ class PhysicsConfig:
 class WallConfig:
     """Reflective walls (seed Eq. 7-8)."""
 
-    beta: float = spec(0.75, help="damping of the normal velocity at a wall bounce", ge=0, le=1)
+    beta: float = spec(0.75, help="damping of the normal velocity at a wall bounce", ge=0, le=1,
+                       units="1")
 
 
 @dataclass(frozen=True, kw_only=True)

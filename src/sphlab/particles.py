@@ -13,10 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: name -> (dtype, units, long_name, standard_name or None); per-particle state
+#: name -> (dtype, units, long_name, standard_name or None); per-particle state. x and y
+#: have no CF standard name: projection_x_coordinate would be a map projection's
 VARIABLES: dict[str, tuple[str, str, str, str | None]] = {
-    "x": ("f8", "m", "particle x position", "projection_x_coordinate"),
-    "y": ("f8", "m", "particle y position", "projection_y_coordinate"),
+    "x": ("f8", "m", "particle x position", None),
+    "y": ("f8", "m", "particle y position", None),
     "u": ("f8", "m s-1", "particle x velocity", None),
     "v": ("f8", "m s-1", "particle y velocity", None),
     "rho": ("f8", "kg m-3", "SPH density of the configuration (seed Eq. 2)", None),

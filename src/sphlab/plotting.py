@@ -314,7 +314,7 @@ def stability_map(table, h: float, dt: float, rho0: float = 1000.0):
     ax.set_yscale("log")
     ax.margins(x=0.15, y=0.08)  # room for the failure-time labels of the outer points
     ax.set_xlabel("kappa (m$^2$ s$^{-2}$)")
-    ax.set_ylabel("mu (seed units)")
+    ax.set_ylabel("mu (Pa s)")
     ax.set_title(f"dam break, dt = {dt:.3g} s, h = {h:.3g} m", fontsize=9)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.grid(alpha=0.3, which="both")

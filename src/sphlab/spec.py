@@ -285,6 +285,52 @@ def to_plain(obj: Any) -> Any:
     return obj
 
 
+#: a UDUNITS symbol with its power, as the help texts write units: "m2", "s-2", "kg"
+_UNIT_SYMBOL = re.compile(r"(?:m|s|kg|Hz|Pa|degree|1)(?:-?[0-9]+)?")
+
+
+def field_units(meta: Mapping[str, Any]) -> str | None:
+    """The units of a config field: its ``units`` rule, else the first parenthesised
+    group of its help (up to a ';') made of unit symbols only ("(m2 s-2)",
+    "(kg m-3; 2D, per unit depth)"); None when neither names them."""
+    if "units" in meta:
+        return str(meta["units"])
+    for group in re.findall(r"\(([^()]*)\)", str(meta.get("help", ""))):
+        head = group.split(";")[0].strip()
+        if head and all(_UNIT_SYMBOL.fullmatch(t) for t in head.split()):
+            return head
+    return None
+
+
+def key_metadata(cls: type, key: str) -> Mapping[str, Any] | None:
+    """The metadata (help, rules) of the field a dotted ``key`` of config section ``cls``
+    sets: "physics.kappa", "fluids.1.rho0" (an entry of a list of sections),
+    "forcing.shake_amplitude.0" (a component: its field's); None for no such key."""
+    tp: Any = cls
+    meta: Mapping[str, Any] | None = None
+    for part in key.split("."):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if typing.get_origin(tp) in (typing.Union, types.UnionType) and len(args) == 1:
+            tp = args[0]  # Optional[X]
+        if dataclasses.is_dataclass(tp):
+            fields = {f.name: f for f in dataclasses.fields(tp)}
+            if part not in fields or fields[part].metadata.get("internal"):
+                return None
+            meta = fields[part].metadata
+            tp = typing.get_type_hints(tp)[part]
+        elif typing.get_origin(tp) in (tuple, list) and part.isdigit():
+            args = typing.get_args(tp)
+            if typing.get_origin(tp) is list or (len(args) == 2 and args[1] is Ellipsis):
+                tp = args[0]
+            elif int(part) < len(args):
+                tp = args[int(part)]
+            else:
+                return None
+        else:
+            return None
+    return meta
+
+
 def describe_keys(cls: type, prefix: str = "") -> list[tuple[str, Any, str]]:
     """(dotted key, default, help) for every key of a config section, recursively."""
     rows = []

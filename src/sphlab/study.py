@@ -297,6 +297,37 @@ def param_label(name: str, value: Any, grid_entry: Mapping[str, Any] | None = No
     return f"{text} {unit}" if unit and str(unit).strip() not in DIMENSIONLESS else text
 
 
+def key_units(key: str) -> str | None:
+    """The units of config key ``key`` as `sphlab keys` gives them ("physics.kappa" ->
+    "m2 s-2", "jet.angle" -> "degree"); None for a key without (a name, a choice)."""
+    from sphlab.config import SimConfig
+    from sphlab.scenarios import get_scenario, scenario_names
+    from sphlab.spec import field_units, key_metadata
+
+    head, _, rest = str(key).partition(".")
+    if head in scenario_names():
+        meta = key_metadata(get_scenario(head).Params, rest) if rest else None
+    else:
+        meta = key_metadata(SimConfig, str(key))
+    return field_units(meta) if meta is not None else None
+
+
+def with_key_units(sweeps: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The sweeps with a ``unit`` in every grid entry that has none and whose key has
+    units (:func:`key_units`): the swept coordinates of sweep.nc, the axes and the legends
+    then carry them without the study having to repeat them. A grid entry's own ``unit``
+    is kept."""
+    out = {}
+    for name, spec in sweeps.items():
+        grid = {}
+        for dim, entry in (spec.get("grid") or {}).items():
+            units = key_units(entry.get("key", "")) if isinstance(entry, Mapping) else None
+            grid[dim] = ({**entry, "unit": units} if units is not None and "unit" not in entry
+                         else entry)
+        out[name] = {**spec, "grid": grid} if "grid" in spec else dict(spec)
+    return out
+
+
 def point_label(point: str, grid: Mapping[str, Any]) -> str:
     """The legend label of a point: its parameters' labels joined by commas."""
     return ", ".join(param_label(n, v, grid.get(n)) for n, v in parse_point(point).items())

@@ -90,6 +90,8 @@ def test_analysis_tables_and_sweep_datasets(quick_study):
         assert {"kappa", "mu", "frame"} <= set(sw["kinetic"].dims)
         assert sw.sizes["kappa"] == 2 and sw.sizes["mu"] == 2
         assert sw["kinetic"].attrs["units"] == "J m-1" and sw["time"].attrs["units"] == "s"
+        # the swept coordinates carry their config keys' units (the study gives none)
+        assert sw["kappa"].attrs["units"] == "m2 s-2" and sw["mu"].attrs["units"] == "Pa s"
         ok = sw["status"] == "ok"
         # a run that finished has a value at every one of its frames: no gaps from the
         # failure times of the unstable runs

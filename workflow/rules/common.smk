@@ -22,6 +22,7 @@ from sphlab.study import (
     run_overrides,
     run_threads,
     study_summary,
+    with_key_units,
 )
 from sphlab.startup import lean_cache_loads
 
@@ -106,6 +107,7 @@ try:
     RESOLVED = check_study(SWEEPS, config["run_limits"])
 except StudyError as err:
     raise WorkflowError(f"bad study: {err}") from None
+SWEEPS = with_key_units(SWEEPS)  # a grid entry without a unit gets its config key's
 
 POINTS = {name: sweep_points(spec) for name, spec in SWEEPS.items()}
 

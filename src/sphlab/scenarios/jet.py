@@ -41,9 +41,10 @@ class Params:
     x: float = spec(0.2, help="nozzle centre x (m)")
     y: float = spec(0.5, help="nozzle centre y (m)")
     width: float = spec(0.06, help="nozzle width (m)", gt=0)
-    angle: float = spec(-30.0, help="jet direction (degrees from +x; 90 = up: a fountain)")
+    angle: float = spec(-30.0, help="jet direction (degrees from +x; 90 = up: a fountain)",
+                        units="degree")
     speed: float = spec(2.0, help="jet speed (m s-1)", gt=0)
-    rate: float = spec(4000.0, help="emission rate (particles per second)", gt=0)
+    rate: float = spec(4000.0, help="emission rate (particles per second)", gt=0, units="s-1")
     jet_fluid: int = spec(0, help="fluid id of the jet", ge=0)
     buffer: float = spec(0.0, help="length of the nozzle's buffer zone along the jet, in "
                          "units of h: particles in it move at the jet's velocity (0: none)",
