@@ -210,3 +210,42 @@ def test_fit_text_only_adds_line_breaks():
     narrow = plotting.fit_text(parts, 1.2, 8)
     assert narrow.replace("\n", " ") == one
     assert all(plotting.text_width(line, 8) <= 1.2 for line in narrow.split("\n"))
+
+
+@pytest.mark.parametrize("draw", ["fig_mixing_index", "fig_mixing_com", "fig_mixing_fronts",
+                                  "fig_mixing_zone"])
+def test_the_cross_of_an_unstable_run_is_in_the_legend_once(draw):
+    data = _data(FORMS[1], RATIOS[3], analyses=True)
+    for an in data.analyses:
+        if float(np.atleast_1d(an.attrs["fluid_rho0"])[1]) != 2000.0:
+            an.attrs["status"] = "unstable"
+    fig = getattr(plotting, draw)(data)
+    try:
+        for ax in fig.axes:
+            labels = [t.get_text() for t in ax.get_legend().get_texts()]
+            assert labels.count(plotting.UNSTABLE_END) == 1, labels
+    finally:
+        plotting.save(fig, [])
+
+
+def test_the_interface_panels_stay_inside_the_walls():
+    """An interface within six spacings of the floor is drawn from the floor up, not from
+    below it."""
+    runs = []
+    for form in ("seed", "number_density"):
+        ds = _run(form, "top_bottom", 4000.0)
+        ds["y"].values[:] = np.where(ds["fluid"].values[:, None] == 0, 0.02, 0.06)
+        ds["rho"] = (("particle", "time"), np.full(ds["x"].shape, 1000.0))
+        ds["rho0"] = ("particle", np.where(ds["fluid"].values == 0, 1000.0, 4000.0))
+        runs.append(ds)
+    data = SweepData("mixing", {"grid": {}, "options": {}}, [], [], {"interface_ratio": 4.0})
+    data.runs = runs
+    fig = plotting.fig_mixing_interface(data)
+    try:
+        panels = [ax for ax in fig.axes if ax.get_xlabel() == "x (m)"]
+        assert panels
+        for ax in panels:
+            lo, hi = ax.get_ylim()
+            assert lo >= 0.0 and hi <= 0.5, (lo, hi)
+    finally:
+        plotting.save(fig, [])

@@ -748,10 +748,15 @@ def _grid_of_panels(items, draw, ylabel, layouts=None, sharey=True):
     return fig
 
 
+UNSTABLE_END = "x: last frame of a run that became unstable"
+
+
 def _mark_end(ax, an, y, color):
-    """A cross at the last frame of a run that became unstable."""
+    """A cross at the last frame of a run that became unstable (in the legend once)."""
     if an.attrs.get("status", "ok") != "ok":
-        ax.plot(an["time"].values[-1], y, "x", color=color, ms=6)
+        said = UNSTABLE_END in ax.get_legend_handles_labels()[1]
+        ax.plot(an["time"].values[-1], y, "x", color=color, ms=6,
+                label="_nolegend_" if said else UNSTABLE_END)
 
 
 def fig_mixing_index(data):
@@ -914,7 +919,8 @@ def fig_mixing_interface(data):
             sc = ax.scatter(x, y, c=dev, s=4, cmap="PuOr_r", vmin=-lim, vmax=lim,
                             linewidths=0, gid=PARTICLES)
             ax.axhline(y_if, color="k", lw=0.5, ls=":")
-            ax.set_ylim(y_if - 6 * s, y_if + 6 * s)
+            _, _, ymin, ymax = (float(v) for v in np.atleast_1d(ds.attrs["domain"]))
+            ax.set_ylim(max(ymin, y_if - 6 * s), min(ymax, y_if + 6 * s))  # not past the walls
             ax.set_title(f"{form}, t = {float(ds['time'].values[i]):.3f} s", fontsize=8)
             ax.tick_params(labelsize=6)
             ax.set_xlabel("x (m)", fontsize=7)
