@@ -52,6 +52,18 @@ def _front_record(U=2.0, a=0.1, s=0.005, nt=6):
     return _record(xs, ys, times=times, spacing=s, dam_break_width=a, dam_break_height=2 * a)
 
 
+def test_a_front_that_stays_on_one_cell_edge_has_speed_zero_not_round_off():
+    """Three frames or more past 1.25 a on one cell edge: the least-squares slope is
+    round-off (3.84e-15 m/s was reported as a speed); the front did not move."""
+    t = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6]) * 0.37
+    edge = 0.3 + 0.1 * np.float64(1) / 3.0  # a value whose sums round
+    an = xr.Dataset({"front": ("time", np.array([0.1, 0.11, edge, edge, edge, edge, edge]))},
+                    coords={"time": t},
+                    attrs={"dam_break_width": 0.1, "domain": np.array([0.0, 1.0, 0.0, 1.0])})
+    assert np.polyfit(t[2:], an["front"].values[2:], 1)[0] != 0.0  # what a fit alone gives
+    assert A.front_speed(an) == 0.0
+
+
 def test_front_position_known_speed_ignores_spray():
     U, a, s = 2.0, 0.1, 0.005
     ds = _front_record(U, a, s)

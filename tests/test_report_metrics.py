@@ -573,3 +573,19 @@ def test_the_report_states_how_few_neighbours_the_default_h_gives():
     assert "h = 1.3 spacings gives an interior particle 4 neighbours" in text
     assert "self term of 79% of its density" in text
     assert _lattice_text(pd.DataFrame({"N": [1]})) == ""
+
+
+def test_the_stability_text_refuses_runs_of_different_dt():
+    """Its sentences and limits hold for one dt and h; runs of several are refused naming
+    the values, not described with the first run's (the study's check refuses them
+    before)."""
+    import pandas as pd
+
+    from sphlab import report
+
+    km = pd.DataFrame({"kappa": [10.0, 1000.0], "mu": [0.01, 0.01], "status": ["ok", "ok"],
+                       "fail_kind": ["", ""], "fail_step": [-1, -1], "h": [0.065, 0.065],
+                       "dt": [2.14e-3, 4.5e-4], "front_speed": [1.0, 2.0],
+                       "max_compression": [0.1, 0.01], "energy_ratio_end": [0.5, 0.6]})
+    with pytest.raises(ValueError, match=r"dt in \[0.00045, 0.00214\]"):
+        report._stability_text(km)

@@ -771,3 +771,46 @@ def test_grid_entries_get_their_keys_units_and_keep_their_own():
     assert "unit" not in grid["layout"]
     assert out["a"]["config"] == "c.yaml"
     assert "unit" not in sweeps["a"]["grid"]["kappa"]  # the study itself is not changed
+
+
+KAPPA_MU = {"kappa": {"key": "physics.kappa", "values": [10.0, 1000.0]},
+            "mu": {"key": "physics.mu", "values": [0.01]}}
+MM_COLUMN = {"domain": {"xmin": 0.0, "xmax": 1.0, "ymin": 0.0, "ymax": 0.4},
+             "dam_break.width": 0.1, "dam_break.height": 0.2}
+
+
+def test_a_stability_sweep_needs_a_fixed_dt():
+    """The default dt follows each run's kappa: the map's limits, drawn at one dt, would
+    be true of none of the runs (the report said they all used the first run's dt)."""
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"km": _sweep(kind="stability", grid=KAPPA_MU)})
+    msg = str(info.value)
+    assert info.value.key == "time.dt" and "got None" in msg and "a fixed time step" in msg
+    assert study.check_study({"km": _sweep({"time.dt": 1e-4}, kind="stability",
+                                           grid=KAPPA_MU)})
+
+
+@pytest.mark.parametrize("grid, said", [
+    ({"kappa": {"key": "physics.kappa", "values": [100.0, 1000.0]}}, "particles.n_particles"),
+    ({"n": {"key": "particles.n_particles", "values": [100, 200]},
+      "k": {"key": "physics.kappa", "values": [100.0]}}, "one swept key"),
+])
+def test_a_validation_sweep_sweeps_the_resolution_only(grid, said):
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"v": _sweep(MM_COLUMN, kind="validation", grid=grid)})
+    assert info.value.key == "grid" and said in str(info.value)
+
+
+@pytest.mark.parametrize("change, key", [({"dam_break.height": 0.3}, "dam_break.height"),
+                                         ({"dam_break.layout": "top_bottom",
+                                           "fluids": [{"name": "a", "rho0": 1000.0},
+                                                      {"name": "b", "rho0": 1000.0}]},
+                                          "dam_break.layout")])
+def test_a_validation_sweep_runs_the_experiments_column(change, key):
+    grid = {"n": {"key": "particles.n_particles", "values": [100, 200]}}
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"v": _sweep({**MM_COLUMN, **change}, kind="validation", grid=grid)})
+    assert info.value.key == key, str(info.value)
+    assert len(study.check_study({"v": _sweep(MM_COLUMN, kind="validation", grid=grid)})["v"]) == 2
+    spacing = {"s": {"key": "particles.spacing", "values": [0.01, 0.02]}}
+    assert len(study.check_study({"v": _sweep(MM_COLUMN, kind="validation", grid=spacing)})["v"]) == 2

@@ -701,9 +701,21 @@ def _formulation(ds: xr.Dataset) -> str:
     return str((cfg.get("physics") or {}).get("density", "seed"))
 
 
+def one_value(table, column: str) -> float:
+    """The value every run of ``table`` has in ``column`` (the stability map and its text
+    are drawn at one dt and h); ValueError naming the values when the runs differ (the
+    study's check refuses a stability sweep without a fixed dt)."""
+    values = sorted(set(float(v) for v in table[column]))
+    if len(values) != 1:
+        raise ValueError(f"the stability sweep's runs have {column} in {values}; the map "
+                         f"and its limits are for runs of one {column}")
+    return values[0]
+
+
 def front_speed(an: xr.Dataset) -> float:
     """Front speed (m s-1): least-squares slope of x_f(t) while the front runs from 1.25 a
-    to 90% of the box (NaN if fewer than 3 frames qualify)."""
+    to 90% of the box (NaN if fewer than 3 frames qualify; exactly 0 when the front stays
+    on one cell edge in all of them: the slope's round-off, 1e-15 m/s, is not a speed)."""
     if "front" not in an:  # no dam-break front (another scenario)
         return float("nan")
     a = float(an.attrs.get("dam_break_width", np.nan))
@@ -717,6 +729,8 @@ def front_speed(an: xr.Dataset) -> float:
     sel &= np.isfinite(xf) & (xf >= xmin + 1.25 * a)
     if sel.sum() < 3:
         return float("nan")
+    if np.ptp(xf[sel]) == 0.0:
+        return 0.0
     return float(np.polyfit(t[sel], xf[sel], 1)[0])
 
 

@@ -631,8 +631,10 @@ def _slice(data, option: str, dim: str) -> float:
 
 
 def fig_stability_map(data):
+    from sphlab.analysis import one_value
+
     t = data.summary
-    return stability_map(t, h=float(t["h"].iloc[0]), dt=float(t["dt"].iloc[0]))
+    return stability_map(t, h=one_value(t, "h"), dt=one_value(t, "dt"))
 
 
 def _legend_of(data, name: str) -> tuple[str, str]:

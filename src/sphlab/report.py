@@ -25,6 +25,7 @@ from sphlab.analysis import (
     BENJAMIN_FROUDE,
     RESOLVED_SPACINGS,
     column_label,
+    one_value,
     predicted_kappa_limit,
     predicted_mu_limit,
 )
@@ -96,7 +97,7 @@ def _values(series) -> str:
 
 
 def _stability_text(km: pd.DataFrame) -> dict:
-    h, dt = float(km["h"].iloc[0]), float(km["dt"].iloc[0])
+    h, dt = one_value(km, "h"), one_value(km, "dt")
     k_lim = predicted_kappa_limit(h, dt)
     mu_lim = predicted_mu_limit(h, dt)
     bad = km[km["status"] != "ok"]

@@ -834,6 +834,7 @@ def check_sweep(sweep: str, spec: Mapping[str, Any],
     if kind.max_dims is not None and len(grid) > kind.max_dims:
         raise StudyError(sweep, None, "grid", list(grid),
                          f"at most {kind.max_dims} swept parameter(s) (kind {name})")
+    _check_kind_grid(sweep, name, grid)
     given = spec.get("options") or {}
     unknown = sorted(set(given) - set(kind.options))
     if unknown:
@@ -864,6 +865,7 @@ def check_sweep(sweep: str, spec: Mapping[str, Any],
         if len(cfg.fluids) < kind.min_fluids:
             raise StudyError(sweep, p, "fluids", [f.name for f in cfg.fluids],
                              f"at least {kind.min_fluids} fluids (kind {name})")
+        _check_kind_point(sweep, p, name, cfg)
         size = plan_size(sweep, p, cfg, run_limits)
         out[p] = ResolvedPoint(sweep, p, cfg.scenario, size.n_capacity,
                                size.n_capacity * size.n_steps, size.memory_bytes,
@@ -886,6 +888,44 @@ def check_sweep(sweep: str, spec: Mapping[str, Any],
                              f"times within the run, 0 to its t_end = {t_end:g} s "
                              f"({late} come after it)")
     return out
+
+
+#: the keys a validation sweep may sweep: its runs differ in resolution only
+VALIDATION_KEYS = ("particles.n_particles", "particles.spacing")
+
+
+def _check_kind_grid(sweep: str, name: str, grid: Mapping[str, Mapping[str, Any]]) -> None:
+    """A validation sweep is a resolution study: one swept key, N or the spacing (its
+    report and figures label the runs by N and compare each with the same experiment)."""
+    keys = [g["key"] for g in grid.values()]
+    if name == "validation" and (len(keys) != 1 or keys[0] not in VALIDATION_KEYS):
+        raise StudyError(sweep, None, "grid", keys,
+                         f"one swept key, {' or '.join(VALIDATION_KEYS)} (kind validation "
+                         "compares runs of different resolution with one experiment; "
+                         "sweep other keys with kind generic)")
+
+
+def _check_kind_point(sweep: str, point: str, name: str, cfg) -> None:
+    """What one resolved run must be for its kind's figures and report to be true of it:
+    a stability run has a fixed dt (the map draws the limits c dt / h = 1 and 10 mu dt /
+    (rho0 h^2) = 1 at one dt; the default dt follows each run's kappa and would keep every
+    run inside them); a validation run is Martin & Moyce's column, height 2 x width
+    (n^2 = 2, the geometry of Tables 2 and 6), of one fluid."""
+    if name == "stability" and cfg.time.dt is None:
+        raise StudyError(sweep, point, "time.dt", None,
+                         "a fixed time step (kind stability maps stability at one dt; the "
+                         "default dt follows each run's kappa, so no run would cross the "
+                         "limits drawn): set time.dt in the sweep's set")
+    if name == "validation":
+        a, height = cfg.params.width, cfg.params.height
+        if not math.isclose(height, 2.0 * a, rel_tol=1e-9):
+            raise StudyError(sweep, point, "dam_break.height", height,
+                             f"2 x dam_break.width = {2.0 * a:g} m (Martin & Moyce's column "
+                             "of height n^2 a with n^2 = 2, the geometry of the tables it "
+                             "is compared with)")
+        if cfg.params.layout != "single":
+            raise StudyError(sweep, point, "dam_break.layout", cfg.params.layout,
+                             "'single' (one fluid, as in the experiment)")
 
 
 def _number(value) -> bool:
