@@ -14,6 +14,11 @@ study: config/studies/default.yaml
 # where everything goes (runs, analysis, figures, movies, report live below it)
 results: results
 
+# at most this many simulations in the study, counted from the grids before any point is
+# resolved (checking a point takes about 5 ms at `snakemake -n`; Snakemake's DAG grows
+# with the jobs): a 1000 x 1000 grid is refused at once, not after an hour
+max_runs: 10000
+
 # numba threads of a simulation job: ceil(N / particles_per_thread), N the particle slots
 # of the run's plan (its initial particles; with sources, particles.max_particles or 1.5x
 # the initial ones), capped by --cores

@@ -15,6 +15,11 @@ properties:
     type: string
     default: results
     description: folder for every output (runs, analysis, figures, movies, report)
+  max_runs:
+    type: integer
+    minimum: 1
+    default: 10000
+    description: at most this many simulations in the study, counted from the grids before any point is checked (each takes about 5 ms to check at snakemake -n, and Snakemake's DAG grows with them)
   threads:
     type: object
     additionalProperties: false

@@ -814,3 +814,20 @@ def test_a_validation_sweep_runs_the_experiments_column(change, key):
     assert len(study.check_study({"v": _sweep(MM_COLUMN, kind="validation", grid=grid)})["v"]) == 2
     spacing = {"s": {"key": "particles.spacing", "values": [0.01, 0.02]}}
     assert len(study.check_study({"v": _sweep(MM_COLUMN, kind="validation", grid=spacing)})["v"]) == 2
+
+
+def test_a_study_of_too_many_runs_is_refused_before_any_point_is_resolved(monkeypatch):
+    """A 1000 x 1000 grid is counted (instant) and refused naming the count and max_runs;
+    no point is resolved first (that took 4-7 ms a point: over an hour)."""
+    grid = {"kappa": {"key": "physics.kappa", "values": [float(i + 1) for i in range(1000)]},
+            "mu": {"key": "physics.mu", "values": [0.001 * (i + 1) for i in range(1000)]}}
+    monkeypatch.setattr(study, "resolve_point", lambda *a: pytest.fail("resolved a point"))
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"small": _sweep(), "huge": _sweep(grid=grid)})
+    msg = str(info.value)
+    assert msg.startswith("sweeps.huge: grid: got '1,000,000 runs (1000 x 1000)'"), msg
+    assert "at most max_runs = 10,000 runs in the study, which has 1,000,002" in msg
+    with pytest.raises(study.StudyError, match="at most max_runs = 3 runs"):
+        study.check_study({"small": _sweep(), "also": _sweep()}, max_runs=3)
+    monkeypatch.undo()
+    assert len(study.check_study({"small": _sweep(), "also": _sweep()}, max_runs=4)) == 2

@@ -1012,13 +1012,37 @@ def plan_size(sweep: str, point: str, cfg, run_limits: Mapping[str, Any] | None 
         raise StudyError(sweep, point, err.path, err.value, err.expected) from None
 
 
+MAX_RUNS = 10_000  # the config's max_runs by default
+
+
+def count_runs(spec: Mapping[str, Any]) -> int:
+    """The number of runs of a sweep: the product of its grid's value counts (0 for a grid
+    that is not a mapping of value lists; check_grid names what is wrong with it)."""
+    grid = spec.get("grid") if isinstance(spec, Mapping) else None
+    if not isinstance(grid, Mapping):
+        return 0
+    counts = [len(g["values"]) if isinstance(g, Mapping) and isinstance(g.get("values"), list)
+              else 0 for g in grid.values()]
+    return math.prod(counts) if counts else 0
+
+
 def check_study(sweeps: Mapping[str, Mapping[str, Any]],
-                run_limits: Mapping[str, Any] | None = None
+                run_limits: Mapping[str, Any] | None = None, max_runs: int = MAX_RUNS
                 ) -> dict[str, dict[str, ResolvedPoint]]:
     """Check every sweep (in order) against the study's ``run_limits``; the first bad
-    point raises a StudyError."""
+    point raises a StudyError. The runs are counted first: more than ``max_runs`` in
+    all is refused before any point is resolved."""
     if not sweeps:
         raise StudyError("(none)", None, "sweeps", dict(sweeps or {}), "at least one sweep")
+    counts = {name: count_runs(spec) for name, spec in sweeps.items()}
+    if sum(counts.values()) > max_runs:
+        big = max(counts, key=counts.get)
+        grid = sweeps[big]["grid"]
+        shape = " x ".join(str(len(g["values"])) for g in grid.values())
+        raise StudyError(big, None, "grid", f"{counts[big]:,} runs ({shape})",
+                         f"at most max_runs = {max_runs:,} runs in the study, which has "
+                         f"{sum(counts.values()):,} (raise max_runs in the config to run "
+                         "more; each run is checked at snakemake -n, about 5 ms a run)")
     return {name: check_sweep(name, spec, run_limits) for name, spec in sweeps.items()}
 
 

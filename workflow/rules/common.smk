@@ -7,6 +7,7 @@ from snakemake.exceptions import WorkflowError
 from sphlab.study import (
     StudyError,
     check_study,
+    count_runs,
     figures_of,
     kind_of,
     movie_memory_mb,
@@ -103,8 +104,12 @@ SWEEPS = config["sweeps"]
 # The plans call one cached kernel: loaded as `sphlab run` loads its kernels, without
 # numba's full target refresh (sphlab.startup).
 lean_cache_loads()
+_N_RUNS = sum(count_runs(spec) for spec in SWEEPS.values())
+if 500 < _N_RUNS <= config["max_runs"]:  # long enough to be said; more is refused at once
+    print(f"sphlab: checking the {_N_RUNS:,} runs of the study (about 5 ms each)...",
+          file=sys.stderr, flush=True)
 try:
-    RESOLVED = check_study(SWEEPS, config["run_limits"])
+    RESOLVED = check_study(SWEEPS, config["run_limits"], config["max_runs"])
 except StudyError as err:
     raise WorkflowError(f"bad study: {err}") from None
 SWEEPS = with_key_units(SWEEPS)  # a grid entry without a unit gets its config key's
