@@ -831,3 +831,38 @@ def test_a_study_of_too_many_runs_is_refused_before_any_point_is_resolved(monkey
         study.check_study({"small": _sweep(), "also": _sweep()}, max_runs=3)
     monkeypatch.undo()
     assert len(study.check_study({"small": _sweep(), "also": _sweep()}, max_runs=4)) == 2
+
+
+SURGE = ROOT / "data" / "martin_moyce_1952_surge_table2.csv"
+HEIGHT = ROOT / "data" / "martin_moyce_1952_height_table6.csv"
+
+
+@pytest.mark.parametrize("body, said", [
+    (None, "no such file"),
+    ("dir", "not a regular file"),
+    ("tau,H\n0.5,0.9\n", "no column T or Z"),
+    ("T,Z\n0.5,1.1\n", "1 row"),
+    ("T,Z\n0.5,1.1\n0.7,abc\n", "column Z holds 'abc'"),
+    ("T,Z\n0.5,1.1\n0.7,nan\n", "column Z holds nan"),
+    ("T,Z\n0.5,1.1\n1,2,3,4\n", "does not read as CSV"),
+    (b"\xff\xfe\x00T,Z", "does not read as CSV"),
+])
+def test_the_experiments_tables_are_read_at_dag_time(tmp_path, body, said):
+    """A table a validation job could not read is named at snakemake -n (the key, the
+    file, why, what was expected), not by a pandas traceback after the simulations."""
+    path = tmp_path / "surge.csv"
+    if body == "dir":
+        path.mkdir()
+    elif isinstance(body, bytes):
+        path.write_bytes(body)
+    elif body is not None:
+        path.write_text(body)
+    with pytest.raises(study.StudyFileError) as info:
+        study.check_experiment({"surge": str(path), "height": str(HEIGHT)})
+    msg = str(info.value)
+    assert msg.startswith(f"experiment.surge: got {str(path)!r} (") and said in msg, msg
+    assert msg.endswith("expected a CSV table (# comment lines) with the numeric columns "
+                        "T and Z"), msg
+    study.check_experiment({"surge": str(SURGE), "height": str(HEIGHT)})  # the shipped ones
+    with pytest.raises(study.StudyFileError, match="experiment.height: .*no column tau or H"):
+        study.check_experiment({"surge": str(SURGE), "height": str(SURGE)})

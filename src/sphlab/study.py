@@ -928,6 +928,17 @@ def _check_kind_point(sweep: str, point: str, name: str, cfg) -> None:
                              "'single' (one fluid, as in the experiment)")
 
 
+def _finite_number(value) -> bool:
+    """A table's cell that is a finite number (numpy's too, or text of one: a column
+    that holds one other cell reads as text; not a bool)."""
+    if isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return False
+
+
 def _number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
@@ -1010,6 +1021,45 @@ def plan_size(sweep: str, point: str, cfg, run_limits: Mapping[str, Any] | None 
         return run_size(cfg, study_limits(run_limits))
     except ConfigError as err:
         raise StudyError(sweep, point, err.path, err.value, err.expected) from None
+
+
+#: the experiment's tables (config key experiment.<name>): the columns a validation uses
+EXPERIMENT_COLUMNS = {"surge": ("T", "Z"), "height": ("tau", "H")}
+
+
+def check_experiment(experiment: Mapping[str, Any]) -> None:
+    """The experiment's tables read as a validation reads them (sphlab.io.read_experiment):
+    StudyFileError naming the key, the file and what was expected when one is not a
+    regular file, does not parse as CSV, lacks a column, or holds fewer than 2 rows or a
+    value that is not a finite number (found at snakemake -n, not in the validation job
+    after the simulations)."""
+    import os
+
+    from sphlab.io import read_experiment
+
+    for name, columns in EXPERIMENT_COLUMNS.items():
+        path = str(experiment[name])
+        want = (f"a CSV table (# comment lines) with the numeric columns "
+                f"{' and '.join(columns)}")
+
+        def refuse(why: str) -> None:
+            raise StudyFileError(f"experiment.{name}: got {path!r} ({why}); expected {want}")
+
+        if not os.path.isfile(path):
+            refuse("not a regular file" if os.path.exists(path) else "no such file")
+        try:
+            table = read_experiment(path)
+        except (ValueError, OSError, UnicodeDecodeError) as exc:  # pandas' ParserError is one
+            refuse(f"it does not read as CSV: {str(exc).strip().splitlines()[-1]}")
+        missing = [c for c in columns if c not in table.columns]
+        if missing:
+            refuse(f"no column {' or '.join(missing)}; its columns are {list(table.columns)}")
+        if len(table) < 2:
+            refuse(f"{len(table)} row{'s' * (len(table) != 1)}")
+        for c in columns:
+            bad = [v for v in table[c] if not _finite_number(v)]
+            if bad:
+                refuse(f"column {c} holds {bad[0]!r}, not a finite number")
 
 
 MAX_RUNS = 10_000  # the config's max_runs by default

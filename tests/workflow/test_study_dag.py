@@ -396,3 +396,21 @@ def test_the_studys_run_limits_reach_its_runs(tmp_path):
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     with sphlab.open_run(record) as ds:
         assert "--max-steps 1000000 --max-output-gb 12.3456789" in ds.attrs["history"]
+
+
+def test_a_bad_experiment_table_fails_at_dry_run(tmp_path):
+    """experiment.height naming a file that is not the table (here a study file) fails
+    snakemake -n naming the key, not the validation job after the simulations."""
+    spec = {"kind": "validation", "config": "config/scenarios/dam_break.yaml",
+            "set": {"domain": {"xmin": 0.0, "xmax": 1.0, "ymin": 0.0, "ymax": 0.4},
+                    "dam_break.width": 0.1, "dam_break.height": 0.2, "time.t_end": 0.05},
+            "grid": {"n": {"key": "particles.n_particles", "values": [100, 200]}}}
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump({"sweeps": {"v": spec},
+                                    "experiment": {"height": str(path)}}))
+    results = tmp_path / "results"
+    code, text = _dry_run(path, results)
+    assert code != 0
+    assert f"bad study: experiment.height: got {str(path)!r} (" in text, text[-2000:]
+    assert "expected a CSV table (# comment lines) with the numeric columns tau and H" in text
+    assert not results.exists()

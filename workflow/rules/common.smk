@@ -6,6 +6,8 @@ from snakemake.exceptions import WorkflowError
 
 from sphlab.study import (
     StudyError,
+    StudyFileError,
+    check_experiment,
     check_study,
     count_runs,
     figures_of,
@@ -104,6 +106,11 @@ SWEEPS = config["sweeps"]
 # The plans call one cached kernel: loaded as `sphlab run` loads its kernels, without
 # numba's full target refresh (sphlab.startup).
 lean_cache_loads()
+if any(isinstance(spec, dict) and spec.get("kind") == "validation" for spec in SWEEPS.values()):
+    try:  # the tables a validation job reads, read now, before any simulation runs
+        check_experiment(config["experiment"])
+    except StudyFileError as err:
+        raise WorkflowError(f"bad study: {err}") from None
 _N_RUNS = sum(count_runs(spec) for spec in SWEEPS.values())
 if 500 < _N_RUNS <= config["max_runs"]:  # long enough to be said; more is refused at once
     print(f"sphlab: checking the {_N_RUNS:,} runs of the study (about 5 ms each)...",
