@@ -149,3 +149,17 @@ def test_the_value_labels_of_one_parameter_stay_inside_the_axes():
         assert box.x0 <= extent.x0 and extent.x1 <= box.x1, label.get_text()
         assert extent.y1 <= box.y1, label.get_text()
     plt.close(fig)
+
+
+def test_a_metric_no_run_has_says_so_over_the_runs_values():
+    """front_speed of circle runs (no dam-break front): the figure says that no run has
+    a value, on an axis over the swept values (it had been empty, from -0.04 to 0.04)."""
+    grid = {"n": {"key": "particles.n_particles", "values": [100, 150]}}
+    table = pd.DataFrame({"n": [100, 150], "point": ["n~100", "n~150"],
+                          "status": ["ok", "ok"], "front_speed": [np.nan, np.nan]})
+    fig = plotting.fig_metric(_data(grid, table, "front_speed"))
+    ax = fig.axes[0]
+    assert any(t.get_text().startswith("no run has a value of") for t in ax.texts)
+    lo, hi = ax.get_xlim()
+    assert lo < 100 < 150 < hi and hi - lo < 100
+    plotting.save(fig, [])

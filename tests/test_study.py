@@ -611,9 +611,9 @@ def test_kind_options_and_snapshot_times_name_what_the_sweep_ran():
             "mu": {"key": "physics.mu", "values": [0.1, 1.0]}}
     with pytest.raises(study.StudyError, match=r"options.kappa_slice_mu: got 0.5; expected "
                        r"one of the grid's physics.mu values \[0.1, 1.0\]"):
-        study.check_study({"s": _sweep(kind="stability", grid=grid,
+        study.check_study({"s": _sweep({"time.dt": 1e-4}, kind="stability", grid=grid,
                                        options={"kappa_slice_mu": 0.5})})
-    ok = study.check_study({"s": _sweep(kind="stability", grid=grid, options={
+    ok = study.check_study({"s": _sweep({"time.dt": 1e-4}, kind="stability", grid=grid, options={
         "kappa_slice_mu": 1.0, "mu_slice_kappa": None})})
     assert len(ok["s"]) == 4
     mix = {"layout": {"key": "dam_break.layout", "values": ["top_bottom"]},
@@ -664,6 +664,21 @@ def test_a_results_folder_the_study_cannot_use_is_refused_naming_it(tmp_path):
     for fine in ("done", "linked"):
         study.check_results_folder(fine, str(work))
     assert list(done.iterdir()) == []
+
+
+@pytest.mark.parametrize("results", ["config", "data", "src", "workflow", "tests",
+                                     "profiles", ".snakemake", "src/sphlab/out", "./data/x",
+                                     "config/../workflow/r"])
+def test_a_results_folder_inside_the_workflows_own_folders_is_refused(tmp_path, results):
+    """The study's outputs do not go into the sources, the inputs or a tool's state
+    (runs/ and report/ written into data/ or src/)."""
+    with pytest.raises(study.StudyFileError) as err:
+        study.check_results_folder(results, str(tmp_path))
+    assert f"results: got {results!r}" in str(err.value)
+    assert "not inside the workflow's folder" in str(err.value)
+    assert list(tmp_path.iterdir()) == []
+    study.check_results_folder("results_my_study", str(tmp_path))
+    study.check_results_folder("my/config", str(tmp_path))  # a folder of that name elsewhere
 
 
 def test_the_studys_run_limits_bound_its_runs_and_name_their_keys():
@@ -790,6 +805,12 @@ def test_a_stability_sweep_needs_a_fixed_dt():
                                            grid=KAPPA_MU)})
 
 
+def _validation(set_, grid):
+    spec = _sweep(set_, kind="validation", grid=grid)
+    spec["set"].pop("particles.n_particles")  # the grid sweeps N (or the spacing)
+    return spec
+
+
 @pytest.mark.parametrize("grid, said", [
     ({"kappa": {"key": "physics.kappa", "values": [100.0, 1000.0]}}, "particles.n_particles"),
     ({"n": {"key": "particles.n_particles", "values": [100, 200]},
@@ -797,7 +818,7 @@ def test_a_stability_sweep_needs_a_fixed_dt():
 ])
 def test_a_validation_sweep_sweeps_the_resolution_only(grid, said):
     with pytest.raises(study.StudyError) as info:
-        study.check_study({"v": _sweep(MM_COLUMN, kind="validation", grid=grid)})
+        study.check_study({"v": _validation(MM_COLUMN, grid)})
     assert info.value.key == "grid" and said in str(info.value)
 
 
@@ -809,11 +830,11 @@ def test_a_validation_sweep_sweeps_the_resolution_only(grid, said):
 def test_a_validation_sweep_runs_the_experiments_column(change, key):
     grid = {"n": {"key": "particles.n_particles", "values": [100, 200]}}
     with pytest.raises(study.StudyError) as info:
-        study.check_study({"v": _sweep({**MM_COLUMN, **change}, kind="validation", grid=grid)})
+        study.check_study({"v": _validation({**MM_COLUMN, **change}, grid)})
     assert info.value.key == key, str(info.value)
-    assert len(study.check_study({"v": _sweep(MM_COLUMN, kind="validation", grid=grid)})["v"]) == 2
+    assert len(study.check_study({"v": _validation(MM_COLUMN, grid)})["v"]) == 2
     spacing = {"s": {"key": "particles.spacing", "values": [0.01, 0.02]}}
-    assert len(study.check_study({"v": _sweep(MM_COLUMN, kind="validation", grid=spacing)})["v"]) == 2
+    assert len(study.check_study({"v": _validation(MM_COLUMN, spacing)})["v"]) == 2
 
 
 def test_a_study_of_too_many_runs_is_refused_before_any_point_is_resolved(monkeypatch):
@@ -866,3 +887,22 @@ def test_the_experiments_tables_are_read_at_dag_time(tmp_path, body, said):
     study.check_experiment({"surge": str(SURGE), "height": str(HEIGHT)})  # the shipped ones
     with pytest.raises(study.StudyFileError, match="experiment.height: .*no column tau or H"):
         study.check_experiment({"surge": str(SURGE), "height": str(SURGE)})
+
+
+def test_a_key_both_set_and_swept_is_refused():
+    """The grid's values would win without a word over the sweep's set."""
+    spec = _sweep({"physics.kappa": 5.0},
+                  grid={"kappa": {"key": "physics.kappa", "values": [10.0, 100.0]}})
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"s": spec})
+    assert str(info.value).startswith("sweeps.s: set.physics.kappa: got 5.0; expected a key "
+                                      "the grid does not sweep (grid.kappa sweeps it")
+
+
+@pytest.mark.parametrize("empty", ["", "  "])
+def test_an_empty_grid_value_is_refused_as_written(empty):
+    spec = _sweep(grid={"name": {"key": "fluids.0.name", "values": ["water", empty]}})
+    with pytest.raises(study.StudyError) as info:
+        study.check_study({"s": spec})
+    assert str(info.value).startswith(f"sweeps.s: grid.name.values: got {empty!r}; expected "
+                                      "values that are not empty"), str(info.value)

@@ -1110,6 +1110,15 @@ def fig_metric(data):
             ax.set_xticks(x, [str(v) for v in values])
         elif np.all(x > 0) and spans_decades(x):
             ax.set_xscale("log")  # e.g. kappa 100 ... 1e5: decades on a log axis
+        if not np.isfinite(y).any():  # e.g. a front speed where no run has a front
+            ax.text(0.5, 0.5, f"no run has a value of\n{column_label(metric, unit=False)}",
+                    transform=ax.transAxes, ha="center", va="center", fontsize=9)
+            ax.set_yticks([])
+            if numeric:  # the axis spans the runs' values, not matplotlib's empty default
+                lo, hi = float(np.min(x)), float(np.max(x))
+                pad = 0.08 * (hi - lo) if hi > lo else 0.5 * (abs(lo) or 1.0)
+                ax.set_xlim(lo - pad, hi + pad)
+                ax.set_xticks(np.unique(x))
         ax.set_xlabel(grid_axis_label(d, grid[d]))
         ax.set_ylabel(column_label(metric))
         ax.set_title(f"{data.name}: {column_label(metric, unit=False)}", fontsize=9)

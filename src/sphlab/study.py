@@ -118,10 +118,16 @@ def check_config_files(paths: list[str]) -> list[Any]:
     return parsed
 
 
+#: the workflow's own folders (sources, inputs, tools' state): no results inside them
+WORKFLOW_FOLDERS = (".git", ".snakemake", ".venv", "benchmarks", "config", "data", "docs",
+                    "profiles", "report", "scripts", "src", "tests", "workflow")
+
+
 def check_results_folder(results: Any, workdir: str = ".") -> None:
     """Refuse a ``results`` folder the study cannot write its outputs under: empty (the
     outputs would go to the file system's root), the root, the workflow's own directory
-    or one above it (it would mix the outputs with the sources), a symbolic link to
+    or one above it (it would mix the outputs with the sources), one of the workflow's
+    own folders or a folder inside one (:data:`WORKFLOW_FOLDERS`), a symbolic link to
     nothing on its way, an existing path that is not a directory, or a folder still to
     make whose nearest existing directory cannot be written (an existing folder is not
     probed: read-only commands on a study someone else ran stay open)."""
@@ -143,6 +149,12 @@ def check_results_folder(results: Any, workdir: str = ".") -> None:
     if where == Path(where.anchor) or where == here or where in here.parents:
         refuse(f"a folder of its own for the study's outputs, not {str(where)!r}, which "
                "holds the workflow (or is the file system's root)")
+    for name in WORKFLOW_FOLDERS:
+        own = (here / name).resolve()
+        if where == own or own in where.parents:
+            refuse(f"a folder of its own for the study's outputs, not inside the "
+                   f"workflow's folder {name!r} (its sources, inputs or tools' state); "
+                   "e.g. 'results_my_study'")
     given = Path(os.path.abspath(here / results))  # as written: its links not followed
     for part in (given, *given.parents):
         if os.path.islink(part) and not os.path.exists(part):
@@ -801,6 +813,10 @@ def check_grid(sweep: str, grid: Mapping[str, Mapping[str, Any]]) -> None:
         parts = points({"grid": {name: entry}})  # the column alone renders as in the grid
         seen: dict[str, Any] = {}
         for value, part in zip(values, parts, strict=True):
+            if isinstance(value, str) and not value.strip():
+                raise StudyError(sweep, None, f"grid.{name}.values", value,
+                                 "values that are not empty (an empty value would be the "
+                                 f"run's path part '{name}{SEP}' and read as null)")
             if isinstance(value, float) and not math.isfinite(value):
                 raise StudyError(sweep, None, f"grid.{name}.values", value,
                                  "finite numbers (a NaN or infinite value cannot be a run's "
@@ -827,6 +843,12 @@ def check_sweep(sweep: str, spec: Mapping[str, Any],
     grid = spec["grid"]
     check_grid(sweep, grid)
     keys = [g["key"] for g in grid.values()]
+    both = [k for k in (spec.get("set") or {}) if k in keys]
+    if both:
+        name_of = next(n for n, g in grid.items() if g["key"] == both[0])
+        raise StudyError(sweep, None, f"set.{both[0]}", spec["set"][both[0]],
+                         f"a key the grid does not sweep (grid.{name_of} sweeps it, and its "
+                         "values would replace this one in every run): remove one of them")
     for key in kind.grid_keys:
         if key not in keys:
             raise StudyError(sweep, None, "grid", keys,
