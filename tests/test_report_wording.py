@@ -186,6 +186,10 @@ def test_generic_sentences_units_and_columns(tmp_path):
     assert R.point_label("beta~1.0/kappa~100.0", grid) == "wall damping = 1.0, kappa = 100.0"
     assert R.movie_links("s", {"grid": grid, "movie": ["beta~1.0/kappa~100.0"]}, "m") == \
         "\nMovie of `s`: [wall damping = 1.0, kappa = 100.0](m/s/beta~1.0/kappa~100.0.mp4).\n"
+    # a point with a space: the path stays one Markdown link path
+    names = {"fname": {"key": "fluids.0.name", "values": ["my water"]}}
+    assert R.movie_links("s", {"grid": names, "movie": ["fname~my water"]}, "../movies") == \
+        "\nMovie of `s`: [fname = my water](../movies/s/fname~my%20water.mp4).\n"
 
 
 def test_a_varying_metric_still_ranges(tmp_path):

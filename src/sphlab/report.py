@@ -1370,12 +1370,17 @@ def provenance_line(prov: dict | None, command: str | None = None) -> str:
 
 
 def movie_links(sweep: str, spec: dict, moviedir: str) -> str:
-    """A line linking the sweep's movies (MP4), labelled by point; '' when it has none."""
+    """A line linking the sweep's movies (MP4), labelled by point; '' when it has none.
+    The paths are percent-encoded (a point may hold a space: 'fname~my water', which ends
+    a Markdown link's path as written)."""
+    from urllib.parse import quote
+
     chosen = spec.get("movie", [])
     chosen = points(spec) if chosen == "all" else list(chosen)
     if not chosen:
         return ""
-    links = ", ".join(f"[{point_label(p, spec['grid'])}]({moviedir}/{sweep}/{p}.mp4)"
+    links = ", ".join(f"[{point_label(p, spec['grid'])}]"
+                      f"({quote(f'{moviedir}/{sweep}/{p}.mp4', safe='/~.-_')})"
                       for p in chosen)
     return f"\n{'Movie' if len(chosen) == 1 else 'Movies'} of `{sweep}`: {links}.\n"
 
