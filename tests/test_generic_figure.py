@@ -9,6 +9,7 @@ matplotlib.use("Agg")
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from sphlab import plotting
 from sphlab.study import SweepData
@@ -163,3 +164,27 @@ def test_a_metric_no_run_has_says_so_over_the_runs_values():
     lo, hi = ax.get_xlim()
     assert lo < 100 < 150 < hi and hi - lo < 100
     plotting.save(fig, [])
+
+
+@pytest.mark.parametrize("color_by", ["speed", "fluid"])
+@pytest.mark.parametrize("ncol", [1, 2, 4])
+def test_snapshots_of_a_square_domain_keep_their_labels_on_the_canvas(color_by, ncol):
+    """Panels of equal aspect beside a colour bar: the y label was cut at the left edge
+    (constrained layout shrinks such panels but does not move them off the label)."""
+    import xarray as xr
+    from test_mixing_figures import text_problems
+
+    rng = np.random.default_rng(3)
+    n, nt = 120, 4
+    ds = xr.Dataset({name: (("particle", "time"), rng.uniform(-0.5, 0.5, (n, nt)))
+                     for name in ("x", "y", "u", "v")},
+                    coords={"time": np.arange(nt) * 0.1, "particle": np.arange(n)})
+    ds["fluid"] = ("particle", np.zeros(n, np.int32))
+    ds.attrs.update({"domain": np.array([-0.5, 0.5, -0.5, 0.5]), "boundary": "circle",
+                     "circle": np.array([0.0, 0.0, 0.5]), "scenario": "circle"})
+    fig = plotting.plot_snapshots(ds, list(np.arange(ncol) * 0.1), color_by=color_by,
+                                  title="slosh tilt~30.0")
+    try:
+        assert text_problems(fig) == []
+    finally:
+        plotting.save(fig, [])

@@ -126,7 +126,9 @@ def plot_snapshots(ds: xr.Dataset, times, path: str | os.PathLike | None = None,
     t = ds["time"].values
     idx = [int(np.argmin(np.abs(t - tt))) for tt in times]
     ncol = len(idx)
-    width = 2.6 * ncol
+    # room beside the panels of equal aspect for the y label and a speed colour bar
+    # (constrained layout shrinks such panels but cannot move them off the labels)
+    width = 2.6 * ncol + 0.5 + (1.1 if color_by == "speed" else 0.0)
     aspect = (ymax - ymin) / (xmax - xmin)
     fig, axes = plt.subplots(1, ncol, figsize=(width, 2.6 * aspect + 0.9), squeeze=False,
                              sharey=True, constrained_layout=True)
