@@ -106,15 +106,22 @@ SWEEPS = config["sweeps"]
 # The plans call one cached kernel: loaded as `sphlab run` loads its kernels, without
 # numba's full target refresh (sphlab.startup).
 lean_cache_loads()
-if any(isinstance(spec, dict) and spec.get("kind") == "validation" for spec in SWEEPS.values()):
+if any(
+    isinstance(spec, dict) and spec.get("kind") == "validation"
+    for spec in SWEEPS.values()
+):
     try:  # the tables a validation job reads, read now, before any simulation runs
         check_experiment(config["experiment"])
     except StudyFileError as err:
         raise WorkflowError(f"bad study: {err}") from None
 _N_RUNS = sum(count_runs(spec) for spec in SWEEPS.values())
-if 500 < _N_RUNS <= config["max_runs"]:  # long enough to be said; more is refused at once
-    print(f"sphlab: checking the {_N_RUNS:,} runs of the study (about 5 ms each)...",
-          file=sys.stderr, flush=True)
+# a long check is said (more than max_runs is refused at once, before any is checked)
+if 500 < _N_RUNS <= config["max_runs"]:
+    print(
+        f"sphlab: checking the {_N_RUNS:,} runs of the study (about 5 ms each)...",
+        file=sys.stderr,
+        flush=True,
+    )
 try:
     RESOLVED = check_study(SWEEPS, config["run_limits"], config["max_runs"])
 except StudyError as err:
