@@ -130,6 +130,33 @@ def test_foreign_checkpoint_refused(tmp_path):
     assert out.exists()
 
 
+@pytest.mark.parametrize("other", ["another_config", "a_finished_record"])
+def test_a_partial_record_of_another_run_is_refused_and_left(tmp_path, other):
+    """The partial record beside a checkpoint must be that run's: another config's partial
+    (or a finished record copied in) had been continued into a record whose first frames
+    came from the other run, status ok."""
+    import shutil
+
+    out = _stopped(tmp_path)
+    partial, ckpt = sibling(out, ".partial"), sibling(out, ".checkpoint")
+    if other == "another_config":
+        elsewhere = tmp_path / "other"
+        elsewhere.mkdir()
+        donor = sibling(_stopped(elsewhere, ["physics.kappa=150"]), ".partial")
+        said = "made for another config: physics differ"
+    else:
+        donor = tmp_path / "finished.nc"
+        simulate(_cfg("dam_break", ["time.checkpoint_every=60"]), donor)
+        said = "its status is 'ok', not 'running'"
+    shutil.copyfile(donor, partial)
+    before = partial.read_bytes(), ckpt.read_bytes()
+    with pytest.raises(CheckpointError) as err:
+        simulate(_cfg("dam_break", ["time.checkpoint_every=60"]), out, resume=True)
+    assert str(err.value).startswith(f"{partial}: not the partial record of checkpoint {ckpt}")
+    assert said in str(err.value), str(err.value)
+    assert (partial.read_bytes(), ckpt.read_bytes()) == before and not out.exists()
+
+
 @pytest.mark.parametrize("damage", ["garbage", "truncated", "no_partial"])
 def test_corrupt_checkpoint_refused(tmp_path, damage):
     out = _stopped(tmp_path)

@@ -173,7 +173,7 @@ def simulate(cfg: SimConfig, path: str | os.PathLike,
     try:
         if resumed:
             state = checkpoint.load(ckpt, plan)
-            writer = _reopen_partial(path, partial, ckpt, state, stop, command)
+            writer = _reopen_partial(path, partial, ckpt, state, stop, command, plan.cfg)
         else:
             state = initial_state(plan)
             with _critical(stop):
@@ -240,10 +240,12 @@ def _on_disk(path: Path) -> float:
 
 
 def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop,
-                    command: str | None) -> RunWriter:
+                    command: str | None, cfg: SimConfig, extension: bool = False
+                    ) -> RunWriter:
     """The partial record of checkpoint ``ckpt``, checked readable up to the frames the
-    checkpoint counts and reopened to continue at ``state``. The files are not registered
-    for removal by a repeated signal: they hold the work of an earlier invocation."""
+    checkpoint counts and made for the same run (:func:`_partial_made_for`), and reopened
+    to continue at ``state``. The files are not registered for removal by a repeated
+    signal: they hold the work of an earlier invocation."""
     if not os.path.lexists(partial):
         raise checkpoint.CheckpointError(f"{ckpt}: its partial record {partial} is gone")
     keep = getattr(stop, "keep_on_abort", None)
@@ -258,6 +260,10 @@ def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop
     if problem:
         raise checkpoint.CheckpointError(f"{partial}: the partial record cannot be read "
                                          f"({problem}); {again}")
+    problem = _partial_made_for(partial, cfg, extension)
+    if problem:
+        raise checkpoint.CheckpointError(f"{partial}: not the partial record of checkpoint "
+                                         f"{ckpt} ({problem}); {again}")
     with _critical(stop):
         try:
             writer = RunWriter.reopen(path, partial, state.n_frames)
@@ -275,6 +281,34 @@ def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop
                           f"at step {state.step} by {command or ' '.join(sys.argv)} "
                           f"({provenance.summary()})"})
     return writer
+
+
+def _partial_made_for(partial: Path, cfg: SimConfig, extension: bool) -> str | None:
+    """Why ``partial`` is not a record of the run of ``cfg`` still being written (None
+    when it is): its config (the record's attribute) must give the same results as the
+    run's (:meth:`SimConfig.results_dict`: the checkpoint's own test), and a run's partial
+    must be marked running (a finished record copied in is not one). Without this, frames
+    of another run would precede the resumed ones in a record that reads as whole."""
+    import netCDF4
+    import yaml
+
+    try:
+        with netCDF4.Dataset(partial, "r") as ds:
+            attrs = {k: ds.getncattr(k) for k in ("config", "status") if k in ds.ncattrs()}
+    except (OSError, RuntimeError, ValueError, UnicodeDecodeError) as exc:
+        return f"its attributes cannot be read: {exc}"
+    if not extension and attrs.get("status") != "running":
+        return (f"its status is {checkpoint._show(attrs.get('status'))}, not 'running': a "
+                "record that is not being written")
+    try:
+        made = config_from_dict(yaml.safe_load(str(attrs["config"]))).results_dict()
+    except (KeyError, ConfigError, TypeError, ValueError, yaml.YAMLError) as exc:
+        return f"its attribute 'config' is not a config: {type(exc).__name__}"
+    if made != cfg.results_dict():
+        changed = sorted(k for k in set(made) | set(cfg.results_dict())
+                         if made.get(k) != cfg.results_dict().get(k))
+        return f"it was made for another config: {', '.join(changed)} differ"
+    return None
 
 
 def _register(stop, *paths) -> None:
@@ -328,7 +362,8 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
         ds.close()
     if resumed:
         state = checkpoint.load(ckpt, plan, origin=origin)
-        writer = _reopen_partial(out, partial, ckpt, state, stop, command)
+        writer = _reopen_partial(out, partial, ckpt, state, stop, command, plan.cfg,
+                                 extension=True)
     else:
         state.step = int(recorded["n_steps"])
         problem = checkpoint.unreadable(record)
