@@ -83,6 +83,12 @@ def _damaged(src: Path, folder: Path, kind: str) -> str:
         target.write_bytes(b"")
     elif kind == "truncated":
         target.write_bytes(src.read_bytes()[:20000])
+    elif kind == "restart_step":  # an end state that is not the last frame's
+        shutil.copyfile(src, target)
+        with netCDF4.Dataset(target, "a") as ds:
+            counters = json.loads(ds.getncattr("restart_state"))
+            counters["step"] -= 3
+            ds.setncattr("restart_state", json.dumps(counters))
     else:
         shutil.copyfile(src, target)
         attr, value = {"no_config": ("config", None),
@@ -91,7 +97,10 @@ def _damaged(src: Path, folder: Path, kind: str) -> str:
                        "bad_json": ("restart_state", "{not json"),
                        "number_json": ("restart_state", 5),
                        "json_no_counters": ("restart_state", "{}"),
-                       "t_end_text": ("t_end", "soon")}[kind]
+                       "t_end_text": ("t_end", "soon"),
+                       "n_steps_negative": ("n_steps", -5), "n_steps_zero": ("n_steps", 0),
+                       "n_steps_fraction": ("n_steps", 1.5),
+                       "n_steps_other": ("n_steps", 500)}[kind]
         _set_attr(target, attr, value)
     return target.name
 
@@ -110,6 +119,10 @@ HOSTILE_RECORDS = [
     ("number_json", ["attribute 'restart_state'", "JSON object"]),
     ("json_no_counters", ["attribute 'restart_state'", "counter"]),
     ("t_end_text", ["attribute 't_end'", "expected a number"]),
+    # the extension counts its steps from n_steps: time had run backwards from a garbled one
+    *[(f"n_steps_{k}", ["attribute 'n_steps'", "the step of its last frame and of its end "
+                        "state"]) for k in ("negative", "zero", "fraction", "other")],
+    ("restart_step", ["its end state (restart_state) is at step", "its last frame at step"]),
 ]
 
 

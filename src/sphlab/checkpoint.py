@@ -331,6 +331,15 @@ def state_from_record(ds, plan: RunPlan, where: str = "the record") -> RunState:
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordError(f"{where}: its attribute 'restart_state' lacks a counter or has "
                           f"one that is not a number ({type(exc).__name__}: {exc})") from None
+    if "step" in ds.variables:  # the end state is the last frame's step
+        try:
+            last_step = np.asarray(ds["step"][n_frames - 1]).item()
+        except (OSError, RuntimeError, IndexError) as exc:
+            raise RecordError(f"{where}: its variable 'step' cannot be read ({exc})") from None
+        if last_step != state.step:
+            raise RecordError(f"{where}: its end state (restart_state) is at step "
+                              f"{state.step}, its last frame at step {_show(last_step)}; "
+                              "expected the same step")
     state.n_frames = n_frames
     return state
 

@@ -365,7 +365,11 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
         writer = _reopen_partial(out, partial, ckpt, state, stop, command, plan.cfg,
                                  extension=True)
     else:
-        state.step = int(recorded["n_steps"])
+        if recorded["n_steps"] != state.step:  # what the extension's steps count from
+            raise checkpoint.RecordError(
+                f"{str(record)!r}: its attribute 'n_steps' is "
+                f"{checkpoint._show(recorded['n_steps'])}; expected {state.step}, the step "
+                "of its last frame and of its end state")
         problem = checkpoint.unreadable(record)
         if problem:
             raise checkpoint.RecordError(f"{str(record)!r} cannot be read in full "
