@@ -92,6 +92,18 @@ RUN_CASES = [
      ["particles.spacing: got 1e-09", "1e+18 particles"]),
     ("steps-counted-beyond-int", ["-o", "o.nc", "--set", "time.dt=1e-300"], 2,
      ["time.dt", "needs 1e+300"]),
+    ("spacing-squared-underflows", ["-o", "o.nc", "--set", "particles.spacing=1e-300"], 2,
+     ["particles.spacing: got 1e-300", "more than 1e308 particles"]),
+    ("shaking-faster-than-dt-samples", ["-o", "o.nc", "--set", "forcing.shake_amplitude=[3, 0]",
+                                        "--set", "forcing.shake_frequency=1e308"], 2,
+     ["forcing.shake_frequency: got 1e+308", "at most 1/(2 dt)"]),
+    ("output-is-a-link", ["-o", "link.nc"], 2, ["'link.nc' is a symbolic link", "existing.nc"]),
+    ("output-is-a-dangling-link", ["-o", "dangling.nc"], 2,
+     ["'dangling.nc' is a symbolic link", "nowhere.nc"]),
+    ("partial-is-a-fifo", ["-o", "side.nc", "--resume"], 2,
+     ["'side.nc.partial'", "is a FIFO", "regular file or nothing"]),
+    ("checkpoint-is-a-link", ["-o", "side.nc", "--resume"], 2,
+     ["'side.nc.checkpoint'", "is a symbolic link"]),
     ("huge-int-in-set", ["-o", "o.nc", "--set", "physics.kappa=" + "9" * 5000], 2,
      ["physics.kappa", "cannot read"]),
 ]
@@ -103,6 +115,12 @@ def test_run_refuses(case, scratch):
     (scratch / "adir").mkdir()
     os.mkfifo(scratch / "fifo")
     os.mknod(scratch / "null", 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+    (scratch / "link.nc").symlink_to("existing.nc")
+    (scratch / "dangling.nc").symlink_to("nowhere.nc")
+    if case[0] == "partial-is-a-fifo":  # a FIFO blocks whoever opens it: --resume hung
+        os.mkfifo(scratch / "side.nc.partial")
+    if case[0] == "checkpoint-is-a-link":
+        (scratch / "side.nc.checkpoint").symlink_to("/etc/passwd")
     before = snapshot_tree(scratch)
     t0 = time.perf_counter()
     proc = sphlab("run", "cfg.yaml", *extra, cwd=scratch, timeout=120)
@@ -137,6 +155,10 @@ CONFIG_FILES = [
      ["cfg.yaml", "nested more than 64"]),
     ("int-of-5000-digits", ("particles: {n_particles: " + "9" * 5000 + "}\n").encode(),
      ["cfg.yaml", "cannot read"]),
+    ("key-twice-in-a-section", b"time:\n  t_end: 0.05\n  t_end: 0.1\n",
+     ["cfg.yaml, line 3: got 't_end'", "each key once", "line 2 too"]),
+    ("section-twice", b"walls: {beta: 0.5}\nphysics: {kappa: 3}\nwalls: {beta: 0.7}\n",
+     ["cfg.yaml, line 3: got 'walls'", "line 1 too"]),
 ]
 
 
@@ -449,3 +471,12 @@ def test_a_missing_config_file_is_named_with_the_closest_one_beside_it():
     with pytest.raises(ConfigError) as err:
         load_config(str(ROOT / "config" / "scenarios" / "zzzz_qqqq.yaml"), [])
     assert "did you mean" not in str(err.value)
+
+
+def test_a_config_with_a_yaml_merge_key_still_loads(tmp_path):
+    """`<<: *base` may repeat a merged key (it is an override, not a key given twice)."""
+    from sphlab.load import read_yaml
+
+    path = tmp_path / "m.yaml"
+    path.write_text("base: &b {beta: 0.5}\nwalls:\n  <<: *b\n  beta: 0.25\n")
+    assert read_yaml(str(path))["walls"] == {"beta": 0.25}

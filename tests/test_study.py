@@ -906,3 +906,13 @@ def test_an_empty_grid_value_is_refused_as_written(empty):
         study.check_study({"s": spec})
     assert str(info.value).startswith(f"sweeps.s: grid.name.values: got {empty!r}; expected "
                                       "values that are not empty"), str(info.value)
+
+
+def test_a_study_file_with_a_yaml_merge_key_loads(tmp_path):
+    """Anchors and `<<:` merges (common in Snakemake configs) are not keys given twice;
+    they could not be read at all before."""
+    path = tmp_path / "s.yaml"
+    path.write_text("base: &b {config: c.yaml, set: {time.t_end: 0.1}}\n"
+                    "sweeps:\n  a:\n    <<: *b\n    set: {time.t_end: 0.2}\n")
+    assert study.read_yaml(str(path))["sweeps"]["a"] == {"config": "c.yaml",
+                                                          "set": {"time.t_end": 0.2}}

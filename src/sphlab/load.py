@@ -98,6 +98,36 @@ def _nearby(path: str) -> str:
     return f"; did you mean {os.path.join(folder, close[0])!r}?" if close else ""
 
 
+def _strict_loader(path: str) -> type:
+    """PyYAML's safe loader refusing a key given twice in one mapping (it keeps the last
+    one silently: `t_end: 0.05` then `t_end: 0.1` ran to 0.1), naming the file, the line
+    and the key."""
+
+    class Strict(yaml.SafeLoader):
+        pass
+
+    def mapping(loader, node, deep=False):
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":  # `<<: *base`: its keys may repeat
+                continue
+            key = loader.construct_object(key_node, deep=deep)
+            line = key_node.start_mark.line + 1
+            try:
+                first = seen.get(key)
+            except TypeError:  # an unhashable key: construct_mapping names it
+                break
+            if first is not None:
+                raise ConfigError(f"{path}, line {line}", key, "each key once in a mapping "
+                                  f"(it is given on line {first} too; YAML would keep the "
+                                  "last one without a word)")
+            seen[key] = line
+        return loader.construct_mapping(node, deep=deep)
+
+    Strict.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, mapping)
+    return Strict
+
+
 def read_yaml(path: str) -> dict[str, Any]:
     """The top-level mapping of a YAML config file (empty file: {})."""
     try:
@@ -123,12 +153,14 @@ def read_yaml(path: str) -> dict[str, Any]:
         raise ConfigError(str(path), f"<byte 0x{raw[exc.start]:02x} at offset {exc.start}>",
                           "a UTF-8 text file") from None
     try:
-        loaded = yaml.safe_load(text)
+        loaded = yaml.load(text, Loader=_strict_loader(str(path)))
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         hint = yaml_colon_hint(text, mark.line if mark is not None else None)
         raise ConfigError(str(path), "<unparsable YAML>",
                           f"valid YAML ({' '.join(str(exc).split())[:200]}){hint}") from None
+    except ConfigError:  # a key given twice
+        raise
     except RecursionError:
         raise ConfigError(str(path), "<YAML nested too deep to parse>",
                           f"a config nested at most {MAX_DEPTH} deep") from None

@@ -1,10 +1,12 @@
 """Output paths: what a command may write, and the names of the files it writes beside it.
 
 An output must be a path to a regular file (or to nothing yet): an existing directory,
-device, FIFO or socket is refused, as is a path ending in a slash, an empty path, and a
-path that is one of the command's own inputs (the same file, through any link). Files
-written beside an output (the temporary file, a checkpoint, a partial record) keep their
-names within the file system's limit of 255 bytes.
+device, FIFO, socket or symbolic link (the file would replace the link, not write where
+it points) is refused, as is a path ending in a slash, an empty path, and a path that is
+one of the command's own inputs (the same file, through any link). The files a command
+writes or reads beside its output (a checkpoint, a partial record) must be regular files
+too, where they exist: a FIFO there would block the command opening it. Files written
+beside an output keep their names within the file system's limit of 255 bytes.
 """
 
 from __future__ import annotations
@@ -48,6 +50,11 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
     if len(os.fsencode(p.name)) > NAME_MAX:
         raise OutputPathError(f"{option}: the file name is {len(os.fsencode(p.name))} bytes; "
                               f"expected at most {NAME_MAX}")
+    if os.path.islink(p):
+        raise OutputPathError(f"{option}: {text!r} is a symbolic link (to "
+                              f"{os.readlink(p)!r}); expected a regular file path (the "
+                              "file written would replace the link; give the path it "
+                              "points to; the link is left untouched)")
     try:
         st = os.stat(p)
     except FileNotFoundError:
@@ -57,6 +64,18 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
     if st is not None and not stat.S_ISREG(st.st_mode):
         raise OutputPathError(f"{option}: {text!r} is {_kind(st.st_mode)}; expected a regular "
                               "file path (it is left untouched)")
+    for suffix in beside:
+        side = sibling(p, suffix)
+        try:
+            side_st = os.lstat(side)
+        except OSError:
+            continue
+        if not stat.S_ISREG(side_st.st_mode):
+            kind = ("a symbolic link" if stat.S_ISLNK(side_st.st_mode)
+                    else _kind(side_st.st_mode))
+            raise OutputPathError(f"{option}: {str(side)!r}, which the command writes and "
+                                  f"reads beside {text!r}, is {kind}; expected a regular "
+                                  "file or nothing there (it is left untouched)")
     for inp in inputs:
         if _same(p, inp):
             raise OutputPathError(f"{option}: {text!r} is {inputs_are}; expected a "

@@ -62,7 +62,8 @@ class Forcing:
         g0 = self.gravity
         if self.switch_time is not None and t >= self.switch_time:
             g0 = self.gravity_after
-        phase = math.sin(2.0 * math.pi * self.frequency * t)
+        # no shaking: no phase (a frequency of 1e308 would overflow 2 pi f t)
+        phase = math.sin(2.0 * math.pi * self.frequency * t) if any(self.amplitude) else 0.0
         return (float(g0[0] + self.amplitude[0] * phase),
                 float(g0[1] + self.amplitude[1] * phase))
 
@@ -389,6 +390,7 @@ def _resolution(cfg: SimConfig, limits: Limits, box: tuple[float, float, float, 
     steps = cfg.time.t_end / dt - 1e-9
     n_steps = math.ceil(steps) if steps < 2**62 else 2**62
     limits.check_steps(max(n_steps, steps), **_steps_key(cfg), dt_origin=dt_origin)
+    _check_shaking(cfg.forcing, dt)
     return h, grid, dt, dt_origin, n_steps
 
 
@@ -419,6 +421,17 @@ def density_step(name: str, n_capacity: int) -> Callable:
     return number_density
 
 
+def _check_shaking(f, dt: float) -> None:
+    """A shaking (nonzero forcing.shake_amplitude) the time step samples: f at most the
+    Nyquist frequency 1/(2 dt); a faster one only aliases, and 2 pi f t overflows for
+    f near 1e308."""
+    nyquist = 0.5 / dt
+    if any(a != 0 for a in f.shake_amplitude) and not f.shake_frequency <= nyquist:
+        raise ConfigError("forcing.shake_frequency", f.shake_frequency,
+                          f"at most 1/(2 dt) = {nyquist:.4g} Hz, the fastest shaking the time "
+                          f"step dt = {dt:.4g} s samples (a faster one aliases to a slower)")
+
+
 def _particle_estimate(cfg: SimConfig, sides: tuple[float, float],
                        limits: Limits) -> tuple[tuple[float, str, Any, str], int | None]:
     """((an upper estimate of N, the key that sets it, that key's value, what the
@@ -434,7 +447,12 @@ def _particle_estimate(cfg: SimConfig, sides: tuple[float, float],
     count = None
     if pc.spacing is not None:
         key, value = "particles.spacing", pc.spacing
-        n, what = sides[0] * sides[1] / pc.spacing**2, "up to {n:.3g} particles (the box's lattice)"
+        n = (sides[0] / pc.spacing) * (sides[1] / pc.spacing)  # spacing^2 would underflow
+        if not math.isfinite(n):
+            raise ConfigError(key, value, f"a spacing whose lattice in the {sides[0]:.4g} m x "
+                              f"{sides[1]:.4g} m box can be counted (it would hold more "
+                              "than 1e308 particles)")
+        what = "up to {n:.3g} particles (the box's lattice)"
         lines = max(sides) / pc.spacing
         if not memory_need(n, 0) <= limits.max_memory and lines <= MAX_COUNTED_LINES:
             count = get_scenario(cfg.scenario).particle_count(cfg)
