@@ -167,9 +167,13 @@ def test_corrupt_checkpoint_refused(tmp_path, damage):
         ckpt.write_bytes(ckpt.read_bytes()[:200])
     else:
         sibling(out, ".partial").unlink()
-    with pytest.raises(CheckpointError):
+    with pytest.raises(CheckpointError) as err:
         simulate(_cfg("dam_break", ["time.checkpoint_every=60"]), out, resume=True)
     assert not out.exists()
+    # numpy's advice to load a file that is no archive as pickled data is not passed on
+    assert "pickle" not in str(err.value)
+    if damage == "garbage":
+        assert "not a readable sphlab checkpoint (not a NumPy .npz archive)" in str(err.value)
 
 
 def test_cli_resume_refuses_a_corrupt_checkpoint(tmp_path):

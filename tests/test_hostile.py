@@ -97,6 +97,8 @@ RUN_CASES = [
     ("shaking-faster-than-dt-samples", ["-o", "o.nc", "--set", "forcing.shake_amplitude=[3, 0]",
                                         "--set", "forcing.shake_frequency=1e308"], 2,
      ["forcing.shake_frequency: got 1e+308", "at most 1/(2 dt)"]),
+    ("output-with-a-backslash", ["-o", "x\\y.nc"], 2,
+     ["expected a path without '\\'", "netCDF library refuses"]),
     ("output-is-a-link", ["-o", "link.nc"], 2, ["'link.nc' is a symbolic link", "existing.nc"]),
     ("output-is-a-dangling-link", ["-o", "dangling.nc"], 2,
      ["'dangling.nc' is a symbolic link", "nowhere.nc"]),

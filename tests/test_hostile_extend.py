@@ -100,7 +100,8 @@ def _damaged(src: Path, folder: Path, kind: str) -> str:
                        "t_end_text": ("t_end", "soon"),
                        "n_steps_negative": ("n_steps", -5), "n_steps_zero": ("n_steps", 0),
                        "n_steps_fraction": ("n_steps", 1.5),
-                       "n_steps_other": ("n_steps", 500)}[kind]
+                       "n_steps_other": ("n_steps", 500), "no_status": ("status", None),
+                       "dt_other": ("dt", 0.0005)}[kind]
         _set_attr(target, attr, value)
     return target.name
 
@@ -123,6 +124,8 @@ HOSTILE_RECORDS = [
     *[(f"n_steps_{k}", ["attribute 'n_steps'", "the step of its last frame and of its end "
                         "state"]) for k in ("negative", "zero", "fraction", "other")],
     ("restart_step", ["its end state (restart_state) is at step", "its last frame at step"]),
+    ("no_status", ["has no attribute 'status'", "written by sphlab run"]),
+    ("dt_other", ["its attribute 'dt' is 0.0005", "the time step its own config gives"]),
 ]
 
 

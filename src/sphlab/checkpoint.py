@@ -147,7 +147,10 @@ def load(path: str | os.PathLike, plan: RunPlan, origin: dict | None = None) -> 
             UnicodeDecodeError) as exc:
         if isinstance(exc, CheckpointError):
             raise
-        raise CheckpointError(f"{path}: not a readable sphlab checkpoint ({exc})") from None
+        # numpy takes a file that is no archive for pickled data, and offers to load it
+        # unsafely: a checkpoint is never pickled, so that is not said
+        why = "not a NumPy .npz archive" if "pickle" in str(exc) else str(exc)
+        raise CheckpointError(f"{path}: not a readable sphlab checkpoint ({why})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         got = meta.get("format") if isinstance(meta, dict) else meta
         raise CheckpointError(f"{path}: format {got!r}; expected {FORMAT!r}", foreign=True)

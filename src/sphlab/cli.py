@@ -286,7 +286,7 @@ def _run(args, flag) -> int:
     out = args.output if args.output is not None else args.extend
     try:
         check_output(out, [args.config] if args.extend is None else [],
-                     beside=(CHECKPOINT_SUFFIX, PARTIAL_SUFFIX))
+                     beside=(CHECKPOINT_SUFFIX, PARTIAL_SUFFIX), netcdf=True)
         if args.append_log is not None:
             check_output(args.append_log, [args.config, args.extend, out,
                                            *(sibling(out, s) for s in (CHECKPOINT_SUFFIX,

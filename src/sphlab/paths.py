@@ -35,17 +35,22 @@ def _kind(mode: int) -> str:
 
 def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (),
                  option: str = "-o/--output", beside: Iterable[str] = (),
-                 inputs_are: str = "one of the command's inputs") -> Path:
+                 inputs_are: str = "one of the command's inputs",
+                 netcdf: bool = False) -> Path:
     """The output ``path`` as a Path, or OutputPathError saying why it must not be
     written. ``beside``: suffixes of the files the command also writes (or removes) next
     to it (:func:`sibling`), which must not be one of the inputs either. ``inputs_are``:
-    what the message calls the ``inputs``."""
+    what the message calls the ``inputs``. ``netcdf``: the output is a netCDF file,
+    whose library refuses a path holding a backslash."""
     inputs = [inp for inp in inputs if inp is not None]
     text = os.fspath(path)
     if not text.strip():
         raise OutputPathError(f"{option}: got an empty path; expected a file path")
     if text.endswith(("/", os.sep)):
         raise OutputPathError(f"{option}: got {text!r}, a directory path; expected a file path")
+    if netcdf and "\\" in text:
+        raise OutputPathError(f"{option}: got {text!r}; expected a path without '\\' (the "
+                              "netCDF library refuses to create a file whose path holds one)")
     p = Path(text)
     if len(os.fsencode(p.name)) > NAME_MAX:
         raise OutputPathError(f"{option}: the file name is {len(os.fsencode(p.name))} bytes; "

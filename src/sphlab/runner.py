@@ -351,8 +351,11 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
         # a record written before the serial numbers existed is extended without them
         plan = make_plan(cfg, limits, output=out, serial="serial" in ds.variables,
                          held=_on_disk(partial) if resumed else 0.0)
-        if plan.dt != recorded["dt"]:
-            raise ConfigError("time.t_end", cfg.time.t_end, "the record's dt")
+        if plan.dt != recorded["dt"]:  # the record's config gives another dt than it holds
+            raise checkpoint.RecordError(
+                f"{str(record)!r}: its attribute 'dt' is {checkpoint._show(recorded['dt'])}; "
+                f"expected {plan.dt!r} s, the time step its own config gives (the record "
+                "is not as sphlab run wrote it)")
         n_frames = ds.dimensions["time"].size if "time" in ds.dimensions else 0
         origin = {"t_end": recorded["t_end"], "n_steps": int(recorded["n_steps"]),
                   "n_frames": int(n_frames)}
@@ -440,6 +443,9 @@ def _record_config(ds, record: Path, overrides) -> tuple[SimConfig, dict, dict]:
         attrs = {key: ds.getncattr(key) for key in ds.ncattrs()}
     except (OSError, RuntimeError, ValueError, UnicodeDecodeError) as exc:
         raise checkpoint.RecordError(f"{where}: its attributes cannot be read ({exc})") from None
+    if "status" not in attrs:
+        raise checkpoint.RecordError(f"{where} has no attribute 'status'; expected a record "
+                                     "written by sphlab run")
     if attrs.get("status") != "ok":
         raise ConfigError("--extend", str(record), "a finished run with status ok (got "
                           f"status {checkpoint._show(attrs.get('status'))})")
