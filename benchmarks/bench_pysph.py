@@ -17,7 +17,7 @@ own (SPHLAB_SERVER=off: numba imported and the kernels loaded by the command its
 handed to a warm server (SPHLAB_SERVER=auto with a server directory of its own, started
 by an untimed first run: what a user's command gets after the first run on a machine).
 The server's log must show every timed run served, or the benchmark fails. sphlab's byte
-code is compiled first (benchmarks/bytecode.py), as for the tests and the study.
+code is compiled first (benchmarks/fresh_bytecode.py), as for the tests and the study.
 
 - PySPH: ``pysph run dam_break_2d --openmp --tf 0.7`` (its example as shipped: a 1 m x
   2 m column, dx = 0.03, in a 4 m x 4 m tank of 4 layers of boundary particles).
@@ -48,7 +48,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from bytecode import compile_sources
+from fresh_bytecode import compile_sources
 
 ROOT = Path(__file__).resolve().parents[1]
 TF = 0.7  # s, PySPH's --tf of the comparison

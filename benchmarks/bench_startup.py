@@ -11,7 +11,7 @@ without the server runs every run in its own process), in interleaved rounds; re
 medians and minima of the wall time and of the CPU time (user + sys of the command's own
 process: for a served run, the client's), the CPU model and the load average. Untimed
 runs first fill numba's cache and start the server (start-up "after the first run");
-each src's byte code is compiled before (benchmarks/bytecode.py).
+each src's byte code is compiled before (benchmarks/fresh_bytecode.py).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bytecode import compile_sources
+from fresh_bytecode import compile_sources
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ["-m", "sphlab", "run", "-o", "{out}", "--set", "particles.n_particles=100", "--set",

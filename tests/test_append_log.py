@@ -277,3 +277,19 @@ def test_a_swallowed_signal_gives_the_same_exit_in_the_log_and_the_process(tmp_p
     text = log.read_text()
     assert "terminated (SIGTERM), seen only as the command ended" in text
     assert re.search(r"ended after [\d.]+ s: exit 143 ", text), text
+
+
+def test_a_log_that_is_a_symbolic_link_is_appended_through_it(tmp_path, capsys):
+    """A log is appended to in place, so a link to it is fine (a run's output, renamed onto
+    its path, is refused as a link)."""
+    real = tmp_path / "logs" / "job.log"
+    real.parent.mkdir()
+    real.write_text("earlier\n")
+    link = tmp_path / "job.log"
+    link.symlink_to(real)
+    assert main(["run", CONFIG, "-o", str(tmp_path / "r.nc"), *TINY, "--quiet",
+                 "--append-log", str(link)]) == 0
+    assert link.is_symlink() and real.read_text().startswith("earlier\n")
+    assert len(real.read_text().splitlines()) > 1
+    assert main(["run", CONFIG, "-o", str(link), *TINY, "--quiet"]) == 2
+    assert "is a symbolic link" in capsys.readouterr().err

@@ -133,7 +133,7 @@ def test_foreign_checkpoint_refused(tmp_path):
 @pytest.mark.parametrize("other", ["another_config", "a_finished_record"])
 def test_a_partial_record_of_another_run_is_refused_and_left(tmp_path, other):
     """The partial record beside a checkpoint must be that run's: another config's partial
-    (or a finished record copied in) had been continued into a record whose first frames
+    (or finished record) copied in had been continued into a record whose first frames
     came from the other run, status ok."""
     import shutil
 
@@ -143,11 +143,11 @@ def test_a_partial_record_of_another_run_is_refused_and_left(tmp_path, other):
         elsewhere = tmp_path / "other"
         elsewhere.mkdir()
         donor = sibling(_stopped(elsewhere, ["physics.kappa=150"]), ".partial")
-        said = "made for another config: physics differ"
+        said = "made for another config: physics.kappa differ"
     else:
         donor = tmp_path / "finished.nc"
-        simulate(_cfg("dam_break", ["time.checkpoint_every=60"]), donor)
-        said = "its status is 'ok', not 'running'"
+        simulate(_cfg("dam_break", ["time.checkpoint_every=60", "walls.beta=0.5"]), donor)
+        said = "made for another config: walls.beta differ"
     shutil.copyfile(donor, partial)
     before = partial.read_bytes(), ckpt.read_bytes()
     with pytest.raises(CheckpointError) as err:
@@ -155,6 +155,32 @@ def test_a_partial_record_of_another_run_is_refused_and_left(tmp_path, other):
     assert str(err.value).startswith(f"{partial}: not the partial record of checkpoint {ckpt}")
     assert said in str(err.value), str(err.value)
     assert (partial.read_bytes(), ckpt.read_bytes()) == before and not out.exists()
+
+
+def test_a_run_whose_record_failed_to_close_resumes(tmp_path, monkeypatch):
+    """A full disk at the record's close (its status already set): the checkpoint and the
+    partial record are kept, and --resume finishes the run as an uninterrupted one."""
+    import errno
+
+    from sphlab.io import RunWriter
+    from sphlab.runner import Failed
+
+    full, out = tmp_path / "full.nc", tmp_path / "run.nc"
+    simulate(_cfg("dam_break"), full)
+    real = RunWriter.close
+
+    def close_on_a_full_disk(self):
+        self.ds.close()
+        self.ds = None
+        raise OSError(errno.ENOSPC, "No space left on device", str(self.path))
+
+    monkeypatch.setattr(RunWriter, "close", close_on_a_full_disk)
+    with pytest.raises(Failed):
+        simulate(_cfg("dam_break", ["time.checkpoint_every=0.001"]), out)
+    assert sibling(out, ".checkpoint").exists() and sibling(out, ".partial").exists()
+    monkeypatch.setattr(RunWriter, "close", real)
+    simulate(_cfg("dam_break", ["time.checkpoint_every=0.001"]), out, resume=True)
+    _assert_same_frames(full, out)
 
 
 @pytest.mark.parametrize("damage", ["garbage", "truncated", "no_partial"])

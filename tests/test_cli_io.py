@@ -551,3 +551,18 @@ def test_the_history_holds_a_command_that_a_shell_runs_again(tmp_path, monkeypat
     assert said, history
     assert shlex.split(said[1]) == ["sphlab", *argv]
     assert shlex.split(said[2]) == [str(tmp_path)]
+
+
+def test_info_of_a_record_without_fixed_gives_the_density_range(tmp_path, capsys):
+    """'fixed' is not among the variables sphlab info needs: its last-frame range of
+    rho/rho0 leaves fixed particles out where the record says which they are."""
+    import xarray as xr
+
+    out = tmp_path / "run.nc"
+    assert main(["run", CONFIG, "-o", str(out), *TINY]) == 0
+    with xr.open_dataset(out, decode_times=False) as ds:
+        ds.drop_vars("fixed").to_netcdf(tmp_path / "nofixed.nc")
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / "nofixed.nc")]) == 0
+    text = capsys.readouterr().out
+    assert "last frame    rho/rho0 in [" in text and "(moving particles)" not in text

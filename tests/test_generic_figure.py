@@ -188,3 +188,14 @@ def test_snapshots_of_a_square_domain_keep_their_labels_on_the_canvas(color_by, 
         assert text_problems(fig) == []
     finally:
         plotting.save(fig, [])
+
+
+def test_a_metric_no_run_has_on_a_log_axis_keeps_the_runs_in_view():
+    grid = {"kappa": {"key": "physics.kappa", "values": [100.0, 1e4, 1e5]}}
+    table = pd.DataFrame({"kappa": [100.0, 1e4, 1e5], "point": ["a", "b", "c"],
+                          "status": ["ok"] * 3, "front_speed": [np.nan] * 3})
+    fig = plotting.fig_metric(_data(grid, table, "front_speed"))
+    ax = fig.axes[0]
+    lo, hi = ax.get_xlim()
+    assert ax.get_xscale() == "log" and 50 < lo < 100 and 1e5 < hi < 2e5, (lo, hi)
+    plotting.save(fig, [])

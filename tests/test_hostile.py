@@ -96,7 +96,7 @@ RUN_CASES = [
      ["particles.spacing: got 1e-300", "more than 1e308 particles"]),
     ("shaking-faster-than-dt-samples", ["-o", "o.nc", "--set", "forcing.shake_amplitude=[3, 0]",
                                         "--set", "forcing.shake_frequency=1e308"], 2,
-     ["forcing.shake_frequency: got 1e+308", "at most 1/(2 dt)"]),
+     ["forcing.shake_frequency: got 1e+308", "less than 1/(2 dt)"]),
     ("output-with-a-backslash", ["-o", "x\\y.nc"], 2,
      ["expected a path without '\\'", "netCDF library refuses"]),
     ("output-is-a-link", ["-o", "link.nc"], 2, ["'link.nc' is a symbolic link", "existing.nc"]),
@@ -476,9 +476,13 @@ def test_a_missing_config_file_is_named_with_the_closest_one_beside_it():
 
 
 def test_a_config_with_a_yaml_merge_key_still_loads(tmp_path):
-    """`<<: *base` may repeat a merged key (it is an override, not a key given twice)."""
-    from sphlab.load import read_yaml
+    """`<<: *disc` may repeat a merged key (it is an override, not a key given twice): two
+    discs, the second the first moved."""
+    from sphlab import load_config
 
     path = tmp_path / "m.yaml"
-    path.write_text("base: &b {beta: 0.5}\nwalls:\n  <<: *b\n  beta: 0.25\n")
-    assert read_yaml(str(path))["walls"] == {"beta": 0.25}
+    path.write_text(Path(CONFIG).read_text() + "obstacles:\n"
+                    "  - &disc {type: disc, x: 0.7, y: 0.1, r: 0.05}\n"
+                    "  - {<<: *disc, x: 0.85}\n")
+    cfg = load_config(str(path))
+    assert [(o.x, o.y, o.r) for o in cfg.obstacles] == [(0.7, 0.1, 0.05), (0.85, 0.1, 0.05)]

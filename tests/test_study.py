@@ -748,11 +748,12 @@ def test_an_unknown_option_is_named_with_a_hint(options, said):
 @pytest.mark.parametrize("key, units", [
     ("physics.kappa", "m2 s-2"), ("physics.mu", "Pa s"), ("walls.beta", "1"),
     ("fluids.1.rho0", "kg m-3"), ("forcing.shake_amplitude.0", "m s-2"),
-    ("jet.angle", "degree"), ("tunnel.inflow_speed", "m s-1"), ("time.dt", "s"),
+    ("jet.angle", "degree"), ("circle.tilt", "degree"), ("tunnel.inflow_speed", "m s-1"),
+    ("time.dt", "s"),
     ("dam_break.width", "m"), ("physics.density", None), ("dam_break.layout", None),
     ("fluids.1.name", None), ("physics.no_such_key", None), ("no_such.section", None),
     ("forcing.shake_amplitude.2", None), ("", None)])
-def test_a_config_keys_units_are_those_sphlab_keys_gives(key, units):
+def test_a_config_keys_units_are_its_declared_or_documented_ones(key, units):
     assert study.key_units(key) == units
 
 
@@ -912,7 +913,19 @@ def test_a_study_file_with_a_yaml_merge_key_loads(tmp_path):
     """Anchors and `<<:` merges (common in Snakemake configs) are not keys given twice;
     they could not be read at all before."""
     path = tmp_path / "s.yaml"
-    path.write_text("base: &b {config: c.yaml, set: {time.t_end: 0.1}}\n"
-                    "sweeps:\n  a:\n    <<: *b\n    set: {time.t_end: 0.2}\n")
-    assert study.read_yaml(str(path))["sweeps"]["a"] == {"config": "c.yaml",
-                                                          "set": {"time.t_end": 0.2}}
+    path.write_text("sweeps:\n"
+                    "  a: &a {config: c.yaml, set: {time.t_end: 0.1}}\n"
+                    "  b:\n    <<: *a\n    set: {time.t_end: 0.2}\n")
+    assert study.read_yaml(str(path))["sweeps"] == {
+        "a": {"config": "c.yaml", "set": {"time.t_end": 0.1}},
+        "b": {"config": "c.yaml", "set": {"time.t_end": 0.2}}}
+
+
+def test_a_backslash_in_a_grid_value_or_the_results_folder_is_refused_at_dag_time(tmp_path):
+    """netCDF refuses a record path holding one: every simulation job had failed."""
+    spec = _sweep(grid={"name": {"key": "fluids.0.name", "values": ["my\\water", "b"]}})
+    with pytest.raises(study.StudyError, match=r"grid.name.values: .*expected values without"):
+        study.check_study({"s": spec})
+    with pytest.raises(study.StudyFileError, match=r"results: got 'res\\\\x'; expected a "
+                       "path without"):
+        study.check_results_folder("res\\x", str(tmp_path))

@@ -292,7 +292,8 @@ def _run(args, flag) -> int:
                                            *(sibling(out, s) for s in (CHECKPOINT_SUFFIX,
                                                                        PARTIAL_SUFFIX))],
                          option="--append-log",
-                         inputs_are="one of the files the run reads or writes")
+                         inputs_are="one of the files the run reads or writes",
+                         replaced=False)
     except OutputPathError as exc:
         print(f"sphlab: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -310,7 +311,7 @@ def _appending(args, flag, inputs, body) -> int:
 
     if inputs is not None:
         try:
-            check_output(args.append_log, inputs, option="--append-log")
+            check_output(args.append_log, inputs, option="--append-log", replaced=False)
         except OutputPathError as exc:
             print(f"sphlab: {exc}", file=sys.stderr)
             return EXIT_USAGE

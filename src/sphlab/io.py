@@ -678,7 +678,8 @@ def summarize(path: str | os.PathLike) -> str:
         ]
         if n_frames:
             rho = ds["rho"][:, n_frames - 1] / ds["rho0"][:]
-            fixed = ds["fixed"][:] != 0  # an obstacle's particles
+            fixed = (ds["fixed"][:] != 0 if "fixed" in ds.variables  # an obstacle's particles
+                     else np.zeros(rho.shape, bool))
             # inactive slots (sources, open sides) are NaN
             rho = rho[np.isfinite(rho) & ~fixed]
             if rho.size:

@@ -17,7 +17,7 @@ import dataclasses
 import difflib
 import os
 import stat
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import yaml
@@ -98,10 +98,11 @@ def _nearby(path: str) -> str:
     return f"; did you mean {os.path.join(folder, close[0])!r}?" if close else ""
 
 
-def _strict_loader(path: str) -> type:
+def strict_loader(twice: Callable[[Any, int, int], Exception]) -> type:
     """PyYAML's safe loader refusing a key given twice in one mapping (it keeps the last
-    one silently: `t_end: 0.05` then `t_end: 0.1` ran to 0.1), naming the file, the line
-    and the key."""
+    one silently: `t_end: 0.05` then `t_end: 0.1` ran to 0.1): raises ``twice(key, line,
+    first line)``. Keys a merge (`<<: *base`) brings in may be given again: that is an
+    override."""
 
     class Strict(yaml.SafeLoader):
         pass
@@ -109,7 +110,7 @@ def _strict_loader(path: str) -> type:
     def mapping(loader, node, deep=False):
         seen: dict[Any, int] = {}
         for key_node, _ in node.value:
-            if key_node.tag == "tag:yaml.org,2002:merge":  # `<<: *base`: its keys may repeat
+            if key_node.tag == "tag:yaml.org,2002:merge":
                 continue
             key = loader.construct_object(key_node, deep=deep)
             line = key_node.start_mark.line + 1
@@ -118,9 +119,7 @@ def _strict_loader(path: str) -> type:
             except TypeError:  # an unhashable key: construct_mapping names it
                 break
             if first is not None:
-                raise ConfigError(f"{path}, line {line}", key, "each key once in a mapping "
-                                  f"(it is given on line {first} too; YAML would keep the "
-                                  "last one without a word)")
+                raise twice(key, line, first)
             seen[key] = line
         return loader.construct_mapping(node, deep=deep)
 
@@ -153,7 +152,9 @@ def read_yaml(path: str) -> dict[str, Any]:
         raise ConfigError(str(path), f"<byte 0x{raw[exc.start]:02x} at offset {exc.start}>",
                           "a UTF-8 text file") from None
     try:
-        loaded = yaml.load(text, Loader=_strict_loader(str(path)))
+        loaded = yaml.load(text, Loader=strict_loader(lambda key, line, first: ConfigError(
+            f"{path}, line {line}", key, f"each key once in a mapping (it is given on line "
+            f"{first} too; YAML would keep the last one without a word)")))
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         hint = yaml_colon_hint(text, mark.line if mark is not None else None)

@@ -1,8 +1,9 @@
 """Output paths: what a command may write, and the names of the files it writes beside it.
 
 An output must be a path to a regular file (or to nothing yet): an existing directory,
-device, FIFO, socket or symbolic link (the file would replace the link, not write where
-it points) is refused, as is a path ending in a slash, an empty path, and a path that is
+device, FIFO or socket, or a symbolic link where the output is written to a new file
+renamed onto the path (which would replace the link; a log appended to may be a link), is
+refused, as is a path ending in a slash, an empty path, and a path that is
 one of the command's own inputs (the same file, through any link). The files a command
 writes or reads beside its output (a checkpoint, a partial record) must be regular files
 too, where they exist: a FIFO there would block the command opening it. Files written
@@ -36,12 +37,14 @@ def _kind(mode: int) -> str:
 def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (),
                  option: str = "-o/--output", beside: Iterable[str] = (),
                  inputs_are: str = "one of the command's inputs",
-                 netcdf: bool = False) -> Path:
+                 netcdf: bool = False, replaced: bool = True) -> Path:
     """The output ``path`` as a Path, or OutputPathError saying why it must not be
     written. ``beside``: suffixes of the files the command also writes (or removes) next
     to it (:func:`sibling`), which must not be one of the inputs either. ``inputs_are``:
     what the message calls the ``inputs``. ``netcdf``: the output is a netCDF file,
-    whose library refuses a path holding a backslash."""
+    whose library refuses a path holding a backslash. ``replaced``: the command writes
+    a new file and renames it onto the path, which would replace a symbolic link there
+    (refused); False for a file appended to in place (a log), which a link may name."""
     inputs = [inp for inp in inputs if inp is not None]
     text = os.fspath(path)
     if not text.strip():
@@ -55,7 +58,7 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
     if len(os.fsencode(p.name)) > NAME_MAX:
         raise OutputPathError(f"{option}: the file name is {len(os.fsencode(p.name))} bytes; "
                               f"expected at most {NAME_MAX}")
-    if os.path.islink(p):
+    if replaced and os.path.islink(p):
         raise OutputPathError(f"{option}: {text!r} is a symbolic link (to "
                               f"{os.readlink(p)!r}); expected a regular file path (the "
                               "file written would replace the link; give the path it "

@@ -422,14 +422,15 @@ def density_step(name: str, n_capacity: int) -> Callable:
 
 
 def _check_shaking(f, dt: float) -> None:
-    """A shaking (nonzero forcing.shake_amplitude) the time step samples: f at most the
-    Nyquist frequency 1/(2 dt); a faster one only aliases, and 2 pi f t overflows for
-    f near 1e308."""
+    """A shaking (nonzero forcing.shake_amplitude) the time step samples: f below the
+    Nyquist frequency 1/(2 dt) (at it, sin(2 pi f n dt) = 0 at every step; above it the
+    shaking aliases to a slower one; 2 pi f t overflows for f near 1e308)."""
     nyquist = 0.5 / dt
-    if any(a != 0 for a in f.shake_amplitude) and not f.shake_frequency <= nyquist:
+    if any(a != 0 for a in f.shake_amplitude) and not f.shake_frequency < nyquist:
         raise ConfigError("forcing.shake_frequency", f.shake_frequency,
-                          f"at most 1/(2 dt) = {nyquist:.4g} Hz, the fastest shaking the time "
-                          f"step dt = {dt:.4g} s samples (a faster one aliases to a slower)")
+                          f"less than 1/(2 dt) = {nyquist:.4g} Hz, which the time step dt = "
+                          f"{dt:.4g} s samples as no shaking (a faster one aliases to a "
+                          "slower)")
 
 
 def _particle_estimate(cfg: SimConfig, sides: tuple[float, float],

@@ -1118,8 +1118,11 @@ def fig_metric(data):
             ax.set_yticks([])
             if numeric:  # the axis spans the runs' values, not matplotlib's empty default
                 lo, hi = float(np.min(x)), float(np.max(x))
-                pad = 0.08 * (hi - lo) if hi > lo else 0.5 * (abs(lo) or 1.0)
-                ax.set_xlim(lo - pad, hi + pad)
+                if ax.get_xscale() == "log":  # padded by a factor: no limit at or below 0
+                    ax.set_xlim(lo / 1.5, hi * 1.5)
+                else:
+                    pad = 0.08 * (hi - lo) if hi > lo else 0.5 * (abs(lo) or 1.0)
+                    ax.set_xlim(lo - pad, hi + pad)
                 ax.set_xticks(np.unique(x))
         ax.set_xlabel(grid_axis_label(d, grid[d]))
         ax.set_ylabel(column_label(metric))

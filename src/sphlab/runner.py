@@ -240,8 +240,7 @@ def _on_disk(path: Path) -> float:
 
 
 def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop,
-                    command: str | None, cfg: SimConfig, extension: bool = False
-                    ) -> RunWriter:
+                    command: str | None, cfg: SimConfig) -> RunWriter:
     """The partial record of checkpoint ``ckpt``, checked readable up to the frames the
     checkpoint counts and made for the same run (:func:`_partial_made_for`), and reopened
     to continue at ``state``. The files are not registered for removal by a repeated
@@ -260,7 +259,7 @@ def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop
     if problem:
         raise checkpoint.CheckpointError(f"{partial}: the partial record cannot be read "
                                          f"({problem}); {again}")
-    problem = _partial_made_for(partial, cfg, extension)
+    problem = _partial_made_for(partial, cfg)
     if problem:
         raise checkpoint.CheckpointError(f"{partial}: not the partial record of checkpoint "
                                          f"{ckpt} ({problem}); {again}")
@@ -283,32 +282,42 @@ def _reopen_partial(path: Path, partial: Path, ckpt: Path, state: RunState, stop
     return writer
 
 
-def _partial_made_for(partial: Path, cfg: SimConfig, extension: bool) -> str | None:
-    """Why ``partial`` is not a record of the run of ``cfg`` still being written (None
-    when it is): its config (the record's attribute) must give the same results as the
-    run's (:meth:`SimConfig.results_dict`: the checkpoint's own test), and a run's partial
-    must be marked running (a finished record copied in is not one). Without this, frames
-    of another run would precede the resumed ones in a record that reads as whole."""
+def _partial_made_for(partial: Path, cfg: SimConfig) -> str | None:
+    """Why ``partial`` is not a record of the run of ``cfg`` (None when it is): its config
+    (the record's attribute) must give the same results as the run's
+    (:meth:`SimConfig.results_dict`: the checkpoint's own test). Without this, frames of
+    another run would precede the resumed ones in a record that reads as whole. Its
+    status is not asked: a run whose record failed to close (a full disk) has marked it
+    finished and is resumed from its checkpoint."""
     import netCDF4
     import yaml
 
     try:
         with netCDF4.Dataset(partial, "r") as ds:
-            attrs = {k: ds.getncattr(k) for k in ("config", "status") if k in ds.ncattrs()}
+            attrs = {k: ds.getncattr(k) for k in ("config",) if k in ds.ncattrs()}
     except (OSError, RuntimeError, ValueError, UnicodeDecodeError) as exc:
         return f"its attributes cannot be read: {exc}"
-    if not extension and attrs.get("status") != "running":
-        return (f"its status is {checkpoint._show(attrs.get('status'))}, not 'running': a "
-                "record that is not being written")
     try:
         made = config_from_dict(yaml.safe_load(str(attrs["config"]))).results_dict()
     except (KeyError, ConfigError, TypeError, ValueError, yaml.YAMLError) as exc:
         return f"its attribute 'config' is not a config: {type(exc).__name__}"
     if made != cfg.results_dict():
-        changed = sorted(k for k in set(made) | set(cfg.results_dict())
-                         if made.get(k) != cfg.results_dict().get(k))
-        return f"it was made for another config: {', '.join(changed)} differ"
+        return (f"it was made for another config: "
+                f"{', '.join(_differing_keys(made, cfg.results_dict()))} differ")
     return None
+
+
+def _differing_keys(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """The dotted keys whose values differ between two configs as plain data."""
+    out = []
+    for key in sorted(set(a) | set(b), key=str):
+        va, vb = a.get(key), b.get(key)
+        name = f"{prefix}{key}"
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out.extend(_differing_keys(va, vb, f"{name}."))
+        elif va != vb:
+            out.append(name)
+    return out
 
 
 def _register(stop, *paths) -> None:
@@ -365,8 +374,7 @@ def extend(record: str | os.PathLike, overrides: list[str] | tuple[str, ...] = (
         ds.close()
     if resumed:
         state = checkpoint.load(ckpt, plan, origin=origin)
-        writer = _reopen_partial(out, partial, ckpt, state, stop, command, plan.cfg,
-                                 extension=True)
+        writer = _reopen_partial(out, partial, ckpt, state, stop, command, plan.cfg)
     else:
         if recorded["n_steps"] != state.step:  # what the extension's steps count from
             raise checkpoint.RecordError(

@@ -47,24 +47,13 @@ def read_yaml(path: str) -> Any:
     replacing the first, a second grid entry of the same name its twin)."""
     import yaml
 
-    class _Strict(yaml.SafeLoader):
+    from sphlab.load import strict_loader
+
+    class _Strict(strict_loader(lambda key, line, first: StudyFileError(
+            f"{path}, line {line}: key {key!r} given twice in one mapping (first on line "
+            f"{first}); expected each key once"))):
         pass
 
-    def _mapping(loader, node, deep=False):
-        seen: dict[Any, int] = {}
-        for key_node, _ in node.value:
-            if key_node.tag == "tag:yaml.org,2002:merge":  # `<<: *base`: its keys may repeat
-                continue
-            key = loader.construct_object(key_node, deep=deep)
-            line = key_node.start_mark.line + 1
-            if key in seen:
-                raise StudyFileError(f"{path}, line {line}: key {key!r} given twice in one "
-                                     f"mapping (first on line {seen[key]}); expected each "
-                                     "key once")
-            seen[key] = line
-        return loader.construct_mapping(node, deep=deep)
-
-    _Strict.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
     # YAML 1.2 numbers with an exponent that YAML 1.1 leaves as strings (1e3, 2.5e-4:
     # 1.1 wants a dot and a signed exponent); quoted, they stay strings
     _Strict.add_implicit_resolver("tag:yaml.org,2002:float", _YAML11_MISSED_FLOAT,
@@ -143,6 +132,9 @@ def check_results_folder(results: Any, workdir: str = ".") -> None:
     if not isinstance(results, str) or not results.strip():
         refuse("a folder for the study's outputs (a non-empty path; the default is "
                "'results')")
+    if "\\" in results:
+        refuse("a path without '\\' (the netCDF library refuses a record whose path "
+               "holds one)")
     here = Path(workdir).resolve()
     try:
         where = (here / results).resolve()
@@ -312,8 +304,9 @@ def param_label(name: str, value: Any, grid_entry: Mapping[str, Any] | None = No
 
 
 def key_units(key: str) -> str | None:
-    """The units of config key ``key`` as `sphlab keys` gives them ("physics.kappa" ->
-    "m2 s-2", "jet.angle" -> "degree"); None for a key without (a name, a choice)."""
+    """The units of config key ``key``: declared with the field (``units=``), else from
+    its help text (the parenthesised units `sphlab keys` shows): "physics.kappa" ->
+    "m2 s-2", "jet.angle" -> "degree"; None for a key without (a name, a choice)."""
     from sphlab.config import SimConfig
     from sphlab.scenarios import get_scenario, scenario_names
     from sphlab.spec import field_units, key_metadata
@@ -828,6 +821,10 @@ def check_grid(sweep: str, grid: Mapping[str, Mapping[str, Any]]) -> None:
                 raise StudyError(sweep, None, f"grid.{name}.values", value,
                                  f"values without '/' or '{SEP}' (they separate the parts "
                                  "of a run's path)")
+            if "\\" in text:
+                raise StudyError(sweep, None, f"grid.{name}.values", value,
+                                 "values without '\\' (the netCDF library refuses a "
+                                 "record whose path holds one)")
             if text in seen:
                 raise StudyError(sweep, None, f"grid.{name}.values", values,
                                  f"distinct values ({seen[text]!r} and {value!r} are both "

@@ -115,8 +115,8 @@ if any(
     except StudyFileError as err:
         raise WorkflowError(f"bad study: {err}") from None
 _N_RUNS = sum(count_runs(spec) for spec in SWEEPS.values())
-# a long check is said (more than max_runs is refused at once, before any is checked)
-if 500 < _N_RUNS <= config["max_runs"]:
+# a long check is said, once (more than max_runs is refused at once, before any is checked)
+if workflow.is_main_process and 500 < _N_RUNS <= config["max_runs"]:
     print(
         f"sphlab: checking the {_N_RUNS:,} runs of the study (about 5 ms each)...",
         file=sys.stderr,

@@ -36,7 +36,8 @@ class Params:
         -0.1, help="height of the free surface at x = 0 (m), between -R_max and R_max"
     )
     tilt: float = spec(
-        20.0, help="initial tilt of the free surface (degrees)", gt=-60, lt=60
+        20.0, help="initial tilt of the free surface (degrees)", gt=-60, lt=60,
+        units="degree"
     )
 
 
