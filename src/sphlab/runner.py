@@ -294,11 +294,11 @@ def _partial_made_for(partial: Path, cfg: SimConfig) -> str | None:
 
     try:
         with netCDF4.Dataset(partial, "r") as ds:
-            attrs = {k: ds.getncattr(k) for k in ("config",) if k in ds.ncattrs()}
+            text = ds.getncattr("config") if "config" in ds.ncattrs() else None
     except (OSError, RuntimeError, ValueError, UnicodeDecodeError) as exc:
         return f"its attributes cannot be read: {exc}"
     try:
-        made = config_from_dict(yaml.safe_load(str(attrs["config"]))).results_dict()
+        made = config_from_dict(yaml.safe_load(str(text))).results_dict()
     except (KeyError, ConfigError, TypeError, ValueError, yaml.YAMLError) as exc:
         return f"its attribute 'config' is not a config: {type(exc).__name__}"
     if made != cfg.results_dict():
