@@ -199,8 +199,15 @@ def test_a_second_signal_stops_the_run_at_once(srv, tmp_path):
     os.kill(proc.pid, signal.SIGINT)
     os.kill(proc.pid, signal.SIGTERM)  # both arrive: the run stops at once
     err = proc.communicate(timeout=120)[1]
-    assert proc.returncode == 130, err
-    assert "interrupted (twice); stopped at once, no output written" in err
+    # Sent microseconds apart, the two have no order the run can know: either may land
+    # on any of the run's threads, Linux runs the C handlers of signals pending together
+    # highest number first, and CPython then runs their Python handlers in number order.
+    # The one taken first names the stop and gives the exit code; either may be it.
+    words = {130: "interrupted", 143: "terminated (SIGTERM)"}
+    assert proc.returncode in words, err
+    assert f"sphlab: {words[proc.returncode]} (twice); stopped at once, no output written" \
+        in err, err
+    assert f"exit {proc.returncode}" in served_runs(folder)[-1]
     assert not list(tmp_path.glob("*twice.nc*"))
 
 

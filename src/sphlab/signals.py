@@ -15,6 +15,11 @@ exception travelling through foreign code (a numba compilation, say); inside a c
 section it does so when the section ends. Commands without a loop that checks the flag
 (``raise_first``) get :class:`Interrupted` raised at the first signal instead, outside
 critical sections. Either way the exit code is 128 + the number of the first signal.
+
+"First" is the order in which Python runs the handlers. Two signals sent microseconds
+apart can be taken in either order: each may land on any of the process's threads, Linux
+runs the C handlers of signals pending together highest number first, and CPython then
+runs the Python handlers of all it has seen in number order.
 """
 
 from __future__ import annotations
