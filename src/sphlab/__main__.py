@@ -1,5 +1,3 @@
-import sys
+from sphlab.launch import command
 
-from sphlab.launch import main
-
-sys.exit(main())
+command()

@@ -263,8 +263,70 @@ def start_server(ident: dict, env: dict) -> bool:
     return True
 
 
+def command() -> None:
+    """The ``sphlab`` console command: :func:`main`, then exit with its code. A run made
+    in this process ends without the interpreter's teardown (freeing every module and
+    numba's and LLVM's objects: 70-120 ms after a dam break of 2,000 particles, a tenth
+    of the command), when nothing is left that teardown would finish
+    (:func:`_exit_without_teardown`)."""
+    argv = sys.argv[1:]
+    code = main(argv)
+    if argv[:1] == ["run"] and "sphlab.cli" in sys.modules:  # run here, not served
+        _exit_without_teardown(code)
+    sys.exit(code)
+
+
+def _writable_files_open() -> list[str]:
+    """Regular files this process has open for writing, beyond descriptors 0-2 (Linux)."""
+    import fcntl
+    import stat
+
+    found = []
+    try:
+        fds = [int(fd) for fd in os.listdir("/proc/self/fd")]
+    except OSError:
+        return ["(no /proc/self/fd)"]
+    for fd in fds:
+        if fd <= 2:
+            continue
+        try:
+            mode, flags = os.fstat(fd).st_mode, fcntl.fcntl(fd, fcntl.F_GETFL)
+        except OSError:
+            continue  # the listing's own descriptor, closed since
+        if stat.S_ISREG(mode) and flags & (os.O_WRONLY | os.O_RDWR):
+            try:
+                found.append(os.readlink(f"/proc/self/fd/{fd}"))
+            except OSError:
+                found.append(f"descriptor {fd}")
+    return found
+
+
+def _exit_without_teardown(code: int) -> None:
+    """End the process with ``code`` at once (``os._exit``), after the atexit callbacks
+    and a flush of stdout and stderr, as Python's own exit would (a failed flush makes
+    a successful code 120, as there). Returns instead, for the normal exit, while a
+    thread that is not a daemon runs (Python would wait for it) or a regular file is
+    open for writing (its buffers and the libraries' exit handlers, HDF5's, would be
+    skipped)."""
+    import atexit
+    import threading
+
+    if any(t.is_alive() and not t.daemon and t is not threading.main_thread()
+           for t in threading.enumerate()) or _writable_files_open():
+        return
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):
+            if code == 0:
+                code = 120
+    os._exit(code)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """The ``sphlab`` console command."""
+    """The ``sphlab`` command's work: its exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
     is_run = argv[:1] == ["run"] and sys.platform.startswith("linux")  # fork, SO_PEERCRED
     try:
