@@ -71,15 +71,15 @@ def test_set_overrides_reach_the_file(tmp_path):
         ("physics.gravity=[1]", "physics.gravity"),
         ("particles.h_factor=1.0", "particles.h_factor"),
         ("particles.h=0.001", "particles.h"),  # smaller than the lattice spacing
-        ("obstacles=[{type: disc, x: 0.99, y: 0.5, r: 0.1}]", "obstacles[0]"),
-        ("fluids=[{name: a, rho0: 1000}, {name: a, rho0: 2000}]", "fluids[1].name"),
+        ("obstacles=[{type: disc, x: 0.99, y: 0.5, r: 0.1}]", "obstacles.0"),
+        ("fluids=[{name: a, rho0: 1000}, {name: a, rho0: 2000}]", "fluids.1.name"),
         ("fluids=[{name: a, rho0: 1000}, {name: b, rho0: 2000}]", "fluids"),  # b unused
         ("forcing.shake_frequency=0", "forcing.shake_frequency"),
         # a repeated vertex, a bow tie: not simple polygons
         ("obstacles=[{type: polygon, points: [[0.6, 0.02], [0.8, 0.02], [0.8, 0.02], "
-         "[0.7, 0.12]]}]", "obstacles[0].points"),
+         "[0.7, 0.12]]}]", "obstacles.0.points"),
         ("obstacles=[{type: polygon, points: [[0.1, 0.1], [0.5, 0.4], [0.5, 0.1], "
-         "[0.1, 0.3]]}]", "obstacles[0].points"),
+         "[0.1, 0.3]]}]", "obstacles.0.points"),
         ("obstacles=[{type: rectangle, xmin: 0, xmax: 1, ymin: 0, ymax: 1}]", "obstacles"),
         ("time.t_end=1e-5", "time.t_end"),  # shorter than one (default) time step
         ("domain.xmax=1e5", "domain"),  # billions of bins

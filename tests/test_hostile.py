@@ -150,7 +150,7 @@ CONFIG_FILES = [
     ("unknown-key", b"physics:\n  kapa: 3\n", ["physics.kapa"]),
     ("huge-polygon-value", ("obstacles:\n  - {type: polygon, points: ["
                             + ", ".join(f"[{i}, {i % 7}]" for i in range(3000))
-                            + "]}\n").encode(), ["obstacles[0]", "..."]),
+                            + "]}\n").encode(), ["obstacles.0", "..."]),
     ("nested-5000-deep", ("physics: " + "[" * 5000 + "]" * 5000 + "\n").encode(),
      ["cfg.yaml", "nested"]),
     ("nested-100-deep", ("physics: " + "[" * 100 + "]" * 100 + "\n").encode(),

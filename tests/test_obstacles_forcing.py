@@ -112,12 +112,12 @@ def test_dam_break_with_obstacles_never_enters_them():
 
 
 @pytest.mark.parametrize("spec, key", [
-    ("[{type: disc, x: 0.95, y: 0.5, r: 0.1}]", "obstacles[0]"),  # sticks out of the box
-    ("[{type: disc, x: 0.5, y: 0.5, r: -0.1}]", "obstacles[0].r"),
-    ("[{type: disc, x: 0.5, y: 0.5}]", "obstacles[0].r"),
-    ("[{type: polygon, points: [[0, 0], [1, 1]]}]", "obstacles[0].points"),
-    ("[{type: rectangle, xmin: 0.5, xmax: 0.4, ymin: 0, ymax: 0.1}]", "obstacles[0].xmax"),
-    ("[{type: disc, x: 0.5, y: 0.5, r: 0.1, xmin: 0.2}]", "obstacles[0].xmin"),
+    ("[{type: disc, x: 0.95, y: 0.5, r: 0.1}]", "obstacles.0"),  # sticks out of the box
+    ("[{type: disc, x: 0.5, y: 0.5, r: -0.1}]", "obstacles.0.r"),
+    ("[{type: disc, x: 0.5, y: 0.5}]", "obstacles.0.r"),
+    ("[{type: polygon, points: [[0, 0], [1, 1]]}]", "obstacles.0.points"),
+    ("[{type: rectangle, xmin: 0.5, xmax: 0.4, ymin: 0, ymax: 0.1}]", "obstacles.0.xmax"),
+    ("[{type: disc, x: 0.5, y: 0.5, r: 0.1, xmin: 0.2}]", "obstacles.0.xmin"),
 ])
 def test_bad_obstacle_config(spec, key):
     with pytest.raises(sphlab.ConfigError) as err:
@@ -149,7 +149,7 @@ def test_polygon_simplicity_hand_cases(points, defect):
     if defect:
         with pytest.raises(sphlab.ConfigError, match="a simple polygon") as err:
             sphlab.load_config(None, [f"obstacles={spec}"])
-        assert err.value.path == "obstacles[0].points"
+        assert err.value.path == "obstacles.0.points"
     else:
         sphlab.load_config(None, [f"obstacles={spec}"])
 

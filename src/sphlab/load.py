@@ -61,7 +61,7 @@ def config_from_dict(data: Mapping[str, Any] | None) -> SimConfig:
     names = [f.name for f in cfg.fluids]
     for i, fl in enumerate(cfg.fluids):
         if not fl.name or "," in fl.name or names.index(fl.name) != i:
-            raise ConfigError(f"fluids[{i}].name", fl.name,
+            raise ConfigError(f"fluids.{i}.name", fl.name,
                               "a unique, non-empty name without commas")
     cfg = dataclasses.replace(cfg, params=params)
     scenario.check(cfg)
@@ -69,7 +69,7 @@ def config_from_dict(data: Mapping[str, Any] | None) -> SimConfig:
     for i, ob in enumerate(cfg.obstacles):
         x0, x1, y0, y1 = ob.bounds()
         if x0 < bx0 or x1 > bx1 or y0 < by0 or y1 > by1:
-            raise ConfigError(f"obstacles[{i}]", {k: v for k, v in to_plain(ob).items()
+            raise ConfigError(f"obstacles.{i}", {k: v for k, v in to_plain(ob).items()
                                                   if v is not None},
                               f"an obstacle inside the domain [{bx0}, {bx1}] x "
                               f"[{by0}, {by1}] (its extent is [{x0:g}, {x1:g}] x "

@@ -84,9 +84,8 @@ def public_keys(cls: type) -> set[str]:
 
 
 def _join(path: str, key: str | int) -> str:
-    if isinstance(key, int):
-        return f"{path}[{key}]"
-    return f"{path}.{key}" if path else key
+    """The dotted key of ``key`` in ``path``, as ``--set`` takes it (fluids.1.rho0)."""
+    return f"{path}.{key}" if path else str(key)
 
 
 def _colon_fix(text: str, known) -> str | None:
