@@ -78,3 +78,17 @@ def test_sphlab_run_ends_this_way_and_keeps_its_record_and_code(tmp_path):
                          timeout=300, env={**os.environ, "SPHLAB_SERVER": "off"})
     assert bad.returncode == 2 and "physics.kappa" in bad.stderr
     assert not (tmp_path / "b.nc").exists()
+
+
+def test_a_profiled_run_keeps_its_profile(tmp_path):
+    """cProfile writes its -o file after the program returns: no fast exit under it."""
+    prof = tmp_path / "run.prof"
+    proc = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), "-m", "sphlab",
+                           "run", "-o", str(tmp_path / "r.nc"), "--quiet", "--set",
+                           "particles.n_particles=100", "--set", "time.t_end=0.01"],
+                          capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "SPHLAB_SERVER": "off"})
+    assert proc.returncode == 0, proc.stderr
+    import pstats
+
+    assert pstats.Stats(str(prof)).total_calls > 0

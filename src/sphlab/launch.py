@@ -305,12 +305,15 @@ def _exit_without_teardown(code: int) -> None:
     """End the process with ``code`` at once (``os._exit``), after the atexit callbacks
     and a flush of stdout and stderr, as Python's own exit would (a failed flush makes
     a successful code 120, as there). Returns instead, for the normal exit, while a
-    thread that is not a daemon runs (Python would wait for it) or a regular file is
+    thread that is not a daemon runs (Python would wait for it), a regular file is
     open for writing (its buffers and the libraries' exit handlers, HDF5's, would be
-    skipped)."""
+    skipped), or a profiler or tracer watches (``python -m cProfile -o``, a debugger:
+    they write their results after the program returns)."""
     import atexit
     import threading
 
+    if sys.gettrace() is not None or sys.getprofile() is not None:
+        return
     if any(t.is_alive() and not t.daemon and t is not threading.main_thread()
            for t in threading.enumerate()) or _writable_files_open():
         return
