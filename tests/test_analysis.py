@@ -396,6 +396,19 @@ def test_run_summary_has_the_mass_rule_and_energy_check_of_the_record():
     assert A.run_summary(A.analyse_run(two))["n_fluids"] == 2
 
 
+def test_run_summary_names_the_code_and_machine_that_made_the_run():
+    made = {"sphlab_version": "0.9.1", "git_commit": "abc123", "sphlab_source_sha256": "f" * 64,
+            "date_created": "2026-12-24T16:00:00Z", "cpu_model": "AMD EPYC",
+            "cpu_target": "znver5", "numba_threads": 2}
+    an = A.analyse_run(_record(np.full((2, 3), 0.5), np.full((2, 3), 0.5), **made))
+    assert {k: an.attrs[f"run_{k}"] for k in made} == made
+    assert "sphlab_version" not in an.attrs  # the analysis's own code is in its history
+    row = A.run_summary(an)
+    assert {k: row[k] for k in made} == {k: str(v) for k, v in made.items()}
+    old = A.run_summary(A.analyse_run(_record(np.full((2, 3), 0.5), np.full((2, 3), 0.5))))
+    assert all(old[k] == "" for k in made)  # a record from before provenance: empty cells
+
+
 def _methods(tmp_path, rows):
     """The real report template filled from a study summary of ``rows`` (one generic
     sweep per distinct ``sweep``), written under tmp_path/elsewhere/analysis/."""

@@ -612,10 +612,18 @@ def _history(previous: str | None, what: str) -> str:
     return f"{previous}\n{line}" if previous else line
 
 
+#: the record's provenance (sphlab.provenance) that its analysis keeps, as ``run_<name>``
+#: (the analysis's own code is named in its history): the code and machine that made the
+#: run, for the sweep tables
+RUN_PROVENANCE = ("sphlab_version", "git_commit", "sphlab_source_sha256", "date_created",
+                  "cpu_model", "cpu_target", "numba_threads")
+
+
 def analyse_run(ds: xr.Dataset) -> xr.Dataset:
     """All time series of one run: energies, compressibility, mixing, centre-of-mass
     heights, and for a dam break its front and height (and their scaled forms);
-    parameters kept as attributes, the record's ``Conventions`` and its ``history`` with
+    parameters and the run's provenance (``run_<name>``, :data:`RUN_PROVENANCE`) kept as
+    attributes, the record's ``Conventions`` and its ``history`` with
     a line for this analysis.
 
     A run of another scenario has none of :data:`DAM_BREAK_VARIABLES` (they would hold
@@ -674,6 +682,7 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
             "dam_break_width", "dam_break_height", "dam_break_layout", "save_every",
             "mass_rule", "energy_check")
     out.attrs = {k: ds.attrs[k] for k in keep if k in ds.attrs}
+    out.attrs.update({f"run_{k}": ds.attrs[k] for k in RUN_PROVENANCE if k in ds.attrs})
     out.attrs.update(extra_attrs)
     out.attrs["density"] = _formulation(ds)
     out.attrs["title"] = "sphlab run analysis"
@@ -819,6 +828,8 @@ def run_summary(an: xr.Dataset) -> dict:
         "mass_rule": str(an.attrs.get("mass_rule", "")),
         "energy_check": str(an.attrs.get("energy_check", "")),
         **two_layer_summary(an),
+        # the code and machine that made the run (the record's provenance)
+        **{name: str(an.attrs.get(f"run_{name}", "")) for name in RUN_PROVENANCE},
     }
 
 
