@@ -268,26 +268,51 @@ def command() -> None:
     in this process ends without the interpreter's teardown (freeing every module and
     numba's and LLVM's objects: 70-120 ms after a dam break of 2,000 particles, a tenth
     of the command), when nothing is left that teardown would finish
-    (:func:`_exit_without_teardown`)."""
+    (:func:`_exit_without_teardown`), and only when this is the program: called from
+    the console script or ``python -m sphlab``, not from a debugger, profiler or other
+    runner that acts after the program returns (``python -m pdb``, ``-m cProfile -o``)."""
     argv = sys.argv[1:]
     code = main(argv)
-    if argv[:1] == ["run"] and "sphlab.cli" in sys.modules:  # run here, not served
+    if argv[:1] == ["run"] and "sphlab.cli" in sys.modules and _is_the_program(
+            sys._getframe(1)):  # run here, not served
         _exit_without_teardown(code)
     sys.exit(code)
 
 
+def _is_the_program(caller) -> bool:
+    """Whether ``caller`` (the frame that called :func:`command`) is a module's top level
+    with nothing above it but runpy (``python -m``)."""
+    if caller.f_code.co_name != "<module>":
+        return False
+    frame = caller.f_back
+    while frame is not None:
+        if frame.f_globals.get("__name__") != "runpy":
+            return False
+        frame = frame.f_back
+    return True
+
+
 def _writable_files_open() -> list[str]:
-    """Regular files this process has open for writing, beyond descriptors 0-2 (Linux)."""
+    """Regular files this process has open for writing, other than its standard streams
+    (Linux; elsewhere a placeholder entry: the normal exit)."""
+    if not sys.platform.startswith("linux"):
+        return ["(not Linux)"]
     import fcntl
     import stat
 
+    standard = set()
+    for stream in (sys.stdin, sys.stdout, sys.stderr):
+        try:
+            standard.add(stream.fileno())
+        except (AttributeError, OSError, ValueError):
+            pass
     found = []
     try:
         fds = [int(fd) for fd in os.listdir("/proc/self/fd")]
     except OSError:
         return ["(no /proc/self/fd)"]
     for fd in fds:
-        if fd <= 2:
+        if fd in standard:
             continue
         try:
             mode, flags = os.fstat(fd).st_mode, fcntl.fcntl(fd, fcntl.F_GETFL)
@@ -301,30 +326,56 @@ def _writable_files_open() -> list[str]:
     return found
 
 
+def _watched() -> bool:
+    """Whether something would act at or after the normal exit: a tracer or profiler
+    (a debugger, coverage, cProfile; on Python 3.12+ also through sys.monitoring), the
+    interactive prompt that ``-i`` or PYTHONINSPECT opens after the program, or
+    development mode (its ResourceWarnings come at teardown)."""
+    if sys.gettrace() is not None or sys.getprofile() is not None:
+        return True
+    if sys.flags.inspect or os.environ.get("PYTHONINSPECT") or sys.flags.dev_mode:
+        return True
+    monitoring = getattr(sys, "monitoring", None)
+    return monitoring is not None and any(monitoring.get_tool(i) is not None
+                                          for i in range(6))
+
+
 def _exit_without_teardown(code: int) -> None:
-    """End the process with ``code`` at once (``os._exit``), after the atexit callbacks
-    and a flush of stdout and stderr, as Python's own exit would (a failed flush makes
-    a successful code 120, as there). Returns instead, for the normal exit, while a
-    thread that is not a daemon runs (Python would wait for it), a regular file is
-    open for writing (its buffers and the libraries' exit handlers, HDF5's, would be
-    skipped), or a profiler or tracer watches (``python -m cProfile -o``, a debugger:
-    they write their results after the program returns)."""
+    """End the process with ``code`` at once (``os._exit``), after what Python's own exit
+    does that matters here: the atexit callbacks, a flush of stdout and stderr (a failed
+    one is reported and makes the code 120, as there) and of the C library's streams.
+    Returns instead, for the normal exit, when ``code`` is not an int, while something
+    watches (:func:`_watched`), a thread that is not a daemon runs (Python would wait for
+    it), or a regular file is open for writing (its buffers and the libraries' exit
+    handlers, HDF5's, would be skipped)."""
     import atexit
     import threading
 
-    if sys.gettrace() is not None or sys.getprofile() is not None:
+    if not isinstance(code, int) or _watched():
         return
     if any(t.is_alive() and not t.daemon and t is not threading.main_thread()
            for t in threading.enumerate()) or _writable_files_open():
         return
     atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):
+        if stream is None or getattr(stream, "closed", False):
+            continue  # Python's exit skips them too
         try:
-            if stream is not None:
-                stream.flush()
-        except (OSError, ValueError):
-            if code == 0:
-                code = 120
+            stream.flush()
+        except (OSError, ValueError) as exc:
+            code = 120
+            if stream is sys.stdout:
+                try:
+                    print(f"Exception ignored in: {stream!r}\n{type(exc).__name__}: {exc}",
+                          file=sys.stderr, flush=True)
+                except (OSError, ValueError):
+                    pass
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)  # C's stdout and the like (printf of a library)
+    except (OSError, AttributeError):
+        pass
     os._exit(code)
 
 
