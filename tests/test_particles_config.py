@@ -43,6 +43,22 @@ def test_overrides_nested_lists_and_yaml11_numbers():
         apply_override(data, "novalue")
 
 
+def test_minus_zero_is_zero():
+    """-0 and 0 are one value: one resolved config (and so one run in a study), and a
+    record that says 0."""
+    import math
+
+    data = {}
+    for item in ("walls.beta=-0", "physics.mu=-0.0", "physics.gravity=[-0.0, -9.81]"):
+        apply_override(data, item)
+    cfg = sphlab.config_from_dict(data)
+    assert math.copysign(1.0, cfg.walls.beta) == 1.0
+    assert math.copysign(1.0, cfg.physics.mu) == 1.0
+    assert math.copysign(1.0, cfg.physics.gravity[0]) == 1.0
+    plain = sphlab.config_from_dict({"walls": {"beta": 0}, "physics": {"mu": 0.0}})
+    assert cfg.to_dict()["walls"] == plain.to_dict()["walls"]
+
+
 def test_an_index_into_a_list_the_file_leaves_out_sets_one_entry_of_its_default():
     data = {"scenario": "dam_break"}
     apply_override(data, "forcing.shake_amplitude.0=3")

@@ -194,7 +194,7 @@ def _coerce(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
             value = _yaml11_float(value)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(path, value, f"a number{_range_text(meta)}{_unit_hint(value)}")
-        value = float(value)
+        value = float(value) + 0.0  # -0 is 0: one value, one record and one run path
         if not math.isfinite(value):
             raise ConfigError(path, value, f"a finite number{_range_text(meta)}")
     elif tp is int:
