@@ -789,6 +789,52 @@ def test_grid_entries_get_their_keys_units_and_keep_their_own():
     assert "unit" not in sweeps["a"]["grid"]["kappa"]  # the study itself is not changed
 
 
+def test_grid_values_given_as_the_text_of_a_number_are_that_number():
+    """A quoted "3000" or '1e3' (text) for a number key is the number the config loader
+    reads: one spelling in the run's path (kappa~3000.0, as for 3000.0 or 3e3), so the
+    points are named as the figures and the movie list name them."""
+    sweeps = {"a": {"config": "c.yaml", "grid": {
+        "kappa": {"key": "physics.kappa", "values": ["3000", 2e3, "1e3", " 5E2 "]},
+        "n": {"key": "particles.n_particles", "values": ["600", "6e2x", 800, "6.5e2", "650.5"]},
+        "layout": {"key": "dam_break.layout", "values": ["single", "1e3"]},
+        "w": {"key": "dam_break.width", "values": ["0.25"]},
+        "what": {"key": "no.such_key", "values": ["1e3"]},
+        "big": {"key": "physics.mu", "values": ["nan", "inf", "1e999", True, None]}}}}
+    grid = study.with_numbers_read(sweeps)["a"]["grid"]
+    assert grid["kappa"]["values"] == [3000.0, 2000.0, 1000.0, 500.0]
+    assert all(type(v) is float for v in grid["kappa"]["values"])
+    assert grid["n"]["values"] == [600, "6e2x", 800, 650, "650.5"]  # int key: whole ones
+    assert type(grid["n"]["values"][0]) is int
+    assert grid["layout"]["values"] == ["single", "1e3"]  # a text key keeps its text
+    assert grid["w"]["values"] == [0.25]  # a scenario's own key
+    assert grid["what"]["values"] == ["1e3"]  # no such key: refused later, as written
+    assert grid["big"]["values"] == ["nan", "inf", "1e999", True, None]  # refused later
+    assert sweeps["a"]["grid"]["kappa"]["values"][0] == "3000"  # the study is not changed
+    one = {"grid": {"kappa": grid["kappa"]}}
+    assert study.points(one) == ["kappa~3000.0", "kappa~2000.0", "kappa~1000.0",
+                                 "kappa~500.0"]
+
+
+def test_a_number_given_as_text_and_as_a_number_is_one_point_once_read():
+    grid = {"kappa": {"key": "physics.kappa", "values": ["3000", 3e3]}}
+    sweeps = study.with_numbers_read({"s": _sweep(grid=grid)})
+    with pytest.raises(study.StudyError) as info:
+        study.check_study(sweeps)
+    assert info.value.key == "grid.kappa.values"
+    assert "are both the point kappa~3000.0" in str(info.value)
+
+
+def test_dimensionless_keys_have_the_units_1():
+    """sweep.nc's swept coordinates get a key's units: a ratio or count has "1" (CF)."""
+    for key in ("walls.beta", "particles.h_factor", "time.cfl", "particles.n_particles",
+                "time.save_every", "stability.max_density_ratio",
+                "stability.max_energy_growth", "stability.energy_every", "jet.buffer",
+                "tunnel.fixed_spacing"):
+        assert study.key_units(key) == "1", key
+    assert study.key_units("physics.kappa") == "m2 s-2"
+    assert study.key_units("dam_break.layout") is None
+
+
 KAPPA_MU = {"kappa": {"key": "physics.kappa", "values": [10.0, 1000.0]},
             "mu": {"key": "physics.mu", "values": [0.01]}}
 MM_COLUMN = {"domain": {"xmin": 0.0, "xmax": 1.0, "ymin": 0.0, "ymax": 0.4},

@@ -108,14 +108,14 @@ class ParticleConfig:
 
     n_particles: int | None = spec(
         2500, help="target number of fluid particles (sets the spacing); or give spacing", gt=0,
-        lt=2**32)
+        lt=2**32, units="1")
     spacing: float | None = spec(
         None, help="initial lattice spacing (m); overrides n_particles when given", gt=0
     )
     h: float | None = spec(None, help="absolute smoothing length h (m); overrides h_factor", gt=0)
     h_factor: float = spec(
         1.3, help="h as a multiple of the initial particle spacing (used when h is null); "
-        "> 1, or the initial lattice has no neighbours", gt=1
+        "> 1, or the initial lattice has no neighbours", gt=1, units="1"
     )
     max_particles: int | None = spec(
         None, help="cap on N for scenarios with sources (jet, tunnel); null = 1.5 x the "
@@ -145,10 +145,11 @@ class TimeConfig:
         None, help="time step (s); null = the CFL-type default of sphlab.integrate.default_dt", gt=0
     )
     cfl: float = spec(
-        0.25, help="safety factor C of the default dt (used when dt is null)", gt=0, le=1
+        0.25, help="safety factor C of the default dt (used when dt is null)", gt=0, le=1,
+        units="1"
     )
     save_every: int = spec(50, help="steps between saved frames (1 = every step)", ge=1,
-                           lt=2**31)
+                           lt=2**31, units="1")
     checkpoint_every: float | None = spec(
         None, help="wall-clock seconds between restart checkpoints (and one on SIGTERM) "
         "for `sphlab run --resume`; null = no checkpoints", gt=0)
@@ -159,17 +160,18 @@ class StabilityConfig:
     """When a run is declared unstable (the run record gets status = unstable)."""
 
     max_density_ratio: float = spec(
-        3.0, help="unstable when some rho/rho0 exceeds this (particles collapsing)", gt=1
+        3.0, help="unstable when some rho/rho0 exceeds this (particles collapsing)", gt=1,
+        units="1"
     )
     max_energy_growth: float | None = spec(
         1.5,
         help="unstable when the total energy (kinetic + potential in g + internal) exceeds "
         "this factor times its initial value; null disables (use for forced or open flows)",
-        gt=1,
+        gt=1, units="1",
     )
     energy_every: int = spec(
         10, help="steps between energy checks (the total energy costs a logarithm per "
-        "particle); the other checks run every step", ge=1, lt=2**31
+        "particle); the other checks run every step", ge=1, lt=2**31, units="1"
     )
 
 

@@ -305,12 +305,18 @@ def key_metadata(cls: type, key: str) -> Mapping[str, Any] | None:
     """The metadata (help, rules) of the field a dotted ``key`` of config section ``cls``
     sets: "physics.kappa", "fluids.1.rho0" (an entry of a list of sections),
     "forcing.shake_amplitude.0" (a component: its field's); None for no such key."""
+    found = key_field(cls, key)
+    return found[0] if found is not None else None
+
+
+def key_field(cls: type, key: str) -> tuple[Mapping[str, Any], Any] | None:
+    """(metadata, type) of what a dotted ``key`` of config section ``cls`` sets: the
+    field's metadata (of a component: its field's) and the type of the value the key
+    takes ("forcing.shake_amplitude.0": float, Optional[X]: X); None for no such key."""
     tp: Any = cls
     meta: Mapping[str, Any] | None = None
     for part in key.split("."):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if typing.get_origin(tp) in (typing.Union, types.UnionType) and len(args) == 1:
-            tp = args[0]  # Optional[X]
+        tp = _unoptional(tp)
         if dataclasses.is_dataclass(tp):
             fields = {f.name: f for f in dataclasses.fields(tp)}
             if part not in fields or fields[part].metadata.get("internal"):
@@ -327,7 +333,30 @@ def key_metadata(cls: type, key: str) -> Mapping[str, Any] | None:
                 return None
         else:
             return None
-    return meta
+    return (meta, _unoptional(tp)) if meta is not None else None
+
+
+def _unoptional(tp: Any) -> Any:
+    """X of Optional[X] (X | None); any other type as it is."""
+    args = [a for a in typing.get_args(tp) if a is not type(None)]
+    if typing.get_origin(tp) in (typing.Union, types.UnionType) and len(args) == 1:
+        return args[0]
+    return tp
+
+
+def number_of_text(tp: Any, value: Any) -> Any:
+    """The number a text ``value`` is for a field of type ``tp`` (float or int), as
+    :func:`build` reads it: "3000" -> 3000.0, "1e-4" -> 0.0001 (YAML 1.1 reads a 1e-4
+    without a dot as text) for a float; "600" or "6e2" -> 600 for an int. Any other value
+    (not text, not a number's text, another type) is returned as it is."""
+    if not isinstance(value, str) or tp not in (float, int):
+        return value
+    number = _yaml11_float(value)
+    if not isinstance(number, float) or not math.isfinite(number):
+        return value
+    if tp is int:
+        return int(number) if number.is_integer() else value
+    return number + 0.0
 
 
 def describe_keys(cls: type, prefix: str = "") -> list[tuple[str, Any, str]]:

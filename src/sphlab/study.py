@@ -303,20 +303,54 @@ def param_label(name: str, value: Any, grid_entry: Mapping[str, Any] | None = No
     return f"{text} {unit}" if unit and str(unit).strip() not in DIMENSIONLESS else text
 
 
+def _key_field(key: str):
+    """(metadata, type) of config key ``key`` (:func:`sphlab.spec.key_field`), a
+    scenario's own keys included ("dam_break.width"); None for no such key."""
+    from sphlab.config import SimConfig
+    from sphlab.scenarios import get_scenario, scenario_names
+    from sphlab.spec import key_field
+
+    head, _, rest = str(key).partition(".")
+    if head in scenario_names():
+        return key_field(get_scenario(head).Params, rest) if rest else None
+    return key_field(SimConfig, str(key))
+
+
 def key_units(key: str) -> str | None:
     """The units of config key ``key``: declared with the field (``units=``), else from
     its help text (the parenthesised units `sphlab keys` shows): "physics.kappa" ->
     "m2 s-2", "jet.angle" -> "degree"; None for a key without (a name, a choice)."""
-    from sphlab.config import SimConfig
-    from sphlab.scenarios import get_scenario, scenario_names
-    from sphlab.spec import field_units, key_metadata
+    from sphlab.spec import field_units
 
-    head, _, rest = str(key).partition(".")
-    if head in scenario_names():
-        meta = key_metadata(get_scenario(head).Params, rest) if rest else None
-    else:
-        meta = key_metadata(SimConfig, str(key))
-    return field_units(meta) if meta is not None else None
+    found = _key_field(key)
+    return field_units(found[0]) if found is not None else None
+
+
+def with_numbers_read(sweeps: Mapping[str, Any]) -> dict[str, Any]:
+    """The sweeps with each grid value that is the text of a number, for a key that takes
+    a number, replaced by that number, as the config loader reads it
+    (:func:`sphlab.spec.number_of_text`): a quoted "3000" or a 1e3 (text in YAML 1.1)
+    for physics.kappa is 3000.0 or 1000.0, so a value has one spelling in a run's path
+    (``kappa~3000.0``, as for 3000.0), in sweep.nc and in the tables, and a value given
+    twice in two spellings is found as the same point. Other values, and sweeps or grid
+    entries of another shape (refused later, by name), are kept as they are."""
+    from sphlab.spec import number_of_text
+
+    out: dict[str, Any] = {}
+    for name, spec in sweeps.items():
+        grid = spec.get("grid") if isinstance(spec, Mapping) else None
+        if not isinstance(grid, Mapping):
+            out[name] = spec
+            continue
+        new_grid = {}
+        for dim, entry in grid.items():
+            values = entry.get("values") if isinstance(entry, Mapping) else None
+            found = _key_field(entry.get("key", "")) if isinstance(values, list) else None
+            if found is not None:
+                entry = {**entry, "values": [number_of_text(found[1], v) for v in values]}
+            new_grid[dim] = entry
+        out[name] = {**spec, "grid": new_grid}
+    return out
 
 
 def with_key_units(sweeps: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:

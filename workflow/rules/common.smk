@@ -26,6 +26,7 @@ from sphlab.study import (
     run_threads,
     study_summary,
     with_key_units,
+    with_numbers_read,
 )
 from sphlab.startup import lean_cache_loads
 
@@ -99,7 +100,9 @@ def _pdf_engine_problem():
 
 
 PDF_ENGINE = _pdf_engine_problem()
-SWEEPS = config["sweeps"]
+# a grid value given as the text of a number ("3000", 1e3) is that number: one spelling
+# of a value in its run's path, sweep.nc and the tables
+SWEEPS = with_numbers_read(config["sweeps"])
 
 # Every point of every sweep resolved with sphlab's config loader before the DAG is built:
 # a bad key, type or range fails `snakemake -n` here, naming sweep, point, key and value.

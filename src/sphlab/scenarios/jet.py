@@ -48,7 +48,7 @@ class Params:
     jet_fluid: int = spec(0, help="fluid id of the jet", ge=0)
     buffer: float = spec(0.0, help="length of the nozzle's buffer zone along the jet, in "
                          "units of h: particles in it move at the jet's velocity (0: none)",
-                         ge=0)
+                         ge=0, units="1")
 
 
 def _spacing(cfg) -> float:

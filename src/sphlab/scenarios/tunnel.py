@@ -40,7 +40,8 @@ class Params:
     cylinder_y: float = spec(0.25, help="cylinder centre y (m)")
     cylinder_r: float = spec(0.06, help="cylinder radius (m)", gt=0)
     fixed_spacing: float = spec(0.5, help="spacing of the cylinder's fixed particles, as a "
-                                 "fraction of the fluid spacing", gt=0.2, le=1)
+                                 "fraction of the fluid spacing", gt=0.2, le=1,
+                                 units="1")
 
 
 class Tunnel(Scenario):
