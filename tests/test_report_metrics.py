@@ -416,6 +416,29 @@ def test_run_params_of_a_section_and_its_figure_captions():
     assert text == "![Snapshots (N = 5)](a.png)\n\n![Energy (N = 5)](b.png)"
 
 
+def test_run_params_name_the_runs_obstacles_from_their_records(tmp_path):
+    """A section's runs line (and its captions) says what obstacles the runs had, read
+    back from the summary as a CSV (where a run without any has an empty cell)."""
+    disc = '[{"type": "disc", "x": 0.75, "y": 0.15, "r": 0.08}]'
+    two = ('[{"type": "rectangle", "xmin": 0.4, "xmax": 0.5, "ymin": 0.0, "ymax": 0.2}, '
+           '{"type": "polygon", "points": [[0, 0], [1, 0], [0, 1]]}]')
+    assert A.obstacles_text(disc) == "disc r = 0.08 m at (0.75, 0.15)"
+    assert A.obstacles_text(two) == "rectangle [0.4, 0.5] x [0, 0.2] m; polygon of 3 vertices"
+    assert A.obstacles_text("[]") == A.obstacles_text(None) == ""
+    assert A.obstacles_text("not json") == "not json"
+    base = {"N": [640, 640], "kappa": [100.0, 100.0], "mu": [0.1, 0.1]}
+    for cells, said in [([A.obstacles_text(disc)] * 2,
+                         "obstacles: disc r = 0.08 m at (0.75, 0.15)"),
+                        ([A.obstacles_text(disc), ""],
+                         "obstacles: { | disc r = 0.08 m at (0.75, 0.15)}")]:
+        path = tmp_path / "summary.csv"
+        pd.DataFrame({**base, "obstacles": cells}).to_csv(path, index=False)
+        assert R.run_params(pd.read_csv(path)).endswith(said)
+    pd.DataFrame({**base, "obstacles": ["", ""]}).to_csv(path, index=False)
+    assert "obstacles" not in R.run_params(pd.read_csv(path))
+    assert "obstacles" not in R.run_params(pd.DataFrame(base))  # a table from before
+
+
 def _mixing_row(density, layout, rho1, **over):
     rho0 = (1000.0, rho1)
     row = {"point": f"density~{density}/layout~{layout}/rho1~{rho1}", "density": density,

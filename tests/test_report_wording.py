@@ -336,7 +336,8 @@ def test_a_figure_file_names_the_code_that_made_it(tmp_path):
     fig = plt.figure()
     plt.plot([0, 1])
     plotting.save(fig, [tmp_path / "f.png", tmp_path / "f.pdf"])
-    software = Image.open(tmp_path / "f.png").info["Software"]
+    with Image.open(tmp_path / "f.png") as image:
+        software = image.info["Software"]
     assert software.startswith(f"sphlab {__version__} (git ") and "sources sha256" in software
     assert b"/Creator (sphlab " in (tmp_path / "f.pdf").read_bytes()
 

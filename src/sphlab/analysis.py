@@ -63,6 +63,7 @@ Definitions (also in the report):
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -680,7 +681,7 @@ def analyse_run(ds: xr.Dataset) -> xr.Dataset:
             "t_end", "status",
             "unstable_step", "unstable_reason", "fluid_names", "fluid_rho0", "domain", "g",
             "dam_break_width", "dam_break_height", "dam_break_layout", "save_every",
-            "mass_rule", "energy_check")
+            "mass_rule", "energy_check", "obstacles")
     out.attrs = {k: ds.attrs[k] for k in keep if k in ds.attrs}
     out.attrs.update({f"run_{k}": ds.attrs[k] for k in RUN_PROVENANCE if k in ds.attrs})
     out.attrs.update(extra_attrs)
@@ -827,10 +828,42 @@ def run_summary(an: xr.Dataset) -> dict:
         # the record's own words: particles.mass, and whether the energy check ran
         "mass_rule": str(an.attrs.get("mass_rule", "")),
         "energy_check": str(an.attrs.get("energy_check", "")),
+        "obstacles": obstacles_text(an.attrs.get("obstacles")),
         **two_layer_summary(an),
         # the code and machine that made the run (the record's provenance)
         **{name: str(an.attrs.get(f"run_{name}", "")) for name in RUN_PROVENANCE},
     }
+
+
+def obstacles_text(attr) -> str:
+    """The obstacles of a record's ``obstacles`` attribute (JSON, as sphlab writes it) in
+    words: 'disc r = 0.08 m at (0.75, 0.15); rectangle [0.4, 0.5] x [0, 0.2] m;
+    polygon of 5 vertices'; '' for none (or a record from before the attribute); the
+    attribute itself where it is not the list sphlab writes."""
+    if attr is None or attr == "":
+        return ""
+    try:
+        obs = json.loads(attr)
+    except (TypeError, ValueError):
+        return str(attr)
+    if not isinstance(obs, list) or not all(isinstance(o, dict) for o in obs):
+        return str(attr)
+    words = []
+    for o in obs:
+        kind = o.get("type")
+        try:
+            if kind == "disc":
+                words.append(f"disc r = {o['r']:g} m at ({o['x']:g}, {o['y']:g})")
+            elif kind == "rectangle":
+                words.append(f"rectangle [{o['xmin']:g}, {o['xmax']:g}] x "
+                             f"[{o['ymin']:g}, {o['ymax']:g}] m")
+            elif kind == "polygon":
+                words.append(f"polygon of {len(o['points'])} vertices")
+            else:
+                words.append(str(kind))
+        except (KeyError, TypeError, ValueError):
+            words.append(json.dumps(o))
+    return "; ".join(words)
 
 
 def _flux_summary(an: xr.Dataset) -> dict:

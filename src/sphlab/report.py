@@ -1039,8 +1039,9 @@ def _one_or_set(series, digits=3) -> str:
 
 def run_params(table: pd.DataFrame) -> str:
     """'N = ..., kappa = ..., mu = ..., beta = ..., t_end = ... s' of the runs of a table
-    (a set where they differ), from the runs' records (the configured t_end), and the
-    density formulation when every run used the same one other than the seed's."""
+    (a set where they differ), from the runs' records (the configured t_end), their
+    obstacles when some have any, and the density formulation when every run used the
+    same one other than the seed's."""
     parts = []
     n = table["n_initial"] if "n_initial" in table and table["n_initial"].notna().all() \
         else table.get("N")
@@ -1055,6 +1056,12 @@ def run_params(table: pd.DataFrame) -> str:
     t_end = table["t_end_config"] if "t_end_config" in table else table.get("t_end")
     if t_end is not None:
         parts.append(f"t_end = {_one_or_set(t_end)} s")
+    if "obstacles" in table:
+        obstacles = ["" if pd.isna(v) else str(v) for v in table["obstacles"]]
+        if any(obstacles):
+            kinds = sorted(set(obstacles))
+            text = kinds[0] if len(kinds) == 1 else "{" + " | ".join(kinds) + "}"
+            parts.append(f"obstacles: {text or 'none'}")
     forms = set(table["density"].dropna().astype(str)) if "density" in table else set()
     if len(forms) == 1 and forms != {"seed"}:  # (a sweep of both has it in its grid)
         parts.append(f"density `{forms.pop()}`")
