@@ -193,6 +193,13 @@ class RunWriter:
         self._series = {name: ds[name] for name in ("n_active", "mass_in", "mass_out")}
         self._active = ds["active"]
         self._frame_vars = {name: ds[name] for name in FRAME_VARIABLES}
+        # the frames are written as given (plain arrays: NaN is the declared fill value,
+        # nothing is scaled): without netCDF4's masking and scaling checks, and by slices
+        # (write_frame), a frame's 13 writes take 0.6 ms less (docs/performance.md)
+        serial = [self._serial] if self._serial is not None else []
+        for var in (self._t, self._step, *self._g, *self._series.values(), self._active,
+                    *self._frame_vars.values(), *serial):
+            var.set_auto_maskandscale(False)
 
     def write_end_state(self, bin_position: np.ndarray, restart_state: str) -> None:
         """The end state of a finished run (see :mod:`sphlab.checkpoint`)."""
@@ -293,19 +300,19 @@ class RunWriter:
                              "or missing for one with them")
         self._check_room(len(particles.x))
         i = self.n_frames
-        self._t[i] = t
-        self._step[i] = step
-        self._g[0][i] = g[0]
-        self._g[1][i] = g[1]
+        frame = slice(i, i + 1)
         active = particles.active
-        self._active[:, i] = active
-        self._series["n_active"][i] = int(np.count_nonzero(active))
-        self._series["mass_in"][i] = flux[0]
-        self._series["mass_out"][i] = flux[1]
+        for var, value in ((self._t, t), (self._step, step), (self._g[0], g[0]),
+                           (self._g[1], g[1]),
+                           (self._series["n_active"], np.count_nonzero(active)),
+                           (self._series["mass_in"], flux[0]),
+                           (self._series["mass_out"], flux[1])):
+            var[frame] = np.array([value], dtype=var.dtype)
+        self._active[:, frame] = np.asarray(active)[:, None]
         for name, var in self._frame_vars.items():
-            var[:, i] = getattr(particles, name)
+            var[:, frame] = np.asarray(getattr(particles, name))[:, None]
         if serial is not None:
-            self._serial[:, i] = np.where(active != 0, serial, -1)
+            self._serial[:, frame] = np.where(active != 0, serial, -1)[:, None]
         self.n_frames += 1
 
     def _check_room(self, n: int) -> None:
