@@ -5,6 +5,7 @@ separation, the wall losses, the validation verdict and its sensitivity, the sta
 column, run parameters, typed-in values and the PDF's formulas."""
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -423,18 +424,25 @@ def test_run_params_name_the_runs_obstacles_from_their_records(tmp_path):
     two = ('[{"type": "rectangle", "xmin": 0.4, "xmax": 0.5, "ymin": 0.0, "ymax": 0.2}, '
            '{"type": "polygon", "points": [[0, 0], [1, 0], [0, 1]]}]')
     assert A.obstacles_text(disc) == "disc r = 0.08 m at (0.75, 0.15)"
-    assert A.obstacles_text(two) == "rectangle [0.4, 0.5] x [0, 0.2] m; polygon of 3 vertices"
+    assert A.obstacles_text(two) == ("rectangle x 0.4 to 0.5, y 0 to 0.2 m; "
+                                     "polygon of 3 vertices")
     assert A.obstacles_text("[]") == A.obstacles_text(None) == ""
     assert A.obstacles_text("not json") == "not json"
     base = {"N": [640, 640], "kappa": [100.0, 100.0], "mu": [0.1, 0.1]}
     for cells, said in [([A.obstacles_text(disc)] * 2,
                          "obstacles: disc r = 0.08 m at (0.75, 0.15)"),
                         ([A.obstacles_text(disc), ""],
-                         "obstacles: { | disc r = 0.08 m at (0.75, 0.15)}")]:
+                         "obstacles: {none | disc r = 0.08 m at (0.75, 0.15)}"),
+                        ([A.obstacles_text(two)] * 2, "obstacles: rectangle x 0.4 to 0.5, "
+                         "y 0 to 0.2 m; polygon of 3 vertices")]:
         path = tmp_path / "summary.csv"
-        pd.DataFrame({**base, "obstacles": cells}).to_csv(path, index=False)
-        assert R.run_params(pd.read_csv(path)).endswith(said)
-    pd.DataFrame({**base, "obstacles": ["", ""]}).to_csv(path, index=False)
+        pd.DataFrame({**base, "obstacle_shapes": cells}).to_csv(path, index=False)
+        params = R.run_params(pd.read_csv(path))
+        assert params.endswith(said)
+        # the captions still cite their figures (no bracket of the text ends the caption)
+        text = R._with_params("![Energy](figs/a.png)", params)
+        assert re.findall(r"!\[[^\]]*\]\(([^)]*)\)", text) == ["figs/a.png"]
+    pd.DataFrame({**base, "obstacle_shapes": ["", ""]}).to_csv(path, index=False)
     assert "obstacles" not in R.run_params(pd.read_csv(path))
     assert "obstacles" not in R.run_params(pd.DataFrame(base))  # a table from before
 

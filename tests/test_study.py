@@ -795,7 +795,8 @@ def test_grid_values_given_as_the_text_of_a_number_are_that_number():
     points are named as the figures and the movie list name them."""
     sweeps = {"a": {"config": "c.yaml", "grid": {
         "kappa": {"key": "physics.kappa", "values": ["3000", 2e3, "1e3", " 5E2 "]},
-        "n": {"key": "particles.n_particles", "values": ["600", "6e2x", 800, "6.5e2", "650.5"]},
+        "n": {"key": "particles.n_particles", "values": ["600", "6e2x", 800, "6.5e2", "650.5",
+                                                        "1e30"]},
         "layout": {"key": "dam_break.layout", "values": ["single", "1e3"]},
         "w": {"key": "dam_break.width", "values": ["0.25"]},
         "what": {"key": "no.such_key", "values": ["1e3"]},
@@ -803,7 +804,7 @@ def test_grid_values_given_as_the_text_of_a_number_are_that_number():
     grid = study.with_numbers_read(sweeps)["a"]["grid"]
     assert grid["kappa"]["values"] == [3000.0, 2000.0, 1000.0, 500.0]
     assert all(type(v) is float for v in grid["kappa"]["values"])
-    assert grid["n"]["values"] == [600, "6e2x", 800, 650, "650.5"]  # int key: whole ones
+    assert grid["n"]["values"] == [600, "6e2x", 800, 650, "650.5", "1e30"]  # whole, < 2**53
     assert type(grid["n"]["values"][0]) is int
     assert grid["layout"]["values"] == ["single", "1e3"]  # a text key keeps its text
     assert grid["w"]["values"] == [0.25]  # a scenario's own key

@@ -828,7 +828,7 @@ def run_summary(an: xr.Dataset) -> dict:
         # the record's own words: particles.mass, and whether the energy check ran
         "mass_rule": str(an.attrs.get("mass_rule", "")),
         "energy_check": str(an.attrs.get("energy_check", "")),
-        "obstacles": obstacles_text(an.attrs.get("obstacles")),
+        "obstacle_shapes": obstacles_text(an.attrs.get("obstacles")),
         **two_layer_summary(an),
         # the code and machine that made the run (the record's provenance)
         **{name: str(an.attrs.get(f"run_{name}", "")) for name in RUN_PROVENANCE},
@@ -837,9 +837,10 @@ def run_summary(an: xr.Dataset) -> dict:
 
 def obstacles_text(attr) -> str:
     """The obstacles of a record's ``obstacles`` attribute (JSON, as sphlab writes it) in
-    words: 'disc r = 0.08 m at (0.75, 0.15); rectangle [0.4, 0.5] x [0, 0.2] m;
-    polygon of 5 vertices'; '' for none (or a record from before the attribute); the
-    attribute itself where it is not the list sphlab writes."""
+    words: 'disc r = 0.08 m at (0.75, 0.15); rectangle x 0.4 to 0.5, y 0 to 0.2 m;
+    polygon of 5 vertices' (no square brackets: the text goes into figure captions);
+    '' for none (or a record from before the attribute); the attribute itself where it
+    is not the list sphlab writes."""
     if attr is None or attr == "":
         return ""
     try:
@@ -855,8 +856,8 @@ def obstacles_text(attr) -> str:
             if kind == "disc":
                 words.append(f"disc r = {o['r']:g} m at ({o['x']:g}, {o['y']:g})")
             elif kind == "rectangle":
-                words.append(f"rectangle [{o['xmin']:g}, {o['xmax']:g}] x "
-                             f"[{o['ymin']:g}, {o['ymax']:g}] m")
+                words.append(f"rectangle x {o['xmin']:g} to {o['xmax']:g}, "
+                             f"y {o['ymin']:g} to {o['ymax']:g} m")
             elif kind == "polygon":
                 words.append(f"polygon of {len(o['points'])} vertices")
             else:

@@ -1056,12 +1056,13 @@ def run_params(table: pd.DataFrame) -> str:
     t_end = table["t_end_config"] if "t_end_config" in table else table.get("t_end")
     if t_end is not None:
         parts.append(f"t_end = {_one_or_set(t_end)} s")
-    if "obstacles" in table:
-        obstacles = ["" if pd.isna(v) else str(v) for v in table["obstacles"]]
-        if any(obstacles):
-            kinds = sorted(set(obstacles))
-            text = kinds[0] if len(kinds) == 1 else "{" + " | ".join(kinds) + "}"
-            parts.append(f"obstacles: {text or 'none'}")
+    if "obstacle_shapes" in table:
+        shapes = ["" if pd.isna(v) else str(v) for v in table["obstacle_shapes"]]
+        if any(shapes):
+            kinds = sorted(set(shapes))
+            text = (kinds[0] if len(kinds) == 1
+                    else "{" + " | ".join(k or "none" for k in kinds) + "}")
+            parts.append(f"obstacles: {text}")
     forms = set(table["density"].dropna().astype(str)) if "density" in table else set()
     if len(forms) == 1 and forms != {"seed"}:  # (a sweep of both has it in its grid)
         parts.append(f"density `{forms.pop()}`")

@@ -354,8 +354,8 @@ def number_of_text(tp: Any, value: Any) -> Any:
     number = _yaml11_float(value)
     if not isinstance(number, float) or not math.isfinite(number):
         return value
-    if tp is int:
-        return int(number) if number.is_integer() else value
+    if tp is int:  # (beyond 2**53 left as text: the loader's message shows it as given)
+        return int(number) if number.is_integer() and abs(number) < 2**53 else value
     return number + 0.0
 
 
