@@ -825,6 +825,18 @@ def test_a_number_given_as_text_and_as_a_number_is_one_point_once_read():
     assert "are both the point kappa~3000.0" in str(info.value)
 
 
+@pytest.mark.parametrize("where", ["movie", "snapshots"])
+def test_a_movie_or_snapshot_point_spelt_otherwise_is_refused_with_the_point_it_means(where):
+    """kappa~3000 for the point kappa~3000.0 (a grid of floats names it so)."""
+    grid = {"kappa": {"key": "physics.kappa", "values": ["3000", 2e3]}}
+    extra = ({"movie": ["kappa~3000"]} if where == "movie"
+             else {"snapshots": {"point": "kappa~3000", "times": [0.0]}})
+    with pytest.raises(study.StudyError) as info:
+        study.check_study(study.with_numbers_read({"s": _sweep(grid=grid, **extra)}))
+    assert info.value.key == ("movie" if where == "movie" else "snapshots.point")
+    assert str(info.value).endswith("(did you mean 'kappa~3000.0'?)")
+
+
 def test_dimensionless_keys_have_the_units_1():
     """sweep.nc's swept coordinates get a key's units: a ratio or count has "1" (CF)."""
     for key in ("walls.beta", "particles.h_factor", "time.cfl", "particles.n_particles",

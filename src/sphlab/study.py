@@ -929,11 +929,12 @@ def check_sweep(sweep: str, spec: Mapping[str, Any],
     movie = spec.get("movie", [])
     for p in [] if movie == "all" else movie:
         if p not in pts:
-            raise StudyError(sweep, None, "movie", p, f"a point of the sweep: {pts}")
+            raise StudyError(sweep, None, "movie", p,
+                             f"a point of the sweep: {pts}{_did_you_mean(p, pts)}")
     snap = spec.get("snapshots")
     if snap and snap["point"] not in pts:
         raise StudyError(sweep, None, "snapshots.point", snap["point"],
-                         f"a point of the sweep: {pts}")
+                         f"a point of the sweep: {pts}{_did_you_mean(snap['point'], pts)}")
     _check_options(sweep, spec, cfgs)
     if snap:
         t_end = cfgs[snap["point"]].time.t_end
