@@ -136,10 +136,11 @@ def _stability_text(km: pd.DataFrame) -> dict:
     gain = ok_runs[ok_runs["energy_ratio_end"] > 1.0]
     if len(gain):
         lines.append(
-            f"{len(gain)} of the {plural(len(ok_runs), 'run')} that finished end with more total energy "
-            f"than they started with (E(t_end)/E(0) up to {_fmt(gain['energy_ratio_end'].max())},"
-            f" at kappa in {_values(gain['kappa'])}, mu in {_values(gain['mu'])}): energy is "
-            f"gained below the instability threshold too.")
+            f"{len(gain)} of the {plural(len(ok_runs), 'run')} that finished end with more total "
+            f"energy (kinetic + potential in g + the internal energy of the compression, the "
+            f"energy check's E) than they started with (E(t_end)/E(0) up to "
+            f"{_fmt(gain['energy_ratio_end'].max())}, at kappa in {_values(gain['kappa'])}, mu "
+            f"in {_values(gain['mu'])}): energy is gained below the instability threshold too.")
     per_mu = []
     for mu, grp in km.groupby("mu"):
         ok = grp.loc[grp["status"] == "ok", "kappa"]
