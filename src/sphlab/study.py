@@ -336,20 +336,28 @@ def with_numbers_read(sweeps: Mapping[str, Any]) -> dict[str, Any]:
     entries of another shape (refused later, by name), are kept as they are."""
     from sphlab.spec import number_of_text
 
+    def read(entry):
+        values = entry.get("values")
+        found = _key_field(entry.get("key", "")) if isinstance(values, list) else None
+        if found is None:
+            return entry
+        return {**entry, "values": [number_of_text(found[1], v) for v in values]}
+
+    return _with_grid_entries(sweeps, read)
+
+
+def _with_grid_entries(sweeps: Mapping[str, Any], change) -> dict[str, Any]:
+    """The sweeps (copied) with each grid entry that is a mapping replaced by
+    ``change(entry)``; sweeps and entries of another shape are kept as they are (the
+    study's checks refuse them, by name)."""
     out: dict[str, Any] = {}
     for name, spec in sweeps.items():
         grid = spec.get("grid") if isinstance(spec, Mapping) else None
         if not isinstance(grid, Mapping):
-            out[name] = spec
+            out[name] = dict(spec) if isinstance(spec, Mapping) else spec
             continue
-        new_grid = {}
-        for dim, entry in grid.items():
-            values = entry.get("values") if isinstance(entry, Mapping) else None
-            found = _key_field(entry.get("key", "")) if isinstance(values, list) else None
-            if found is not None:
-                entry = {**entry, "values": [number_of_text(found[1], v) for v in values]}
-            new_grid[dim] = entry
-        out[name] = {**spec, "grid": new_grid}
+        out[name] = {**spec, "grid": {dim: change(entry) if isinstance(entry, Mapping)
+                                      else entry for dim, entry in grid.items()}}
     return out
 
 
@@ -358,15 +366,12 @@ def with_key_units(sweeps: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[st
     units (:func:`key_units`): the swept coordinates of sweep.nc, the axes and the legends
     then carry them without the study having to repeat them. A grid entry's own ``unit``
     is kept."""
-    out = {}
-    for name, spec in sweeps.items():
-        grid = {}
-        for dim, entry in (spec.get("grid") or {}).items():
-            units = key_units(entry.get("key", "")) if isinstance(entry, Mapping) else None
-            grid[dim] = ({**entry, "unit": units} if units is not None and "unit" not in entry
-                         else entry)
-        out[name] = {**spec, "grid": grid} if "grid" in spec else dict(spec)
-    return out
+
+    def with_unit(entry):
+        units = key_units(entry.get("key", ""))
+        return {**entry, "unit": units} if units is not None and "unit" not in entry else entry
+
+    return _with_grid_entries(sweeps, with_unit)
 
 
 def point_label(point: str, grid: Mapping[str, Any]) -> str:
