@@ -301,9 +301,9 @@ def _partial_made_for(partial: Path, cfg: SimConfig) -> str | None:
         made = config_from_dict(yaml.safe_load(str(text))).results_dict()
     except (KeyError, ConfigError, TypeError, ValueError, yaml.YAMLError) as exc:
         return f"its attribute 'config' is not a config: {type(exc).__name__}"
-    if made != cfg.results_dict():
-        return (f"it was made for another config: "
-                f"{', '.join(_differing_keys(made, cfg.results_dict()))} differ")
+    ours = cfg.results_dict()
+    if made != ours:
+        return f"it was made for another config: {', '.join(_differing_keys(made, ours))} differ"
     return None
 
 
