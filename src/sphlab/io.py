@@ -194,8 +194,8 @@ class RunWriter:
         self._active = ds["active"]
         self._frame_vars = {name: ds[name] for name in FRAME_VARIABLES}
         # the frames are written as given (plain arrays: NaN is the declared fill value,
-        # nothing is scaled): without netCDF4's masking and scaling checks, and by slices
-        # (write_frame), a frame's 13 writes take 0.6 ms less (docs/performance.md)
+        # nothing is scaled), without netCDF4's masking and scaling checks and by slices
+        # (write_frame): those checks were most of a small write's time (docs/performance.md)
         serial = [self._serial] if self._serial is not None else []
         for var in (self._t, self._step, *self._g, *self._series.values(), self._active,
                     *self._frame_vars.values(), *serial):
